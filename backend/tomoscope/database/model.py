@@ -1,0 +1,84 @@
+"""The in-memory error database: profiles, their integrated parameters and tomographic errors."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from tomoscope.atmosphere.profileset import ProfileSet
+from tomoscope.fourier.system import SystemConfig
+
+SCHEMA_VERSION = 1
+
+
+@dataclass
+class ErrorTable:
+    """Tomographic errors of many profiles at several asterism diameters (nm at λ).
+
+    ``total_nm``, ``tomography_nm`` and ``noise_nm`` have shape (n_profiles, n_asterisms);
+    ``total² = tomography² + noise²`` (the noise part is piston-filtered, DESIGN.md section 3).
+    """
+
+    asterisms_arcmin: NDArray[np.float64]
+    total_nm: NDArray[np.float64]
+    tomography_nm: NDArray[np.float64]
+    noise_nm: NDArray[np.float64]
+
+    def column(self, asterism_arcmin: float, kind: str = "total") -> NDArray[np.float64]:
+        """Errors at one asterism diameter; ``kind`` is total, tomography or noise."""
+        i = asterism_index(self.asterisms_arcmin, asterism_arcmin)
+        arr = {"total": self.total_nm, "tomography": self.tomography_nm, "noise": self.noise_nm}[kind]
+        return arr[:, i]
+
+
+@dataclass
+class ComparisonProfile:
+    """A reference profile placed on every distribution (ESO 35-layer, category mean, cluster)."""
+
+    name: str
+    kind: str  # "eso35", "category", "cluster-mean", "cluster-medoid"
+    heights_m: NDArray[np.float64]
+    cn2dh: NDArray[np.float64]
+    errors: ErrorTable  # one row
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class ErrorDatabase:
+    """Profiles + parameters + error table + the system and versions they were computed with."""
+
+    profiles: ProfileSet
+    parameters: pd.DataFrame  # ProfileSet.parameters() columns, one row per profile
+    errors: ErrorTable
+    system: SystemConfig
+    engine_version: str
+    schema_version: int = SCHEMA_VERSION
+    comparisons: list[ComparisonProfile] = field(default_factory=list)
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.profiles)
+
+    @property
+    def asterisms_arcmin(self) -> NDArray[np.float64]:
+        return self.errors.asterisms_arcmin
+
+    def index_of(self, profile_id: str) -> int:
+        """Row of a profile id; ``KeyError`` naming the id when it is not in the database."""
+        hits = np.flatnonzero(self.profiles.ids == str(profile_id))
+        if hits.size == 0:
+            raise KeyError(f"unknown profile id {profile_id!r}")
+        return int(hits[0])
+
+
+def asterism_index(asterisms_arcmin: NDArray[np.float64], value: float) -> int:
+    """Index of an asterism diameter in a table; ``KeyError`` listing the built ones otherwise."""
+    hits = np.flatnonzero(np.isclose(asterisms_arcmin, value, rtol=0, atol=1e-9))
+    if hits.size == 0:
+        built = ", ".join(f"{a:g}" for a in asterisms_arcmin)
+        raise KeyError(f"asterism {value:g} arcmin not in this database (built: {built})")
+    return int(hits[0])
