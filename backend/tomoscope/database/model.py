@@ -21,17 +21,21 @@ class ErrorTable:
 
     ``total_nm``, ``tomography_nm`` and ``noise_nm`` have shape (n_profiles, n_asterisms);
     ``total² = tomography² + noise²`` (the noise part is piston-filtered, DESIGN.md section 3).
+    ``rel_error_estimate`` (same shape, optional) is the engine's estimate of its own relative
+    quadrature error on ``total_nm``.
     """
 
     asterisms_arcmin: NDArray[np.float64]
     total_nm: NDArray[np.float64]
     tomography_nm: NDArray[np.float64]
     noise_nm: NDArray[np.float64]
+    rel_error_estimate: NDArray[np.float64] | None = None
 
     def column(self, asterism_arcmin: float, kind: str = "total") -> NDArray[np.float64]:
         """Errors at one asterism diameter; ``kind`` is total, tomography or noise."""
         i = asterism_index(self.asterisms_arcmin, asterism_arcmin)
-        arr = {"total": self.total_nm, "tomography": self.tomography_nm, "noise": self.noise_nm}[kind]
+        arr = {"total": self.total_nm, "tomography": self.tomography_nm,
+               "noise": self.noise_nm}[kind]
         return arr[:, i]
 
 
