@@ -45,7 +45,8 @@ class LognormalFit:
     ln(error / nm) ~ Normal(``mu``, ``sigma``); ``median_nm`` = exp(mu) is scipy's ``scale``.
     ``ks_statistic`` and ``ks_pvalue`` come from a Kolmogorov-Smirnov test of the data against the
     fitted law; the parameters are estimated from the same data, so the p-value is optimistic
-    (Lilliefors): read the statistic (the largest gap between the two CDFs) as the goodness-of-fit figure.
+    (Lilliefors): read the statistic (the largest gap between the two CDFs) as the
+    goodness-of-fit figure.
     """
 
     mu: float
