@@ -1,0 +1,97 @@
+import numpy as np
+import pytest
+
+from tomoscope.atmosphere import profile as prof
+from tomoscope.atmosphere.compression import equivalent_layers
+
+H = np.arange(100) * 250.0
+
+
+def _profiles(n=50, seed=0):
+    rng = np.random.default_rng(seed)
+    j = rng.lognormal(-33, 1.5, (n, H.size))
+    j[:, rng.random(H.size) < 0.3] = 0.0  # zero bins occur in measured profiles
+    j[:, 0] += 1e-13
+    return j
+
+
+@pytest.mark.parametrize("method", ["equal-height", "equal-turbulence"])
+@pytest.mark.parametrize("n", [1, 2, 3, 7, 10, 35, 99, 100, 150])
+def test_r0_theta0_preserved_and_nothing_dropped(method, n):
+    j = _profiles()
+    c = equivalent_layers(H, j, n, method)
+    assert c.cn2dh.shape == (50, n)
+    hh = np.nan_to_num(c.heights_m)  # empty slabs carry no turbulence
+    np.testing.assert_allclose(prof.r0_from_cn2dh(c.cn2dh), prof.r0_from_cn2dh(j), rtol=1e-12)
+    moment_in = (j * H ** (5 / 3)).sum(axis=1)
+    moment_out = (c.cn2dh * hh ** (5 / 3)).sum(axis=1)
+    np.testing.assert_allclose(moment_out, moment_in, rtol=1e-12)
+    theta_in = prof.theta0_rad(j, H)
+    theta_out = np.array([prof.theta0_rad(*c.layers(i)[::-1]) for i in range(j.shape[0])])
+    np.testing.assert_allclose(theta_out, theta_in, rtol=1e-12)
+    # every input layer's turbulence is in exactly one output layer: totals per slab add up,
+    # and each non-zero input layer is inside a non-empty slab
+    assert np.all(c.cn2dh >= 0)
+    assert np.all(c.n_nonempty >= 1)
+    if method == "equal-height":
+        # the slab containing each input layer holds at least that layer's turbulence
+        slab = np.clip(np.searchsorted(c.edges_m[1:-1], H, side="right"), 0, n - 1)
+        assert np.all(c.cn2dh[:, slab] >= j * (1 - 1e-12))
+    for i in range(3):
+        hs, js = c.layers(i)
+        assert np.all(np.diff(hs) > 0)
+        assert js.sum() == pytest.approx(j[i].sum(), rel=1e-12)
+
+
+def test_equal_height_slabs_by_hand():
+    h = np.array([0.0, 1000.0, 2000.0, 3000.0])
+    j = np.array([1.0, 2.0, 3.0, 4.0]) * 1e-14
+    c = equivalent_layers(h, j, 2)  # edges 0, 1500, 3000
+    np.testing.assert_allclose(c.edges_m, [0, 1500, 3000])
+    np.testing.assert_allclose(c.cn2dh, [3e-14, 7e-14])
+    np.testing.assert_allclose(
+        c.heights_m,
+        [(2 * 1000 ** (5 / 3) / 3) ** 0.6, ((3 * 2000 ** (5 / 3) + 4 * 3000 ** (5 / 3)) / 7) ** 0.6],
+    )
+
+
+def test_empty_slab_and_single_layer():
+    h = np.array([0.0, 100.0, 10_000.0])
+    j = np.array([[1e-13, 1e-14, 5e-14]])
+    c = equivalent_layers(h, j, 4)  # slabs of 2.5 km: the two middle ones are empty
+    assert c.n_nonempty.tolist() == [2]
+    assert c.cn2dh[0, 1] == 0 and c.cn2dh[0, 2] == 0
+    assert np.isnan(c.heights_m[0, 1])
+    assert c.heights_m[0, 3] == pytest.approx(10_000.0, rel=1e-14)
+    one = equivalent_layers(h, j, 1)
+    assert one.cn2dh[0, 0] == pytest.approx(j.sum(), rel=1e-15)
+    assert one.heights_m[0, 0] == pytest.approx(float(prof.mean_height_m(j, h)[0]), rel=1e-12)
+
+
+def test_equal_turbulence_balances_strength():
+    j = np.full(H.size, 1e-15)
+    c = equivalent_layers(H, j, 4, "equal-turbulence")
+    np.testing.assert_allclose(c.cn2dh, 25e-15, rtol=1e-12)
+    strong_ground = j.copy()
+    strong_ground[0] = 1e-12
+    c2 = equivalent_layers(H, strong_ground, 4, "equal-turbulence")
+    assert c2.cn2dh[0] == pytest.approx(1e-12)  # the ground layer is not split
+    assert c2.n_nonempty == 2
+
+
+def test_explicit_edges_and_leading_shape():
+    j = _profiles(6).reshape(2, 3, H.size)
+    c = equivalent_layers(H, j, 0, edges_m=[0, 500, 5000, 30_000])
+    assert c.cn2dh.shape == (2, 3, 3) and c.method == "edges"
+    np.testing.assert_allclose(c.cn2dh[..., 0], j[..., :2].sum(-1), rtol=1e-13)
+
+
+def test_bad_input():
+    with pytest.raises(ValueError, match="n_layers"):
+        equivalent_layers(H, _profiles(2), 0)
+    with pytest.raises(ValueError, match="method"):
+        equivalent_layers(H, _profiles(2), 3, "quantiles")
+    with pytest.raises(ValueError, match="edges_m"):
+        equivalent_layers(H, _profiles(2), 3, edges_m=[100, 20_000])
+    with pytest.raises(ValueError, match="cn2dh"):
+        equivalent_layers(H, -_profiles(2), 3)
