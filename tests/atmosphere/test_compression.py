@@ -51,7 +51,8 @@ def test_equal_height_slabs_by_hand():
     np.testing.assert_allclose(c.cn2dh, [3e-14, 7e-14])
     np.testing.assert_allclose(
         c.heights_m,
-        [(2 * 1000 ** (5 / 3) / 3) ** 0.6, ((3 * 2000 ** (5 / 3) + 4 * 3000 ** (5 / 3)) / 7) ** 0.6],
+        [(2 * 1000 ** (5 / 3) / 3) ** 0.6,
+         ((3 * 2000 ** (5 / 3) + 4 * 3000 ** (5 / 3)) / 7) ** 0.6],
     )
 
 

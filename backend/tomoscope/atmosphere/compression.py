@@ -121,8 +121,8 @@ def equivalent_layers(
         slab = np.clip(np.searchsorted(edges[1:-1], h, side="right"), 0, n - 1)
         onehot = np.zeros((h.size, n))
         onehot[np.arange(h.size), slab] = 1.0
-        jsum = j2 @ onehot
-        msum = moment @ onehot
+        jsum: NDArray[np.float64] = j2 @ onehot
+        msum: NDArray[np.float64] = moment @ onehot
         out_edges: NDArray[np.float64] | None = edges
     else:
         total = j2.sum(axis=-1, keepdims=True)
@@ -130,8 +130,9 @@ def equivalent_layers(
         slab2 = np.clip(np.floor(n * centre).astype(np.int64), 0, n - 1)
         flat = (np.arange(j2.shape[0])[:, None] * n + slab2).ravel()
         size = j2.shape[0] * n
-        jsum = np.bincount(flat, weights=j2.ravel(), minlength=size).reshape(-1, n)
-        msum = np.bincount(flat, weights=moment.ravel(), minlength=size).reshape(-1, n)
+        jsum = np.bincount(flat, weights=j2.ravel(), minlength=size).astype(float).reshape(-1, n)
+        msum = np.bincount(flat, weights=moment.ravel(), minlength=size).astype(float)
+        msum = msum.reshape(-1, n)
         out_edges = None
     full = jsum > 0
     alt = np.full_like(jsum, np.nan)
