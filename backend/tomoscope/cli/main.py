@@ -13,6 +13,8 @@ from tomoscope import __version__
 # ``func(args) -> int`` as the handler.
 SUBCOMMAND_MODULES = [
     "tomoscope.cli.tomo",
+    "tomoscope.cli.build",
+    "tomoscope.cli.export",
 ]
 
 

@@ -1,0 +1,170 @@
+"""``tomoscope build PROFILES --out DB``: compute and store an error database (DESIGN.md section 6).
+
+PROFILES is a profile file in any format :func:`tomoscope.atmosphere.io.read_profiles` reads (the
+CSV of ``tomoscope export profiles`` included), an existing tomoscope database (its profiles are
+reused), or ``default`` (the shipped synthetic Paranal profiles). The partial results live in
+``DB.partial/`` until the database is written, so an interrupted build resumes when rerun.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from tomoscope.atmosphere.profileset import ProfileSet
+from tomoscope.cli.main import CLIError
+from tomoscope.database import build as dbbuild
+from tomoscope.database.store import DatabaseError, load_database, save_database
+from tomoscope.fourier.system import SystemConfig, SystemConfigError
+
+THROTTLE_ENV = "TOMOSCOPE_BUILD_THROTTLE_S"
+"""Seconds to wait after each chunk; only to make a build slow enough to interrupt in tests."""
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "build",
+        help="compute the tomographic error of every profile and write an error database",
+        description="Compute the tomographic error of every profile of PROFILES at each asterism "
+                    "diameter and write the error database DB. Rerunning an interrupted build "
+                    "resumes from DB.partial/.",
+    )
+    p.add_argument("profiles", metavar="PROFILES",
+                   help="profile file (any supported format), a tomoscope database, or 'default'")
+    p.add_argument("--out", required=True, metavar="DB", help="database file to write")
+    p.add_argument("--asterisms", type=float, nargs="+", default=[1.0, 2.0, 4.0],
+                   metavar="ARCMIN", help="asterism diameters in arcmin (default: 1 2 4)")
+    p.add_argument("--system", metavar="FILE",
+                   help="JSON system object (as in 'tomoscope tomo'); default: reference system")
+    grp = p.add_mutually_exclusive_group()
+    grp.add_argument("--workers", type=int, metavar="N", help="process-pool workers")
+    grp.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                     help="Dask distributed scheduler to run the chunks on")
+    p.add_argument("--chunk-size", type=int, default=dbbuild.DEFAULT_CHUNK_SIZE, metavar="N",
+                   help=f"profiles per task (default {dbbuild.DEFAULT_CHUNK_SIZE})")
+    p.add_argument("--no-comparisons", action="store_true",
+                   help="skip the comparison profiles (ESO 35-layer, categories, clusters)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or messages")
+    p.set_defaults(func=run)
+
+
+def read_system(path: str | None) -> SystemConfig:
+    """The system of ``--system FILE`` (JSON object of overrides), or the reference system."""
+    if path is None:
+        return SystemConfig()
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = json.load(fh)
+    except FileNotFoundError:
+        raise CLIError(f"--system: no such file {path}") from None
+    except (OSError, ValueError) as exc:
+        raise CLIError(f"--system: {path}: not valid JSON ({exc})") from exc
+    if isinstance(data, dict) and isinstance(data.get("system"), dict) and len(data) == 1:
+        data = data["system"]  # a file holding {"system": {...}} is accepted too
+    try:
+        return SystemConfig.from_dict(data)
+    except SystemConfigError as exc:
+        raise CLIError(f"--system: {path}: {exc}") from exc
+
+
+def read_profile_source(source: str) -> tuple[ProfileSet, dict[str, Any]]:
+    """Profiles from ``default``, a tomoscope database, or a profile file; and a description."""
+    if source == "default":
+        try:
+            from tomoscope.atmosphere.generator import generate_paranal
+        except ImportError as exc:
+            raise CLIError("default: the synthetic profile generator is not available "
+                           f"({exc})") from exc
+        return generate_paranal(), {"profiles": "default", "generator": "generate_paranal"}
+    path = Path(source)
+    if not path.exists():
+        raise CLIError(f"PROFILES: no such file {source} (or give 'default')")
+    if path.is_dir():
+        raise CLIError(f"PROFILES: {source} is a directory, not a profile file")
+    with open(path, "rb") as fh:
+        is_zip = fh.read(4) == b"PK\x03\x04"
+    if is_zip and path.suffix.lower() == ".npz":
+        try:
+            db = load_database(path, allow_stale=True)
+        except DatabaseError as exc:
+            raise CLIError(str(exc)) from exc
+        return db.profiles, {"profiles": str(path), "format": "tomoscope-database"}
+    try:
+        from tomoscope.atmosphere.io import read_profiles
+    except ImportError as exc:
+        raise CLIError(f"PROFILES: profile file readers are not available ({exc})") from exc
+    try:
+        profiles, report = read_profiles(path)
+    except (ValueError, OSError) as exc:  # ProfileFormatError is a ValueError naming row/column
+        raise CLIError(str(exc)) from exc
+    desc: dict[str, Any] = {"profiles": str(path)}
+    if hasattr(report, "to_dict"):
+        desc["import_report"] = report.to_dict()
+    elif report is not None:
+        desc["import_report"] = str(report)
+    return profiles, desc
+
+
+def run(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    if not out.parent.is_dir() and str(out.parent):
+        raise CLIError(f"--out: directory {out.parent} does not exist")
+    if out.is_dir():
+        raise CLIError(f"--out: {out} is a directory")
+    if args.workers is not None and args.workers < 1:
+        raise CLIError(f"--workers: must be >= 1, got {args.workers}")
+    if args.chunk_size < 1:
+        raise CLIError(f"--chunk-size: must be >= 1, got {args.chunk_size}")
+    system = read_system(args.system)
+    for a in args.asterisms:
+        try:
+            system.replace(asterism_diameter_arcmin=a)
+        except SystemConfigError as exc:
+            raise CLIError(f"--asterisms: {exc}") from exc
+    profiles, inputs = read_profile_source(args.profiles)
+    inputs["system_file"] = args.system
+
+    def log(msg: str) -> None:
+        if not args.quiet:
+            print(f"tomoscope build: {msg}", file=sys.stderr)
+
+    try:
+        executor = dbbuild.make_executor(args.workers, args.scheduler)
+    except (ValueError, ConnectionError, OSError) as exc:
+        raise CLIError(str(exc)) from exc
+    throttle = float(os.environ.get(THROTTLE_ENV, "0") or 0)
+    workdir = out.with_name(out.name + ".partial")
+    t0 = time.perf_counter()
+    try:
+        with dbbuild.terminal_progress(None if not args.quiet else _NoTTY()) as bar:
+            def progress(done: int, total: int) -> None:
+                if bar is not None:
+                    bar(done, total)
+                if throttle > 0 and done < total:
+                    time.sleep(throttle)
+
+            db = dbbuild.build_database(
+                profiles, system, args.asterisms, chunk_size=args.chunk_size,
+                executor=executor, progress=progress, workdir=workdir,
+                comparisons=not args.no_comparisons, log=log, inputs=inputs)
+    except ValueError as exc:  # bad profiles or system values; the message names the field
+        raise CLIError(str(exc)) from exc
+    finally:
+        executor.close()
+    save_database(db, out)
+    shutil.rmtree(workdir, ignore_errors=True)
+    log(f"wrote {out}: {len(db)} profiles x {len(db.asterisms_arcmin)} asterisms, "
+        f"{len(db.comparisons)} comparison profiles, {time.perf_counter() - t0:.1f} s "
+        f"({db.info['build']['executor']})")
+    return 0
+
+
+class _NoTTY:
+    def isatty(self) -> bool:
+        return False

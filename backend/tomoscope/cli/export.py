@@ -1,0 +1,106 @@
+"""``tomoscope export table|profiles [--db PATH]``: an error database as CSV on stdout.
+
+Contract (DESIGN.md section 6):
+
+- ``table``: one row per profile, columns ``id``, ``time``, ``night``, ``r0_m``,
+  ``theta0_arcsec``, ``heff_m``, ``gl_fraction``, then ``tomo_nm_<Θ>`` (total error in nm at the
+  science wavelength) for each asterism diameter Θ in arcmin as built (``tomo_nm_1``,
+  ``tomo_nm_0.5``);
+- ``profiles``: ``id`` then one column per altitude bin named by its altitude in metres, values J
+  in m^(1/3); this file is itself a valid PROFILES input of ``tomoscope build``.
+
+Without ``--db`` the shipped default database is used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any, TextIO
+
+import numpy as np
+import pandas as pd
+
+from tomoscope.cli.main import CLIError
+from tomoscope.database.model import ErrorDatabase
+from tomoscope.database.store import DatabaseError, default_database_path, load_database
+from tomoscope.fourier import ENGINE_VERSION
+
+TABLE_PARAMETERS = ("r0_m", "theta0_arcsec", "heff_m", "gl_fraction")
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "export", help="write an error database's table or profiles as CSV on stdout",
+        description="Write the error table or the profiles of an error database as CSV on stdout.")
+    sub = p.add_subparsers(dest="what", metavar="WHAT")
+    sub.required = True
+    for name, helptext in (
+        ("table", "one row per profile: id, time, night, parameters, tomo_nm_<asterism>"),
+        ("profiles", "id then J (m^(1/3)) per altitude bin, columns named by altitude in m"),
+    ):
+        q = sub.add_parser(name, help=helptext, description=helptext)
+        q.add_argument("--db", metavar="PATH",
+                       help="database file (default: the shipped default database)")
+        q.set_defaults(func=run)
+
+
+def asterism_label(theta_arcmin: float) -> str:
+    """Θ as written in column names: ``1``, ``2``, ``4``, ``0.5`` (shortest exact decimal)."""
+    v = float(theta_arcmin)
+    return str(int(v)) if v.is_integer() else repr(v)
+
+
+def altitude_label(height_m: float) -> str:
+    """An altitude in metres as a column name: ``0``, ``250``, ``24750``, ``125.5``."""
+    v = float(height_m)
+    return str(int(v)) if v.is_integer() else repr(v)
+
+
+def table_frame(db: ErrorDatabase) -> pd.DataFrame:
+    """The ``export table`` columns as a DataFrame."""
+    meta = db.profiles.meta
+    out = pd.DataFrame({c: meta[c].astype(str) for c in ("id", "time", "night")})
+    for c in TABLE_PARAMETERS:
+        out[c] = db.parameters[c].to_numpy(dtype=float)
+    for i, a in enumerate(db.asterisms_arcmin):
+        out[f"tomo_nm_{asterism_label(a)}"] = db.errors.total_nm[:, i]
+    return out
+
+
+def profiles_frame(db: ErrorDatabase) -> pd.DataFrame:
+    """The ``export profiles`` columns as a DataFrame."""
+    labels = [altitude_label(h) for h in db.profiles.heights_m]
+    out = pd.DataFrame(np.asarray(db.profiles.cn2dh), columns=labels)
+    out.insert(0, "id", db.profiles.ids)
+    return out
+
+
+def _load(path: str | None) -> ErrorDatabase:
+    target = default_database_path() if path is None else path
+    try:
+        db = load_database(target, allow_stale=True)
+    except DatabaseError as exc:
+        raise CLIError(str(exc)) from exc
+    if db.info.get("stale"):
+        # Reading a stale table is allowed (it is what the file says), but not silently.
+        print(f"tomoscope export: warning: {target}: computed with engine version "
+              f"{db.engine_version}, this is {ENGINE_VERSION}; the numbers may be outdated",
+              file=sys.stderr)
+    return db
+
+
+def write_csv(frame: pd.DataFrame, stream: TextIO) -> None:
+    # repr-exact floats (pandas default) so a CSV round trip loses nothing
+    frame.to_csv(stream, index=False, lineterminator="\n")
+
+
+def run(args: argparse.Namespace) -> int:
+    db = _load(args.db)
+    frame = table_frame(db) if args.what == "table" else profiles_frame(db)
+    try:
+        write_csv(frame, sys.stdout)
+        sys.stdout.flush()
+    except BrokenPipeError:  # `tomoscope export table | head` is fine
+        return 0
+    return 0
