@@ -12,7 +12,7 @@ cannot run code. Members:
     (:meth:`SystemConfig.to_dict`), ``build`` (time, inputs, executor ...), ``info``, the column
     names of the metadata and parameter tables, the comparison profiles' names/kinds/info, and
     ``arrays``: for every other member its dtype, shape and SHA-256, plus ``checksum``, the SHA-256
-    over all of them in name order.
+    over all of them in name order and over the rest of the header.
 ``profiles.heights_m`` (L,), ``profiles.cn2dh`` (P, L) in m^(1/3), optional
 ``profiles.wind_speed_m_s`` (P, L)
 ``meta.<column>``
@@ -167,8 +167,8 @@ def _to_arrays(db: ErrorDatabase) -> tuple[dict[str, NDArray[Any]], dict[str, An
         "comparisons": comps,
         "arrays": {name: {"dtype": a.dtype.str, "shape": list(a.shape), "sha256": digests[name]}
                    for name, a in arrays.items()},
-        "checksum": _overall_checksum(digests),
     }
+    header["checksum"] = _overall_checksum(digests, header)
     return arrays, header
 
 
@@ -198,10 +198,13 @@ def _digest(a: NDArray[Any]) -> str:
     return h.hexdigest()
 
 
-def _overall_checksum(digests: Mapping[str, str]) -> str:
+def _overall_checksum(digests: Mapping[str, str], header: Mapping[str, Any]) -> str:
+    """SHA-256 over the arrays' digests and the header itself (less its checksum field)."""
     h = hashlib.sha256()
     for name in sorted(digests):
         h.update(f"{name}={digests[name]};".encode())
+    rest = {k: v for k, v in header.items() if k != "checksum"}
+    h.update(json.dumps(rest, sort_keys=True, default=_json_default).encode("utf-8"))
     return h.hexdigest()
 
 
@@ -340,8 +343,9 @@ def _read_arrays(src: Path, npz: Any, header: dict[str, Any]) -> dict[str, NDArr
             raise DatabaseError(src, f"damaged database file: checksum mismatch in {name!r}")
         arrays[name] = a
         digests[name] = d
-    if _overall_checksum(digests) != header.get("checksum"):
-        raise DatabaseError(src, "damaged database file: overall checksum mismatch")
+    if _overall_checksum(digests, header) != header.get("checksum"):
+        raise DatabaseError(src, "damaged database file: checksum mismatch (header or arrays "
+                                 "changed since it was written)")
     return arrays
 
 
