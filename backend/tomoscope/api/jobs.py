@@ -1,0 +1,292 @@
+"""Background work: a bounded engine pool for requests and a bounded queue of database jobs.
+
+A job computes the error database of another system over the profiles of a served database. Its
+id is a hash of everything the result depends on (profiles, system, asterisms, engine version), so
+asking twice for the same thing returns the same job, and a finished one at once. Job records are
+kept as JSON files beside their result; on restart, jobs that were queued or running are queued
+again and resume from the chunks their build had finished (``workdir``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import json
+import logging
+import shutil
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+from tomoscope import __version__
+from tomoscope.api import services
+from tomoscope.api.registry import DatabaseEntry, DatabaseRegistry
+from tomoscope.fourier import ENGINE_VERSION
+from tomoscope.fourier.system import SystemConfig
+
+log = logging.getLogger("tomoscope.api")
+T = TypeVar("T")
+
+TERMINAL = ("done", "failed", "cancelled")
+
+
+class Busy(Exception):
+    """The queue is full: the client should retry after ``retry_after`` seconds."""
+
+    def __init__(self, message: str, retry_after: int, status_code: int = 429) -> None:
+        super().__init__(message)
+        self.retry_after = retry_after
+        self.status_code = status_code
+
+
+class EnginePool:
+    """Threads for engine work started by requests, with a bounded waiting line.
+
+    The numba kernels release the GIL, so threads run in parallel; the bound keeps a burst of
+    expensive requests from piling up (they get 503 + Retry-After) while the read endpoints, which
+    run on the server's own thread pool, are never queued behind them.
+    """
+
+    def __init__(self, size: int, queue_length: int) -> None:
+        self._executor = ThreadPoolExecutor(size, thread_name_prefix="tomoscope-engine")
+        self._limit = size + queue_length
+        self._inflight = 0
+        self._lock = threading.Lock()
+
+    async def run(self, fn: Callable[..., T], *args: Any) -> T:
+        with self._lock:
+            if self._inflight >= self._limit:
+                raise Busy("the engine is busy; retry shortly", retry_after=1, status_code=503)
+            self._inflight += 1
+        try:
+            return await asyncio.wrap_future(self._executor.submit(fn, *args))
+        finally:
+            with self._lock:
+                self._inflight -= 1
+
+    def shutdown(self) -> None:
+        self._executor.shutdown(wait=False, cancel_futures=True)
+
+
+@dataclass
+class Job:
+    id: str
+    database: str
+    system: SystemConfig
+    asterisms_arcmin: list[float]
+    status: str = "queued"
+    progress: float = 0.0
+    result_database: str | None = None
+    error: str | None = None
+    cached: bool = False
+    created: float = field(default_factory=time.time)
+    started: float | None = None
+    finished: float | None = None
+    cancel_event: threading.Event = field(default_factory=threading.Event, repr=False)
+    changed: threading.Condition = field(default_factory=threading.Condition, repr=False)
+    future: Future[None] | None = field(default=None, repr=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "id": self.id,
+            "status": self.status,
+            "progress": self.progress,
+            "database": self.database,
+            "system": self.system.to_dict(),
+            "asterisms_arcmin": list(self.asterisms_arcmin),
+            "result_database": self.result_database,
+            "error": self.error,
+            "cached": self.cached,
+            "created": self.created,
+            "started": self.started,
+            "finished": self.finished,
+        }
+
+
+def job_id(entry: DatabaseEntry, system: SystemConfig, asterisms_arcmin: list[float]) -> str:
+    """Hash of everything a job's result depends on (profiles, system, asterisms, versions)."""
+    # The system's own asterism diameter does not enter the table (the asterisms list does).
+    sysd = system.replace(asterism_diameter_arcmin=0.0).to_dict()
+    key = json.dumps(
+        {
+            "profiles": entry.fingerprint,
+            "system": sysd,
+            "asterisms_arcmin": sorted(float(a) for a in asterisms_arcmin),
+            "engine_version": ENGINE_VERSION,
+        },
+        sort_keys=True,
+    )
+    return hashlib.sha256(key.encode()).hexdigest()[:20]
+
+
+class JobManager:
+    """Jobs queued on one worker thread (each build spreads its own engine work), bounded."""
+
+    def __init__(self, registry: DatabaseRegistry, state_dir: Path, queue_length: int) -> None:
+        self.registry = registry
+        self.jobs_dir = state_dir / "jobs"
+        self.db_dir = state_dir / "databases"
+        self.work_dir = state_dir / "work"
+        for d in (self.jobs_dir, self.db_dir, self.work_dir):
+            d.mkdir(parents=True, exist_ok=True)
+        self.queue_length = queue_length
+        self._jobs: dict[str, Job] = {}
+        self._lock = threading.Lock()
+        self._executor = ThreadPoolExecutor(1, thread_name_prefix="tomoscope-job")
+        self._suffix = services.database_suffix()
+
+    # -- files -----------------------------------------------------------------------------------
+    def result_id(self, jid: str) -> str:
+        return f"job-{jid}"
+
+    def result_path(self, jid: str) -> Path:
+        return self.db_dir / f"{self.result_id(jid)}{self._suffix}"
+
+    def resolve(self, db_id: str) -> tuple[Path, str] | None:
+        """File of a job result id (``job-<hash>``), if it exists; ids are never paths."""
+        if not db_id.startswith("job-") or not db_id[4:].isalnum():
+            return None
+        path = self.db_dir / f"{db_id}{self._suffix}"
+        return (path, "job") if path.is_file() else None
+
+    def _persist(self, job: Job) -> None:
+        services.write_json_atomic(self.jobs_dir / f"{job.id}.json", job.to_dict())
+
+    # -- life cycle ------------------------------------------------------------------------------
+    def restore(self) -> list[str]:
+        """Read job records from the state folder; queue again the unfinished ones.
+
+        Returns the ids queued again (their builds resume from their finished chunks).
+        """
+        resumed: list[str] = []
+        for rec_path in sorted(self.jobs_dir.glob("*.json")):
+            try:
+                rec = json.loads(rec_path.read_text(encoding="utf-8"))
+                job = Job(
+                    id=str(rec["id"]),
+                    database=str(rec["database"]),
+                    system=SystemConfig.from_dict(rec["system"]),
+                    asterisms_arcmin=[float(a) for a in rec["asterisms_arcmin"]],
+                    status=str(rec["status"]),
+                    progress=float(rec.get("progress", 0.0)),
+                    result_database=rec.get("result_database"),
+                    error=rec.get("error"),
+                    created=float(rec.get("created", time.time())),
+                    started=rec.get("started"),
+                    finished=rec.get("finished"),
+                )
+            except (OSError, ValueError, KeyError, TypeError) as exc:
+                log.warning("job record %s unreadable (%s): ignored", rec_path.name, exc)
+                continue
+            if job.status == "done" and not self.result_path(job.id).is_file():
+                job.status, job.error = "failed", "result file missing after restart"
+            if job.status in ("queued", "running"):
+                job.status, job.progress, job.started = "queued", 0.0, None
+                self._jobs[job.id] = job
+                job.future = self._executor.submit(self._run, job)
+                resumed.append(job.id)
+                log.info("job %s was unfinished at shutdown: queued again", job.id)
+            else:
+                self._jobs[job.id] = job
+        return resumed
+
+    def shutdown(self) -> None:
+        for job in list(self._jobs.values()):
+            job.cancel_event.set() if job.status == "queued" else None
+        self._executor.shutdown(wait=False, cancel_futures=True)
+
+    # -- requests --------------------------------------------------------------------------------
+    def get(self, jid: str) -> Job | None:
+        return self._jobs.get(jid)
+
+    def submit(self, entry: DatabaseEntry, system: SystemConfig, asterisms: list[float]) -> Job:
+        jid = job_id(entry, system, asterisms)
+        with self._lock:
+            job = self._jobs.get(jid)
+            if job is not None and job.status in ("queued", "running", "done"):
+                if job.status == "done":
+                    job.cached = True
+                return job
+            job = Job(jid, entry.id, system, sorted(float(a) for a in asterisms))
+            if self.result_path(jid).is_file():
+                # Computed by an earlier run of the server: the same request is answered at once.
+                job.status, job.progress, job.cached = "done", 1.0, True
+                job.result_database = self.result_id(jid)
+                job.finished = time.time()
+                self._jobs[jid] = job
+                self._persist(job)
+                return job
+            active = sum(1 for j in self._jobs.values() if j.status in ("queued", "running"))
+            if active >= self.queue_length:
+                raise Busy(
+                    f"job queue full ({active} of {self.queue_length} queued or running)",
+                    retry_after=10,
+                )
+            self._jobs[jid] = job
+            self._persist(job)
+            job.future = self._executor.submit(self._run, job)
+            return job
+
+    def cancel(self, jid: str) -> Job | None:
+        job = self._jobs.get(jid)
+        if job is None:
+            return None
+        if job.status in ("queued", "running"):
+            job.cancel_event.set()
+            if job.status == "queued" and job.future is not None and job.future.cancel():
+                self._finish(job, "cancelled")
+        return job
+
+    # -- the work --------------------------------------------------------------------------------
+    def _set(self, job: Job, **changes: Any) -> None:
+        with job.changed:
+            for k, v in changes.items():
+                setattr(job, k, v)
+            job.changed.notify_all()
+
+    def _finish(self, job: Job, status: str, error: str | None = None) -> None:
+        self._set(job, status=status, error=error, finished=time.time())
+        self._persist(job)
+
+    def _run(self, job: Job) -> None:
+        if job.cancel_event.is_set():
+            self._finish(job, "cancelled")
+            return
+        self._set(job, status="running", started=time.time())
+        self._persist(job)
+        try:
+            entry = self.registry.get(job.database)
+            if entry is None:
+                raise LookupError(f"database {job.database!r} is no longer available")
+
+            def progress(fraction: float) -> None:
+                if job.cancel_event.is_set():
+                    raise services.Cancelled()
+                # The last few per cent are saving and registering the result.
+                self._set(job, progress=round(0.95 * fraction, 4))
+
+            workdir = self.work_dir / job.id
+            db = services.build_error_database(
+                entry.db.profiles, job.system, job.asterisms_arcmin,
+                progress=progress, workdir=workdir,
+            )
+            db.info.setdefault("derived_from", entry.id)
+            db.info.setdefault("server_version", __version__)
+            path = self.result_path(job.id)
+            services.save_database_file(db, path)
+            self.registry.add(
+                DatabaseEntry(self.result_id(job.id), f"{entry.name} / new system", "job", db,
+                              path=path)
+            )
+            shutil.rmtree(workdir, ignore_errors=True)
+            self._set(job, progress=1.0, result_database=self.result_id(job.id))
+            self._finish(job, "done")
+        except services.Cancelled:
+            self._finish(job, "cancelled")
+        except Exception as exc:  # a job must end in a status the client can read
+            log.exception("job %s failed", job.id)
+            self._finish(job, "failed", f"{type(exc).__name__}: {exc}")

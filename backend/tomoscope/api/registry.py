@@ -1,0 +1,221 @@
+"""The databases the service knows: the default one, job results and uploads.
+
+An entry wraps an :class:`~tomoscope.database.model.ErrorDatabase` with what the endpoints need
+again and again (sorted errors for percentiles, parsed times, the JSON bytes of the whole table),
+computed once per database. Databases are immutable once registered, so the caches never go stale.
+"""
+
+from __future__ import annotations
+
+import gzip
+import hashlib
+import json
+import threading
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from tomoscope.database.model import ErrorDatabase
+
+DEFAULT_ID = "default"
+
+
+def finite_list(values: NDArray[np.float64] | Any) -> list[Any]:
+    """A float array as a JSON-ready (nested) list, NaN and infinities as ``None``."""
+    arr = np.asarray(values, dtype=float)
+    finite = np.isfinite(arr)
+    if finite.all():
+        return list(arr.tolist())
+    obj = arr.astype(object)
+    obj[~finite] = None
+    return list(obj.tolist())
+
+
+def asterism_key(value: float) -> str:
+    """Key of an asterism diameter in JSON objects: ``1``, ``2``, ``0.5`` (as ``tomo_nm_<Θ>``)."""
+    return f"{float(value):g}"
+
+
+@dataclass
+class DatabaseEntry:
+    """One served database and its per-database caches."""
+
+    id: str
+    name: str
+    source: str  # "default", "job" or "upload"
+    db: ErrorDatabase
+    path: Path | None = None
+    stale: bool = False
+    extra: dict[str, Any] = field(default_factory=dict)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    @property
+    def is_default(self) -> bool:
+        return self.id == DEFAULT_ID
+
+    @property
+    def has_errors(self) -> bool:
+        return self.db.errors.asterisms_arcmin.size > 0
+
+    @cached_property
+    def sorted_total_nm(self) -> NDArray[np.float64]:
+        """Total errors sorted along the profiles, shape (P, A): percentiles by binary search."""
+        return np.sort(self.db.errors.total_nm, axis=0)
+
+    def percentile(self, asterism_index: int, value: NDArray[np.float64] | float) -> NDArray[Any]:
+        """Percentile (0-100) of error values in this database's distribution at one asterism.
+
+        The mid-rank definition (``scipy.stats.percentileofscore(kind="mean")``): ties count half,
+        so the median profile sits at 50 and the extremes at 50/P and 100 - 50/P.
+        """
+        col = self.sorted_total_nm[:, asterism_index]
+        v = np.asarray(value, dtype=float)
+        left = np.searchsorted(col, v, side="left")
+        right = np.searchsorted(col, v, side="right")
+        return np.asarray(50.0 * (left + right) / col.size)
+
+    @cached_property
+    def parameters(self) -> pd.DataFrame:
+        return self.db.parameters.reset_index(drop=True)
+
+    @cached_property
+    def times(self) -> pd.Series:
+        """Profile times as UTC timestamps (NaT where absent or unparsable)."""
+        return pd.to_datetime(
+            self.db.profiles.meta["time"], utc=True, errors="coerce", format="ISO8601"
+        )
+
+    @cached_property
+    def fingerprint(self) -> str:
+        """Hash of what the errors of a new system would be computed from: the profiles."""
+        h = hashlib.sha256()
+        h.update(np.ascontiguousarray(self.db.profiles.heights_m, dtype="<f8").tobytes())
+        h.update(np.ascontiguousarray(self.db.profiles.cn2dh, dtype="<f8").tobytes())
+        h.update("\n".join(self.db.profiles.ids.tolist()).encode())
+        return h.hexdigest()
+
+    def summary(self) -> dict[str, Any]:
+        db = self.db
+        return {
+            "id": self.id,
+            "name": self.name,
+            "n_profiles": len(db),
+            "n_layers": int(db.profiles.heights_m.size),
+            "asterisms_arcmin": db.errors.asterisms_arcmin.tolist(),
+            "system": db.system.to_dict(),
+            "engine_version": db.engine_version,
+            "is_default": self.is_default,
+            "source": self.source,
+            "has_errors": self.has_errors,
+            "stale": self.stale,
+        }
+
+    def table_payload(self) -> dict[str, Any]:
+        """Columnar arrays of every profile: the one request the dashboard draws from."""
+        db, p, meta = self.db, self.parameters, self.db.profiles.meta
+        errs = db.errors
+        keys = [asterism_key(a) for a in errs.asterisms_arcmin]
+        return {
+            "database": self.id,
+            "n_profiles": len(db),
+            "ids": meta["id"].astype(str).tolist(),
+            "time": meta["time"].fillna("").astype(str).tolist(),
+            "night": meta["night"].fillna("").astype(str).tolist(),
+            "r0_m": finite_list(p["r0_m"].to_numpy()),
+            "seeing_arcsec": finite_list(p["seeing_arcsec"].to_numpy()),
+            "theta0_arcsec": finite_list(p["theta0_arcsec"].to_numpy()),
+            "heff_m": finite_list(p["heff_m"].to_numpy()),
+            "gl_fraction": finite_list(p["gl_fraction"].to_numpy()),
+            "tau0_ms": finite_list(p["tau0_ms"].to_numpy()) if "tau0_ms" in p else None,
+            "asterisms_arcmin": errs.asterisms_arcmin.tolist(),
+            "total_nm": {k: finite_list(errs.total_nm[:, i]) for i, k in enumerate(keys)},
+            "tomography_nm": {k: finite_list(errs.tomography_nm[:, i]) for i, k in enumerate(keys)},
+            "noise_nm": {k: finite_list(errs.noise_nm[:, i]) for i, k in enumerate(keys)},
+        }
+
+    def table_bytes(self, gzipped: bool) -> bytes:
+        """The table as JSON bytes (and gzip-compressed), built once: later requests cost a copy."""
+        with self._lock:
+            if "table_json" not in self.extra:
+                raw = json.dumps(self.table_payload(), separators=(",", ":")).encode()
+                self.extra["table_json"] = raw
+                self.extra["table_gzip"] = gzip.compress(raw, compresslevel=6, mtime=0)
+                self.extra["table_etag"] = '"' + hashlib.sha256(raw).hexdigest()[:32] + '"'
+        return self.extra["table_gzip" if gzipped else "table_json"]
+
+    @property
+    def table_etag(self) -> str:
+        self.table_bytes(False)
+        return str(self.extra["table_etag"])
+
+
+class DatabaseRegistry:
+    """Thread-safe map from database id to entry, loading files lazily.
+
+    ``loader(path)`` reads a database file (``tomoscope.database.store.load_database``); ``resolver
+    (id)`` returns the file of an id not yet loaded (job results and uploads on disk), or None.
+    At most ``max_loaded`` non-default databases stay in memory (least recently used go first;
+    they are read again from their file when asked for).
+    """
+
+    def __init__(
+        self,
+        loader: Callable[[Path], tuple[ErrorDatabase, bool]],
+        resolver: Callable[[str], tuple[Path, str] | None] | None = None,
+        max_loaded: int = 16,
+    ) -> None:
+        self._loader = loader
+        self._resolver = resolver
+        self._entries: OrderedDict[str, DatabaseEntry] = OrderedDict()
+        self._summaries: dict[str, dict[str, Any]] = {}
+        self._lock = threading.RLock()
+        self._max_loaded = max_loaded
+
+    def add(self, entry: DatabaseEntry) -> DatabaseEntry:
+        with self._lock:
+            self._entries[entry.id] = entry
+            self._entries.move_to_end(entry.id)
+            self._summaries[entry.id] = entry.summary()
+            self._evict()
+        return entry
+
+    def add_file(self, db_id: str, path: Path, name: str, source: str) -> DatabaseEntry:
+        db, stale = self._loader(path)
+        return self.add(DatabaseEntry(db_id, name, source, db, path=path, stale=stale))
+
+    def get(self, db_id: str) -> DatabaseEntry | None:
+        with self._lock:
+            entry = self._entries.get(db_id)
+            if entry is not None:
+                self._entries.move_to_end(db_id)
+                return entry
+        if self._resolver is None:
+            return None
+        found = self._resolver(db_id)
+        if found is None:
+            return None
+        path, source = found
+        return self.add_file(db_id, path, name=db_id, source=source)
+
+    def remove(self, db_id: str) -> None:
+        with self._lock:
+            self._entries.pop(db_id, None)
+            self._summaries.pop(db_id, None)
+
+    def summaries(self) -> list[dict[str, Any]]:
+        """What ``GET /databases`` lists: every database registered so far, loaded or not."""
+        with self._lock:
+            return list(self._summaries.values())
+
+    def _evict(self) -> None:
+        # The default database never leaves memory; others can be read again from their file.
+        others = [k for k, e in self._entries.items() if not e.is_default and e.path is not None]
+        while len(others) > self._max_loaded:
+            self._entries.pop(others.pop(0), None)

@@ -1,0 +1,118 @@
+"""Databases: the list, their systems, the whole table, comparison profiles, the median profile."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from fastapi import APIRouter, Request, Response
+
+from tomoscope.api.deps import EnginePoolDep, EntryDep, RegistryDep
+from tomoscope.api.models import ComparisonOut, DatabaseSummary, MedianProfile, SystemModel, Table
+from tomoscope.api.registry import DatabaseEntry
+from tomoscope.api.routers.common import errors_at, profile_parameters
+from tomoscope.database.model import ErrorTable
+from tomoscope.fourier import tomographic_error
+
+router = APIRouter(prefix="/databases", tags=["databases"])
+
+
+@router.get("", operation_id="list_databases")
+def list_databases(registry: RegistryDep) -> list[DatabaseSummary]:
+    """Every database served: the default one, finished job results and uploads."""
+    return [DatabaseSummary.model_validate(s) for s in registry.summaries()]
+
+
+@router.get("/{db}", operation_id="get_database")
+def get_database(entry: EntryDep) -> DatabaseSummary:
+    return DatabaseSummary.model_validate(entry.summary())
+
+
+@router.get("/{db}/system", operation_id="get_database_system")
+def get_system(entry: EntryDep) -> SystemModel:
+    """The full AO system the database's error table was computed for."""
+    return SystemModel.model_validate(entry.db.system.to_dict())
+
+
+@router.get("/{db}/table", operation_id="get_database_table", response_model=Table)
+def get_table(entry: EntryDep, request: Request) -> Response:
+    """Columnar arrays of every profile: ids, times, parameters and errors per asterism.
+
+    The JSON (and its gzip form) is built once per database and served from memory, with an
+    ETag so a browser revalidates instead of downloading it again.
+    """
+    etag = entry.table_etag
+    headers = {"ETag": etag, "Cache-Control": "no-cache", "Vary": "Accept-Encoding"}
+    if request.headers.get("if-none-match") == etag:
+        return Response(status_code=304, headers=headers)
+    gz = "gzip" in request.headers.get("accept-encoding", "")
+    if gz:
+        headers["Content-Encoding"] = "gzip"
+    return Response(entry.table_bytes(gz), media_type="application/json", headers=headers)
+
+
+@router.get("/{db}/comparisons", operation_id="list_comparisons")
+def list_comparisons(entry: EntryDep) -> list[ComparisonOut]:
+    """Comparison profiles (ESO 35-layer, category means, cluster means and medoids) with their
+    errors for this database's system and their percentiles in its distribution."""
+    out = []
+    for c in entry.db.comparisons:
+        heights = np.asarray(c.heights_m, dtype=float)
+        cn2dh = np.asarray(c.cn2dh, dtype=float).reshape(-1)
+        out.append(ComparisonOut(
+            name=c.name,
+            kind=c.kind,
+            heights_m=heights.tolist(),
+            cn2dh=cn2dh.tolist(),
+            parameters=profile_parameters(heights, cn2dh),
+            errors=errors_at(entry, c.errors, 0),
+            info=_json_safe(c.info),
+        ))
+    return out
+
+
+def _json_safe(info: dict[str, Any]) -> dict[str, Any]:
+    import json
+
+    return dict(json.loads(json.dumps(info, default=lambda o: getattr(o, "tolist", str)(o))))
+
+
+def median_profile(entry: DatabaseEntry) -> MedianProfile:
+    """J̃(h) = median over profiles of J/ΣJ, times the median ΣJ (DESIGN.md section 5, item 5)."""
+    with entry._lock:
+        cached = entry.extra.get("median_profile")
+    if cached is not None:
+        return cached  # type: ignore[no-any-return]
+    db = entry.db
+    cn2dh = db.profiles.cn2dh
+    total = cn2dh.sum(axis=-1)
+    shape = np.median(cn2dh / total[:, None], axis=0)
+    med = shape * float(np.median(total))
+    heights = db.profiles.heights_m
+    errors = []
+    if entry.has_errors:
+        res = tomographic_error(heights, med, db.system, db.errors.asterisms_arcmin)
+        table = ErrorTable(
+            np.asarray(res.asterisms_arcmin, dtype=float),
+            np.asarray(res.total_nm, dtype=float).reshape(1, -1),
+            np.asarray(res.tomography_nm, dtype=float).reshape(1, -1),
+            np.asarray(res.noise_nm, dtype=float).reshape(1, -1),
+        )
+        errors = errors_at(entry, table, 0)
+    out = MedianProfile(
+        database=entry.id,
+        n_profiles=len(db),
+        heights_m=heights.tolist(),
+        cn2dh=med.tolist(),
+        parameters=profile_parameters(heights, med),
+        errors=errors,
+    )
+    with entry._lock:
+        entry.extra["median_profile"] = out
+    return out
+
+
+@router.get("/{db}/median-profile", operation_id="get_median_profile")
+async def get_median_profile(entry: EntryDep, pool: EnginePoolDep) -> MedianProfile:
+    """The database's median profile and its errors for the database's system."""
+    return await pool.run(median_profile, entry)

@@ -1,0 +1,123 @@
+"""Jobs: the error database of another system, computed in the background."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import time
+from collections.abc import AsyncIterator
+from typing import Annotated
+
+from fastapi import APIRouter, HTTPException, Path, Request, Response
+from fastapi.responses import StreamingResponse
+
+from tomoscope.api.deps import (
+    JobsDep,
+    RegistryDep,
+    SettingsDep,
+    TokenDep,
+    unprocessable,
+)
+from tomoscope.api.jobs import TERMINAL, Job
+from tomoscope.api.models import JobOut, JobRequest
+from tomoscope.fourier.system import SystemConfig, SystemConfigError
+
+router = APIRouter(prefix="/jobs", tags=["jobs"])
+
+JobIdPath = Annotated[str, Path(pattern=r"^[0-9a-f]{1,64}$", description="Job id")]
+EVENTS_MAX_SECONDS = 3600.0
+"""An event stream ends after this long even if the job has not (clients reconnect)."""
+
+
+def _out(job: Job) -> JobOut:
+    return JobOut.model_validate(job.to_dict())
+
+
+def _job(jobs: JobsDep, job_id: str) -> Job:
+    job = jobs.get(job_id)
+    if job is None:
+        raise HTTPException(404, f"unknown job {job_id!r}")
+    return job
+
+
+@router.post("", operation_id="create_job", status_code=202)
+def create_job(
+    req: JobRequest, registry: RegistryDep, jobs: JobsDep, settings: SettingsDep,
+    response: Response, _: TokenDep,
+) -> JobOut:
+    """Queue the computation of ``database``'s errors for another system (or return the job that
+    already did it: jobs are cached by configuration). 429 + Retry-After when the queue is full."""
+    entry = registry.get(req.database)
+    if entry is None:
+        raise unprocessable(["body", "database"], f"unknown database {req.database!r}")
+    base = entry.db.system.to_dict()
+    overrides = req.system.model_dump(exclude_unset=True) if req.system is not None else {}
+    try:
+        system = SystemConfig.from_dict({**base, **overrides})
+    except SystemConfigError as exc:
+        raise unprocessable(["body", "system", exc.field], str(exc)) from None
+    if req.asterisms_arcmin is not None:
+        asterisms = req.asterisms_arcmin
+    elif entry.has_errors:
+        asterisms = entry.db.errors.asterisms_arcmin.tolist()
+    else:
+        asterisms = [system.asterism_diameter_arcmin]
+    loc = ["body", "asterisms_arcmin"]
+    if len(asterisms) > settings.max_asterisms:
+        raise unprocessable(loc, f"more than {settings.max_asterisms} asterisms")
+    for k, a in enumerate(asterisms):
+        if not 0 <= a <= settings.max_asterism_arcmin:
+            raise unprocessable([*loc, k], f"must be within [0, {settings.max_asterism_arcmin:g}]")
+    if len(set(asterisms)) != len(asterisms):
+        raise unprocessable(loc, "duplicate asterism diameters")
+    job = jobs.submit(entry, system, asterisms)
+    if job.status == "done":
+        response.status_code = 200
+    return _out(job)
+
+
+@router.get("/{job_id}", operation_id="get_job")
+def get_job(job_id: JobIdPath, jobs: JobsDep) -> JobOut:
+    """Status (queued, running, done, failed, cancelled), progress 0..1, result database id."""
+    return _out(_job(jobs, job_id))
+
+
+@router.delete("/{job_id}", operation_id="cancel_job")
+def cancel_job(job_id: JobIdPath, jobs: JobsDep, _: TokenDep) -> JobOut:
+    """Cancel a queued or running job (a finished one is left as it is)."""
+    job = jobs.cancel(job_id)
+    if job is None:
+        raise HTTPException(404, f"unknown job {job_id!r}")
+    return _out(job)
+
+
+@router.get(
+    "/{job_id}/events",
+    operation_id="job_events",
+    response_class=StreamingResponse,
+    responses={200: {"content": {"text/event-stream": {}}, "description": "progress events"}},
+)
+async def job_events(job_id: JobIdPath, jobs: JobsDep, request: Request) -> StreamingResponse:
+    """Server-sent events: a ``progress`` event whenever the job changes, then one ``end``."""
+    job = _job(jobs, job_id)
+
+    async def stream() -> AsyncIterator[bytes]:
+        last = None
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < EVENTS_MAX_SECONDS:
+            state = _out(job).model_dump_json()
+            if state != last:
+                yield f"event: progress\ndata: {state}\n\n".encode()
+                last = state
+            if job.status in TERMINAL:
+                yield f"event: end\ndata: {json.dumps({'status': job.status})}\n\n".encode()
+                return
+            if await request.is_disconnected():
+                return
+            await asyncio.sleep(0.2)
+
+    return StreamingResponse(
+        stream(),
+        media_type="text/event-stream",
+        headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
+    )

@@ -1,0 +1,158 @@
+"""Profiles of a database: a filtered, paged list; one profile in full; one profile as a file."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Literal
+
+import numpy as np
+import pandas as pd
+from fastapi import APIRouter, HTTPException, Path, Query, Response
+
+from tomoscope.api import downloads
+from tomoscope.api.deps import EntryDep, asterism_column, unprocessable
+from tomoscope.api.models import ProfileDetail, ProfilePage, ProfileSummary
+from tomoscope.api.registry import DatabaseEntry, asterism_key, finite_list
+from tomoscope.api.routers.common import errors_at, num, row_parameters
+
+router = APIRouter(prefix="/databases/{db}/profiles", tags=["profiles"])
+
+ProfileIdPath = Annotated[str, Path(max_length=200, description="Profile id")]
+
+
+def _mask_range(values: np.ndarray, lo: float | None, hi: float | None) -> np.ndarray:
+    m = np.ones(values.shape, dtype=bool)
+    if lo is not None:
+        m &= values >= lo
+    if hi is not None:
+        m &= values <= hi
+    return m
+
+
+def _utc(t: datetime | None) -> pd.Timestamp | None:
+    if t is None:
+        return None
+    ts = pd.Timestamp(t)
+    return ts.tz_localize("UTC") if ts.tzinfo is None else ts.tz_convert("UTC")
+
+
+@router.get("", operation_id="list_profiles")
+def list_profiles(
+    entry: EntryDep,
+    offset: Annotated[int, Query(ge=0)] = 0,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+    r0_min: Annotated[float | None, Query(description="r0 in m, inclusive")] = None,
+    r0_max: float | None = None,
+    theta0_min: Annotated[float | None, Query(description="θ0 in arcsec, inclusive")] = None,
+    theta0_max: float | None = None,
+    error_min: Annotated[float | None, Query(description="total error in nm at 'asterism'")] = None,
+    error_max: float | None = None,
+    asterism: Annotated[float | None, Query(description="Θ in arcmin for the error filter")] = None,
+    night: Annotated[str | None, Query(max_length=64)] = None,
+    time_from: Annotated[datetime | None, Query(description="ISO 8601; UTC if no zone")] = None,
+    time_to: datetime | None = None,
+) -> ProfilePage:
+    """Profiles matching every filter given (ranges inclusive), in database order."""
+    p = entry.parameters
+    mask = _mask_range(p["r0_m"].to_numpy(), r0_min, r0_max)
+    mask &= _mask_range(p["theta0_arcsec"].to_numpy(), theta0_min, theta0_max)
+    if error_min is not None or error_max is not None:
+        if asterism is None:
+            raise unprocessable(["query", "asterism"], "needed with error_min/error_max")
+        col = asterism_column(entry, asterism, ["query", "asterism"])
+        mask &= _mask_range(entry.db.errors.total_nm[:, col], error_min, error_max)
+    meta = entry.db.profiles.meta
+    if night is not None:
+        mask &= (meta["night"].astype(str) == night).to_numpy()
+    t_from, t_to = _utc(time_from), _utc(time_to)
+    if t_from is not None or t_to is not None:
+        times = entry.times
+        tmask = times.notna().to_numpy()
+        if t_from is not None:
+            tmask &= (times >= t_from).fillna(False).to_numpy()
+        if t_to is not None:
+            tmask &= (times <= t_to).fillna(False).to_numpy()
+        mask &= tmask
+    rows = np.flatnonzero(mask)
+    page = rows[offset : offset + limit]
+    keys = [asterism_key(a) for a in entry.db.errors.asterisms_arcmin]
+    items = [
+        ProfileSummary(
+            id=str(meta["id"].iat[i]),
+            time=_s(meta["time"].iat[i]),
+            night=_s(meta["night"].iat[i]),
+            parameters=row_parameters(entry, int(i)),
+            total_nm={k: num(entry.db.errors.total_nm[i, j]) for j, k in enumerate(keys)},
+        )
+        for i in page
+    ]
+    return ProfilePage(total=int(rows.size), offset=offset, limit=limit, items=items)
+
+
+def _s(v: object) -> str:
+    return "" if v is None or (isinstance(v, float) and np.isnan(v)) else str(v)
+
+
+def _row(entry: DatabaseEntry, profile_id: str) -> int:
+    try:
+        return entry.db.index_of(profile_id)
+    except KeyError:
+        msg = f"unknown profile id {profile_id!r} in database {entry.id!r}"
+        raise HTTPException(404, msg) from None
+
+
+def _detail(entry: DatabaseEntry, i: int) -> ProfileDetail:
+    ps, meta = entry.db.profiles, entry.db.profiles.meta
+    wind = None if ps.wind_speed_m_s is None else finite_list(ps.wind_speed_m_s[i])
+    return ProfileDetail(
+        id=str(meta["id"].iat[i]),
+        time=_s(meta["time"].iat[i]),
+        night=_s(meta["night"].iat[i]),
+        heights_m=ps.heights_m.tolist(),
+        cn2dh=ps.cn2dh[i].tolist(),
+        wind_speed_m_s=wind,
+        parameters=row_parameters(entry, i),
+        errors=errors_at(entry, entry.db.errors, i) if entry.has_errors else [],
+    )
+
+
+@router.get("/{profile_id}", operation_id="get_profile")
+def get_profile(entry: EntryDep, profile_id: ProfileIdPath) -> ProfileDetail:
+    """One profile: layers, integrated parameters, errors and their percentiles per asterism."""
+    return _detail(entry, _row(entry, profile_id))
+
+
+@router.get(
+    "/{profile_id}/download",
+    operation_id="download_profile",
+    response_class=Response,
+    responses={200: {"content": {t: {} for t in downloads.MEDIA_TYPES.values()}}},
+)
+def download_profile(
+    entry: EntryDep,
+    profile_id: ProfileIdPath,
+    format: Literal["json", "csv", "fits", "ini"] = "json",
+) -> Response:
+    """One profile as a file: JSON, CSV (wide), FITS table or TipTop/P3 ``[atmosphere]`` ini."""
+    i = _row(entry, profile_id)
+    d = _detail(entry, i)
+    meta = {"id": d.id, "time": d.time, "night": d.night}
+    h, j = entry.db.profiles.heights_m, entry.db.profiles.cn2dh[i]
+    if format == "json":
+        body = downloads.profile_json(d.model_dump())
+    elif format == "csv":
+        body = downloads.profile_csv(meta, h, j)
+    elif format == "fits":
+        body = downloads.profile_fits(meta, h, j, [e.model_dump() for e in d.errors])
+    else:
+        wind = entry.db.profiles.wind_speed_m_s
+        body = downloads.profile_ini(
+            meta, h, j, entry.db.system.outer_scale_m, None if wind is None else wind[i]
+        )
+    # The file name is built from the id with everything but safe characters replaced.
+    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in d.id)[:80] or "profile"
+    return Response(
+        body,
+        media_type=downloads.MEDIA_TYPES[format],
+        headers={"Content-Disposition": f'attachment; filename="{safe}.{format}"'},
+    )

@@ -1,0 +1,83 @@
+"""``POST /uploads``: a profile file (CSV or FITS) becomes a new served database."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, File, HTTPException, Query, Request, UploadFile
+
+from tomoscope.api.deps import EnginePoolDep, RegistryDep, SettingsDep, TokenDep
+from tomoscope.api.models import UploadOut
+from tomoscope.api.registry import DEFAULT_ID
+from tomoscope.api.uploads import UploadRejected, UploadStore, sniff_format
+from tomoscope.fourier.system import SystemConfig
+
+router = APIRouter(prefix="/uploads", tags=["uploads"])
+CHUNK = 1 << 16
+
+
+@router.post("", operation_id="upload_profiles", status_code=201)
+async def upload_profiles(
+    request: Request,
+    settings: SettingsDep,
+    registry: RegistryDep,
+    pool: EnginePoolDep,
+    _: TokenDep,
+    file: Annotated[UploadFile, File(description="CSV (wide or long) or FITS profile file")],
+    format: Annotated[Literal["auto", "csv", "fits"], Query()] = "auto",
+) -> UploadOut:
+    """Read a profile file into a new database (its id is answered).
+
+    Uploads of a few hundred profiles get their errors at once for the default database's system
+    and asterisms; larger ones hold profiles only until a job computes their errors. 413 over the
+    size limit; 422 naming row and column for a malformed file.
+    """
+    store: UploadStore = request.app.state.uploads
+    head = await file.read(CHUNK)
+    fmt = sniff_format(head, format)
+    path = store.incoming_path(fmt)
+    size = 0
+    try:
+        with open(path, "wb") as fh:
+            chunk = head
+            while chunk:
+                size += len(chunk)
+                if size > settings.max_body_bytes:
+                    raise HTTPException(413, f"upload larger than {settings.max_body_bytes} bytes")
+                fh.write(chunk)
+                chunk = await file.read(CHUNK)
+    except BaseException:
+        path.unlink(missing_ok=True)
+        raise
+    default = registry.get(DEFAULT_ID)
+    if default is not None and default.has_errors:
+        system, asterisms = default.db.system, default.db.errors.asterisms_arcmin.tolist()
+    else:
+        system, asterisms = SystemConfig(), [1.0, 2.0, 4.0]
+    try:
+        entry, report = await pool.run(
+            lambda: store.ingest(
+                path, fmt,
+                max_profiles=settings.max_profiles_per_upload,
+                max_layers=settings.max_layers,
+                compute_up_to=settings.small_upload_profiles,
+                system=system,
+                asterisms_arcmin=asterisms,
+            )
+        )
+    except UploadRejected as exc:
+        raise HTTPException(422, [{
+            "loc": ["body", "file"], "msg": str(exc), "type": "profile_file",
+            "row": exc.row, "column": exc.column,
+        }]) from None
+    finally:
+        path.unlink(missing_ok=True)
+    s = entry.summary()
+    return UploadOut(
+        id=entry.id,
+        n_profiles=s["n_profiles"],
+        n_layers=s["n_layers"],
+        has_errors=s["has_errors"],
+        asterisms_arcmin=s["asterisms_arcmin"],
+        report=report,
+    )

@@ -1,0 +1,89 @@
+"""The one settings object of the web service (environment prefix ``TOMOSCOPE_``)."""
+
+from __future__ import annotations
+
+import ipaddress
+from pathlib import Path
+
+from pydantic import Field, SecretStr, field_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from tomoscope.fourier.system import MAX_ASTERISM_ARCMIN
+
+
+def _default_frontend_dir() -> Path:
+    # A source checkout keeps the dashboard beside the package (frontend/ at the top level).
+    return Path(__file__).resolve().parents[3] / "frontend"
+
+
+class Settings(BaseSettings):
+    """Settings of ``tomoscope serve``; every field can be set as ``TOMOSCOPE_<NAME>``.
+
+    Limits are hard: a request over one gets 413 (body size) or 422 naming the field.
+    """
+
+    model_config = SettingsConfigDict(env_prefix="TOMOSCOPE_", extra="forbid")
+
+    db_path: Path | None = Field(
+        default=None, description="Error database served as 'default'; None: the shipped one."
+    )
+    state_dir: Path | None = Field(
+        default=None,
+        description="Where job results, uploads and job records are kept; None: a folder "
+        "'tomoscope-state' beside the user's cache (~/.cache).",
+    )
+    frontend_dir: Path = Field(default_factory=_default_frontend_dir)
+    host: str = "127.0.0.1"
+    port: int = Field(default=8000, ge=0, le=65535)
+    token: SecretStr | None = Field(
+        default=None,
+        description="Bearer token required by endpoints that start work or accept uploads when "
+        "the server is bound to a non-loopback host.",
+    )
+    require_token: bool | None = Field(
+        default=None, description="Force the token check on or off; None: on unless loopback."
+    )
+    max_body_bytes: int = Field(default=16 * 1024 * 1024, gt=0)
+    max_layers: int = Field(default=1000, gt=0)
+    max_profiles_per_upload: int = Field(default=20_000, gt=0)
+    max_profiles_per_request: int = Field(
+        default=100, gt=0, description="Profiles in one POST /tomography body (a JSON list)."
+    )
+    max_asterism_arcmin: float = Field(default=MAX_ASTERISM_ARCMIN, gt=0)
+    max_asterisms: int = Field(default=32, gt=0, description="Asterism diameters in one job.")
+    job_queue_length: int = Field(default=4, gt=0, description="Jobs queued or running at once.")
+    engine_pool_size: int = Field(default=2, gt=0, description="Threads doing engine work.")
+    engine_queue_length: int = Field(
+        default=32, ge=0, description="Tomography requests waiting for a thread before 503."
+    )
+    small_upload_profiles: int = Field(
+        default=500, ge=0, description="Uploads up to this size get their errors at once."
+    )
+    max_uploads: int = Field(default=50, gt=0, description="Uploaded databases kept.")
+    cors_origins: list[str] = Field(default_factory=list)
+
+    @field_validator("cors_origins")
+    @classmethod
+    def _explicit_origins(cls, v: list[str]) -> list[str]:
+        if "*" in v:
+            raise ValueError("cors_origins: list the origins explicitly, '*' is not accepted")
+        return v
+
+    @property
+    def is_loopback(self) -> bool:
+        """True when the server listens on a loopback address only."""
+        if self.host == "localhost":
+            return True
+        try:
+            return ipaddress.ip_address(self.host).is_loopback
+        except ValueError:
+            return False
+
+    @property
+    def token_required(self) -> bool:
+        return (not self.is_loopback) if self.require_token is None else self.require_token
+
+    def resolved_state_dir(self) -> Path:
+        if self.state_dir is not None:
+            return self.state_dir
+        return Path.home() / ".cache" / "tomoscope-state"

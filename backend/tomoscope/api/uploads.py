@@ -1,0 +1,144 @@
+"""Uploaded profile databases: read with the package's readers into a new served database.
+
+The client's file name never reaches the file system: the bytes go to a file named by the server
+(a random id) in the state folder, which is removed once read.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import uuid
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tomoscope.api import services
+from tomoscope.api.registry import DatabaseEntry, DatabaseRegistry
+from tomoscope.database.model import ErrorDatabase, ErrorTable
+from tomoscope.fourier import ENGINE_VERSION
+from tomoscope.fourier.system import SystemConfig
+
+log = logging.getLogger("tomoscope.api")
+
+FITS_MAGIC = b"SIMPLE  ="
+
+
+class UploadRejected(ValueError):
+    """An upload the service refuses; ``row`` and ``column`` locate the problem in the file."""
+
+    def __init__(self, message: str, row: int | None = None, column: str | int | None = None):
+        super().__init__(message)
+        self.row = row
+        self.column = column
+
+
+def sniff_format(head: bytes, declared: str) -> str:
+    """``csv`` or ``fits`` from the declared format or the file's first bytes."""
+    if declared != "auto":
+        return declared
+    return "fits" if head.startswith(FITS_MAGIC) else "csv"
+
+
+class UploadStore:
+    """Uploaded databases on disk (``<state>/uploads``), at most ``max_uploads`` kept."""
+
+    def __init__(self, registry: DatabaseRegistry, state_dir: Path, max_uploads: int) -> None:
+        self.registry = registry
+        self.dir = state_dir / "uploads"
+        self.tmp = self.dir / "incoming"
+        self.tmp.mkdir(parents=True, exist_ok=True)
+        self.max_uploads = max_uploads
+        self._suffix = services.database_suffix()
+        self._lock = threading.Lock()
+
+    def resolve(self, db_id: str) -> tuple[Path, str] | None:
+        if not db_id.startswith("upload-") or not db_id[7:].isalnum():
+            return None
+        path = self.dir / f"{db_id}{self._suffix}"
+        return (path, "upload") if path.is_file() else None
+
+    def incoming_path(self, fmt: str) -> Path:
+        return self.tmp / f"{uuid.uuid4().hex}.{fmt}"
+
+    def ingest(
+        self,
+        path: Path,
+        fmt: str,
+        *,
+        max_profiles: int,
+        max_layers: int,
+        compute_up_to: int,
+        system: SystemConfig,
+        asterisms_arcmin: list[float],
+    ) -> tuple[DatabaseEntry, dict[str, Any]]:
+        """Read the file at ``path`` (removed afterwards) and register it as a new database.
+
+        Uploads of at most ``compute_up_to`` profiles get their errors at once for ``system``
+        at ``asterisms_arcmin``; larger ones are served as profiles only until a job runs.
+        """
+        try:
+            try:
+                profiles, report = services.read_profile_file(path, fmt)
+            except ValueError as exc:
+                raise UploadRejected(
+                    _scrub(str(exc), path), getattr(exc, "row", None), getattr(exc, "column", None)
+                ) from None
+        finally:
+            path.unlink(missing_ok=True)
+        report = _scrub_obj(report, path)
+        if len(profiles) > max_profiles:
+            raise UploadRejected(f"{len(profiles)} profiles, more than the limit of {max_profiles}")
+        if profiles.heights_m.size > max_layers:
+            raise UploadRejected(
+                f"{profiles.heights_m.size} layers, more than the limit of {max_layers}"
+            )
+        db_id = f"upload-{uuid.uuid4().hex[:16]}"
+        if len(profiles) <= compute_up_to:
+            db = services.build_error_database(profiles, system, asterisms_arcmin)
+        else:
+            empty = np.zeros((len(profiles), 0))
+            db = ErrorDatabase(
+                profiles=profiles,
+                parameters=profiles.parameters(),
+                errors=ErrorTable(np.zeros(0), empty, empty.copy(), empty.copy()),
+                system=system,
+                engine_version=ENGINE_VERSION,
+            )
+        db.info["upload"] = {"format": fmt, "report": report}
+        target = self.dir / f"{db_id}{self._suffix}"
+        try:
+            services.save_database_file(db, target)
+            saved: Path | None = target
+        except Exception:  # served from memory all the same, until the server stops
+            log.exception("upload %s could not be saved", db_id)
+            saved = None
+        entry = self.registry.add(DatabaseEntry(db_id, f"upload {db_id[7:15]}", "upload", db,
+                                                path=saved))
+        self._prune()
+        return entry, report
+
+    def _prune(self) -> None:
+        with self._lock:
+            files = sorted(
+                self.dir.glob(f"upload-*{self._suffix}"), key=lambda p: p.stat().st_mtime
+            )
+            for old in files[: max(0, len(files) - self.max_uploads)]:
+                self.registry.remove(old.name[: -len(self._suffix)] if self._suffix else old.name)
+                old.unlink(missing_ok=True)
+
+
+def _scrub(text: str, path: Path) -> str:
+    """Messages name the upload, never the server's file."""
+    return text.replace(str(path), "upload").replace(path.name, "upload")
+
+
+def _scrub_obj(obj: Any, path: Path) -> Any:
+    if isinstance(obj, str):
+        return _scrub(obj, path)
+    if isinstance(obj, dict):
+        return {k: _scrub_obj(v, path) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_scrub_obj(v, path) for v in obj]
+    return obj

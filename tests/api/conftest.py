@@ -1,0 +1,117 @@
+"""Fixtures of the API tests: a small database built through the real build code, an app over it
+in process, and the same app behind a real uvicorn server on a free loopback port."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+import uvicorn
+from fastapi.testclient import TestClient
+
+from tomoscope.api.app import create_app
+from tomoscope.api.settings import Settings
+
+
+@pytest.fixture(scope="session")
+def api_db_path(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The shared ``small_db_path`` of tests/conftest.py, or one built here the same way."""
+    try:
+        return Path(request.getfixturevalue("small_db_path"))
+    except pytest.FixtureLookupError:
+        pass
+    from tomoscope.atmosphere.generator import generate_paranal
+    from tomoscope.database.build import build_database
+    from tomoscope.database.store import save_database
+
+    profiles = generate_paranal(n_nights=3, profiles_per_night=20, seed=7)
+    db = build_database(profiles, None, (1.0, 2.0, 4.0), comparisons=True)
+    path = tmp_path_factory.mktemp("apidb") / "small.npz"
+    save_database(db, path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def api_db(api_db_path: Path):  # type: ignore[no-untyped-def]
+    from tomoscope.database.store import load_database
+
+    return load_database(api_db_path)
+
+
+def make_settings(db_path: Path, state_dir: Path, **kw: object) -> Settings:
+    return Settings(db_path=db_path, state_dir=state_dir, **kw)  # type: ignore[arg-type]
+
+
+@pytest.fixture
+def settings(api_db_path: Path, tmp_path: Path) -> Settings:
+    return make_settings(api_db_path, tmp_path / "state")
+
+
+@pytest.fixture
+def client(settings: Settings) -> Iterator[TestClient]:
+    with TestClient(create_app(settings), raise_server_exceptions=False) as c:
+        yield c
+
+
+@pytest.fixture(scope="session")
+def session_client(
+    api_db_path: Path, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[TestClient]:
+    """One app for the read-only tests (and the fuzzing), built once."""
+    s = make_settings(api_db_path, tmp_path_factory.mktemp("state"))
+    with TestClient(create_app(s), raise_server_exceptions=False) as c:
+        yield c
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class LiveServer:
+    """uvicorn serving an app in a thread on 127.0.0.1, stopped at teardown."""
+
+    def __init__(self, settings: Settings) -> None:
+        self.port = free_port()
+        config = uvicorn.Config(create_app(settings), host="127.0.0.1", port=self.port,
+                                log_level="warning", lifespan="on")
+        self.server = uvicorn.Server(config)
+        self.thread = threading.Thread(target=self.server.run, daemon=True)
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    def __enter__(self) -> LiveServer:
+        self.thread.start()
+        deadline = time.monotonic() + 30
+        while not self.server.started:
+            if time.monotonic() > deadline or not self.thread.is_alive():
+                raise RuntimeError("uvicorn did not start")
+            time.sleep(0.02)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.server.should_exit = True
+        self.thread.join(timeout=10)
+
+
+@pytest.fixture(scope="session")
+def live_server(
+    api_db_path: Path, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[LiveServer]:
+    s = make_settings(api_db_path, tmp_path_factory.mktemp("live-state"))
+    with LiveServer(s) as server:
+        yield server
+
+
+@pytest.fixture
+def live(live_server: LiveServer) -> Iterator[httpx.Client]:
+    with httpx.Client(base_url=live_server.url, timeout=30) as c:
+        yield c
