@@ -115,6 +115,16 @@ def _clean(errors_nm: ArrayLike, name: str = "errors_nm") -> NDArray[np.float64]
     return x
 
 
+def percentile_ranks(values: ArrayLike, axis: int = 0) -> NDArray[np.float64]:
+    """Percentile (0-100) of every value within its own column: 100 (rank − ½) / P with average
+    ranks for ties, i.e. the mean of the strict and non-strict empirical CDFs."""
+    x = np.asarray(values, dtype=float)
+    if x.shape[axis] == 0:
+        raise ValueError("values: no values")
+    ranks = stats.rankdata(x, method="average", axis=axis)
+    return np.asarray(100.0 * (ranks - 0.5) / x.shape[axis])
+
+
 def quartiles(errors_nm: ArrayLike, axis: int = 0) -> NDArray[np.float64]:
     """25/50/75 % percentiles (numpy's linear interpolation) along ``axis``; shape (3, ...)."""
     return np.asarray(np.percentile(np.asarray(errors_nm, float), QUARTILES, axis=axis))

@@ -12,6 +12,7 @@ from tomoscope import __version__
 # Each module defines ``register(subparsers)``, which adds its sub-command(s) and sets
 # ``func(args) -> int`` as the handler.
 SUBCOMMAND_MODULES = [
+    "tomoscope.cli.serve",
     "tomoscope.cli.tomo",
     "tomoscope.cli.build",
     "tomoscope.cli.export",
