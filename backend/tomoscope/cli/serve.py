@@ -1,0 +1,55 @@
+"""``tomoscope serve``: the dashboard and the REST API over uvicorn."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "serve",
+        help="serve the dashboard at / and the REST API at /api/v1",
+        description="Serve the dashboard (/), the REST API (/api/v1) and its docs (/docs). "
+        "Options override the TOMOSCOPE_* environment variables.",
+    )
+    p.add_argument("--db", type=Path, default=None, help="error database (default: the shipped one)")
+    p.add_argument("--host", default=None, help="address to bind (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=None, help="port (default 8000; 0: any free port)")
+    p.add_argument("--state-dir", type=Path, default=None,
+                   help="folder for job results and uploads (default ~/.cache/tomoscope-state)")
+    p.add_argument("--log-level", default="info",
+                   choices=["critical", "error", "warning", "info", "debug"])
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import uvicorn
+    from pydantic import ValidationError
+
+    from tomoscope.api.app import create_app
+    from tomoscope.api.settings import Settings
+    from tomoscope.cli.main import CLIError
+
+    overrides = {k: v for k, v in {
+        "db_path": args.db, "host": args.host, "port": args.port, "state_dir": args.state_dir,
+    }.items() if v is not None}
+    try:
+        settings = Settings(**overrides)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        raise CLIError(f"{'.'.join(map(str, err['loc']))}: {err['msg']}") from None
+    if settings.db_path is not None and not settings.db_path.is_file():
+        raise CLIError(f"--db: no such file: {settings.db_path}")
+    try:
+        app = create_app(settings)
+    except (OSError, ValueError) as exc:
+        # Damaged, foreign or unreadable database files: the store's message names the file.
+        raise CLIError(str(exc)) from None
+    if not settings.is_loopback and settings.token is None:
+        print(f"tomoscope serve: bound to {settings.host} without TOMOSCOPE_TOKEN: jobs and "
+              "uploads are refused, reads are open")
+    uvicorn.run(app, host=settings.host, port=settings.port, log_level=args.log_level,
+                proxy_headers=False)
+    return 0
