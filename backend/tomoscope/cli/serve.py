@@ -14,7 +14,8 @@ def register(subparsers: Any) -> None:
         description="Serve the dashboard (/), the REST API (/api/v1) and its docs (/docs). "
         "Options override the TOMOSCOPE_* environment variables.",
     )
-    p.add_argument("--db", type=Path, default=None, help="error database (default: the shipped one)")
+    p.add_argument("--db", type=Path, default=None,
+                   help="error database (default: the shipped one)")
     p.add_argument("--host", default=None, help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=None, help="port (default 8000; 0: any free port)")
     p.add_argument("--state-dir", type=Path, default=None,
