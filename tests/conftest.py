@@ -63,6 +63,12 @@ def small_profiles(n_profiles: int = SMALL_DB_PROFILES, n_nights: int = SMALL_DB
 
 
 @pytest.fixture(scope="session")
+def make_small_profiles():
+    """:func:`small_profiles` itself, for tests that need other sizes of the same kind of data."""
+    return small_profiles
+
+
+@pytest.fixture(scope="session")
 def small_db_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Path of a small error database file built through ``build_database`` + ``save_database``."""
     from tomoscope.database.build import build_database
