@@ -1,7 +1,223 @@
-"""Analyses over a database (DESIGN.md section 5): thin wrappers over ``tomoscope.analysis``."""
+"""Analyses over a database (DESIGN.md section 5): thin wrappers over ``tomoscope.analysis``.
+
+Each route picks the arrays from the database, calls one analysis function and returns its
+``to_dict()``. Results are cached per database and parameters (databases never change).
+"""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+import threading
+from collections import OrderedDict
+from collections.abc import Callable
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from fastapi import APIRouter, Query
+from pydantic import BaseModel, ConfigDict, Field
+
+from tomoscope.api.deps import EntryDep, asterism_column, unprocessable
+from tomoscope.api.registry import DatabaseEntry
 
 router = APIRouter(prefix="/databases/{db}", tags=["analyses"])
+
+_CACHE_SIZE = 64
+
+
+class AnalysisResult(BaseModel):
+    """An analysis result: the database it ran on and the analysis' own fields."""
+
+    model_config = ConfigDict(extra="allow")
+
+    database: str
+    analysis: str
+
+
+def _cached(entry: DatabaseEntry, key: tuple[Any, ...], fn: Callable[[], Any]) -> Any:
+    with entry._lock:
+        cache = entry.extra.setdefault("analyses", OrderedDict())
+        lock = entry.extra.setdefault("analyses_lock", threading.Lock())
+        if key in cache:
+            cache.move_to_end(key)
+            return cache[key]
+    with lock:  # one computation per database at a time; the others wait for its result
+        with entry._lock:
+            if key in cache:
+                return cache[key]
+        value = fn()
+        with entry._lock:
+            cache[key] = value
+            while len(cache) > _CACHE_SIZE:
+                cache.popitem(last=False)
+    return value
+
+
+def _result(entry: DatabaseEntry, name: str, payload: dict[str, Any]) -> AnalysisResult:
+    return AnalysisResult(database=entry.id, analysis=name, **payload)
+
+
+def _columns(entry: DatabaseEntry, asterism: float | None, loc: list[Any]) -> list[int]:
+    if asterism is None:
+        if not entry.has_errors:
+            raise unprocessable(loc, f"database {entry.id!r} has no error table yet: start a job")
+        return list(range(entry.db.errors.asterisms_arcmin.size))
+    return [asterism_column(entry, asterism, loc)]
+
+
+AsterismQ = Annotated[float | None, Query(description="Θ in arcmin (default: every one built)")]
+
+
+@router.get("/distribution", operation_id="error_distribution")
+def distribution(
+    entry: EntryDep,
+    asterism: AsterismQ = None,
+    bins: Annotated[int, Query(ge=2, le=500)] = 40,
+    kind: Literal["total", "tomography", "noise"] = "total",
+) -> AnalysisResult:
+    """Histogram, quartiles with bootstrap intervals and log-normal fit per asterism."""
+    from tomoscope.analysis.distribution import error_distribution
+
+    cols = _columns(entry, asterism, ["query", "asterism"])
+    errs = entry.db.errors
+
+    def run() -> dict[str, Any]:
+        arr = {"total": errs.total_nm, "tomography": errs.tomography_nm,
+               "noise": errs.noise_nm}[kind][:, cols]
+        out = error_distribution(arr, errs.asterisms_arcmin[cols], bins=bins, seed=0)
+        return {"kind": kind, "distributions": [d.to_dict() for d in out]}
+
+    return _result(entry, "distribution", _cached(entry, ("dist", tuple(cols), bins, kind), run))
+
+
+@router.get("/comparison-table", operation_id="comparison_table")
+def comparison_table(
+    entry: EntryDep, kind: Literal["total", "tomography", "noise"] = "total"
+) -> AnalysisResult:
+    """The database's quartiles and each comparison profile's error per asterism (Table 2 of
+    Farley et al. 2019)."""
+    from tomoscope.analysis.comparison import comparison_table as table
+
+    _columns(entry, None, ["path", "db"])
+    errs = entry.db.errors
+    arr = {"total": errs.total_nm, "tomography": errs.tomography_nm, "noise": errs.noise_nm}[kind]
+
+    def run() -> dict[str, Any]:
+        return dict(table(arr, errs.asterisms_arcmin, entry.db.comparisons, kind=kind).to_dict())
+
+    return _result(entry, "comparison-table", _cached(entry, ("ctable", kind), run))
+
+
+Parameter = Literal["r0_m", "theta0_arcsec", "heff_m", "gl_fraction"]
+
+
+@router.get("/density", operation_id="error_density")
+def density(
+    entry: EntryDep,
+    asterism: Annotated[float, Query(description="Θ in arcmin")],
+    x: Parameter = "r0_m",
+    bins: Annotated[int, Query(ge=4, le=300)] = 60,
+    log_x: bool = False,
+) -> AnalysisResult:
+    """2-D density of error against a parameter with 25/50/75 % contours, and the correlation
+    coefficients (Pearson, Spearman) of error with r0, θ0, h̄ and ground fraction."""
+    from tomoscope.analysis.correlation import correlations, density_2d
+
+    col = asterism_column(entry, asterism, ["query", "asterism"])
+
+    def run() -> dict[str, Any]:
+        errors = entry.db.errors.total_nm[:, col]
+        params = {c: entry.parameters[c].to_numpy() for c in
+                  ("r0_m", "theta0_arcsec", "heff_m", "gl_fraction")}
+        d = density_2d(params[x], errors, x, bins=bins, log_x=log_x)
+        return {"asterism_arcmin": float(entry.db.errors.asterisms_arcmin[col]),
+                "density": d.to_dict(),
+                "correlations": [c.to_dict() for c in correlations(errors, params)]}
+
+    return _result(entry, "density", _cached(entry, ("density", col, x, bins, log_x), run))
+
+
+@router.get("/percentiles", operation_id="percentile_shift")
+def percentiles(
+    entry: EntryDep,
+    a: Annotated[float, Query(description="first Θ in arcmin")],
+    b: Annotated[float, Query(description="second Θ in arcmin")],
+    n_named: Annotated[int, Query(ge=0, le=200)] = 10,
+) -> AnalysisResult:
+    """Percentile of every profile at asterism ``a`` against ``b``; the profiles that change rank
+    most are named."""
+    from tomoscope.analysis.percentiles import percentile_shift
+
+    asterism_column(entry, a, ["query", "a"])
+    asterism_column(entry, b, ["query", "b"])
+
+    def run() -> dict[str, Any]:
+        errs = entry.db.errors
+        res = percentile_shift(errs.total_nm, errs.asterisms_arcmin, a, b, n_named=n_named,
+                               ids=entry.db.profiles.ids.tolist())
+        return dict(res.to_dict())
+
+    return _result(entry, "percentiles", _cached(entry, ("pct", a, b, n_named), run))
+
+
+@router.get("/pairs", operation_id="similar_pairs")
+def pairs(
+    entry: EntryDep,
+    asterism: Annotated[float, Query(description="Θ in arcmin")],
+    r0_rtol: Annotated[float, Query(gt=0, le=0.5)] = 0.02,
+    theta0_rtol: Annotated[float, Query(gt=0, le=0.5)] = 0.02,
+    n_pairs: Annotated[int, Query(ge=1, le=200)] = 20,
+) -> AnalysisResult:
+    """Pairs of profiles with nearly equal r0 and θ0 but very different tomographic error."""
+    from tomoscope.analysis.pairs import similar_pairs
+
+    col = asterism_column(entry, asterism, ["query", "asterism"])
+
+    def run() -> dict[str, Any]:
+        p = entry.parameters
+        res = similar_pairs(p["r0_m"].to_numpy(), p["theta0_arcsec"].to_numpy(),
+                            entry.db.errors.total_nm[:, col], r0_rtol, theta0_rtol, n_pairs,
+                            ids=entry.db.profiles.ids.tolist())
+        return dict(res.to_dict())
+
+    key = ("pairs", col, r0_rtol, theta0_rtol, n_pairs)
+    return _result(entry, "pairs", _cached(entry, key, run))
+
+
+class SelectRequest(BaseModel):
+    """Percentiles (0-100) wanted for error, r0 and θ0, their weights, how many profiles."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    asterisms_arcmin: list[float] | None = Field(
+        default=None, min_length=1, max_length=32, description="default: every one built"
+    )
+    error_pct: float = Field(default=50.0, ge=0, le=100)
+    r0_pct: float = Field(default=50.0, ge=0, le=100)
+    theta0_pct: float = Field(default=50.0, ge=0, le=100)
+    weights: dict[Literal["error", "r0", "theta0"], float] | None = None
+    n: int = Field(default=10, ge=1, le=200)
+    joint: bool = False
+
+
+@router.post("/select", operation_id="select_profiles")
+def select(entry: EntryDep, req: SelectRequest) -> AnalysisResult:
+    """Single profiles nearest to given percentiles of error, r0 and θ0 at once, ranked."""
+    from tomoscope.analysis.selection import select_profiles
+
+    if req.asterisms_arcmin is None:
+        cols = _columns(entry, None, ["body", "asterisms_arcmin"])
+    else:
+        cols = [asterism_column(entry, a, ["body", "asterisms_arcmin", k])
+                for k, a in enumerate(req.asterisms_arcmin)]
+    if req.weights is not None and any((not np.isfinite(w)) or w < 0
+                                       for w in req.weights.values()):
+        raise unprocessable(["body", "weights"], "weights must be finite and >= 0")
+    p = entry.parameters
+    errs = entry.db.errors
+    out = select_profiles(
+        errs.total_nm[:, cols], p["r0_m"].to_numpy(), p["theta0_arcsec"].to_numpy(),
+        errs.asterisms_arcmin[cols],
+        targets={"error": req.error_pct, "r0": req.r0_pct, "theta0": req.theta0_pct},
+        weights=dict(req.weights) if req.weights is not None else None,
+        n=min(req.n, len(entry.db)), joint=req.joint, ids=entry.db.profiles.ids.tolist(),
+    )
+    return _result(entry, "select", {"selections": [s.to_dict() for s in out]})
