@@ -14,6 +14,7 @@ from tomoscope import __version__
 SUBCOMMAND_MODULES = [
     "tomoscope.cli.serve",
     "tomoscope.cli.tomo",
+    "tomoscope.cli.generate",
     "tomoscope.cli.build",
     "tomoscope.cli.export",
 ]
