@@ -67,7 +67,7 @@ def list_profiles(
     t_from, t_to = _utc(time_from), _utc(time_to)
     if t_from is not None or t_to is not None:
         times = entry.times
-        tmask = times.notna().to_numpy()
+        tmask = times.notna().to_numpy().copy()
         if t_from is not None:
             tmask &= (times >= t_from).fillna(False).to_numpy()
         if t_to is not None:

@@ -1,0 +1,242 @@
+"""Read endpoints in process: databases, table, profiles, downloads, comparisons, analyses."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from tomoscope import __version__
+from tomoscope.atmosphere.reference import reference_profile
+from tomoscope.fourier import ENGINE_VERSION
+
+API = "/api/v1"
+K500 = 2 * math.pi / 500e-9
+
+
+def r0_closed_form(cn2dh: np.ndarray) -> np.ndarray:
+    """Fried parameter r0 = (0.423 k² Σ J)^(-3/5) at 500 nm, zenith (DESIGN.md section 1)."""
+    return (0.423 * K500**2 * cn2dh.sum(axis=-1)) ** (-0.6)
+
+
+def test_health_reports_versions(session_client):
+    r = session_client.get(f"{API}/health")
+    assert r.status_code == 200
+    body = r.json()
+    assert body["status"] == "ok"
+    assert body["version"] == __version__
+    assert body["engine_version"] == ENGINE_VERSION
+    assert body["plotly_url"] == f"/vendor/plotly-{body['plotly_version']}.min.js"
+
+
+def test_database_list_describes_the_default(session_client, api_db):
+    r = session_client.get(f"{API}/databases")
+    assert r.status_code == 200
+    (d,) = [d for d in r.json() if d["id"] == "default"]
+    assert d["is_default"] and d["source"] == "default" and d["has_errors"]
+    assert d["n_profiles"] == len(api_db)
+    assert d["asterisms_arcmin"] == api_db.asterisms_arcmin.tolist()
+    assert d["system"] == api_db.system.to_dict()
+    assert session_client.get(f"{API}/databases/default/system").json() == api_db.system.to_dict()
+
+
+def test_unknown_database_is_404(session_client):
+    for path in ("table", "system", "profiles", "comparisons", "distribution"):
+        r = session_client.get(f"{API}/databases/nosuchdb/{path}")
+        assert r.status_code == 404, path
+        assert "nosuchdb" in r.json()["detail"]
+
+
+def test_table_columns_match_the_database(session_client, api_db):
+    r = session_client.get(f"{API}/databases/default/table")
+    assert r.status_code == 200
+    t = r.json()
+    assert t["ids"] == api_db.profiles.ids.tolist()
+    np.testing.assert_allclose(t["r0_m"], r0_closed_form(api_db.profiles.cn2dh), rtol=1e-12)
+    for j, a in enumerate(api_db.asterisms_arcmin):
+        key = f"{a:g}"
+        np.testing.assert_array_equal(t["total_nm"][key], api_db.errors.total_nm[:, j])
+        np.testing.assert_array_equal(t["noise_nm"][key], api_db.errors.noise_nm[:, j])
+
+
+def test_table_is_gzipped_and_revalidated(session_client):
+    url = f"{API}/databases/default/table"
+    r = session_client.get(url, headers={"Accept-Encoding": "gzip"})
+    assert r.headers["content-encoding"] == "gzip"
+    etag = r.headers["etag"]
+    raw = session_client.get(url, headers={"Accept-Encoding": "identity"})
+    assert "content-encoding" not in raw.headers
+    assert raw.json() == r.json()
+    again = session_client.get(url, headers={"If-None-Match": etag})
+    assert again.status_code == 304 and again.content == b""
+
+
+def test_profile_filters_select_exactly_the_matching_rows(session_client, api_db):
+    r0 = r0_closed_form(api_db.profiles.cn2dh)
+    lo, hi = np.quantile(r0, [0.25, 0.75])
+    err2 = api_db.errors.total_nm[:, list(api_db.asterisms_arcmin).index(2.0)]
+    emax = float(np.median(err2))
+    r = session_client.get(
+        f"{API}/databases/default/profiles",
+        params={"r0_min": lo, "r0_max": hi, "error_max": emax, "asterism": 2, "limit": 1000},
+    )
+    assert r.status_code == 200
+    want = api_db.profiles.ids[(r0 >= lo) & (r0 <= hi) & (err2 <= emax)].tolist()
+    body = r.json()
+    assert body["total"] == len(want)
+    assert [it["id"] for it in body["items"]] == want
+
+
+def test_profile_paging_and_night_filter(session_client, api_db):
+    ids = api_db.profiles.ids.tolist()
+    r = session_client.get(f"{API}/databases/default/profiles", params={"offset": 5, "limit": 7})
+    body = r.json()
+    assert body["total"] == len(ids)
+    assert [it["id"] for it in body["items"]] == ids[5:12]
+    night = str(api_db.profiles.meta["night"].iloc[-1])
+    r = session_client.get(f"{API}/databases/default/profiles",
+                           params={"night": night, "limit": 1000})
+    want = api_db.profiles.ids[(api_db.profiles.meta["night"] == night).to_numpy()].tolist()
+    assert [it["id"] for it in r.json()["items"]] == want
+
+
+def test_time_filter(session_client, api_db):
+    times = api_db.profiles.meta["time"].tolist()
+    mid = sorted(times)[len(times) // 2]
+    r = session_client.get(f"{API}/databases/default/profiles",
+                           params={"time_from": mid, "limit": 1000})
+    assert r.status_code == 200
+    assert r.json()["total"] == sum(t >= mid for t in times)
+
+
+def test_error_filter_needs_an_asterism(session_client):
+    r = session_client.get(f"{API}/databases/default/profiles", params={"error_max": 100})
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"] == ["query", "asterism"]
+    r = session_client.get(f"{API}/databases/default/profiles",
+                           params={"error_max": 100, "asterism": 3.5})
+    assert r.status_code == 422 and "3.5" in r.json()["detail"][0]["msg"]
+
+
+def test_profile_detail_has_parameters_errors_and_percentiles(session_client, api_db):
+    i = 7
+    pid = api_db.profiles.ids[i]
+    r = session_client.get(f"{API}/databases/default/profiles/{pid}")
+    assert r.status_code == 200
+    d = r.json()
+    assert d["cn2dh"] == api_db.profiles.cn2dh[i].tolist()
+    assert d["parameters"]["r0_m"] == pytest.approx(r0_closed_form(api_db.profiles.cn2dh[i]))
+    for j, e in enumerate(d["errors"]):
+        col = api_db.errors.total_nm[:, j]
+        assert e["total_nm"] == col[i]
+        assert e["percentile"] == pytest.approx(stats.percentileofscore(col, col[i], kind="mean"))
+        assert e["total_nm"] ** 2 == pytest.approx(e["tomography_nm"] ** 2 + e["noise_nm"] ** 2,
+                                                   rel=1e-9)
+
+
+def test_unknown_profile_is_404(session_client):
+    r = session_client.get(f"{API}/databases/default/profiles/not-a-profile")
+    assert r.status_code == 404 and "not-a-profile" in r.json()["detail"]
+    r = session_client.get(f"{API}/databases/default/profiles/not-a-profile/download")
+    assert r.status_code == 404
+
+
+def test_downloads_round_trip(session_client, api_db):
+    i = 3
+    pid = api_db.profiles.ids[i]
+    h, j = api_db.profiles.heights_m, api_db.profiles.cn2dh[i]
+    base = f"{API}/databases/default/profiles/{pid}/download"
+
+    r = session_client.get(base, params={"format": "csv"})
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/csv")
+    assert f'filename="{pid}.csv"' in r.headers["content-disposition"]
+    rows = list(csv.reader(io.StringIO(r.text)))
+    assert rows[0][:3] == ["id", "time", "night"] and rows[1][0] == pid
+    np.testing.assert_allclose([float(x) for x in rows[0][3:]], h)
+    np.testing.assert_array_equal([float(x) for x in rows[1][3:]], j)
+
+    from astropy.io import fits
+
+    r = session_client.get(base, params={"format": "fits"})
+    with fits.open(io.BytesIO(r.content)) as hdul:
+        np.testing.assert_array_equal(hdul["PROFILE"].data["CN2DH"], j)
+        np.testing.assert_array_equal(hdul["PROFILE"].data["HEIGHT"], h)
+        assert hdul["PROFILE"].header["PROF_ID"] == pid
+
+    r = session_client.get(base, params={"format": "ini"})
+    import configparser
+
+    cp = configparser.ConfigParser()
+    cp.read_string(r.text)
+    atm = cp["atmosphere"]
+    weights = np.array(eval(atm["Cn2Weights"]))  # a Python list literal, as P3 reads it
+    assert weights.sum() == pytest.approx(1.0)
+    np.testing.assert_allclose(weights, j / j.sum())
+    seeing = 0.98 * 500e-9 / r0_closed_form(j) * 180 * 3600 / math.pi
+    assert float(atm["Seeing"]) == pytest.approx(seeing)
+
+    r = session_client.get(base, params={"format": "json"})
+    assert r.json()["id"] == pid
+    assert session_client.get(base, params={"format": "xls"}).status_code == 422
+
+
+def test_comparisons_include_the_eso35_profiles(session_client):
+    r = session_client.get(f"{API}/databases/default/comparisons")
+    assert r.status_code == 200
+    by_name = {c["name"]: c for c in r.json()}
+    assert "eso35-median" in by_name
+    c = by_name["eso35-median"]
+    ref = reference_profile("eso35-median")
+    np.testing.assert_allclose(c["cn2dh"], ref.cn2dh)
+    assert c["parameters"]["r0_m"] == pytest.approx(float(ref.r0_m))
+    assert all(0 <= e["percentile"] <= 100 for e in c["errors"])
+
+
+def test_median_profile_is_the_median_of_normalised_shapes(session_client, api_db):
+    r = session_client.get(f"{API}/databases/default/median-profile")
+    assert r.status_code == 200
+    m = np.array(r.json()["cn2dh"])
+    j = api_db.profiles.cn2dh
+    # Its total is the median shape's total times the median total, below the median total.
+    assert m.sum() <= np.median(j.sum(axis=1)) * (1 + 1e-12)
+    # A bin's value lies between the smallest and largest normalised value times the median.
+    norm = j / j.sum(axis=1, keepdims=True) * np.median(j.sum(axis=1))
+    assert np.all(m >= norm.min(axis=0) - 1e-30) and np.all(m <= norm.max(axis=0) + 1e-30)
+    assert [e["asterism_arcmin"] for e in r.json()["errors"]] == api_db.asterisms_arcmin.tolist()
+
+
+def test_distribution_quartiles_match_numpy(session_client, api_db):
+    r = session_client.get(f"{API}/databases/default/distribution", params={"asterism": 1})
+    assert r.status_code == 200
+    (d,) = r.json()["distributions"]
+    col = api_db.errors.total_nm[:, 0]
+    np.testing.assert_allclose(d["quartiles_nm"], np.percentile(col, [25, 50, 75]), rtol=1e-12)
+
+
+def test_percentiles_and_select_and_density(session_client, api_db):
+    r = session_client.get(f"{API}/databases/default/percentiles", params={"a": 1, "b": 4})
+    assert r.status_code == 200
+    rho = stats.spearmanr(api_db.errors.total_nm[:, 0], api_db.errors.total_nm[:, 2]).statistic
+    assert r.json()["spearman_rho"] == pytest.approx(rho)
+    r = session_client.post(f"{API}/databases/default/select",
+                            json={"asterisms_arcmin": [2], "error_pct": 50, "n": 3})
+    assert r.status_code == 200
+    (sel,) = r.json()["selections"]
+    assert len(sel["ids"]) == 3 and set(sel["ids"]) <= set(api_db.profiles.ids)
+    r = session_client.get(f"{API}/databases/default/density", params={"asterism": 2})
+    assert r.status_code == 200
+    names = {c["name"] if "name" in c else c.get("parameter") for c in r.json()["correlations"]}
+    assert "r0_m" in names
+
+
+def test_bad_analysis_parameters_name_the_field(session_client):
+    r = session_client.get(f"{API}/databases/default/percentiles", params={"a": 1, "b": 9})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["query", "b"]
+    r = session_client.post(f"{API}/databases/default/select", json={"error_pct": 101})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "error_pct"]
+    r = session_client.get(f"{API}/databases/default/distribution", params={"bins": 1})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["query", "bins"]
