@@ -56,8 +56,9 @@ LN_J_TOTAL_SIGMA = 0.58
 
 # Fraction of Σ J below 1 km: logit-normal.
 F1_MEDIAN = 0.625
-F1_LOGIT_SIGMA = 0.98
-"""With F1_MEDIAN this puts the 1st and 99th percentiles at 0.13 and 0.94 (TipTop's model)."""
+F1_LOGIT_SIGMA = 1.0
+"""With F1_MEDIAN this puts the 1st and 99th percentiles at expit(logit(0.625) ∓ 2.326 σ) =
+0.140 and 0.945, the compromise between the published 0.13 (σ = 1.04) and 0.94 (σ = 0.96)."""
 RHO_J_F1 = -0.3
 """Correlation of ln Σ J with logit(ground fraction). Negative, so that strong turbulence comes
 with a stronger free atmosphere: it is the sign the published mean-profile figures (40 % below
@@ -84,12 +85,12 @@ LAYER_ALTITUDE_LOGIT_SIGMA = 1.0
 time in the middle half of the window but visits the edges). Not published: a modelling choice."""
 LAYER_FWHM_RANGE_M = (800.0, 1600.0)
 """Thin-layer FWHM, uniform in this range (TipTop's statistical model)."""
-LAYER_LOGW_MU = (-2.479, -2.525, -2.380, -1.986, -4.318)
-LAYER_LOGW_SIGMA = (1.753, 1.479, 1.357, 0.964, 0.996)
+LAYER_LOGW_MU = (-2.641, -2.775, -2.544, -2.208, -4.528)
+LAYER_LOGW_SIGMA = (1.751, 1.473, 1.329, 0.965, 0.995)
 """ln-weights of the thin layers in the free-atmosphere composition; fitted so that the layer
 strengths as fractions of Σ J have the published medians (3.0, 2.4, 3.0, 4.3, 0.4 %) and 95th
 percentiles (26, 20, 21, 21, 2.8 %); see docs/generator.md for the fit."""
-BACKGROUND_LOGW_MU = -1.156
+BACKGROUND_LOGW_MU = -1.342
 BACKGROUND_LOGW_SIGMA = 0.5
 """ln-weight of the smooth background: fitted to a median share of 31 % of the free atmosphere."""
 RHO_LAYERS = 0.1
@@ -108,7 +109,7 @@ BG_TROPOPAUSE_WIDTH_M = 3000.0
 # Winds: Bufton (1973, Appl. Opt. 12, 1785) profile v(h) = v_g + v_j exp(-((h - h_j)/T)²).
 WIND_GROUND_MEDIAN_M_S = 6.0
 WIND_GROUND_LN_SIGMA = 0.4
-WIND_JET_MEDIAN_M_S = 24.4
+WIND_JET_MEDIAN_M_S = 23.5
 """Jet-stream peak speed: fitted to the median τ0 of 4.18 ms (Osborn et al. 2018)."""
 WIND_JET_LN_SIGMA = 0.35
 WIND_JET_ALTITUDE_M = 12000.0
@@ -146,7 +147,7 @@ _LATENTS = (
     _Latent("g0", 1, 3600.0, 0.5),
     _Latent("gl_height", 1, 7200.0, 0.5),
     _Latent("bg_w", 1, 3600.0, 0.5),
-    _Latent("layer_w", 5, 3600.0, 0.3),
+    _Latent("layer_w", 5, 7200.0, 0.3),
     _Latent("layer_h", 5, 10800.0, 0.6),
     _Latent("layer_fwhm", 5, 10800.0, 0.6),
     _Latent("bg_height", 1, 10800.0, 0.8),

@@ -1,0 +1,286 @@
+"""The synthetic Paranal-like generator: determinism, structure, physics and calibration.
+
+Tolerances are those of docs/generator.md: the model (a large sample of many short nights, so
+that night-to-night sampling noise is small) must sit close to the published statistics; the
+default 83-night database within the scatter expected of 83 nights (measured over seeds, see
+the docs).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from scipy.stats import spearmanr
+
+from tomoscope.atmosphere import generator as gen
+from tomoscope.atmosphere import profile as prof
+from tomoscope.atmosphere.generator import (
+    LAYER_WINDOWS_M,
+    calibration_report,
+    format_calibration_report,
+    generate_paranal,
+    paranal_sample,
+)
+
+# (quantity prefix) -> (kind, tolerance): "rel" relative to the target, "abs" absolute.
+MODEL_TOLERANCE = {
+    "median r0": ("rel", 0.03),
+    "median seeing": ("rel", 0.03),
+    "median tau0": ("rel", 0.05),
+    "fraction below 1 km: median": ("abs", 0.015),
+    "fraction below 1 km: 1st": ("abs", 0.02),
+    "fraction below 1 km: 99th": ("abs", 0.01),
+    "share of the below-1-km": ("abs", 0.02),
+    "background share": ("abs", 0.02),
+    "median altitude": ("rel", 0.03),
+    "median strength": ("rel", 0.10),
+    "95th pct strength": ("rel", 0.12),
+}
+DEFAULT_DB_TOLERANCE = {
+    "median r0": ("rel", 0.06),
+    "median seeing": ("rel", 0.06),
+    "median tau0": ("rel", 0.10),
+    "fraction below 1 km: median": ("abs", 0.04),
+    "fraction below 1 km: 1st": ("abs", 0.08),
+    "fraction below 1 km: 99th": ("abs", 0.02),
+    "share of the below-1-km": ("abs", 0.03),
+    "background share": ("abs", 0.07),
+    "median altitude": ("rel", 0.08),
+    "median strength": ("rel", 0.35),
+    "95th pct strength": ("rel", 0.25),
+}
+THETA0_RATIO_RANGE = {"model": (1.10, 1.30), "default": (1.05, 1.35)}
+"""The documented shortfall: with the published layer statistics θ0 comes out ~20 % high."""
+
+
+@pytest.fixture(scope="module")
+def default_sample() -> gen.ParanalSample:
+    return paranal_sample()
+
+
+@pytest.fixture(scope="module")
+def model_sample() -> gen.ParanalSample:
+    return paranal_sample(n_nights=4000, profiles_per_night=10, seed=11)
+
+
+def _check(rows: list[gen.CalibrationRow], tol: dict[str, tuple[str, float]],
+           theta_range: tuple[float, float]) -> list[str]:
+    bad = []
+    checked = 0
+    for r in rows:
+        if r.target is None:
+            continue
+        if r.quantity.startswith("median theta0"):
+            lo, hi = theta_range
+            checked += 1
+            if not lo <= r.generated / r.target <= hi:
+                bad.append(f"{r.quantity}: {r.generated:.4g} vs {r.target}")
+            continue
+        rule = next((v for k, v in tol.items() if k in r.quantity), None)
+        if rule is None:
+            continue  # the 600 m / 2 km mean- and median-profile figures are reported only
+        checked += 1
+        kind, t = rule
+        dev = abs(r.generated - r.target) / (r.target if kind == "rel" else 1.0)
+        if dev > t:
+            bad.append(f"{r.quantity}: {r.generated:.4g} vs {r.target} ({kind} dev {dev:.3f})")
+    assert checked == 24  # 3 medians, θ0, 3 + 1 ground-layer rows, background, 5 x 3 layer rows
+    return bad
+
+
+def test_model_is_calibrated(model_sample: gen.ParanalSample) -> None:
+    rows = calibration_report(model_sample.profiles, model_sample.layers)
+    assert _check(rows, MODEL_TOLERANCE, THETA0_RATIO_RANGE["model"]) == []
+
+
+def test_default_database_is_calibrated(default_sample: gen.ParanalSample) -> None:
+    rows = calibration_report(default_sample.profiles, default_sample.layers)
+    assert _check(rows, DEFAULT_DB_TOLERANCE, THETA0_RATIO_RANGE["default"]) == []
+
+
+def test_report_without_layers_and_formatting(default_sample: gen.ParanalSample) -> None:
+    rows = calibration_report(default_sample.profiles)
+    names = [r.quantity for r in rows]
+    assert not any("layer" in n and "km):" in n for n in names)
+    assert "fraction below 0.6 km: mean profile" in names
+    assert "fraction below 2 km: median profile" in names
+    # The report recomputes from the profiles: its fraction below 1 km is the data's.
+    f1 = prof.ground_fraction(default_sample.profiles.cn2dh, default_sample.profiles.heights_m)
+    row = next(r for r in rows if r.quantity == "fraction below 1 km: median")
+    assert row.generated == pytest.approx(np.median(f1))
+    text = format_calibration_report(rows).splitlines()
+    # An aligned table: header, rule and every row have the same width, one row per statistic.
+    assert len(text) == len(rows) + 2
+    assert len({len(line) for line in text}) == 1
+
+
+def test_deterministic_and_seed_dependent() -> None:
+    a = generate_paranal(n_nights=4, n_profiles=300, seed=5)
+    b = generate_paranal(n_nights=4, n_profiles=300, seed=5)
+    c = generate_paranal(n_nights=4, n_profiles=300, seed=6)
+    assert np.array_equal(a.cn2dh, b.cn2dh)
+    assert a.wind_speed_m_s is not None and b.wind_speed_m_s is not None
+    assert np.array_equal(a.wind_speed_m_s, b.wind_speed_m_s)
+    assert a.meta.equals(b.meta)
+    assert not np.allclose(a.cn2dh, c.cn2dh, rtol=0.01, atol=0.0)
+
+
+def test_full_size_structure_and_speed() -> None:
+    t0 = time.perf_counter()
+    ps = generate_paranal()
+    elapsed = time.perf_counter() - t0
+    # ~0.5 s on an idle 2-core machine; the bound leaves room for a busy CI runner.
+    assert elapsed < 10.0
+    assert ps.cn2dh.shape == (10691, 100)
+    assert np.array_equal(ps.heights_m, np.arange(100) * 250.0)
+    nights = ps.meta["night"]
+    assert nights.nunique() == 83
+    counts = nights.value_counts()
+    assert counts.min() >= 1 and counts.sum() == 10691
+    assert 100 <= counts.median() <= 160  # about 129 a night
+    assert ps.meta["id"].str.fullmatch(r"N\d{2}-\d{4}").all()
+    assert ps.meta["id"].iloc[0] == "N01-0001"
+    assert (ps.meta["source"] == "synthetic-paranal v1").all()
+    assert ps.meta["time"].str.fullmatch(r"\d{4}-\d{2}-\d{2}T\d{2}:\d{2}:\d{2}Z").all()
+    times = ps.meta["time"].str.rstrip("Z").astype("datetime64[s]")
+    for _, idx in ps.meta.groupby("night").groups.items():
+        t = times[idx].to_numpy()
+        assert np.all(np.diff(t) > np.timedelta64(0, "s"))
+        # The night label is the local (UTC-4) date of the evening.
+        local = (t - np.timedelta64(4, "h")).astype("datetime64[D]")
+        assert np.all((local == np.datetime64(nights[idx[0]])) |
+                      (local == np.datetime64(nights[idx[0]]) + 1))
+        assert (t[-1] - t[0]) <= np.timedelta64(11, "h")
+
+
+def test_counts_options_and_errors() -> None:
+    ps = generate_paranal(n_nights=3, profiles_per_night=7, seed=1)
+    assert len(ps) == 21 and (ps.meta["night"].value_counts() == 7).all()
+    assert len(generate_paranal(n_nights=2, profiles_per_night=5, n_profiles=10)) == 10
+    with pytest.raises(ValueError, match="n_profiles"):
+        generate_paranal(n_nights=2, profiles_per_night=5, n_profiles=11)
+    with pytest.raises(ValueError, match="n_nights"):
+        generate_paranal(n_nights=0)
+    with pytest.raises(ValueError, match="n_profiles"):
+        generate_paranal(n_nights=10, n_profiles=5)
+    with pytest.raises(ValueError, match="heights_m"):
+        generate_paranal(n_nights=1, n_profiles=3, heights_m=np.arange(3) * 100.0)
+
+
+def test_ground_layer_structure(default_sample: gen.ParanalSample) -> None:
+    ps, layers = default_sample.profiles, default_sample.layers
+    j, h = ps.cn2dh, ps.heights_m
+    assert np.all(j >= 0) and np.all(np.isfinite(j))
+    low = j[:, h < 1000.0]
+    # Above the lowest bin the rest of the ground layer decays with altitude.
+    assert np.all(np.diff(low[:, 1:], axis=1) <= 0)
+    share = low[:, 0] / low.sum(axis=1)
+    assert np.percentile(share, 5) > 0.45 and np.percentile(share, 95) < 0.9
+    # Free-atmosphere Σ J is the background share plus the thin layers, as drawn.
+    free = j[:, h >= 1000.0].sum(axis=1) / j.sum(axis=1)
+    assert free == pytest.approx(layers.fraction.sum(axis=1) / (1 - layers.background_fraction),
+                                 rel=1e-9)
+
+
+def test_layers_in_their_windows(default_sample: gen.ParanalSample) -> None:
+    layers = default_sample.layers
+    for i, (lo, hi) in enumerate(LAYER_WINDOWS_M):
+        assert np.all((layers.heights_m[:, i] >= lo) & (layers.heights_m[:, i] <= hi))
+    assert np.all((layers.fwhm_m >= 800.0) & (layers.fwhm_m <= 1600.0))
+    # FWHM uniform in 0.8-1.6 km: its quartiles near 1.0, 1.2 and 1.4 km.
+    q = np.percentile(layers.fwhm_m, [25, 50, 75])
+    assert q == pytest.approx([1000.0, 1200.0, 1400.0], abs=60.0)
+
+
+def test_gaussian_layer_on_the_grid() -> None:
+    # One layer of FWHM 1.2 km at 6.1 km on the 250 m grid: total conserved, centroid at the
+    # centre, variance σ² + Δh²/12 (Sheppard's correction for binning).
+    h = np.arange(4, 100) * 250.0
+    edges = gen._bin_edges(np.arange(100) * 250.0)[4:]
+    mass = gen._gaussian_layers(np.array([[6100.0]]), np.array([[1200.0]]), np.array([[2e-14]]),
+                                edges)[0]
+    sigma = 1200.0 / (2 * np.sqrt(2 * np.log(2)))
+    assert mass.sum() == pytest.approx(2e-14, rel=1e-12)
+    mean = (mass * h).sum() / mass.sum()
+    var = (mass * (h - mean) ** 2).sum() / mass.sum()
+    assert mean == pytest.approx(6100.0, abs=1.0)
+    assert var == pytest.approx(sigma**2 + 250.0**2 / 12, rel=0.01)
+    # A layer straddling the 1 km boundary keeps its whole J on the free-atmosphere bins.
+    edge_layer = gen._gaussian_layers(np.array([[1000.0]]), np.array([[1600.0]]),
+                                      np.array([[1e-14]]), edges)
+    assert edge_layer.sum() == pytest.approx(1e-14, rel=1e-12)
+
+
+def _within_night_series(sample: gen.ParanalSample, values: np.ndarray) -> list[np.ndarray]:
+    nights = sample.profiles.meta["night"].to_numpy()
+    return [values[nights == n] for n in np.unique(nights)]
+
+
+def test_drifts_are_smooth_in_time(default_sample: gen.ParanalSample) -> None:
+    # Successive profiles (a few minutes apart) differ far less than a night's spread: the
+    # altitudes and strengths drift, they do not jump.
+    layers = default_sample.layers
+    for values in (layers.heights_m, np.log(layers.fraction)):
+        steps, spread = [], []
+        for s in _within_night_series(default_sample, values):
+            steps.append(np.diff(s, axis=0))
+            spread.append(s - s.mean(axis=0))
+        step_rms = np.sqrt(np.mean(np.concatenate(steps) ** 2, axis=0))
+        spread_rms = np.sqrt(np.mean(np.concatenate(spread) ** 2, axis=0))
+        assert np.all(step_rms < 0.35 * spread_rms)
+        # Lag-1 autocorrelation within nights: strongly positive.
+        x = np.concatenate([s[:-1] - s.mean(0) for s in _within_night_series(default_sample,
+                                                                               values)])
+        y = np.concatenate([s[1:] - s.mean(0) for s in _within_night_series(default_sample,
+                                                                              values)])
+        rho = (x * y).sum(0) / np.sqrt((x * x).sum(0) * (y * y).sum(0))
+        assert np.all(rho > 0.85)
+
+
+def test_nights_differ(default_sample: gen.ParanalSample) -> None:
+    # Nightly variation: night means of ln Σ J explain a sizeable share of its variance
+    # (the model puts half of it between nights).
+    ln_j = np.log(default_sample.profiles.cn2dh.sum(axis=1))
+    nights = default_sample.profiles.meta["night"].to_numpy()
+    means = {n: ln_j[nights == n].mean() for n in np.unique(nights)}
+    between = np.var([means[n] for n in nights])
+    assert 0.25 < between / np.var(ln_j) < 0.8
+
+
+def test_weak_layer_correlations_and_variety(default_sample: gen.ParanalSample) -> None:
+    frac = default_sample.layers.fraction
+    ps = default_sample.profiles
+    off = ~np.eye(5, dtype=bool)
+    # As fractions of Σ J the layers share the free-atmosphere factor (1 - ground fraction);
+    # as fractions of the free atmosphere they are nearly independent.
+    assert np.all(np.abs(spearmanr(frac).statistic[off]) < 0.5)
+    free = 1.0 - prof.ground_fraction(ps.cn2dh, ps.heights_m)
+    assert np.all(np.abs(spearmanr(frac / free[:, None]).statistic[off]) < 0.35)
+    # Per-profile variety: in some profiles one thin layer carries most of the free
+    # atmosphere, in others the turbulence is spread out (what makes tomographic error differ
+    # between profiles of equal r0).
+    top = frac.max(axis=1) / (frac.sum(axis=1) / (1 - default_sample.layers.background_fraction))
+    assert np.percentile(top, 5) < 0.25
+    assert np.percentile(top, 95) > 0.6
+
+
+def test_winds_have_a_jet_and_give_tau0(default_sample: gen.ParanalSample) -> None:
+    ps = default_sample.profiles
+    v = ps.wind_speed_m_s
+    assert v is not None and np.all(np.isfinite(v)) and np.all(v > 0)
+    peak = ps.heights_m[np.argmax(v, axis=1)]
+    assert 9000.0 < np.median(peak) < 15000.0
+    assert np.median(v[:, 0]) == pytest.approx(gen.WIND_GROUND_MEDIAN_M_S, rel=0.3)
+    tau = ps.parameters()["tau0_ms"]
+    assert tau.notna().all()
+
+
+def test_custom_grid() -> None:
+    h = np.arange(50) * 500.0
+    ps = generate_paranal(n_nights=20, n_profiles=2000, seed=3, heights_m=h)
+    assert ps.cn2dh.shape == (2000, 50)
+    f1 = prof.ground_fraction(ps.cn2dh, h)
+    assert np.median(f1) == pytest.approx(0.625, abs=0.08)
+    assert np.median(prof.r0_from_cn2dh(ps.cn2dh)) == pytest.approx(0.157, rel=0.1)
