@@ -332,7 +332,10 @@ def _apply_policy(
         if np.isnan(wind).all():
             wind = None
     meta = raw.meta[keep].reset_index(drop=True)
-    return ProfileSet(raw.heights_m, j[keep], meta, wind), report
+    try:
+        return ProfileSet(raw.heights_m, j[keep], meta, wind), report
+    except ValueError as exc:  # the checks above should leave nothing for ProfileSet to refuse
+        raise ProfileFormatError(str(exc), path) from exc
 
 
 def _check_heights(h: NDArray[np.float64], path: Path, columns: list[str]) -> None:
@@ -678,8 +681,8 @@ def _read_scidar(path: Path) -> _Raw:
         if n_fields <= n_lead or (n_fields - n_lead) % n_bin:
             raise ProfileFormatError(
                 f"has {n_fields} fields; expected 6 leading fields then 4 per altitude bin "
-                f"(altitude, Cn2dh, wind speed, wind direction)", path, line,
-                _scidar_column(min(n_fields, n_lead + 1)))
+                f"(altitude, Cn2dh, wind speed, wind direction), so the named column is missing",
+                path, line, _scidar_column(n_fields))
         time = _parse_time(fields[0], path, line, _scidar_column(0))
         if not time:
             raise ProfileFormatError("missing time", path, line, _scidar_column(0))
