@@ -21,17 +21,21 @@ ERROR_KINDS = ("total", "tomography", "noise")
 
 
 def engine_evaluator(system: SystemConfig | None = None, kind: str = "total",
-                     rtol: float = 2e-3) -> Evaluator:
+                     rtol: float | None = None) -> Evaluator:
     """Evaluator calling :func:`tomoscope.fourier.tomographic_error` for ``system``.
 
-    ``kind`` chooses the total error, its tomography part or its propagated-noise part.
+    ``kind`` chooses the total error, its tomography part or its propagated-noise part;
+    ``rtol`` is the engine's accuracy target (``None``: the engine's default).
     """
     if kind not in ERROR_KINDS:
         raise ValueError(f"kind: must be one of {', '.join(ERROR_KINDS)}, got {kind!r}")
 
     def evaluate(heights_m: NDArray[np.float64], cn2dh: NDArray[np.float64],
                  asterisms_arcmin: NDArray[np.float64]) -> NDArray[np.float64]:
-        res = tomographic_error(heights_m, cn2dh, system, asterisms_arcmin, rtol=rtol)
+        if rtol is None:
+            res = tomographic_error(heights_m, cn2dh, system, asterisms_arcmin)
+        else:
+            res = tomographic_error(heights_m, cn2dh, system, asterisms_arcmin, rtol=rtol)
         return np.asarray(getattr(res, f"{kind}_nm"), dtype=float)
 
     return evaluate
