@@ -96,3 +96,100 @@ def test_bad_input():
         equivalent_layers(H, _profiles(2), 3, edges_m=[100, 20_000])
     with pytest.raises(ValueError, match="cn2dh"):
         equivalent_layers(H, -_profiles(2), 3)
+
+
+# -- export of compressed profiles for Monte-Carlo simulators ---------------------------------
+
+def _compressed_one():
+    j = _profiles(1)[0]
+    c = equivalent_layers(H, j, 10)
+    h, jj = c.layers(0)
+    return {"heights_m": h, "cn2dh": jj, "wind_speed_m_s": np.linspace(5, 30, h.size),
+            "name": "test-10"}
+
+
+def test_json_csv_fits_round_trip(tmp_path):
+    import csv
+    import json
+
+    from astropy.io import fits
+
+    from tomoscope.atmosphere import export_sim
+
+    prof_in = _compressed_one()
+    r0 = float(prof.r0_from_cn2dh(prof_in["cn2dh"]))
+    d = json.loads(export_sim.write_profile(tmp_path / "p.json", **prof_in).read_text())
+    np.testing.assert_array_equal(d["cn2dh"], prof_in["cn2dh"])
+    assert d["r0_m"] == pytest.approx(r0, rel=1e-14) and d["wind_direction_deg"] is None
+    assert sum(d["fractions"]) == pytest.approx(1.0)
+    with open(export_sim.write_profile(tmp_path / "p.csv", **prof_in), newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    np.testing.assert_array_equal([float(r["height_m"]) for r in rows], prof_in["heights_m"])
+    np.testing.assert_array_equal([float(r["cn2dh_m13"]) for r in rows], prof_in["cn2dh"])
+    assert rows[0]["wind_direction_deg"] == ""
+    with fits.open(export_sim.write_profile(tmp_path / "p.fits", **prof_in)) as hdul:
+        t = hdul["PROFILE"]
+        np.testing.assert_array_equal(t.data["CN2DH"], prof_in["cn2dh"])
+        np.testing.assert_array_equal(t.data["WINDSPD"], prof_in["wind_speed_m_s"])
+        assert t.header["R0"] == pytest.approx(r0, rel=1e-14)
+        assert t.header["NLAYERS"] == prof_in["heights_m"].size
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.csv", "p.fits", "p.json"]
+
+
+def test_p3_ini_section_keys_and_r0():
+    import ast
+    import configparser
+
+    from tomoscope.atmosphere import export_sim
+
+    prof_in = _compressed_one()
+    cfg = configparser.ConfigParser()
+    cfg.read_string(export_sim.format_p3_ini(**prof_in))
+    atm = cfg["atmosphere"]
+    assert set(atm) == {"wavelength", "seeing", "l0", "cn2weights", "cn2heights", "windspeed",
+                        "winddirection"}
+    w = np.asarray(ast.literal_eval(atm["Cn2Weights"]))
+    assert abs(w.sum() - 1) < 1e-12
+    np.testing.assert_array_equal(ast.literal_eval(atm["Cn2Heights"]), prof_in["heights_m"])
+    lam = float(atm["Wavelength"])
+    r0_p3 = 0.976 * lam / float(atm["Seeing"]) * 3600 * 180 / np.pi  # P3's conversion
+    assert r0_p3 == pytest.approx(float(prof.r0_from_cn2dh(prof_in["cn2dh"])), rel=1e-12)
+
+
+@pytest.mark.p3
+def test_p3_reads_the_section(tmp_path, monkeypatch):
+    import configparser
+    import os
+
+    monkeypatch.setenv("P3_DISABLE_GPU", "TRUE")
+    p3 = pytest.importorskip("p3.aoSystem.aoSystem")
+    import p3.aoSystem as p3pkg
+
+    from tomoscope.atmosphere import export_sim
+
+    prof_in = _compressed_one()
+    base = configparser.ConfigParser()
+    base.optionxform = str  # P3's keys are case-sensitive
+    base.read(os.path.join(os.path.dirname(p3pkg.__file__), "parFiles", "HarmoniLTAO.ini"))
+    ours = configparser.ConfigParser()
+    ours.optionxform = str
+    ours.read_string(export_sim.format_p3_ini(**prof_in))
+    base["atmosphere"] = dict(ours["atmosphere"])
+    base["telescope"]["ZenithAngle"] = "0.0"
+    path = tmp_path / "sys.ini"
+    with open(path, "w") as fh:
+        base.write(fh)
+    sysm = p3.aoSystem(str(path))
+    assert sysm.atm.r0 == pytest.approx(float(prof.r0_from_cn2dh(prof_in["cn2dh"])), rel=1e-9)
+    np.testing.assert_allclose(sysm.atm.heights, prof_in["heights_m"], rtol=1e-12)
+    np.testing.assert_allclose(sysm.atm.weights, prof_in["cn2dh"] / prof_in["cn2dh"].sum(),
+                               rtol=1e-12)
+
+
+def test_export_bad_input(tmp_path):
+    from tomoscope.atmosphere import export_sim
+
+    with pytest.raises(ValueError, match="fmt: cannot tell"):
+        export_sim.write_profile(tmp_path / "p.txt", heights_m=[0.0], cn2dh=[1e-13])
+    with pytest.raises(ValueError, match="wind_speed_m_s"):
+        export_sim.format_json(heights_m=[0.0, 1.0], cn2dh=[1e-13, 1e-14], wind_speed_m_s=[1.0])
