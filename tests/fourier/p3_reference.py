@@ -420,9 +420,9 @@ def convergence_markdown(rows: list[dict[str, Any]]) -> str:
 
 
 ESO35_STEP_FACTOR = 4.0
-"""P3 grid for the ESO 35-layer comparisons: 1/(4 D) is converged to 0.3 % on the total and the
-tomographic part but 1.0-1.4 % low on the propagated noise (see the convergence table); a finer
-grid costs 3-10 times more time and memory on 35 layers."""
+"""P3 grid for the ESO 35-layer comparisons: 1/(4 D) is within 0.3 % of 1/(8 D) on the total and
+the tomographic part but 1.5 % low on the propagated noise (see the convergence table); a finer
+grid costs 2-4 times more time and memory (2.5 GB at 1/(4 D), 5.5 GB at 1/(6 D)) on 35 layers."""
 
 
 def agreement_rows(include_eso: bool = True) -> list[dict[str, Any]]:
