@@ -1,9 +1,10 @@
 """``tomoscope build PROFILES --out DB``: compute and store an error database (DESIGN.md section 6).
 
 PROFILES is a profile file in any format :func:`tomoscope.atmosphere.io.read_profiles` reads (the
-CSV of ``tomoscope export profiles`` included), an existing tomoscope database (its profiles are
-reused), or ``default`` (the shipped synthetic Paranal profiles). The partial results live in
-``DB.partial/`` until the database is written, so an interrupted build resumes when rerun.
+CSV of ``tomoscope export profiles`` included, or a directory of Stereo-SCIDAR nights), an
+existing tomoscope database (its profiles are reused), or ``default`` (the shipped synthetic
+Paranal profiles). The partial results live in ``DB.partial/`` until the database is written, so
+an interrupted build resumes when rerun.
 """
 
 from __future__ import annotations
@@ -81,14 +82,21 @@ def read_profile_source(source: str) -> tuple[ProfileSet, dict[str, Any]]:
         except ImportError as exc:
             raise CLIError("default: the synthetic profile generator is not available "
                            f"({exc})") from exc
-        return generate_paranal(), {"profiles": "default", "generator": "generate_paranal"}
+        from tomoscope.atmosphere import generator as gen
+
+        return generate_paranal(), {
+            "profiles": "default", "generator": "tomoscope.atmosphere.generator.generate_paranal",
+            "generator_version": getattr(gen, "GENERATOR_VERSION", None),
+            "seed": getattr(gen, "DEFAULT_SEED", None),
+            "n_nights": getattr(gen, "DEFAULT_N_NIGHTS", None),
+            "n_profiles": getattr(gen, "DEFAULT_N_PROFILES", None)}
     path = Path(source)
     if not path.exists():
         raise CLIError(f"PROFILES: no such file {source} (or give 'default')")
-    if path.is_dir():
-        raise CLIError(f"PROFILES: {source} is a directory, not a profile file")
-    with open(path, "rb") as fh:
-        is_zip = fh.read(4) == b"PK\x03\x04"
+    is_zip = False
+    if path.is_file():
+        with open(path, "rb") as fh:
+            is_zip = fh.read(4) == b"PK\x03\x04"
     if is_zip and path.suffix.lower() == ".npz":
         try:
             db = load_database(path, allow_stale=True)
@@ -133,6 +141,13 @@ def run(args: argparse.Namespace) -> int:
     def log(msg: str) -> None:
         if not args.quiet:
             print(f"tomoscope build: {msg}", file=sys.stderr)
+
+    rep = inputs.get("import_report")
+    if isinstance(rep, dict):
+        # what the import dropped or changed is said here too, not only stored
+        log(f"read {rep.get('file')}: {rep.get('n_read')} profiles, kept {rep.get('n_kept')}, "
+            f"dropped {rep.get('n_dropped')} {rep.get('dropped') or ''}, NaN bins set to 0: "
+            f"{rep.get('n_nan_bins_zeroed')}")
 
     try:
         executor = dbbuild.make_executor(args.workers, args.scheduler)
