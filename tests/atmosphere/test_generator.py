@@ -284,3 +284,24 @@ def test_custom_grid() -> None:
     f1 = prof.ground_fraction(ps.cn2dh, h)
     assert np.median(f1) == pytest.approx(0.625, abs=0.08)
     assert np.median(prof.r0_from_cn2dh(ps.cn2dh)) == pytest.approx(0.157, rel=0.1)
+
+
+@pytest.mark.slow
+def test_thin_layers_give_low_error_spread_turbulence_high() -> None:
+    # The physics the product shows (Farley et al. 2019): at equal r0, and beyond what θ0
+    # explains, profiles whose free atmosphere sits in few thin layers have lower tomographic
+    # error than those where it is spread out. Measured with the real engine at Θ = 2'.
+    from tomoscope.fourier import tomographic_error
+
+    ps = paranal_sample(n_nights=40, profiles_per_night=5, seed=3).profiles
+    h = ps.heights_m
+    j = ps.cn2dh / ps.cn2dh.sum(axis=1, keepdims=True) * prof.cn2dh_total_from_r0(0.157)
+    tomo = tomographic_error(h, j, asterisms_arcmin=np.array([2.0])).tomography_nm[:, 0]
+    free = j[:, h >= 1000.0]
+    n_eff = free.sum(axis=1) ** 2 / (free**2).sum(axis=1)  # participation ratio: layers in use
+    log_theta0 = np.log(prof.theta0_arcsec(j, h))
+    design = np.column_stack([np.ones_like(log_theta0), log_theta0])
+    coef = np.linalg.lstsq(design, np.log(tomo), rcond=None)[0]
+    residual = np.log(tomo) - design @ coef
+    assert spearmanr(tomo, n_eff).statistic > 0.4
+    assert spearmanr(residual, n_eff).statistic > 0.2
