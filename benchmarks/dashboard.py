@@ -1,0 +1,130 @@
+"""Dashboard speed in Chromium: first meaningful paint and re-selection time.
+
+Starts a real ``tomoscope serve`` (the shipped default database unless ``--db`` is given), opens
+the dashboard in Debian's Chromium through Playwright and reads the marks the page sets with the
+Performance API:
+
+- ``tomoscope:first-meaningful-paint``: from navigation start to the error histograms of every
+  asterism painted (plotly.js loaded, the table fetched, the histograms drawn, two frames later);
+- ``tomoscope:all-plots-drawn``: the density and percentile plots drawn as well;
+- ``tomoscope:selection`` (a measure): from a selection to every plot showing it, the profile
+  fetched and drawn, one frame later.
+
+Targets (the dashboard issue): first meaningful paint < 2 s, re-selection < 200 ms, on the default
+database. Usage::
+
+    python benchmarks/dashboard.py [--db PATH] [--loads 3] [--selections 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import random
+import shutil
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.request
+from pathlib import Path
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def start_server(db: Path | None, port: int, state_dir: Path) -> subprocess.Popen[bytes]:
+    exe = shutil.which("tomoscope") or str(Path(sys.executable).with_name("tomoscope"))
+    cmd = [exe, "serve", "--port", str(port), "--log-level", "warning"]
+    if db is not None:
+        cmd += ["--db", str(db)]
+    env = {**os.environ, "TOMOSCOPE_STATE_DIR": str(state_dir)}
+    proc = subprocess.Popen(cmd, env=env)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise SystemExit(f"tomoscope serve exited with {proc.returncode}")
+        try:
+            urllib.request.urlopen(f"http://127.0.0.1:{port}/api/v1/health", timeout=5).close()
+            return proc
+        except OSError:
+            time.sleep(0.2)
+    proc.kill()
+    raise SystemExit("tomoscope serve did not answer in 120 s")
+
+
+def machine() -> str:
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    return (f"{platform.platform()} · Python {platform.python_version()} · "
+            f"{os.cpu_count()} CPUs · load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--db", type=Path, default=None, help="database file (default: shipped)")
+    ap.add_argument("--loads", type=int, default=3, help="page loads (cold, then cached)")
+    ap.add_argument("--selections", type=int, default=20, help="re-selections per load")
+    args = ap.parse_args()
+
+    from playwright.sync_api import sync_playwright
+
+    with tempfile.TemporaryDirectory() as state:
+        port = free_port()
+        proc = start_server(args.db, port, Path(state))
+        base = f"http://127.0.0.1:{port}/"
+        try:
+            with sync_playwright() as p:
+                browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+                ctx = browser.new_context(viewport={"width": 1440, "height": 900})
+                fmp: list[float] = []
+                full: list[float] = []
+                sel: list[float] = []
+                n_profiles = 0
+                gl = False
+                for _ in range(args.loads):
+                    page = ctx.new_page()
+                    page.goto(base)
+                    page.wait_for_selector("body[data-ready='true']", state="attached",
+                                           timeout=120_000)
+                    marks = page.evaluate(
+                        "Object.fromEntries(performance.getEntriesByType('mark')"
+                        ".map(e => [e.name, e.startTime]))")
+                    fmp.append(marks["tomoscope:first-meaningful-paint"])
+                    full.append(marks["tomoscope:all-plots-drawn"])
+                    ids = page.evaluate("window.tomoscopeDashboard.app.current.table.ids")
+                    n_profiles = len(ids)
+                    gl = page.evaluate("window.tomoscopeDashboard.app.gl")
+                    rng = random.Random(1)
+                    for pid in rng.sample(ids, min(args.selections, len(ids))):
+                        page.evaluate("id => window.tomoscopeDashboard.selectProfile(id)", pid)
+                        sel.append(page.evaluate(
+                            "performance.getEntriesByName('tomoscope:selection').at(-1).duration"))
+                    page.close()
+                browser.close()
+        finally:
+            proc.terminate()
+            proc.wait(timeout=10)
+
+    print(f"machine: {machine()}")
+    print(f"browser: Chromium at {CHROMIUM} (headless), 1440 × 900")
+    print(f"database: {args.db or 'shipped default'} · {n_profiles} profiles · "
+          f"scatter plots on {'WebGL' if gl else 'SVG'}")
+    print(f"first meaningful paint: {', '.join(f'{v:.0f}' for v in fmp)} ms "
+          f"(first load cold; target < 2000 ms)")
+    print(f"all plots drawn:        {', '.join(f'{v:.0f}' for v in full)} ms")
+    print(f"re-selection: median {statistics.median(sel):.0f} ms, max {max(sel):.0f} ms over "
+          f"{len(sel)} selections (target < 200 ms)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

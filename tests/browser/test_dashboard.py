@@ -1,0 +1,239 @@
+"""The dashboard in Chromium against a real ``tomoscope serve``: loading, drawing, selecting,
+links, the representative-profile picker and recomputing for another system."""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+import pytest
+from browser_helpers import READY, get_json, screenshot
+from scipy import stats
+
+pytestmark = pytest.mark.browser
+
+
+def open_dashboard(page, fragment: str = "") -> None:  # noqa: ANN001
+    page.goto(page.base + "/" + fragment)
+    page.wait_for_selector(READY, state="attached")
+
+
+def selected_id(page) -> str:  # noqa: ANN001
+    return page.evaluate("document.body.dataset.selected || ''")
+
+
+def hash_profile(page) -> str | None:  # noqa: ANN001
+    m = re.search(r"(?:^#|&)profile=([^&]+)", page.evaluate("location.hash"))
+    return None if m is None else page.evaluate("decodeURIComponent", m.group(1))
+
+
+def wait_selected(page, profile_id: str | None = None) -> str:  # noqa: ANN001
+    if profile_id is None:
+        page.wait_for_selector("body[data-selected]", state="attached")
+    else:
+        page.wait_for_selector(f"body[data-selected='{profile_id}']", state="attached")
+    return selected_id(page)
+
+
+def profile_trace(page) -> dict:  # noqa: ANN001
+    return page.evaluate(
+        "(() => { const d = document.querySelector('#plot-profile').data[0];"
+        " return {name: d.name, x: d.x, y: d.y}; })()"
+    )
+
+
+def test_page_loads_without_console_errors_and_every_plot_draws(page, table) -> None:  # noqa: ANN001
+    open_dashboard(page)
+    n = len(table["ids"])
+    asterisms = table["asterisms_arcmin"]
+    # one histogram per asterism, bars summing to every profile
+    cards = page.locator("#histograms .card")
+    assert cards.count() == len(asterisms)
+    for k, a in enumerate(asterisms):
+        card = cards.nth(k)
+        assert float(card.get_attribute("data-asterism")) == pytest.approx(a)
+        counts = card.locator(".plot").evaluate("d => d.data[0].y")
+        assert sum(counts) == n
+        assert card.locator(".plot .bars path").count() > 0  # bars were drawn, not just data
+    # the density and percentile plots hold every profile, drawn on WebGL or SVG
+    for sel in ("#plot-density", "#plot-percentiles"):
+        assert page.locator(sel).evaluate("d => d.data[0].x.length") == n
+        drawn = (page.locator(f"{sel} canvas").count()
+                 + page.locator(f"{sel} .scatterlayer .point").count())
+        assert drawn > 0
+    # the 25/50/75 % contours are there
+    levels = page.locator("#plot-density").evaluate(
+        "d => { const c = d.data.find(t => t.type === 'contour').contours;"
+        " return [c.start, c.end, c.size]; }")
+    assert levels == [0.25, 0.75, 0.25]
+    # comparison profiles: each named ESO 35-layer line sits at its error from the API
+    comparisons = get_json(page.base + "/api/v1/databases/default/comparisons")
+    eso = [c for c in comparisons if c["kind"] == "eso35"]
+    assert eso, "the small database carries the ESO 35-layer comparison profiles"
+    lines = page.locator("#histograms .plot").first.evaluate(
+        "d => { const t = d.data.find(t => t.legendgroup === 'eso35');"
+        " return {x: t.x, text: t.text}; }")
+    for c in eso:
+        want = next(e["total_nm"] for e in c["errors"] if e["asterism_arcmin"] == asterisms[0])
+        i = lines["text"].index(c["name"])
+        assert lines["x"][i] == pytest.approx(want, rel=1e-9)
+    # the database median line is the median of the column
+    med = page.locator("#histograms .plot").first.evaluate(
+        "d => d.data.find(t => (t.name || '').startsWith('database median')).x[0]")
+    assert med == pytest.approx(float(np.median(table["total_nm"][f"{asterisms[0]:g}"])), rel=1e-9)
+    assert page.locator("#errors .error").count() == 0
+    assert page.console.errors == [], page.console.errors
+    screenshot(page, "distributions-laptop")
+
+
+def test_large_screen_layout(browser, server) -> None:  # noqa: ANN001
+    ctx = browser.new_context(viewport={"width": 2560, "height": 1440})
+    # a new page outside the `page` fixture, at another width
+    try:
+        pg = ctx.new_page()
+        errors: list[str] = []
+        pg.on("console", lambda m: m.type == "error" and errors.append(m.text))
+        pg.goto(server + "/")
+        pg.wait_for_selector(READY, state="attached", timeout=60_000)
+        # the histograms sit side by side on a wide screen
+        boxes = [pg.locator("#histograms .card").nth(i).bounding_box() for i in range(3)]
+        assert len({round(b["y"]) for b in boxes}) == 1
+        assert errors == []
+        screenshot(pg, "distributions-large-screen")
+    finally:
+        ctx.close()
+
+
+def test_clicking_a_bar_selects_a_profile_of_that_bin(page, table) -> None:  # noqa: ANN001
+    open_dashboard(page)
+    assert selected_id(page) == ""
+    plot = page.locator("#histograms .plot").first
+    bar = plot.locator(".bars path").nth(0)
+    bar.click(force=True)
+    pid = wait_selected(page)
+    assert pid
+    assert hash_profile(page) == pid
+    # the profile belongs to the clicked (first) bin
+    x0, width = plot.evaluate("d => [d.data[0].x[0], d.data[0].width]")
+    i = table["ids"].index(pid)
+    err = table["total_nm"][f"{table['asterisms_arcmin'][0]:g}"][i]
+    assert x0 - width / 2 - 1e-6 <= err <= x0 + width / 2 + 1e-6
+    # the profile plot now shows that profile, as the API serves it
+    detail = get_json(page.base + f"/api/v1/databases/default/profiles/{pid}")
+    trace = profile_trace(page)
+    assert pid in trace["name"]
+    assert trace["y"] == pytest.approx([h / 1000 for h in detail["heights_m"]])
+    positive = [(a, b) for a, b in zip(trace["x"], detail["cn2dh"], strict=True) if b > 0]
+    assert all(a == pytest.approx(b) for a, b in positive)
+    assert page.locator("#sel-id").inner_text() == pid
+    assert page.console.errors == []
+
+
+def test_clicking_a_point_in_the_density_plot_selects_it(page, table) -> None:  # noqa: ANN001
+    open_dashboard(page)
+    shown = page.evaluate("Number(document.querySelector('#density-asterism').value)")
+    k = table["asterisms_arcmin"].index(shown)
+    r0_cm = np.array(table["r0_m"]) * 100
+    err = np.array(table["total_nm"][f"{table['asterisms_arcmin'][k]:g}"])
+    # pick the profile farthest from its neighbours in pixels, so the click is unambiguous
+    px = page.locator("#plot-density").evaluate(
+        "(d, xy) => { const X = d._fullLayout.xaxis, Y = d._fullLayout.yaxis;"
+        " return xy[0].map((x, i) => [X._offset + X.c2p(x), Y._offset + Y.c2p(xy[1][i])]); }",
+        [r0_cm.tolist(), err.tolist()])
+    p = np.array(px)
+    dist = np.sqrt(((p[:, None, :] - p[None, :, :]) ** 2).sum(-1))
+    np.fill_diagonal(dist, np.inf)
+    target = int(np.argmax(dist.min(1)))
+    box = page.locator("#plot-density").bounding_box()
+    page.mouse.move(box["x"] + p[target, 0], box["y"] + p[target, 1])
+    page.mouse.click(box["x"] + p[target, 0], box["y"] + p[target, 1])
+    pid = wait_selected(page)
+    assert pid == table["ids"][target]
+    assert hash_profile(page) == pid
+    assert pid in profile_trace(page)["name"]
+    # the selection shows on every distribution plot
+    markers = page.locator(".selection-marker:not([hidden])")
+    assert markers.count() == len(table["asterisms_arcmin"]) + 2
+    screenshot(page, "selection")
+    assert page.console.errors == []
+
+
+def test_a_link_with_a_profile_restores_the_selection(page, table) -> None:  # noqa: ANN001
+    pid = table["ids"][len(table["ids"]) // 3]
+    open_dashboard(page, f"#profile={pid}")
+    assert wait_selected(page, pid) == pid
+    assert page.locator("#sel-id").inner_text() == pid
+    assert pid in profile_trace(page)["name"]
+    # the ring on the percentile plot sits at the profile's percentiles
+    ring = page.locator("#card-percentiles .selection-marker")
+    assert ring.is_visible()
+    # an unknown id is said in words, not ignored
+    open_dashboard(page, "#profile=no-such-profile")
+    page.wait_for_selector("#errors .error")
+    assert "no-such-profile" in page.locator("#errors").inner_text()
+
+
+def test_percentile_picker_returns_the_best_single_profile(page, table) -> None:  # noqa: ANN001
+    open_dashboard(page)
+    targets = {"#pick-error": 80, "#pick-r0": 30, "#pick-theta0": 60}
+    for sel, v in targets.items():
+        page.locator(sel).fill(str(v))
+    a = float(page.locator("#pick-asterism").input_value())
+    # independent reference: mid-rank percentiles (scipy) and the RMS distance in percentage points
+    cols = [np.array(table["total_nm"][f"{a:g}"]), np.array(table["r0_m"]),
+            np.array(table["theta0_arcsec"])]
+    pct = [np.array([stats.percentileofscore(c, v, kind="mean") for v in c]) for c in cols]
+    d = np.sqrt(sum((p - t) ** 2 for p, t in zip(pct, targets.values(), strict=True)) / 3)
+    order = np.argsort(d, kind="stable")
+    first = page.locator("#pick-results li").first
+    got = first.get_attribute("data-id")
+    # a tie at the top may be broken either way
+    assert got == table["ids"][order[0]] or math.isclose(
+        d[table["ids"].index(got)], d[order[0]], rel_tol=1e-9)
+    page.locator("#pick-best").click()
+    assert wait_selected(page, got) == got
+    assert hash_profile(page) == got
+    screenshot(page, "picker")
+
+
+def test_changing_the_asterism_diameter_recomputes_for_the_new_system(page, table) -> None:  # noqa: ANN001
+    open_dashboard(page)
+    before = page.evaluate("document.body.dataset.systemKey")
+    page.locator("#sys-asterisms").fill("3")
+    page.locator("#sys-submit").click()
+    page.wait_for_selector("#histograms .card[data-asterism='3']", state="attached",
+                           timeout=180_000)
+    page.wait_for_selector("body[data-busy='false']", state="attached", timeout=180_000)
+    assert page.evaluate("document.body.dataset.systemKey") != before
+    cards = page.locator("#histograms .card")
+    assert cards.count() == 1
+    new_db = page.evaluate("document.body.dataset.database")
+    assert new_db != "default"
+    new_table = get_json(page.base + f"/api/v1/databases/{new_db}/table")
+    assert new_table["asterisms_arcmin"] == [3.0]
+    # the histogram is of the new errors, and it says which system it shows
+    counts = cards.first.locator(".plot").evaluate("d => d.data[0].y")
+    assert sum(counts) == len(table["ids"])
+    med = cards.first.locator(".plot").evaluate(
+        "d => d.data.find(t => (t.name || '').startsWith('database median')).x[0]")
+    assert med == pytest.approx(float(np.median(new_table["total_nm"]["3"])), rel=1e-9)
+    title = cards.first.locator(".plot").evaluate("d => d.layout.title.text")
+    assert "Θ = 3′" in title
+    assert new_db in cards.first.locator(".system-tag").inner_text()
+    assert "Θ = 3′" in page.locator("#sys-shown").inner_text()
+    # errors at 3′ lie between those at 2′ and 4′ for every profile (monotonic in Θ)
+    e2 = np.array(table["total_nm"]["2"])
+    e3 = np.array(new_table["total_nm"]["3"])
+    e4 = np.array(table["total_nm"]["4"])
+    assert np.all((e2 <= e3 * (1 + 1e-9)) & (e3 <= e4 * (1 + 1e-9)))
+    assert "ast=3" in page.evaluate("location.hash")
+    screenshot(page, "another-system")
+    # going back is instant: no new job, the cached table is drawn again
+    jobs: list[str] = []
+    page.on("request", lambda r: "/api/v1/jobs" in r.url and jobs.append(r.url))
+    page.locator("#sys-history button", has_text="as built").click()
+    page.wait_for_selector("#histograms .card[data-asterism='4']", state="attached")
+    assert page.locator("#histograms .card").count() == len(table["asterisms_arcmin"])
+    assert jobs == []
+    assert page.console.errors == []
