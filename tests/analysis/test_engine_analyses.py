@@ -10,6 +10,7 @@ from tomoscope.analysis import averaging as avg
 from tomoscope.analysis import compression as comp
 from tomoscope.analysis import scaling as sc
 from tomoscope.analysis.distribution import percentile_ranks
+from tomoscope.atmosphere.compression import equivalent_layers
 from tomoscope.fourier import SystemConfig, tomographic_error
 
 H20 = np.arange(20) * 1000.0
@@ -118,18 +119,35 @@ def test_averaging_uses_the_evaluator_and_orders_by_distance():
 
 # -- compression sweep ----------------------------------------------------------------------
 
-def test_evaluate_ragged_groups_identical_grids():
+def test_evaluate_ragged_batches_on_the_union_grid():
     calls = []
 
-    def fake(h, cn2dh, ast):
+    def fake(h, cn2dh, ast):  # a per-profile quantity that depends on altitudes and strengths
         calls.append(h.size)
+        assert np.all(np.diff(h) > 0)
         return np.repeat((cn2dh * h).sum(-1, keepdims=True), len(ast), axis=-1)
 
-    h = np.array([[0.0, 10.0, np.nan], [0.0, 10.0, np.nan], [0.0, 5.0, 20.0]])
-    j = np.array([[1.0, 1.0, 0.0], [2.0, 1.0, 0.0], [1.0, 1.0, 1.0]])
+    h = np.array([[0.0, 10.0, np.nan], [0.0, 10.0, np.nan], [0.0, 5.0, 20.0], [1.0, 2.0, 3.0]])
+    j = np.array([[1.0, 1.0, 0.0], [2.0, 1.0, 0.0], [1.0, 1.0, 1.0], [1.0, 1.0, 1.0]])
     out = comp.evaluate_ragged(h, j, np.array([1.0, 2.0]), fake)
-    assert sorted(calls) == [2, 3]
-    np.testing.assert_allclose(out[:, 0], [10.0, 10.0, 25.0])
+    np.testing.assert_allclose(out[:, 0], [10.0, 10.0, 25.0, 6.0])
+    assert calls == [7]  # one call on the 7 distinct altitudes
+    calls.clear()
+    out2 = comp.evaluate_ragged(h, j, np.array([1.0]), fake, max_union_layers=4)
+    np.testing.assert_allclose(out2[:, 0], out[:, 0])
+    assert calls == [4, 3]
+
+
+def test_union_batching_matches_separate_engine_calls():
+    j = _profiles(3, seed=7)
+    c = equivalent_layers(H20, j, 4)
+    ast = np.array([2.0])
+    batched = comp.evaluate_ragged(c.heights_m, c.cn2dh, ast, lambda h, jj, a:
+                                   tomographic_error(h, jj, None, a).total_nm)
+    for i in range(3):
+        hh, jj = c.layers(i)
+        np.testing.assert_allclose(batched[i], tomographic_error(hh, jj, None, ast).total_nm,
+                                   rtol=5e-3)
 
 
 def test_compression_sweep_limits_with_the_engine():

@@ -58,24 +58,42 @@ class CompressionSweep:
             "seed", "elapsed_s")})
 
 
+MAX_UNION_LAYERS = 400
+"""Largest merged altitude grid of one engine call in :func:`evaluate_ragged`."""
+
+
 def evaluate_ragged(
     heights_m: NDArray[np.float64],
     cn2dh: NDArray[np.float64],
     asterisms_arcmin: NDArray[np.float64],
     evaluate: Evaluator,
+    max_union_layers: int = MAX_UNION_LAYERS,
 ) -> NDArray[np.float64]:
     """Errors (P, A) of profiles with per-profile altitudes (P, N), NaN/zero for empty slabs.
 
-    Profiles whose non-empty altitude vectors are identical share one engine call.
+    The engine takes one altitude grid per call and its cost is dominated by the per-call work
+    rather than by the number of layers, so consecutive profiles are batched on the union of
+    their altitudes (each profile zero on the others' layers, which contributes nothing), up to
+    ``max_union_layers`` altitudes per call. Profiles on identical grids share a call for free.
     """
-    groups: dict[bytes, list[int]] = {}
     keep = cn2dh > 0
-    for i in range(cn2dh.shape[0]):
-        groups.setdefault(keep[i].tobytes() + heights_m[i][keep[i]].tobytes(), []).append(i)
-    out = np.empty((cn2dh.shape[0], asterisms_arcmin.size))
-    for rows in groups.values():
-        m = keep[rows[0]]
-        out[rows] = evaluate(heights_m[rows[0]][m], cn2dh[rows][:, m], asterisms_arcmin)
+    p = cn2dh.shape[0]
+    out = np.empty((p, asterisms_arcmin.size))
+    start = 0
+    while start < p:
+        union = heights_m[start][keep[start]]
+        stop = start + 1
+        while stop < p:
+            merged = np.union1d(union, heights_m[stop][keep[stop]])
+            if merged.size > max_union_layers:
+                break
+            union = merged
+            stop += 1
+        rows = np.zeros((stop - start, union.size))
+        for r, i in enumerate(range(start, stop)):
+            rows[r, np.searchsorted(union, heights_m[i][keep[i]])] = cn2dh[i][keep[i]]
+        out[start:stop] = evaluate(union, rows, asterisms_arcmin)
+        start = stop
     return out
 
 

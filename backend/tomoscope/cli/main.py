@@ -17,6 +17,8 @@ SUBCOMMAND_MODULES = [
     "tomoscope.cli.generate",
     "tomoscope.cli.build",
     "tomoscope.cli.export",
+    "tomoscope.cli.table",
+    "tomoscope.cli.report",
 ]
 
 

@@ -1,0 +1,65 @@
+"""``tomoscope report [--db PATH] --out report.html``: one self-contained offline HTML report
+of every analysis of an error database (tables and plotly figures, plotly.js inlined)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from tomoscope.cli.main import CLIError
+from tomoscope.cli.table import load
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "report", help="write a self-contained HTML report of all analyses",
+        description="Write one offline HTML file with the tables and figures of every analysis "
+                    "of an error database.")
+    p.add_argument("--db", metavar="PATH", help="database file (default: the shipped one)")
+    p.add_argument("--out", metavar="FILE", required=True, help="HTML file to write")
+    p.add_argument("--no-engine", action="store_true",
+                   help="leave out the analyses that need new engine evaluations "
+                        "(scaling, averaging, compression)")
+    p.add_argument("--compression-sample", type=int, default=20, metavar="N",
+                   help="profiles in the compression sweep (default 20; 0 leaves it out)")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random choice")
+    p.set_defaults(func=run)
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def run(args: argparse.Namespace) -> int:
+    from tomoscope.analysis.report import ReportOptions, build_report
+
+    out = Path(args.out)
+    if not out.parent.is_dir():
+        raise CLIError(f"--out: directory {str(out.parent)!r} does not exist")
+    if args.compression_sample < 0:
+        raise CLIError("--compression-sample: must be >= 0")
+    db = load(args.db)
+    opts = ReportOptions(engine=not args.no_engine, compression_sample=args.compression_sample,
+                         seed=args.seed)
+    try:
+        text = build_report(db, opts, log=lambda m: print(f"tomoscope report: {m}",
+                                                           file=sys.stderr))
+    except ValueError as exc:
+        raise CLIError(str(exc)) from exc
+    _write_atomic(out, text)
+    print(f"tomoscope report: wrote {out} ({len(text) / 1e6:.1f} MB)", file=sys.stderr)
+    return 0
