@@ -686,10 +686,12 @@ def _read_scidar(path: Path) -> _Raw:
         time = _parse_time(fields[0], path, line, _scidar_column(0))
         if not time:
             raise ProfileFormatError("missing time", path, line, _scidar_column(0))
-        for k in range(1, n_lead):
-            _to_float(fields[k], path, line, _scidar_column(k))
-        vals = np.array([_to_float(fields[k], path, line, _scidar_column(k))
-                         for k in range(n_lead, n_fields)]).reshape(-1, n_bin)
+        try:
+            numbers = np.array(fields[1:], dtype=float)
+        except ValueError:  # locate the bad field (slow path, only on a broken row)
+            numbers = np.array([_to_float(fields[k], path, line, _scidar_column(k))
+                                for k in range(1, n_fields)])
+        vals = numbers[n_lead - 1:].reshape(-1, n_bin)
         if heights is None:
             heights = vals[:, 0]
         elif vals.shape[0] != heights.size:
@@ -744,16 +746,18 @@ def _scidar_lines(ps: ProfileSet, idx: NDArray[np.intp]) -> str:
     out = io.StringIO()
     out.write("# time r0_m seeing_arcsec tau0_s theta0_arcsec scintillation_index"
               " then per bin: altitude_m cn2dh_m^(1/3) wind_speed_m_s wind_direction_deg\n")
+    times = ps.meta["time"].to_numpy(dtype=str)[idx]
+    ids = ps.meta["id"].to_numpy(dtype=str)[idx]
+    lead_values = np.column_stack([par["r0_m"], par["seeing_arcsec"], par["tau0_ms"] / 1e3,
+                                   par["theta0_arcsec"]]).tolist()
+    heights = [repr(h) for h in ps.heights_m.tolist()]
     for n, i in enumerate(idx):
-        time = ps.meta["time"].iloc[i]
-        if not time:
-            raise ValueError(f"time: profile {ps.meta['id'].iloc[i]!r} has no time; "
+        if not times[n]:
+            raise ValueError(f"time: profile {ids[n]!r} has no time; "
                              "the Stereo-SCIDAR format needs one per row")
-        lead = [time, repr(float(par["r0_m"].iloc[n])), repr(float(par["seeing_arcsec"].iloc[n])),
-                repr(float(par["tau0_ms"].iloc[n]) / 1e3),
-                repr(float(par["theta0_arcsec"].iloc[n])), "nan"]
-        bins = [f"{float(ps.heights_m[b])!r} {float(ps.cn2dh[i, b])!r} {float(wind[n, b])!r} nan"
-                for b in range(ps.heights_m.size)]
+        lead = [str(times[n]), *map(repr, lead_values[n]), "nan"]
+        bins = [f"{h} {c!r} {v!r} nan"
+                for h, c, v in zip(heights, ps.cn2dh[i].tolist(), wind[n].tolist(), strict=True)]
         out.write(" ".join(lead + bins) + "\n")
     return out.getvalue()
 
