@@ -33,3 +33,15 @@ def shaped_profiles(n_per_shape: int = 40, seed: int = 3) -> tuple[np.ndarray, n
 def shaped() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     j, labels = shaped_profiles()
     return HEIGHTS_M, j, labels
+
+
+@pytest.fixture(scope="session")
+def built_db_path(tmp_path_factory: pytest.TempPathFactory):
+    """A small error database made by the real generator and build (24 profiles, 1' and 4')."""
+    from tomoscope.atmosphere.generator import generate_paranal
+    from tomoscope.database.build import build_database
+    from tomoscope.database.store import save_database
+
+    profiles = generate_paranal(n_nights=2, n_profiles=24, seed=5)
+    db = build_database(profiles, asterisms_arcmin=(1.0, 4.0))
+    return save_database(db, tmp_path_factory.mktemp("anadb") / "small.npz")

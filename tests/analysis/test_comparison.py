@@ -96,7 +96,9 @@ def test_identical_profiles_give_that_profile():
 def test_empty_category_names_its_threshold():
     h, j = _two_layer(np.array([1e-13, 2e-13]), np.array([0.9, 0.95]))
     with pytest.raises(ValueError, match="high_max_gl_fraction"):
-        cmp.category_means(j, h)
+        cmp.category_means(j, h, skip_empty=False)
+    names = [c.info["category"] for c in cmp.category_means(j, h)]
+    assert names == ["good", "low", "all"]
 
 
 def test_eso35_candidates():

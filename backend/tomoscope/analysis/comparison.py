@@ -145,10 +145,12 @@ def category_means(
     heights_m: ArrayLike,
     params: pd.DataFrame | None = None,
     thresholds: CategoryThresholds | None = None,
+    skip_empty: bool = True,
 ) -> list[ComparisonCandidate]:
     """Mean profile (J averaged layer by layer, m^(1/3)) of each category good/high/low/all.
 
-    Raises ``ValueError`` naming the threshold when a category is empty.
+    A category without members (possible in a small database) is left out, or, with
+    ``skip_empty=False``, raises ``ValueError`` naming its threshold. ``all`` is never empty.
     """
     th = thresholds or CategoryThresholds()
     j = np.atleast_2d(np.asarray(cn2dh, dtype=float))
@@ -159,6 +161,8 @@ def category_means(
     out = []
     for name, mask in masks.items():
         n = int(mask.sum())
+        if n == 0 and skip_empty:
+            continue
         if n == 0:
             raise ValueError(f"{rule[name]}: category {name!r} has no member profiles")
         mean = j[mask].mean(axis=0)
