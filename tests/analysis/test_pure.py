@@ -175,3 +175,15 @@ def test_pairs_match_brute_force_and_distinct():
     assert both.size == np.unique(both).size
     with pytest.raises(ValueError, match="theta0_rtol"):
         pr.similar_pairs(r0, th, e, 0.02, 0.0)
+
+
+def test_correlation_p_values_agree_with_scipy():
+    from scipy import stats
+
+    x, y = _bivariate(0.05, n=500, seed=9)
+    c = corr.correlations(y, {"r0_m": x}, ["r0_m"])[0]
+    ref_p, ref_s = stats.pearsonr(x, y), stats.spearmanr(x, y)
+    assert c.pearson_r == pytest.approx(ref_p.statistic, rel=1e-10)
+    assert c.pearson_p == pytest.approx(ref_p.pvalue, rel=1e-6)
+    assert c.spearman_rho == pytest.approx(ref_s.statistic, rel=1e-10)
+    assert c.spearman_p == pytest.approx(ref_s.pvalue, rel=1e-6)

@@ -134,6 +134,19 @@ def density_2d(
                      float(np.median(y)), col_median, bool(log_x))
 
 
+def _pearson(x: NDArray[np.float64], y: NDArray[np.float64]) -> tuple[float, float]:
+    """Pearson r and its two-sided p-value from Student's t with n − 2 degrees of freedom
+    (what ``scipy.stats.pearsonr`` returns, at a fraction of its overhead)."""
+    n = x.size
+    if n < 3 or np.ptp(x) == 0 or np.ptp(y) == 0:
+        return float("nan"), float("nan")
+    r = float(np.clip(np.corrcoef(x, y)[0, 1], -1.0, 1.0))
+    if abs(r) == 1.0:
+        return r, 0.0
+    t = r * np.sqrt((n - 2) / (1.0 - r * r))
+    return r, float(2.0 * stats.t.sf(abs(t), n - 2))
+
+
 def correlations(
     errors_nm: ArrayLike,
     params: Mapping[str, ArrayLike] | Any,
@@ -144,15 +157,16 @@ def correlations(
     ``params`` is a mapping (or DataFrame) with a column per name in ``names``.
     """
     y = _column(errors_nm, "errors_nm")
+    y_ranks = stats.rankdata(y)
     out = []
     for name in names:
         if name not in params:
             raise ValueError(f"params: missing column {name!r}")
         x = _column(params[name], name, y.size)
-        pr = stats.pearsonr(x, y)
-        sr = stats.spearmanr(x, y)
-        out.append(Correlation(name, float(pr.statistic), float(pr.pvalue),
-                               float(sr.statistic), float(sr.pvalue), int(y.size)))
+        pr, pp = _pearson(x, y)
+        # Spearman's rho is Pearson's r of the ranks, with the same t-based p-value
+        sr, sp = _pearson(stats.rankdata(x), y_ranks)
+        out.append(Correlation(name, pr, pp, sr, sp, int(y.size)))
     return out
 
 
