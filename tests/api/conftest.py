@@ -48,6 +48,16 @@ def make_settings(db_path: Path, state_dir: Path, **kw: object) -> Settings:
 
 
 @pytest.fixture
+def settings_for(api_db_path: Path, tmp_path: Path):  # type: ignore[no-untyped-def]
+    """Settings over the test database with a fresh state folder, and overrides."""
+
+    def make(sub: str = "state", **kw: object) -> Settings:
+        return make_settings(api_db_path, tmp_path / sub, **kw)
+
+    return make
+
+
+@pytest.fixture
 def settings(api_db_path: Path, tmp_path: Path) -> Settings:
     return make_settings(api_db_path, tmp_path / "state")
 

@@ -100,18 +100,27 @@ class BodySizeLimit:
                     return
         seen = 0
         started = False
+        rejected = False
 
         async def counting_receive() -> Message:
-            nonlocal seen
+            nonlocal seen, rejected, started
             message = await receive()
             if message["type"] == "http.request":
                 seen += len(message.get("body", b""))
-                if seen > self.max_bytes:
+                if seen > self.max_bytes and not rejected:
+                    # Answer now: the framework may turn an error raised while reading the
+                    # body into a 400 of its own, which is then dropped below.
+                    rejected = True
+                    if not started:
+                        started = True
+                        await self._reject(send)
                     raise _TooLarge()
             return message
 
         async def tracking_send(message: Message) -> None:
             nonlocal started
+            if rejected:
+                return
             if message["type"] == "http.response.start":
                 started = True
             await send(message)
@@ -119,8 +128,7 @@ class BodySizeLimit:
         try:
             await self.app(scope, counting_receive, tracking_send)
         except _TooLarge:
-            if not started:
-                await self._reject(send)
+            pass
 
 
 def _resolver(jobs_: JobManager, uploads_: UploadStore):  # type: ignore[no-untyped-def]

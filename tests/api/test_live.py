@@ -1,0 +1,101 @@
+"""The main routes over a real uvicorn server on a loopback port (HTTP/1.1, real sockets)."""
+
+from __future__ import annotations
+
+import gzip
+import importlib.util
+import subprocess
+import sys
+import time
+
+import httpx
+import numpy as np
+import pytest
+
+from .conftest import free_port  # noqa: F401  (pytest puts tests/api on sys.path)
+
+API = "/api/v1"
+
+
+def test_health_and_databases(live):
+    assert live.get(f"{API}/health").json()["status"] == "ok"
+    dbs = live.get(f"{API}/databases").json()
+    assert any(d["id"] == "default" for d in dbs)
+
+
+def test_table_over_the_wire_is_gzip(live, api_db):
+    r = live.get(f"{API}/databases/default/table", headers={"Accept-Encoding": "gzip"})
+    assert r.status_code == 200 and r.headers["content-encoding"] == "gzip"
+    assert r.json()["ids"] == api_db.profiles.ids.tolist()
+    with httpx.stream("GET", f"{live.base_url}{API}/databases/default/table",
+                      headers={"Accept-Encoding": "gzip"}) as raw:
+        body = b"".join(raw.iter_raw())
+    assert gzip.decompress(body).startswith(b"{")
+
+
+def test_profile_detail_and_download(live, api_db):
+    pid = api_db.profiles.ids[0]
+    d = live.get(f"{API}/databases/default/profiles/{pid}").json()
+    np.testing.assert_array_equal(d["cn2dh"], api_db.profiles.cn2dh[0])
+    r = live.get(f"{API}/databases/default/profiles/{pid}/download", params={"format": "csv"})
+    assert r.status_code == 200 and r.text.startswith("id,time,night,")
+
+
+def test_dashboard_and_docs(live):
+    r = live.get("/")
+    assert r.status_code == 200 and "content-security-policy" in r.headers
+    assert live.get("/docs").status_code == 200
+    assert live.get("/openapi.json").json()["info"]["title"] == "tomoscope"
+
+
+def test_job_and_its_events(live):
+    r = live.post(f"{API}/jobs", json={"system": {"n_lgs": 4}, "asterisms": [2]})
+    assert r.status_code in (200, 202)
+    jid = r.json()["id"]
+    with live.stream("GET", f"{API}/jobs/{jid}/events", timeout=300) as s:
+        text = "".join(s.iter_text())
+    assert text.rstrip().splitlines()[-1].startswith("data:")
+    job = live.get(f"{API}/jobs/{jid}").json()
+    assert job["status"] == "done"
+    t = live.get(f"{API}/databases/{job['result_database']}/system").json()
+    assert t["n_lgs"] == 4
+
+
+@pytest.mark.skipif(not importlib.util.find_spec("tomoscope.cli.tomo"),
+                    reason="tomoscope.cli.tomo is not installed")
+def test_tomography(live):
+    body = {"profile": {"heights_m": [0.0, 8000.0], "cn2dh": [2e-13, 1e-13]}}
+    r = live.post(f"{API}/tomography", json=body)
+    assert r.status_code == 200 and r.json()["tomo_nm"] > 0
+    assert live.post(f"{API}/tomography", json={"profile": {}}).status_code == 422
+
+
+def test_tomoscope_serve_command(api_db_path, tmp_path):
+    """``tomoscope serve --db ... --port ...`` as a subprocess answers on loopback."""
+    port = free_port()
+    cmd = [sys.executable, "-c", "import sys; from tomoscope.cli.main import main; "
+           "sys.exit(main(sys.argv[1:]))", "serve", "--db", str(api_db_path), "--port",
+           str(port), "--state-dir", str(tmp_path), "--log-level", "warning"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 120
+        while True:
+            try:
+                r = httpx.get(f"http://127.0.0.1:{port}{API}/health", timeout=2)
+                break
+            except httpx.TransportError:
+                if proc.poll() is not None or time.monotonic() > deadline:
+                    raise AssertionError(proc.stderr.read().decode()) from None
+                time.sleep(0.2)
+        assert r.json()["status"] == "ok"
+    finally:
+        proc.terminate()
+        proc.wait(timeout=20)
+
+
+def test_serve_rejects_a_missing_database(tmp_path):
+    cmd = [sys.executable, "-c", "import sys; from tomoscope.cli.main import main; "
+           "sys.exit(main(sys.argv[1:]))", "serve", "--db", str(tmp_path / "none.npz")]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+    assert "none.npz" in p.stderr and len(p.stderr.strip().splitlines()) == 1
