@@ -1,0 +1,79 @@
+"""The shipped default database is what the generator and the engine give today.
+
+A sample of it is regenerated from :func:`generate_paranal` and the engine and compared with the
+file, so the file cannot silently go stale when either changes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tomoscope.atmosphere.reference import reference_profile
+from tomoscope.database.store import default_database_path, load_database, read_header
+from tomoscope.fourier import ENGINE_VERSION, SystemConfig, tomographic_error
+
+SAMPLE = 50
+# The engine is deterministic; across CPUs only the last bits of a sum may differ.
+RTOL = 1e-9
+
+
+@pytest.fixture(scope="module")
+def default_db():
+    path = default_database_path()
+    if not path.exists():
+        pytest.skip(f"{path} not built yet (tomoscope build default --out {path})")
+    header = read_header(path)
+    assert header["engine_version"] == ENGINE_VERSION, (
+        f"{path} was built by engine {header['engine_version']}, this is {ENGINE_VERSION}: "
+        f"rebuild it with 'tomoscope build default --out {path}'")
+    return load_database(path)
+
+
+def test_default_database_contents(default_db) -> None:
+    assert len(default_db) == 10691
+    assert default_db.profiles.meta["night"].nunique() == 83
+    np.testing.assert_array_equal(default_db.profiles.heights_m, np.arange(100) * 250.0)
+    assert default_db.asterisms_arcmin.tolist() == [1.0, 2.0, 4.0]
+    assert default_db.system == SystemConfig()
+    kinds = {c.kind for c in default_db.comparisons}
+    assert {"eso35", "category", "cluster-mean", "cluster-medoid"} <= kinds
+    assert np.isfinite(default_db.errors.total_nm).all()
+
+
+def test_profiles_regenerate_exactly(default_db) -> None:
+    from tomoscope.atmosphere import generator
+
+    inputs = default_db.info["build"]["inputs"]
+    assert inputs["profiles"] == "default"
+    assert inputs["generator_version"] == generator.GENERATOR_VERSION
+    fresh = generator.generate_paranal(seed=inputs["seed"])
+    np.testing.assert_array_equal(fresh.cn2dh, default_db.profiles.cn2dh)
+    assert fresh.ids.tolist() == default_db.profiles.ids.tolist()
+    assert fresh.meta["time"].tolist() == default_db.profiles.meta["time"].tolist()
+    assert fresh.meta["night"].tolist() == default_db.profiles.meta["night"].tolist()
+    params = fresh.parameters()
+    for c in params.columns:
+        np.testing.assert_allclose(default_db.parameters[c], params[c], rtol=1e-12,
+                                   equal_nan=True, err_msg=c)
+
+
+def test_errors_of_a_random_sample_regenerate(default_db) -> None:
+    rng = np.random.default_rng()  # a different sample every run: the whole file is covered
+    rows = np.sort(rng.choice(len(default_db), SAMPLE, replace=False))
+    fresh = tomographic_error(default_db.profiles.heights_m, default_db.profiles.cn2dh[rows],
+                              default_db.system, default_db.asterisms_arcmin)
+    for k in ("total_nm", "tomography_nm", "noise_nm"):
+        np.testing.assert_allclose(getattr(default_db.errors, k)[rows], getattr(fresh, k),
+                                   rtol=RTOL, err_msg=f"{k}, rows {rows.tolist()}")
+
+
+def test_eso35_comparison_errors_regenerate(default_db) -> None:
+    for c in default_db.comparisons:
+        if c.kind != "eso35":
+            continue
+        ref = reference_profile(c.name)
+        np.testing.assert_array_equal(c.cn2dh, ref.cn2dh)
+        fresh = tomographic_error(ref.heights_m, ref.cn2dh, default_db.system,
+                                  default_db.asterisms_arcmin)
+        np.testing.assert_allclose(c.errors.total_nm[0], fresh.total_nm, rtol=RTOL)
