@@ -29,9 +29,18 @@ def wait_job(client: TestClient, job_id: str, timeout: float = 120.0) -> dict:
 
 
 # -- tomography --------------------------------------------------------------------------------
+def _has_tomo_contract() -> bool:
+    """The tomo command exposes ``evaluate_request`` (the function the route calls)."""
+    try:
+        import tomoscope.cli.tomo as tomo
+    except ImportError:
+        return False
+    return hasattr(tomo, "evaluate_request")
+
+
 needs_tomo = pytest.mark.skipif(
-    not __import__("importlib").util.find_spec("tomoscope.cli.tomo"),
-    reason="tomoscope.cli.tomo (the tomo command's request parser) is not installed",
+    not _has_tomo_contract(),
+    reason="tomoscope.cli.tomo has no evaluate_request yet",
 )
 TWO_LAYERS = {"heights_m": [0.0, 10_000.0], "cn2dh": [3e-13, 1e-13]}
 

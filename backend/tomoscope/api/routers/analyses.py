@@ -217,7 +217,7 @@ def select(entry: EntryDep, req: SelectRequest) -> AnalysisResult:
         errs.total_nm[:, cols], p["r0_m"].to_numpy(), p["theta0_arcsec"].to_numpy(),
         errs.asterisms_arcmin[cols],
         targets={"error": req.error_pct, "r0": req.r0_pct, "theta0": req.theta0_pct},
-        weights=dict(req.weights) if req.weights is not None else None,
+        weights={str(k): v for k, v in req.weights.items()} if req.weights else None,
         n=min(req.n, len(entry.db)), joint=req.joint, ids=entry.db.profiles.ids.tolist(),
     )
     return _result(entry, "select", {"selections": [s.to_dict() for s in out]})

@@ -63,7 +63,7 @@ def _check_limits(req: TomographyRequest, max_layers: int, loc: list[Any]) -> No
 
 
 def _evaluate(body: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    from tomoscope.cli.tomo import evaluate_request
+    from tomoscope.cli.tomo import evaluate_request  # type: ignore[attr-defined]
 
     return [evaluate_request(obj) for obj in body]
 

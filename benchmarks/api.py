@@ -1,0 +1,143 @@
+"""Latency of the REST API under concurrent clients on loopback, and the time of a job.
+
+Starts ``create_app`` behind uvicorn in this process on a free 127.0.0.1 port, then for a bounded
+time per endpoint runs 20 concurrent clients (httpx, async) and prints the median and 99th
+percentile latency, the request rate and the error count; finally submits a job recomputing the
+served database for a new system (noise doubled) and times it from POST to "done".
+
+Targets (issue 5): p99 < 100 ms for reads, < 50 ms for a single-profile POST /tomography,
+no errors, and the job under 10 s end to end on the default database.
+
+    python benchmarks/api.py [--db PATH] [--seconds 5] [--clients 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import platform
+import socket
+import statistics
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import uvicorn
+
+from tomoscope.api.app import create_app
+from tomoscope.api.settings import Settings
+
+API = "/api/v1"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+async def hammer(base: str, method: str, path: str, json: object, clients: int,
+                 seconds: float) -> dict[str, float]:
+    latencies: list[float] = []
+    errors = 0
+    stop = time.perf_counter() + seconds
+    limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
+    async with httpx.AsyncClient(base_url=base, timeout=30, limits=limits,
+                                 headers={"Accept-Encoding": "gzip"}) as client:
+
+        async def one() -> None:
+            nonlocal errors
+            while time.perf_counter() < stop:
+                t0 = time.perf_counter()
+                r = await client.request(method, path, json=json)
+                await r.aread()
+                latencies.append(time.perf_counter() - t0)
+                if r.status_code >= 400:
+                    errors += 1
+
+        await asyncio.gather(*(one() for _ in range(clients)))
+    latencies.sort()
+    n = len(latencies)
+    return {
+        "n": n,
+        "median_ms": 1e3 * statistics.median(latencies),
+        "p99_ms": 1e3 * latencies[min(n - 1, int(0.99 * n))],
+        "rate": n / seconds,
+        "errors": errors,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--db", type=Path, default=None, help="database (default: the shipped one)")
+    ap.add_argument("--seconds", type=float, default=5.0, help="per endpoint")
+    ap.add_argument("--clients", type=int, default=20)
+    args = ap.parse_args()
+
+    print(f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
+          f"{os.cpu_count()} cores, python {platform.python_version()}")
+    state = Path(tempfile.mkdtemp(prefix="tomoscope-bench-"))
+    settings = Settings(db_path=args.db, state_dir=state)
+    t0 = time.perf_counter()
+    app = create_app(settings)
+    print(f"app created (database loaded) in {time.perf_counter() - t0:.2f} s")
+    port = free_port()
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="error"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    while not server.started:
+        time.sleep(0.02)
+    base = f"http://127.0.0.1:{port}"
+
+    with httpx.Client(base_url=base, timeout=120) as c:
+        table = c.get(f"{API}/databases/default/table").json()  # also warms the cache
+        pid = table["ids"][len(table["ids"]) // 2]
+        a = table["asterisms_arcmin"]
+        print(f"database: {table['n_profiles']} profiles, asterisms {a} arcmin")
+        c.get(f"{API}/databases/default/distribution")
+        c.get(f"{API}/databases/default/median-profile")
+    tomo_body = {"profile": {"heights_m": [0.0, 1000.0, 5000.0, 12000.0],
+                             "cn2dh": [2e-13, 5e-14, 3e-14, 2e-14]}}
+    cases = [
+        ("read", "GET", f"{API}/health", None),
+        ("read", "GET", f"{API}/databases", None),
+        ("read", "GET", f"{API}/databases/default/table", None),
+        ("read", "GET", f"{API}/databases/default/profiles?limit=50&r0_min=0.1", None),
+        ("read", "GET", f"{API}/databases/default/profiles/{pid}", None),
+        ("read", "GET", f"{API}/databases/default/comparisons", None),
+        ("read", "GET", f"{API}/databases/default/distribution", None),
+        ("tomo", "POST", f"{API}/tomography", tomo_body),
+    ]
+    print(f"\n{args.clients} concurrent clients, {args.seconds:g} s per endpoint (loopback)")
+    print(f"{'endpoint':58s} {'n':>6s} {'median':>9s} {'p99':>9s} {'req/s':>8s} {'err':>4s}"
+          "  target p99")
+    for kind, method, path, body in cases:
+        res = asyncio.run(hammer(base, method, path, body, args.clients, args.seconds))
+        target = 100.0 if kind == "read" else 50.0
+        ok = "ok" if res["p99_ms"] < target and res["errors"] == 0 else "MISSED"
+        print(f"{method + ' ' + path:58s} {res['n']:6.0f} {res['median_ms']:7.1f}ms "
+              f"{res['p99_ms']:7.1f}ms {res['rate']:8.1f} {res['errors']:4.0f}"
+              f"  < {target:.0f} ms {ok}")
+
+    with httpx.Client(base_url=base, timeout=600) as c:
+        t0 = time.perf_counter()
+        r = c.post(f"{API}/jobs", json={"system": {"noise_rad2": 2.0}})
+        jid = r.json()["id"]
+        while True:
+            job = c.get(f"{API}/jobs/{jid}").json()
+            if job["status"] in ("done", "failed", "cancelled"):
+                break
+            time.sleep(0.1)
+        dt = time.perf_counter() - t0
+    ok = "ok" if job["status"] == "done" and dt < 10 else "MISSED"
+    print(f"\njob (noise 2 rad², {len(a)} asterisms, {table['n_profiles']} profiles): "
+          f"{job['status']} in {dt:.2f} s end to end (target < 10 s) {ok}")
+    server.should_exit = True
+    thread.join(timeout=10)
+
+
+if __name__ == "__main__":
+    main()
