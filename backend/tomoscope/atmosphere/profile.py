@@ -75,7 +75,9 @@ def seeing_arcsec(r0_m: ArrayLike, wavelength_m: float = WAVELENGTH_REF_M) -> ND
     return np.asarray(0.98 * wavelength_m / np.asarray(r0_m, dtype=float) / ARCSEC)
 
 
-def r0_from_seeing(seeing: ArrayLike, wavelength_m: float = WAVELENGTH_REF_M) -> NDArray[np.float64]:
+def r0_from_seeing(
+    seeing: ArrayLike, wavelength_m: float = WAVELENGTH_REF_M
+) -> NDArray[np.float64]:
     """Fried parameter (m) of a seeing FWHM in arcsec: inverse of :func:`seeing_arcsec`."""
     return np.asarray(0.98 * wavelength_m / (np.asarray(seeing, dtype=float) * ARCSEC))
 

@@ -75,13 +75,15 @@ class ProfileSet:
         """
         j, h = self.cn2dh, self.heights_m
         r0 = prof.r0_from_cn2dh(j)
-        out = pd.DataFrame({
-            "r0_m": r0,
-            "seeing_arcsec": prof.seeing_arcsec(r0),
-            "theta0_arcsec": prof.theta0_arcsec(j, h),
-            "heff_m": prof.mean_height_m(j, h),
-            "gl_fraction": prof.ground_fraction(j, h),
-        })
+        out = pd.DataFrame(
+            {
+                "r0_m": r0,
+                "seeing_arcsec": prof.seeing_arcsec(r0),
+                "theta0_arcsec": prof.theta0_arcsec(j, h),
+                "heff_m": prof.mean_height_m(j, h),
+                "gl_fraction": prof.ground_fraction(j, h),
+            }
+        )
         if self.wind_speed_m_s is not None and np.isfinite(self.wind_speed_m_s).all():
             out["tau0_ms"] = prof.tau0_s(j, self.wind_speed_m_s) * 1e3
         else:

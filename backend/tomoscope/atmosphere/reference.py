@@ -14,8 +14,13 @@ from tomoscope.atmosphere.profile import Profile, cn2dh_from_fractions
 from tomoscope.paths import data_dir
 
 ESO35_NAMES = ("eso35-median", "eso35-q1", "eso35-q2", "eso35-q3", "eso35-q4")
-_KEYS = {"eso35-median": "median", "eso35-q1": "Q1", "eso35-q2": "Q2", "eso35-q3": "Q3",
-         "eso35-q4": "Q4"}
+_KEYS = {
+    "eso35-median": "median",
+    "eso35-q1": "Q1",
+    "eso35-q2": "Q2",
+    "eso35-q3": "Q3",
+    "eso35-q4": "Q4",
+}
 
 
 @lru_cache(maxsize=1)

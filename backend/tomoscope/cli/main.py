@@ -8,6 +8,9 @@ import sys
 from collections.abc import Sequence
 
 from tomoscope import __version__
+from tomoscope.cli.errors import CLIError
+
+__all__ = ["CLIError", "build_parser", "main"]
 
 # Each module defines ``register(subparsers)``, which adds its sub-command(s) and sets
 # ``func(args) -> int`` as the handler.
@@ -20,10 +23,6 @@ SUBCOMMAND_MODULES = [
     "tomoscope.cli.table",
     "tomoscope.cli.report",
 ]
-
-
-class CLIError(Exception):
-    """Bad input from the user: printed as one line, exit status 2."""
 
 
 def build_parser() -> argparse.ArgumentParser:

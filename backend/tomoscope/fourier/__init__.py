@@ -3,4 +3,10 @@
 from tomoscope.fourier.engine import ENGINE_VERSION, EngineResult, tomographic_error
 from tomoscope.fourier.system import SystemConfig, SystemConfigError
 
-__all__ = ["ENGINE_VERSION", "EngineResult", "SystemConfig", "SystemConfigError", "tomographic_error"]
+__all__ = [
+    "ENGINE_VERSION",
+    "EngineResult",
+    "SystemConfig",
+    "SystemConfigError",
+    "tomographic_error",
+]

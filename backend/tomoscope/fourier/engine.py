@@ -1,26 +1,218 @@
-"""Public entry point of the Fourier engine (implementation in progress)."""
+"""The fast Fourier engine: on-axis MMSE tomographic error of many profiles in one call.
+
+Model (DESIGN.md section 3; Neichel, Fusco & Conan 2009, JOSA A 26, 219): per spatial frequency
+the K guide-star Shack-Hartmann measurements are combined by the MMSE reconstructor whose prior is
+the true profile; one DM at the ground applies the on-axis estimate. The residual PSD
+R(f) = T(f) + Π(f) N(f) (tomographic error plus the piston-filtered propagated noise) is
+integrated over the DM-controlled square |fx|, |fy| < 1/(2 pitch).
+
+Speed comes from the structure of the problem:
+- every entry of the K × K covariance depends on f only through samples of the profile's 1-D
+  transform χ(u) = Σ_l J_l exp(2iπ h'_l u); χ is tabulated once per profile on a uniform grid in u
+  (one matrix product for a whole database sharing an altitude grid) and interpolated;
+- for centrosymmetric asterisms the solve is a real symmetric one (see kernels.py);
+- a nested polar quadrature over one quadrant (quadrature.py) gives, from one pass, the integral
+  and an estimate of its error, and profiles whose estimate exceeds ``rtol`` are refined.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from tomoscope.fourier.system import SystemConfig
+from tomoscope.fourier import kernels
+from tomoscope.fourier.geometry import layer_geometry
+from tomoscope.fourier.quadrature import MAX_LEVEL, PolarRule, polar_rule
+from tomoscope.fourier.reference import REG_FLOOR
+from tomoscope.fourier.spectrum import piston_filter, sh_response2, von_karman_unit_psd
+from tomoscope.fourier.system import ARCMIN, MAX_ASTERISM_ARCMIN, SystemConfig, SystemConfigError
 
-ENGINE_VERSION = "0.1.0"
+ENGINE_VERSION = "1.0.0"
+"""Changes whenever a result of the engine changes; error databases store it (staleness)."""
+
+START_LEVEL = 2
+"""Quadrature level every profile is evaluated at (refined levels follow where needed)."""
+ACCEPT_SECOND = 3.0
+"""A level is accepted when |I_ℓ − I_ℓ−1| ≤ rtol and |I_ℓ−1 − I_ℓ−2| ≤ ACCEPT_SECOND · rtol."""
+POINTS_PER_PERIOD = 32
+"""Table samples per period of the fastest term of χ(u) (the highest stretched altitude)."""
+PROFILE_CHUNK = 1024
 
 
 @dataclass
 class EngineResult:
-    """Errors in nm at the science wavelength, shape ``cn2dh.shape[:-1] + (n_asterisms,)``."""
+    """Errors in nm at the science wavelength, shape ``cn2dh.shape[:-1] + (n_asterisms,)``.
+
+    ``total_nm² = tomography_nm² + noise_nm²``. ``rel_error_estimate`` is the estimated relative
+    quadrature error of ``total_nm`` (nm, conservative: the difference from the next coarser
+    nested rule). ``level`` is the quadrature level used.
+    """
 
     asterisms_arcmin: NDArray[np.float64]
     total_nm: NDArray[np.float64]
     tomography_nm: NDArray[np.float64]
     noise_nm: NDArray[np.float64]
     rel_error_estimate: NDArray[np.float64]
+    level: NDArray[np.int64] = field(repr=False)
+
+    def as_dict(self, index: tuple[int, ...] = ()) -> dict[str, Any]:
+        return {
+            "asterisms_arcmin": self.asterisms_arcmin.tolist(),
+            "tomo_nm": self.total_nm[index].tolist(),
+            "tomography_nm": self.tomography_nm[index].tolist(),
+            "noise_nm": self.noise_nm[index].tolist(),
+        }
+
+
+def _is_centrosymmetric(system: SystemConfig) -> bool:
+    return system.n_lgs % 2 == 0
+
+
+def _slots(
+    system: SystemConfig, asterism_arcmin: float, general: bool = False
+) -> dict[str, NDArray[Any]]:
+    """Direction vectors v_s with u = f·v_s of the distinct table samples a node needs.
+
+    Slots refer to a vector or to its opposite (χ(−u) = χ(u)*): a negative slot number −(s + 1)
+    means the conjugate of slot s. For the hexagon the 12 entries of the real 6 × 6 system need
+    only 9 distinct samples (α_k + α_k' and α_k − α_k' are often ± another star's direction).
+    """
+    alpha = system.guide_star_directions(asterism_arcmin)
+    K = alpha.shape[0]
+    scale = max(float(np.abs(alpha).max()), 1e-300)
+    vecs: list[NDArray[np.float64]] = []
+
+    def slot(v: NDArray[np.float64]) -> int:
+        for s, w in enumerate(vecs):
+            if np.allclose(v, w, rtol=0, atol=1e-12 * scale):
+                return s
+            if np.allclose(v, -w, rtol=0, atol=1e-12 * scale):
+                return -(s + 1)
+        vecs.append(v)
+        return len(vecs) - 1
+
+    if _is_centrosymmetric(system) and not general:
+        m = K // 2
+        sx = np.array([slot(alpha[k]) for k in range(m)], dtype=np.int64)
+        sb = np.zeros((m, m), dtype=np.int64)
+        sc = np.zeros((m, m), dtype=np.int64)
+        for k in range(m):
+            for kk in range(k, m):
+                if kk > k:
+                    sb[k, kk] = slot(alpha[k] - alpha[kk])
+                sc[k, kk] = slot(alpha[k] + alpha[kk])
+        return {"vecs": np.array(vecs), "x": sx, "b": sb, "c": sc}
+    sx = np.array([slot(alpha[k]) for k in range(K)], dtype=np.int64)
+    sd = np.zeros((K, K), dtype=np.int64)
+    for k in range(K):
+        for kk in range(k + 1, K):
+            sd[k, kk] = slot(alpha[k] - alpha[kk])
+    return {"vecs": np.array(vecs), "x": sx, "d": sd}
+
+
+def _interp_plan(u: NDArray[np.float64], du: float, n_table: int):
+    """Index and 6-point Lagrange weights for χ(u) from a table at u_i = (i − guard) Δu.
+
+    χ(−u) = χ(u)* (real layers), so only u ≥ 0 is tabulated; the returned flag marks u < 0.
+    """
+    pos = np.abs(u) / du + kernels.TABLE_GUARD
+    i = np.floor(pos).astype(np.int64)
+    if i.size and i.max() + 3 >= n_table:
+        raise AssertionError("χ table too short for the quadrature nodes")
+    t = (pos - i)[..., None]
+    nodes = np.arange(-2, 4)
+    w = np.ones(t.shape[:-1] + (6,))
+    for a, na in enumerate(nodes):
+        for nb in nodes:
+            if nb != na:
+                w[..., a] *= (t[..., 0] - nb) / (na - nb)
+    return i, np.ascontiguousarray(w), u < 0
+
+
+@dataclass
+class _NodeData:
+    rule: PolarRule
+    phi0: NDArray[np.float64]
+    pist: NDArray[np.float64]
+    eps: NDArray[np.float64]
+
+
+def _node_data(system: SystemConfig, level: int) -> _NodeData:
+    rule = polar_rule(system.cutoff_frequency, level)
+    f = np.hypot(rule.fx, rule.fy)
+    pist = piston_filter(f, system.telescope_diameter_m)
+    phi0 = von_karman_unit_psd(f**2, system.wavelength_m, system.outer_scale_m) * pist
+    g = sh_response2(rule.fx, rule.fy, system.subaperture_m) * phi0
+    eps = system.noise_rad2_at_science / g
+    return _NodeData(rule, phi0, pist, eps)
+
+
+_PLANS: dict[tuple[Any, ...], tuple[Any, ...]] = {}
+_PLAN_CACHE_SIZE = 64
+
+
+def _plan(
+    system: SystemConfig,
+    level: int,
+    asterism: float,
+    du: float,
+    n_table: int,
+    general: bool = False,
+):
+    """Profile-independent data of one quadrature level (nodes, spectra, interpolation plan)."""
+    key = (
+        system.telescope_diameter_m,
+        system.subaperture_m,
+        system.dm_pitch_m,
+        system.n_lgs,
+        system.outer_scale_m,
+        system.noise_rad2_at_science,
+        system.wavelength_m,
+        level,
+        asterism,
+        du,
+        n_table,
+        general,
+    )
+    hit = _PLANS.get(key)
+    if hit is None:
+        nd = _node_data(system, level)
+        sl = _slots(system, asterism, general)
+        u = np.outer(nd.rule.fx, sl["vecs"][:, 0]) + np.outer(nd.rule.fy, sl["vecs"][:, 1])
+        idx, w, cj = _interp_plan(u, du, n_table)
+        hit = (nd, sl, idx, w, cj)
+        if len(_PLANS) >= _PLAN_CACHE_SIZE:
+            _PLANS.pop(next(iter(_PLANS)))
+        _PLANS[key] = hit
+    return hit
+
+
+def _table_spacing(h_stretched_max: float, asterism_max_arcmin: float, cutoff: float):
+    """Spacing and length of the χ table.
+
+    The spacing resolves the fastest term of χ, exp(2iπ h'_max u), with POINTS_PER_PERIOD
+    samples; h'_max is rounded up to a multiple of 5 km so that databases on similar grids share
+    cached interpolation plans. u = f·v reaches at most √2 fc |α_k ± α_k'| ≤ √2 fc Θ.
+    """
+    hq = 5000.0 * np.ceil(max(h_stretched_max, 1.0) / 5000.0)
+    du = 1.0 / (hq * POINTS_PER_PERIOD)
+    u_max = np.sqrt(2.0) * cutoff * asterism_max_arcmin * ARCMIN
+    n_table = int(np.ceil(u_max / du)) + 2 * kernels.TABLE_GUARD + 2
+    return du, n_table
+
+
+def _check_inputs(
+    heights_m: ArrayLike, cn2dh: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    from tomoscope.atmosphere.profile import validate_layers
+
+    h = np.asarray(heights_m, dtype=float)
+    j = np.asarray(cn2dh, dtype=float)
+    validate_layers(h, j)
+    return h, j
 
 
 def tomographic_error(
@@ -29,7 +221,153 @@ def tomographic_error(
     system: SystemConfig | None = None,
     asterisms_arcmin: ArrayLike | None = None,
     *,
-    rtol: float = 2e-3,
+    rtol: float = 5e-3,
+    kernel: str = "auto",
 ) -> EngineResult:
-    """On-axis MMSE tomographic error of one or many profiles on a shared altitude grid."""
-    raise NotImplementedError
+    """On-axis MMSE tomographic error of one or many profiles sharing an altitude grid.
+
+    Parameters
+    ----------
+    heights_m : (L,) layer altitudes above the telescope at zenith, metres, strictly increasing.
+    cn2dh : (..., L) integrated strengths J in m^(1/3) (zenith values; the system's zenith angle
+        is applied here).
+    system : the AO system (defaults: the reference system of DESIGN.md section 2).
+    asterisms_arcmin : asterism diameters Θ to evaluate (default: the system's).
+    rtol : target relative accuracy of ``total_nm``; profiles whose estimated quadrature error is
+        larger are refined (up to the finest level).
+    kernel : ``"auto"`` (the real symmetric kernel for centrosymmetric asterisms, the complex one
+        otherwise) or ``"general"`` (always the complex kernel: a check of the specialisation).
+
+    Returns
+    -------
+    EngineResult with arrays of shape ``cn2dh.shape[:-1] + (n_asterisms,)``.
+    """
+    system = SystemConfig() if system is None else system
+    if kernel not in ("auto", "general"):
+        raise ValueError(f"kernel must be 'auto' or 'general', got {kernel!r}")
+    h, j = _check_inputs(heights_m, cn2dh)
+    if asterisms_arcmin is None:
+        ast = np.array([system.asterism_diameter_arcmin], dtype=float)
+    else:
+        ast = np.atleast_1d(np.asarray(asterisms_arcmin, dtype=float))
+    if ast.ndim != 1 or ast.size == 0:
+        raise SystemConfigError("asterisms_arcmin", "must be a non-empty list of diameters")
+    if not np.all(np.isfinite(ast)) or np.any(ast < 0) or np.any(ast > MAX_ASTERISM_ARCMIN):
+        raise SystemConfigError(
+            "asterisms_arcmin", f"diameters must be within [0, {MAX_ASTERISM_ARCMIN}] arcmin"
+        )
+    lead_shape = j.shape[:-1]
+    jf = j.reshape(-1, h.size)
+    n_prof = jf.shape[0]
+
+    geo = layer_geometry(h, system)
+    j_los = jf * geo.airmass
+    j_tot = j_los.sum(axis=1)
+    js = np.ascontiguousarray(j_los[:, geo.sensed])
+    hs = geo.stretched_m[geo.sensed]
+    j_sensed = js.sum(axis=1)
+
+    var_t = np.zeros((n_prof, ast.size))
+    var_n = np.zeros((n_prof, ast.size))
+    est = np.zeros((n_prof, ast.size))
+    lev = np.zeros((n_prof, ast.size), dtype=np.int64)
+
+    # Nothing sensed (all layers above the LGS): the whole turbulence is the residual.
+    blind = j_sensed <= 0
+    if blind.any():
+        nd = _node_data(system, MAX_LEVEL)
+        var_t[blind] = (j_tot[blind] * np.dot(nd.rule.weights, nd.phi0))[:, None]
+        lev[blind] = MAX_LEVEL
+
+    du, n_table = _table_spacing(
+        float(hs.max()) if hs.size else 0.0, float(ast.max()), system.cutoff_frequency
+    )
+    u_tab = (np.arange(n_table) - float(kernels.TABLE_GUARD)) * du
+    phase = 2.0 * np.pi * np.outer(hs, u_tab)
+    cos_t, sin_t = np.cos(phase), np.sin(phase)
+
+    live = np.flatnonzero(~blind)
+    for c0 in range(0, live.size, PROFILE_CHUNK):
+        rows = live[c0 : c0 + PROFILE_CHUNK]
+        table = np.ascontiguousarray(js[rows] @ cos_t + 1j * (js[rows] @ sin_t))
+        jt = j_tot[rows]
+        for ia in range(ast.size):
+            todo = np.arange(rows.size)
+            level = START_LEVEL
+            while todo.size:
+                nd, sl, idx, w, cj = _plan(
+                    system, level, float(ast[ia]), du, n_table, general=kernel == "general"
+                )
+                out = np.empty((todo.size, 6))
+                r = nd.rule
+                if "c" in sl:
+                    kernels.integrate_centrosymmetric(
+                        table,
+                        todo,
+                        idx,
+                        w,
+                        cj,
+                        sl["x"],
+                        sl["b"],
+                        sl["c"],
+                        nd.phi0,
+                        nd.pist,
+                        nd.eps,
+                        REG_FLOOR,
+                        jt,
+                        r.weights,
+                        r.weights_coarse,
+                        r.weights_coarse2,
+                        out,
+                    )
+                else:
+                    kernels.integrate_general(
+                        table,
+                        todo,
+                        idx,
+                        w,
+                        cj,
+                        sl["x"],
+                        sl["d"],
+                        nd.phi0,
+                        nd.pist,
+                        nd.eps,
+                        REG_FLOOR,
+                        jt,
+                        r.weights,
+                        r.weights_coarse,
+                        r.weights_coarse2,
+                        out,
+                    )
+                i0 = out[:, 0] + out[:, 1]
+                i1 = out[:, 2] + out[:, 3]
+                i2 = out[:, 4] + out[:, 5]
+                scale = np.where(i0 > 0, i0, 1.0)
+                # relative errors in nm are half those of the variance
+                e1 = 0.5 * np.abs(i0 - i1) / scale
+                e2 = 0.5 * np.abs(i1 - i2) / scale
+                g = rows[todo]
+                var_t[g, ia] = out[:, 0]
+                var_n[g, ia] = out[:, 1]
+                est[g, ia] = e1
+                lev[g, ia] = level
+                if level >= MAX_LEVEL:
+                    break
+                # Accept a level when the last two nested differences are both small: a single
+                # small difference can be luck when R(f) has sharp peaks (few discrete layers)
+                # that neither nested rule resolves.
+                ok = (e1 <= rtol) & (e2 <= ACCEPT_SECOND * rtol)
+                todo = todo[~ok]
+                level += 1
+
+    to_nm = system.wavelength_m * 1e9 / (2.0 * np.pi)
+    var_t = np.maximum(var_t, 0.0)
+    shape = lead_shape + (ast.size,)
+    return EngineResult(
+        asterisms_arcmin=ast,
+        total_nm=(np.sqrt(var_t + var_n) * to_nm).reshape(shape),
+        tomography_nm=(np.sqrt(var_t) * to_nm).reshape(shape),
+        noise_nm=(np.sqrt(var_n) * to_nm).reshape(shape),
+        rel_error_estimate=est.reshape(shape),
+        level=lev.reshape(shape),
+    )

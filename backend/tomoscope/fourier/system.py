@@ -65,8 +65,14 @@ class SystemConfig:
     zenith_deg: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("telescope_diameter_m", "subaperture_m", "dm_pitch_m", "outer_scale_m",
-                     "noise_wavelength_m", "wavelength_m"):
+        for name in (
+            "telescope_diameter_m",
+            "subaperture_m",
+            "dm_pitch_m",
+            "outer_scale_m",
+            "noise_wavelength_m",
+            "wavelength_m",
+        ):
             v = getattr(self, name)
             _check_number(name, v)
             if not v > 0:
@@ -91,7 +97,9 @@ class SystemConfig:
             raise SystemConfigError("noise_rad2", f"must be >= 0, got {self.noise_rad2}")
         _check_number("zenith_deg", self.zenith_deg)
         if not 0 <= self.zenith_deg <= 70:
-            raise SystemConfigError("zenith_deg", f"must be within [0, 70] deg, got {self.zenith_deg}")
+            raise SystemConfigError(
+                "zenith_deg", f"must be within [0, 70] deg, got {self.zenith_deg}"
+            )
         if self.subaperture_m > self.telescope_diameter_m:
             raise SystemConfigError("subaperture_m", "is larger than the telescope")
 
@@ -115,9 +123,15 @@ class SystemConfig:
         """Distance to the LGS along the line of sight (H sec γ), None for NGS."""
         return None if self.lgs_altitude_m is None else self.lgs_altitude_m * self.airmass
 
-    def guide_star_directions(self, asterism_diameter_arcmin: float | None = None) -> NDArray[np.float64]:
-        """Guide-star directions α_k (radians), shape (n_lgs, 2), evenly on a circle of radius Θ/2."""
-        theta = self.asterism_diameter_arcmin if asterism_diameter_arcmin is None else asterism_diameter_arcmin
+    def guide_star_directions(
+        self, asterism_diameter_arcmin: float | None = None
+    ) -> NDArray[np.float64]:
+        """Guide-star directions α_k (rad), shape (n_lgs, 2), evenly on a circle of radius Θ/2."""
+        theta = (
+            self.asterism_diameter_arcmin
+            if asterism_diameter_arcmin is None
+            else asterism_diameter_arcmin
+        )
         radius = 0.5 * theta * ARCMIN
         phi = 2.0 * np.pi * np.arange(self.n_lgs) / self.n_lgs
         return radius * np.stack([np.cos(phi), np.sin(phi)], axis=-1)
@@ -139,9 +153,15 @@ class SystemConfig:
         known = {f.name for f in dataclasses.fields(cls)}
         for key in data:
             if key not in known:
-                raise SystemConfigError(key, f"unknown system parameter; known: {', '.join(sorted(known))}")
+                raise SystemConfigError(
+                    key, f"unknown system parameter; known: {', '.join(sorted(known))}"
+                )
         values = dict(data)
-        if "n_lgs" in values and isinstance(values["n_lgs"], float) and values["n_lgs"].is_integer():
+        if (
+            "n_lgs" in values
+            and isinstance(values["n_lgs"], float)
+            and values["n_lgs"].is_integer()
+        ):
             values["n_lgs"] = int(values["n_lgs"])
         for key, v in values.items():
             if key == "lgs_altitude_m" and v is None:

@@ -1,0 +1,246 @@
+"""Compiled (numba) kernels of the fast path: per frequency a small Hermitian solve per profile.
+
+Both kernels read χ(u) = Σ_l J_l exp(2iπ h'_l u), the one-dimensional transform of a profile's
+sensed layers, from a table on a uniform grid (6-point Lagrange interpolation), build the
+normalised covariance A = X + ε I of the guide-star measurements (X_kk' = χ(f·(α_k − α_k')),
+right-hand side x_k = χ(f·α_k), ε = σ²/(|m|² φ0)), solve A y = x by Cholesky and accumulate
+
+    T(f) = φ0 (J_tot − xᴴy − ε_r ‖y‖²)      N(f) = φ0 ε ‖y‖²      R = T + Π N
+
+with the weights of the quadrature level and of the two nested levels below it.
+``integrate_centrosymmetric`` is the specialisation for asterisms with α_{k+M} = −α_k (even
+numbers of evenly spaced stars): there the unitary change of basis (v_k ± v_{k+M})/√2 makes A
+real symmetric and x real, halving the work twice over; ``integrate_general`` handles any
+layout with a complex Cholesky.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+_SQRT2 = np.sqrt(2.0)
+
+
+TABLE_GUARD = 3
+"""Samples below u = 0 at the start of a χ table: the table holds χ((i − TABLE_GUARD) Δu)."""
+
+
+@nb.njit(inline="always")
+def _get(chi, s):
+    # slot s, or the conjugate of slot −(s + 1)
+    if s >= 0:
+        return chi[s]
+    return chi[-s - 1].conjugate()
+
+
+@nb.njit(inline="always", fastmath=False)
+def _interp(table, p, idx, w, cj):
+    # 6-point Lagrange on the uniform table: error ~ 1e-2 (2π/n)^6 at n samples per period
+    i = idx
+    v = (
+        w[0] * table[p, i - 2]
+        + w[1] * table[p, i - 1]
+        + w[2] * table[p, i]
+        + w[3] * table[p, i + 1]
+        + w[4] * table[p, i + 2]
+        + w[5] * table[p, i + 3]
+    )
+    if cj:
+        return v.conjugate()
+    return v
+
+
+@nb.njit(parallel=True, cache=True, fastmath=False)
+def integrate_centrosymmetric(
+    table,
+    prof,
+    idx,
+    wts,
+    cj,
+    slot_x,
+    slot_b,
+    slot_c,
+    phi0,
+    pist,
+    eps,
+    eps_floor,
+    j_tot,
+    w_f,
+    w_c,
+    w_c2,
+    out,
+):  # pragma: no cover
+    n_nodes = idx.shape[0]
+    m = slot_x.shape[0]
+    n2 = 2 * m
+    for q in nb.prange(prof.shape[0]):
+        p = prof[q]
+        a = np.empty((n2, n2))
+        x = np.empty(n2)
+        chi = np.empty(idx.shape[1], dtype=np.complex128)
+        tf = 0.0
+        nf = 0.0
+        tc = 0.0
+        nc = 0.0
+        tc2 = 0.0
+        nc2 = 0.0
+        y = np.empty(n2)
+        js = table[p, TABLE_GUARD].real  # χ(0) = Σ J sensed
+        jt = j_tot[p]
+        for n in range(n_nodes):
+            for s in range(idx.shape[1]):
+                chi[s] = _interp(table, p, idx[n, s], wts[n, s], cj[n, s])
+            er = eps_floor * js if eps_floor * js > eps[n] else eps[n]
+            for k in range(m):
+                xv = _get(chi, slot_x[k])
+                x[k] = _SQRT2 * xv.real
+                x[m + k] = _SQRT2 * xv.imag
+                for kk in range(k, m):
+                    if kk == k:
+                        b = complex(js, 0.0)
+                    else:
+                        b = _get(chi, slot_b[k, kk])
+                    c = _get(chi, slot_c[k, kk])
+                    a[k, kk] = b.real + c.real
+                    a[m + k, m + kk] = b.real - c.real
+                    a[k, m + kk] = c.imag - b.imag
+                    a[m + k, kk] = b.imag + c.imag
+                    if kk != k:
+                        # lower triangle of the 2×2 block structure: Ã is symmetric
+                        a[kk, k] = a[k, kk]
+                        a[m + kk, m + k] = a[m + k, m + kk]
+                        a[kk, m + k] = a[m + k, kk]
+                        a[m + kk, k] = a[k, m + kk]
+            for k in range(n2):
+                a[k, k] += er
+            # Cholesky a = L Lᵀ in the lower triangle
+            for j in range(n2):
+                d = a[j, j]
+                for k in range(j):
+                    d -= a[j, k] * a[j, k]
+                d = np.sqrt(d)
+                a[j, j] = d
+                for i in range(j + 1, n2):
+                    v = a[i, j]
+                    for k in range(j):
+                        v -= a[i, k] * a[j, k]
+                    a[i, j] = v / d
+            # y = L⁻ᵀ L⁻¹ x, keeping x for the dot product
+            for i in range(n2):
+                v = x[i]
+                for k in range(i):
+                    v -= a[i, k] * y[k]
+                y[i] = v / a[i, i]
+            for i in range(n2 - 1, -1, -1):
+                v = y[i]
+                for k in range(i + 1, n2):
+                    v -= a[k, i] * y[k]
+                y[i] = v / a[i, i]
+            qv = 0.0
+            nv = 0.0
+            for i in range(n2):
+                qv += x[i] * y[i]
+                nv += y[i] * y[i]
+            t = phi0[n] * (jt - qv - er * nv)
+            nn = pist[n] * phi0[n] * eps[n] * nv
+            tf += w_f[n] * t
+            nf += w_f[n] * nn
+            tc += w_c[n] * t
+            nc += w_c[n] * nn
+            tc2 += w_c2[n] * t
+            nc2 += w_c2[n] * nn
+        out[q, 0] = tf
+        out[q, 1] = nf
+        out[q, 2] = tc
+        out[q, 3] = nc
+        out[q, 4] = tc2
+        out[q, 5] = nc2
+
+
+@nb.njit(parallel=True, cache=True, fastmath=False)
+def integrate_general(
+    table,
+    prof,
+    idx,
+    wts,
+    cj,
+    slot_x,
+    slot_d,
+    phi0,
+    pist,
+    eps,
+    eps_floor,
+    j_tot,
+    w_f,
+    w_c,
+    w_c2,
+    out,
+):  # pragma: no cover
+    n_nodes = idx.shape[0]
+    kn = slot_x.shape[0]
+    for q in nb.prange(prof.shape[0]):
+        p = prof[q]
+        a = np.empty((kn, kn), dtype=np.complex128)
+        x = np.empty(kn, dtype=np.complex128)
+        y = np.empty(kn, dtype=np.complex128)
+        chi = np.empty(idx.shape[1], dtype=np.complex128)
+        tf = 0.0
+        nf = 0.0
+        tc = 0.0
+        nc = 0.0
+        tc2 = 0.0
+        nc2 = 0.0
+        js = table[p, TABLE_GUARD].real
+        jt = j_tot[p]
+        for n in range(n_nodes):
+            for s in range(idx.shape[1]):
+                chi[s] = _interp(table, p, idx[n, s], wts[n, s], cj[n, s])
+            er = eps_floor * js if eps_floor * js > eps[n] else eps[n]
+            for k in range(kn):
+                x[k] = _get(chi, slot_x[k])
+                a[k, k] = js + er
+                for kk in range(k + 1, kn):
+                    v = _get(chi, slot_d[k, kk])  # χ(f·(α_k − α_kk))
+                    a[kk, k] = v.conjugate()
+            # Cholesky a = L Lᴴ (lower triangle)
+            for j in range(kn):
+                d = a[j, j].real
+                for k in range(j):
+                    d -= (a[j, k] * a[j, k].conjugate()).real
+                d = np.sqrt(d)
+                a[j, j] = d
+                for i in range(j + 1, kn):
+                    v = a[i, j]
+                    for k in range(j):
+                        v -= a[i, k] * a[j, k].conjugate()
+                    a[i, j] = v / d
+            for i in range(kn):
+                v = x[i]
+                for k in range(i):
+                    v -= a[i, k] * y[k]
+                y[i] = v / a[i, i].real
+            for i in range(kn - 1, -1, -1):
+                v = y[i]
+                for k in range(i + 1, kn):
+                    v -= a[k, i].conjugate() * y[k]
+                y[i] = v / a[i, i].real
+            qv = 0.0
+            nv = 0.0
+            for i in range(kn):
+                qv += (x[i].conjugate() * y[i]).real
+                nv += (y[i].conjugate() * y[i]).real
+            t = phi0[n] * (jt - qv - er * nv)
+            nn = pist[n] * phi0[n] * eps[n] * nv
+            tf += w_f[n] * t
+            nf += w_f[n] * nn
+            tc += w_c[n] * t
+            nc += w_c[n] * nn
+            tc2 += w_c2[n] * t
+            nc2 += w_c2[n] * nn
+        out[q, 0] = tf
+        out[q, 1] = nf
+        out[q, 2] = tc
+        out[q, 3] = nc
+        out[q, 4] = tc2
+        out[q, 5] = nc2
