@@ -220,7 +220,8 @@ def test_changing_the_asterism_diameter_recomputes_for_the_new_system(page, tabl
     assert med == pytest.approx(float(np.median(new_table["total_nm"]["3"])), rel=1e-9)
     title = cards.first.locator(".plot").evaluate("d => d.layout.title.text")
     assert "Θ = 3′" in title
-    assert new_db in cards.first.locator(".system-tag").inner_text()
+    summary = next(d for d in get_json(page.base + "/api/v1/databases") if d["id"] == new_db)
+    assert summary["name"] in cards.first.locator(".system-tag").inner_text()
     assert "Θ = 3′" in page.locator("#sys-shown").inner_text()
     # errors at 3′ lie between those at 2′ and 4′ for every profile (monotonic in Θ)
     e2 = np.array(table["total_nm"]["2"])
