@@ -27,11 +27,13 @@ const LABELLED = new Set(["eso35", "category"]);
 
 const FONT = { family: "system-ui, -apple-system, Segoe UI, Roboto, sans-serif", size: 12 };
 
-export function baseLayout(title) {
+/** Title on two lines: what is plotted, then (smaller) the system it is for. */
+export function baseLayout(title, systemTag = "") {
+  const text = systemTag ? `${title}<br><sup>${systemTag}</sup>` : title;
   return {
-    title: { text: title, font: { size: 14 }, x: 0.01, xanchor: "left" },
+    title: { text, font: { size: 14 }, x: 0.01, xanchor: "left", y: 0.97, yanchor: "top" },
     font: FONT,
-    margin: { l: 60, r: 20, t: 40, b: 100 },
+    margin: { l: 60, r: 20, t: 58, b: 100 },
     hovermode: "closest",
     showlegend: true,
     legend: { orientation: "h", yanchor: "top", y: -0.2, font: { size: 11 } },
@@ -102,7 +104,10 @@ export function histogramFigure(t, k, comparisons, systemTag, widthPx = 400) {
       line: { color: COLOURS.median, width: 2, dash: "dash" },
     }),
   );
-  const layout = baseLayout(`Tomographic error, Θ = ${fmt(t.asterisms[k])}′ · ${systemTag}`);
+  const layout = baseLayout(`Tomographic error, Θ = ${fmt(t.asterisms[k])}′`, systemTag);
+  // Narrow cards: the key is one line of HTML above the histograms instead of a legend each.
+  layout.showlegend = false;
+  layout.margin = { ...layout.margin, b: 48 };
   layout.xaxis = { title: { text: "total tomographic error (nm)" }, zeroline: false };
   layout.yaxis = { title: { text: "profiles" }, range: [0, top * 1.25], fixedrange: true };
   layout.bargap = 0;
@@ -208,7 +213,7 @@ export function densityFigure(t, k, comparisons, systemTag, gl) {
       hovertemplate: "%{text}<br>r0 %{x:.1f} cm<br>%{y:.0f} nm<extra></extra>",
     });
   }
-  const layout = baseLayout(`Error against r0, Θ = ${fmt(t.asterisms[k])}′ · ${systemTag}`);
+  const layout = baseLayout(`Error against r0, Θ = ${fmt(t.asterisms[k])}′`, systemTag);
   layout.xaxis = { title: { text: "r0 at 500 nm (cm)" }, zeroline: false };
   layout.yaxis = { title: { text: "total tomographic error (nm)" }, zeroline: false };
   return { data, layout };
@@ -247,7 +252,7 @@ export function percentileFigure(t, pct, ka, kb, systemTag, gl) {
       hovertemplate: "%{text}: %{x:.1f} % → %{y:.1f} %<extra></extra>",
     },
   ];
-  const layout = baseLayout(`Percentile at ${fmt(t.asterisms[ka])}′ against ${fmt(t.asterisms[kb])}′ · ${systemTag}`);
+  const layout = baseLayout(`Percentile at ${fmt(t.asterisms[ka])}′ against ${fmt(t.asterisms[kb])}′`, systemTag);
   layout.xaxis = { title: { text: `percentile of error at Θ = ${fmt(t.asterisms[ka])}′` }, range: [-2, 102] };
   layout.yaxis = { title: { text: `percentile of error at Θ = ${fmt(t.asterisms[kb])}′` }, range: [-2, 102], scaleanchor: "x" };
   return { data, layout };

@@ -63,7 +63,7 @@ export async function refreshView(view) {
 }
 
 const config = (name) => ({ responsive: true, displaylogo: false, toImageButtonOptions: { format: "png", filename: `tomoscope-${name}`, scale: 2 } });
-const tag = () => ` · ${ctx.app.current.tag}`;
+const tag = () => ctx.app.current.tag;
 
 async function drawScaling(div, enc) {
   const { app } = ctx;
@@ -82,7 +82,7 @@ async function drawScaling(div, enc) {
     }
     rows.push([s.name ?? s.id, f.alpha, f.beta, f.sigma0_nm2 ?? f.sigma0_2_nm2, f.max_abs_residual ?? f.max_residual, f.flagged ?? f.flag]);
   });
-  const layout = baseLayout(`Error against asterism diameter${tag()}`);
+  const layout = baseLayout(`Error against asterism diameter`, tag());
   layout.shapes = [];
   layout.annotations = [];
   layout.xaxis = { title: { text: "asterism diameter Θ (arcmin)" } };
@@ -119,7 +119,7 @@ async function drawAveraging(div, enc) {
   add("median profile: error (nm)", r.median?.total_nm ?? r.median_total_nm, COLOURS.category, "solid", "y");
   add("mean profile: r0 (cm)", (r.mean?.r0_m ?? r.mean_r0_m)?.map((v) => v * 100), COLOURS.eso35, "dot", "y2");
   add("median profile: r0 (cm)", (r.median?.r0_m ?? r.median_r0_m)?.map((v) => v * 100), COLOURS.category, "dot", "y2");
-  const layout = baseLayout(`Averaging study, Θ = ${fmt(app.state.a)}′${tag()}`);
+  const layout = baseLayout(`Averaging study, Θ = ${fmt(app.state.a)}′`, tag());
   layout.shapes = [];
   layout.annotations = [];
   layout.xaxis = { title: { text: "number of profiles averaged N" } };
@@ -141,7 +141,7 @@ async function drawCompression(div, enc) {
     const full = r.full_nm ?? r.reference_nm;
     full.forEach((v, i) => data.push({ type: "scatter", mode: "lines", name: `uncompressed ${Object.keys(pct)[i] ?? ""} %`, x: [Math.min(...n), Math.max(...n)], y: [v, v], line: { color: "#999", dash: "dash" } }));
   }
-  const layout = baseLayout(`Layer compression, Θ = ${fmt(app.state.a)}′${tag()}`);
+  const layout = baseLayout(`Layer compression, Θ = ${fmt(app.state.a)}′`, tag());
   layout.shapes = [];
   layout.annotations = [];
   layout.xaxis = { title: { text: "number of equivalent layers N" }, type: "log" };
