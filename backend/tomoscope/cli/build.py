@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from tomoscope.atmosphere.profileset import ProfileSet
-from tomoscope.cli.main import CLIError
+from tomoscope.cli.errors import CLIError
 from tomoscope.database import build as dbbuild
 from tomoscope.database.store import DatabaseError, load_database, save_database
 from tomoscope.fourier.system import SystemConfig, SystemConfigError

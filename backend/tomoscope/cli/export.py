@@ -21,7 +21,7 @@ from typing import Any, TextIO
 import numpy as np
 import pandas as pd
 
-from tomoscope.cli.main import CLIError
+from tomoscope.cli.errors import CLIError
 from tomoscope.database.model import ErrorDatabase
 from tomoscope.database.store import DatabaseError, default_database_path, load_database
 from tomoscope.fourier import ENGINE_VERSION

@@ -15,7 +15,7 @@ from tomoscope.atmosphere.io import (
     read_profiles,
     write_profiles,
 )
-from tomoscope.cli.main import CLIError
+from tomoscope.cli.errors import CLIError
 
 _OUT_FORMATS = ("csv", *FORMATS)
 

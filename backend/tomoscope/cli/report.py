@@ -10,7 +10,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from tomoscope.cli.main import CLIError
+from tomoscope.cli.errors import CLIError
 from tomoscope.cli.table import load
 
 

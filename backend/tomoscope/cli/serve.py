@@ -31,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
 
     from tomoscope.api.app import create_app
     from tomoscope.api.settings import Settings
-    from tomoscope.cli.main import CLIError
+    from tomoscope.cli.errors import CLIError
 
     overrides = {k: v for k, v in {
         "db_path": args.db, "host": args.host, "port": args.port, "state_dir": args.state_dir,

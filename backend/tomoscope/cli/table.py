@@ -13,7 +13,7 @@ import sys
 from typing import Any
 
 from tomoscope.analysis.comparison import ComparisonTable, comparison_table
-from tomoscope.cli.main import CLIError
+from tomoscope.cli.errors import CLIError
 from tomoscope.database.model import ErrorDatabase
 
 
