@@ -1,0 +1,49 @@
+# tomoscope: the two set-up commands of the README, and a few helpers.
+#   make serve   create .venv, install tomoscope, start the dashboard on the default database
+#   make test    install the test dependencies (Debian's Chromium included) and run every test
+
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+HOST ?= 127.0.0.1
+PORT ?= 8000
+PYTEST_ARGS ?=
+
+.PHONY: serve test install install-test chromium lint bench clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+
+install: $(BIN)/python
+	$(BIN)/pip install --quiet -e .
+
+install-test: $(BIN)/python
+	$(BIN)/pip install --quiet -e ".[test]"
+
+serve: install
+	$(BIN)/tomoscope serve --host $(HOST) --port $(PORT)
+
+# Debian's Chromium drives the browser tests (never `playwright install`: it downloads a browser)
+chromium:
+	@if [ ! -x /usr/bin/chromium ]; then \
+		echo "installing Debian's chromium for the browser tests"; \
+		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; \
+	fi
+
+lint: install-test
+	$(BIN)/ruff check backend tests benchmarks
+	$(BIN)/mypy
+
+test: install-test chromium lint
+	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+bench: install-test
+	$(BIN)/python benchmarks/engine.py
+	$(BIN)/python benchmarks/build.py
+	$(BIN)/python benchmarks/analyses.py
+	$(BIN)/python benchmarks/api.py
+	$(BIN)/python benchmarks/dashboard.py
+
+clean:
+	rm -rf $(VENV) build dist *.egg-info .pytest_cache .mypy_cache .ruff_cache artifacts
