@@ -1,6 +1,6 @@
 """Latency of the REST API under concurrent clients on loopback, and the time of a job.
 
-Starts ``create_app`` behind uvicorn in this process on a free 127.0.0.1 port, then for a bounded
+Starts ``tomoscope serve`` as a separate process on a free 127.0.0.1 port, then for a bounded
 time per endpoint runs 20 concurrent clients (httpx, async) and prints the median and 99th
 percentile latency, the request rate and the error count; finally submits a job recomputing the
 served database for a new system (noise doubled) and times it from POST to "done".
@@ -19,16 +19,13 @@ import os
 import platform
 import socket
 import statistics
+import subprocess
+import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
 import httpx
-import uvicorn
-
-from tomoscope.api.app import create_app
-from tomoscope.api.settings import Settings
 
 API = "/api/v1"
 
@@ -52,11 +49,14 @@ async def hammer(base: str, method: str, path: str, json: object, clients: int,
             nonlocal errors
             while time.perf_counter() < stop:
                 t0 = time.perf_counter()
-                r = await client.request(method, path, json=json)
-                await r.aread()
+                try:
+                    r = await client.request(method, path, json=json)
+                    await r.aread()
+                    failed = r.status_code >= 400
+                except httpx.HTTPError:
+                    failed = True
                 latencies.append(time.perf_counter() - t0)
-                if r.status_code >= 400:
-                    errors += 1
+                errors += failed
 
         await asyncio.gather(*(one() for _ in range(clients)))
     latencies.sort()
@@ -79,18 +79,35 @@ def main() -> None:
 
     print(f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} cores, python {platform.python_version()}")
+    print(f"load average before: {os.getloadavg()[0]:.2f}")
     state = Path(tempfile.mkdtemp(prefix="tomoscope-bench-"))
-    settings = Settings(db_path=args.db, state_dir=state)
-    t0 = time.perf_counter()
-    app = create_app(settings)
-    print(f"app created (database loaded) in {time.perf_counter() - t0:.2f} s")
     port = free_port()
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="error"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    while not server.started:
-        time.sleep(0.02)
+    # The server runs in its own process: clients in the same interpreter would share its GIL.
+    cmd = [sys.executable, "-c", "import sys; from tomoscope.cli.main import main; "
+           "sys.exit(main(sys.argv[1:]))", "serve", "--port", str(port), "--state-dir",
+           str(state), "--log-level", "error"]
+    if args.db is not None:
+        cmd += ["--db", str(args.db)]
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd)
     base = f"http://127.0.0.1:{port}"
+    while True:
+        try:
+            httpx.get(f"{base}{API}/health", timeout=1)
+            break
+        except httpx.TransportError:
+            if proc.poll() is not None:
+                raise SystemExit("the server did not start") from None
+            time.sleep(0.1)
+    print(f"server up (database loaded) in {time.perf_counter() - t0:.2f} s")
+    try:
+        run_cases(base, args)
+    finally:
+        proc.terminate()
+        proc.wait(timeout=20)
+
+
+def run_cases(base: str, args: argparse.Namespace) -> None:
 
     with httpx.Client(base_url=base, timeout=120) as c:
         table = c.get(f"{API}/databases/default/table").json()  # also warms the cache
@@ -135,8 +152,7 @@ def main() -> None:
     ok = "ok" if job["status"] == "done" and dt < 10 else "MISSED"
     print(f"\njob (noise 2 rad², {len(a)} asterisms, {table['n_profiles']} profiles): "
           f"{job['status']} in {dt:.2f} s end to end (target < 10 s) {ok}")
-    server.should_exit = True
-    thread.join(timeout=10)
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":

@@ -82,6 +82,28 @@ class DatabaseEntry:
         return np.asarray(50.0 * (left + right) / col.size)
 
     @cached_property
+    def parameter_rows(self) -> list[dict[str, float | None]]:
+        """Integrated parameters per profile as JSON-ready dicts (NaN as None), built once."""
+        p = self.parameters
+        cols = [c for c in ("r0_m", "seeing_arcsec", "theta0_arcsec", "heff_m", "gl_fraction",
+                            "tau0_ms") if c in p.columns]
+        values = {c: finite_list(p[c].to_numpy()) for c in cols}
+        return [{c: values[c][i] for c in cols} for i in range(len(p))]
+
+    @cached_property
+    def total_rows(self) -> list[dict[str, float | None]]:
+        """Total error per profile keyed by asterism (``{"1": ..., "2": ...}``), built once."""
+        keys = [asterism_key(a) for a in self.db.errors.asterisms_arcmin]
+        cols = [finite_list(self.db.errors.total_nm[:, j]) for j in range(len(keys))]
+        return [{k: cols[j][i] for j, k in enumerate(keys)} for i in range(len(self.db))]
+
+    @cached_property
+    def meta_rows(self) -> list[tuple[str, str, str]]:
+        meta = self.db.profiles.meta
+        return list(zip(meta["id"].astype(str), meta["time"].fillna("").astype(str),
+                        meta["night"].fillna("").astype(str), strict=True))
+
+    @cached_property
     def parameters(self) -> pd.DataFrame:
         return self.db.parameters.reset_index(drop=True)
 

@@ -55,6 +55,10 @@ def get_table(entry: EntryDep, request: Request) -> Response:
 def list_comparisons(entry: EntryDep) -> list[ComparisonOut]:
     """Comparison profiles (ESO 35-layer, category means, cluster means and medoids) with their
     errors for this database's system and their percentiles in its distribution."""
+    with entry._lock:
+        cached = entry.extra.get("comparisons")
+    if cached is not None:
+        return cached  # type: ignore[no-any-return]
     out = []
     for c in entry.db.comparisons:
         heights = np.asarray(c.heights_m, dtype=float)
@@ -68,6 +72,8 @@ def list_comparisons(entry: EntryDep) -> list[ComparisonOut]:
             errors=errors_at(entry, c.errors, 0),
             info=_json_safe(c.info),
         ))
+    with entry._lock:
+        entry.extra["comparisons"] = out
     return out
 
 

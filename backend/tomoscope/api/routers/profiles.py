@@ -11,9 +11,9 @@ from fastapi import APIRouter, HTTPException, Path, Query, Response
 
 from tomoscope.api import downloads
 from tomoscope.api.deps import EntryDep, asterism_column, unprocessable
-from tomoscope.api.models import ProfileDetail, ProfilePage, ProfileSummary
-from tomoscope.api.registry import DatabaseEntry, asterism_key, finite_list
-from tomoscope.api.routers.common import errors_at, num, row_parameters
+from tomoscope.api.models import Parameters, ProfileDetail, ProfilePage, ProfileSummary
+from tomoscope.api.registry import DatabaseEntry, finite_list
+from tomoscope.api.routers.common import errors_at, row_parameters
 
 router = APIRouter(prefix="/databases/{db}/profiles", tags=["profiles"])
 
@@ -75,16 +75,13 @@ def list_profiles(
         mask &= tmask
     rows = np.flatnonzero(mask)
     page = rows[offset : offset + limit]
-    keys = [asterism_key(a) for a in entry.db.errors.asterisms_arcmin]
+    params, totals, metas = entry.parameter_rows, entry.total_rows, entry.meta_rows
     items = [
-        ProfileSummary(
-            id=str(meta["id"].iat[i]),
-            time=_s(meta["time"].iat[i]),
-            night=_s(meta["night"].iat[i]),
-            parameters=row_parameters(entry, int(i)),
-            total_nm={k: num(entry.db.errors.total_nm[i, j]) for j, k in enumerate(keys)},
+        ProfileSummary.model_construct(
+            id=metas[i][0], time=metas[i][1], night=metas[i][2],
+            parameters=Parameters.model_construct(**params[i]), total_nm=totals[i],
         )
-        for i in page
+        for i in page.tolist()
     ]
     return ProfilePage(total=int(rows.size), offset=offset, limit=limit, items=items)
 
