@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import inspect
 import json
 import os
 import platform
@@ -45,7 +46,11 @@ LogCallback = Callable[[str], None]
 DEFAULT_CHUNK_SIZE = 256
 """Profiles per task: big enough that the engine's per-call overhead is amortised, small enough
 that an interrupted build loses little and two workers stay balanced on 10 691 profiles."""
-DEFAULT_RTOL = 2e-3
+
+def engine_default_rtol() -> float:
+    """The engine's own default relative tolerance (a build uses it unless told otherwise)."""
+    return float(inspect.signature(tomographic_error).parameters["rtol"].default)
+
 MANIFEST_NAME = "manifest.json"
 _MANIFEST_FORMAT = "tomoscope-build-partial"
 _RESULT_KINDS = ("total_nm", "tomography_nm", "noise_nm", "rel_error_estimate")
@@ -59,15 +64,16 @@ def evaluate_chunk(
     cn2dh: NDArray[np.float64],
     system: dict[str, Any],
     asterisms_arcmin: NDArray[np.float64],
-    rtol: float = DEFAULT_RTOL,
+    rtol: float | None = None,
 ) -> dict[str, NDArray[np.float64]]:
     """Engine errors of one chunk of profiles: arrays (n, A) keyed by :data:`_RESULT_KINDS`.
 
     A module-level function of plain arguments (the system as its dict) so it pickles to pool
     processes and Dask workers.
     """
-    res = tomographic_error(heights_m, cn2dh, SystemConfig.from_dict(system),
-                            asterisms_arcmin, rtol=rtol)
+    sysc = SystemConfig.from_dict(system)
+    res = (tomographic_error(heights_m, cn2dh, sysc, asterisms_arcmin) if rtol is None
+           else tomographic_error(heights_m, cn2dh, sysc, asterisms_arcmin, rtol=rtol))
     return {k: np.asarray(getattr(res, k), dtype=np.float64) for k in _RESULT_KINDS}
 
 
@@ -307,7 +313,7 @@ def build_database(
     progress: ProgressCallback | None = None,
     workdir: str | os.PathLike[str] | None = None,
     comparisons: bool = True,
-    rtol: float = DEFAULT_RTOL,
+    rtol: float | None = None,
     log: LogCallback | None = None,
     inputs: dict[str, Any] | None = None,
 ) -> ErrorDatabase:
@@ -326,7 +332,7 @@ def build_database(
     workdir : resume directory; ``None`` keeps everything in memory (no resume).
     comparisons : also evaluate the comparison profiles (ESO 35-layer median and Q1-Q4; the
         category means and shape clusters of :mod:`tomoscope.analysis.comparison`).
-    rtol : the engine's relative tolerance.
+    rtol : the engine's relative tolerance (default: the engine's own default).
     log : receives one-line messages (resume, start-over, skipped comparison sets).
     inputs : description of the inputs stored in the build info (e.g. the source file).
 
@@ -338,6 +344,7 @@ def build_database(
     """
     t0 = time.perf_counter()
     system = system or SystemConfig()
+    rtol = engine_default_rtol() if rtol is None else float(rtol)
     say: LogCallback = log or (lambda _msg: None)
     ast = np.atleast_1d(np.asarray(asterisms_arcmin, dtype=np.float64))
     if ast.ndim != 1 or ast.size == 0:
@@ -480,7 +487,7 @@ def comparison_profiles(
     system: SystemConfig,
     asterisms_arcmin: NDArray[np.float64],
     *,
-    rtol: float = DEFAULT_RTOL,
+    rtol: float | None = None,
     log: LogCallback | None = None,
 ) -> list[ComparisonProfile]:
     """Evaluate every comparison profile with the same engine, system and asterisms.
