@@ -19,7 +19,7 @@ EXAMPLES_PER_OPERATION = 25
 
 def _has_tomo_contract() -> bool:
     try:
-        import tomoscope.cli.tomo as tomo
+        import tomoscope.fourier.request as tomo
     except ImportError:
         return False
     return hasattr(tomo, "evaluate_request")

@@ -67,8 +67,9 @@ def test_job_and_its_events(live):
     assert t["n_lgs"] == 4
 
 
-@pytest.mark.skipif(not hasattr(importlib.import_module("tomoscope.cli.tomo"), "evaluate_request"),
-                    reason="tomoscope.cli.tomo has no evaluate_request yet")
+@pytest.mark.skipif(
+    not hasattr(importlib.import_module("tomoscope.fourier.request"), "evaluate_request"),
+    reason="tomoscope.fourier.request has no evaluate_request")
 def test_tomography(live):
     body = {"profile": {"heights_m": [0.0, 8000.0], "cn2dh": [2e-13, 1e-13]}}
     r = live.post(f"{API}/tomography", json=body)

@@ -32,7 +32,7 @@ def wait_job(client: TestClient, job_id: str, timeout: float = 120.0) -> dict:
 def _has_tomo_contract() -> bool:
     """The tomo command exposes ``evaluate_request`` (the function the route calls)."""
     try:
-        import tomoscope.cli.tomo as tomo
+        import tomoscope.fourier.request as tomo
     except ImportError:
         return False
     return hasattr(tomo, "evaluate_request")
@@ -40,7 +40,7 @@ def _has_tomo_contract() -> bool:
 
 needs_tomo = pytest.mark.skipif(
     not _has_tomo_contract(),
-    reason="tomoscope.cli.tomo has no evaluate_request yet",
+    reason="tomoscope.fourier.request has no evaluate_request",
 )
 TWO_LAYERS = {"heights_m": [0.0, 10_000.0], "cn2dh": [3e-13, 1e-13]}
 

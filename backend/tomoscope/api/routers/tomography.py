@@ -1,7 +1,8 @@
 """``POST /tomography``: the tomographic error of profiles sent in the request.
 
-Same body and answer as ``tomoscope tomo``: the request is handed to the command's own
-``evaluate_request``, so the two cannot drift; this layer adds the limits and the HTTP errors.
+Same body and answer as ``tomoscope tomo``: the request is handed to the function the command
+uses (``tomoscope.fourier.request.evaluate_request``), so the two cannot drift; this layer
+adds the limits and the HTTP errors.
 """
 
 from __future__ import annotations
@@ -63,7 +64,7 @@ def _check_limits(req: TomographyRequest, max_layers: int, loc: list[Any]) -> No
 
 
 def _evaluate(body: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    from tomoscope.cli.tomo import evaluate_request  # type: ignore[attr-defined]
+    from tomoscope.fourier.request import evaluate_request
 
     return [evaluate_request(obj) for obj in body]
 
