@@ -104,10 +104,13 @@ def main() -> int:
             return 1
         r = json.loads(res.stdout.strip().splitlines()[-1])
         verdict = "OK" if r["wall_s"] < TARGET_S else "over target"
+        # RUSAGE_CHILDREN means something only when there are worker processes
+        worker = (f"{r['peak_worker_rss_mib']:.0f} MiB" if r["executor"] != "in-process"
+                  else "n/a")
         print(f"{r['executor']:>16}: wall {r['wall_s']:6.2f} s (imports {r['import_s']:.2f}, "
               f"generate {r['generate_s']:.2f}, build+comparisons {r['build_s']:.2f}, "
               f"save {r['save_s']:.2f}) | peak RSS {r['peak_rss_mib']:.0f} MiB, largest "
-              f"worker {r['peak_worker_rss_mib']:.0f} MiB, Python allocations "
+              f"worker {worker}, Python allocations "
               f"{r['peak_python_alloc_mib']:.0f} MiB | file {r['file_mib']:.1f} MiB | "
               f"{r['n_comparisons']} comparison profiles | {verdict}")
     return 0
