@@ -40,6 +40,8 @@ ACCEPT_SECOND = 3.0
 POINTS_PER_PERIOD = 32
 """Table samples per period of the fastest term of χ(u) (the highest stretched altitude)."""
 PROFILE_CHUNK = 1024
+SERIAL_BELOW = 8
+"""Fewer profiles than this run on one thread."""
 
 
 @dataclass
@@ -300,8 +302,14 @@ def tomographic_error(
                 )
                 out = np.empty((todo.size, 6))
                 r = nd.rule
+                serial = todo.size < SERIAL_BELOW
                 if "c" in sl:
-                    kernels.integrate_centrosymmetric(
+                    fn = (
+                        kernels.integrate_centrosymmetric_serial
+                        if serial
+                        else kernels.integrate_centrosymmetric
+                    )
+                    fn(
                         table,
                         todo,
                         idx,
@@ -321,7 +329,8 @@ def tomographic_error(
                         out,
                     )
                 else:
-                    kernels.integrate_general(
+                    fn = kernels.integrate_general_serial if serial else kernels.integrate_general
+                    fn(
                         table,
                         todo,
                         idx,

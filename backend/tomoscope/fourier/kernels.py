@@ -51,8 +51,7 @@ def _interp(table, p, idx, w, cj):
     return v
 
 
-@nb.njit(parallel=True, cache=True, fastmath=False)
-def integrate_centrosymmetric(
+def _integrate_centrosymmetric(
     table,
     prof,
     idx,
@@ -158,8 +157,7 @@ def integrate_centrosymmetric(
         out[q, 5] = nc2
 
 
-@nb.njit(parallel=True, cache=True, fastmath=False)
-def integrate_general(
+def _integrate_general(
     table,
     prof,
     idx,
@@ -244,3 +242,11 @@ def integrate_general(
         out[q, 3] = nc
         out[q, 4] = tc2
         out[q, 5] = nc2
+
+
+# Threaded versions for many profiles, serial ones for a few: waking threads costs more than a
+# single profile's work, and on a busy machine a descheduled thread stalls the whole call.
+integrate_centrosymmetric = nb.njit(parallel=True, cache=True)(_integrate_centrosymmetric)
+integrate_general = nb.njit(parallel=True, cache=True)(_integrate_general)
+integrate_centrosymmetric_serial = nb.njit(cache=True)(_integrate_centrosymmetric)
+integrate_general_serial = nb.njit(cache=True)(_integrate_general)
