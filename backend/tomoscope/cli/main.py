@@ -13,7 +13,9 @@ from tomoscope.cli.errors import CLIError
 __all__ = ["CLIError", "build_parser", "main"]
 
 # Each module defines ``register(subparsers)``, which adds its sub-command(s) and sets
-# ``func(args) -> int`` as the handler.
+# ``func(args) -> int`` as the handler. A command line naming one command imports only its
+# module (see COMMANDS): the others pull in scipy.stats, pandas or the web stack, seconds of
+# start-up that `tomoscope tomo` in a script's loop should not pay.
 SUBCOMMAND_MODULES = [
     "tomoscope.cli.serve",
     "tomoscope.cli.tomo",
@@ -25,7 +27,19 @@ SUBCOMMAND_MODULES = [
 ]
 
 
-def build_parser() -> argparse.ArgumentParser:
+COMMANDS = {
+    "serve": "tomoscope.cli.serve",
+    "tomo": "tomoscope.cli.tomo",
+    "generate": "tomoscope.cli.generate",
+    "import": "tomoscope.cli.generate",
+    "build": "tomoscope.cli.build",
+    "export": "tomoscope.cli.export",
+    "table": "tomoscope.cli.table",
+    "report": "tomoscope.cli.report",
+}
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="tomoscope",
         description="Tomographic error of laser-tomography AO over turbulence-profile databases.",
@@ -33,13 +47,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"tomoscope {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name in SUBCOMMAND_MODULES:
+    modules = [COMMANDS[command]] if command in COMMANDS else SUBCOMMAND_MODULES
+    for name in modules:
         importlib.import_module(name).register(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv[0] if argv else None)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
