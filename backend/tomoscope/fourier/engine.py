@@ -17,6 +17,8 @@ Speed comes from the structure of the problem:
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -206,6 +208,51 @@ def _table_spacing(h_stretched_max: float, asterism_max_arcmin: float, cutoff: f
     return du, n_table
 
 
+_NODE_SPLIT_MIN = 4096
+_pool: Any = None
+
+
+def _integrate_split_nodes(centro, table, todo, idx, w, cj, slot_args, nd, floor, jt, r):
+    """A few profiles: split the nodes between threads (the serial kernels release the GIL)."""
+    global _pool
+    fn = kernels.integrate_centrosymmetric_serial if centro else kernels.integrate_general_serial
+    n = idx.shape[0]
+    parts = min(os.cpu_count() or 1, max(1, n // _NODE_SPLIT_MIN))
+
+    def run(a: int, b: int) -> NDArray[np.float64]:
+        o = np.empty((todo.size, 6))
+        fn(
+            table,
+            todo,
+            idx[a:b],
+            w[a:b],
+            cj[a:b],
+            *slot_args,
+            nd.phi0[a:b],
+            nd.pist[a:b],
+            nd.eps[a:b],
+            floor,
+            jt,
+            r.weights[a:b],
+            r.weights_coarse[a:b],
+            r.weights_coarse2[a:b],
+            o,
+        )
+        return o
+
+    edges = np.linspace(0, n, parts + 1).astype(int)
+    if parts == 1:
+        return run(0, n)
+    if _pool is None:
+        _pool = ThreadPoolExecutor(
+            max_workers=os.cpu_count() or 1, thread_name_prefix="tomoscope-engine"
+        )
+    futures = [
+        _pool.submit(run, int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True)
+    ]
+    return np.sum([f.result() for f in futures], axis=0)
+
+
 def _check_inputs(
     heights_m: ArrayLike, cn2dh: ArrayLike
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -302,22 +349,17 @@ def tomographic_error(
                 )
                 out = np.empty((todo.size, 6))
                 r = nd.rule
-                serial = todo.size < SERIAL_BELOW
-                if "c" in sl:
-                    fn = (
-                        kernels.integrate_centrosymmetric_serial
-                        if serial
-                        else kernels.integrate_centrosymmetric
-                    )
+                centro = "c" in sl
+                slot_args = (sl["x"], sl["b"], sl["c"]) if centro else (sl["x"], sl["d"])
+                if todo.size >= SERIAL_BELOW:
+                    fn = kernels.integrate_centrosymmetric if centro else kernels.integrate_general
                     fn(
                         table,
                         todo,
                         idx,
                         w,
                         cj,
-                        sl["x"],
-                        sl["b"],
-                        sl["c"],
+                        *slot_args,
                         nd.phi0,
                         nd.pist,
                         nd.eps,
@@ -329,24 +371,8 @@ def tomographic_error(
                         out,
                     )
                 else:
-                    fn = kernels.integrate_general_serial if serial else kernels.integrate_general
-                    fn(
-                        table,
-                        todo,
-                        idx,
-                        w,
-                        cj,
-                        sl["x"],
-                        sl["d"],
-                        nd.phi0,
-                        nd.pist,
-                        nd.eps,
-                        REG_FLOOR,
-                        jt,
-                        r.weights,
-                        r.weights_coarse,
-                        r.weights_coarse2,
-                        out,
+                    out[:] = _integrate_split_nodes(
+                        centro, table, todo, idx, w, cj, slot_args, nd, REG_FLOOR, jt, r
                     )
                 i0 = out[:, 0] + out[:, 1]
                 i1 = out[:, 2] + out[:, 3]

@@ -16,6 +16,8 @@ layout with a complex Cholesky.
 
 from __future__ import annotations
 
+import types
+
 import numba as nb
 import numpy as np
 
@@ -34,21 +36,20 @@ def _get(chi, s):
     return chi[-s - 1].conjugate()
 
 
-@nb.njit(inline="always", fastmath=False)
-def _interp(table, p, idx, w, cj):
+@nb.njit(inline="always")
+def _interp(table, p, idx, wts, cj, n, s):
     # 6-point Lagrange on the uniform table: error ~ 1e-2 (2π/n)^6 at n samples per period
-    i = idx
-    v = (
-        w[0] * table[p, i - 2]
-        + w[1] * table[p, i - 1]
-        + w[2] * table[p, i]
-        + w[3] * table[p, i + 1]
-        + w[4] * table[p, i + 2]
-        + w[5] * table[p, i + 3]
-    )
-    if cj:
-        return v.conjugate()
-    return v
+    i = idx[n, s]
+    re = 0.0
+    im = 0.0
+    for k in range(6):
+        t = table[p, i - 2 + k]
+        wk = wts[n, s, k]
+        re += wk * t.real
+        im += wk * t.imag
+    if cj[n, s]:
+        im = -im
+    return complex(re, im)
 
 
 def _integrate_centrosymmetric(
@@ -89,7 +90,7 @@ def _integrate_centrosymmetric(
         jt = j_tot[p]
         for n in range(n_nodes):
             for s in range(idx.shape[1]):
-                chi[s] = _interp(table, p, idx[n, s], wts[n, s], cj[n, s])
+                chi[s] = _interp(table, p, idx, wts, cj, n, s)
             er = eps_floor * js if eps_floor * js > eps[n] else eps[n]
             for k in range(m):
                 xv = _get(chi, slot_x[k])
@@ -193,7 +194,7 @@ def _integrate_general(
         jt = j_tot[p]
         for n in range(n_nodes):
             for s in range(idx.shape[1]):
-                chi[s] = _interp(table, p, idx[n, s], wts[n, s], cj[n, s])
+                chi[s] = _interp(table, p, idx, wts, cj, n, s)
             er = eps_floor * js if eps_floor * js > eps[n] else eps[n]
             for k in range(kn):
                 x[k] = _get(chi, slot_x[k])
@@ -244,9 +245,22 @@ def _integrate_general(
         out[q, 5] = nc2
 
 
-# Threaded versions for many profiles, serial ones for a few: waking threads costs more than a
-# single profile's work, and on a busy machine a descheduled thread stalls the whole call.
-integrate_centrosymmetric = nb.njit(parallel=True, cache=True)(_integrate_centrosymmetric)
-integrate_general = nb.njit(parallel=True, cache=True)(_integrate_general)
-integrate_centrosymmetric_serial = nb.njit(cache=True)(_integrate_centrosymmetric)
-integrate_general_serial = nb.njit(cache=True)(_integrate_general)
+def _variant(fn, suffix):
+    # numba names its on-disk cache after the function: each compiled variant needs its own name
+    out = types.FunctionType(
+        fn.__code__, fn.__globals__, fn.__name__ + suffix, fn.__defaults__, fn.__closure__
+    )
+    out.__qualname__ = fn.__qualname__ + suffix
+    return out
+
+
+# Threaded versions (over profiles) for many profiles; serial ones, releasing the GIL, for a few,
+# which the engine splits over the nodes in Python threads instead.
+integrate_centrosymmetric = nb.njit(parallel=True, cache=True)(
+    _variant(_integrate_centrosymmetric, "_parallel")
+)
+integrate_general = nb.njit(parallel=True, cache=True)(_variant(_integrate_general, "_parallel"))
+integrate_centrosymmetric_serial = nb.njit(cache=True, nogil=True)(
+    _variant(_integrate_centrosymmetric, "_serial")
+)
+integrate_general_serial = nb.njit(cache=True, nogil=True)(_variant(_integrate_general, "_serial"))

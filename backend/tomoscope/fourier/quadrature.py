@@ -36,7 +36,7 @@ per annulus inwards, down to 1 node."""
 CORNER_RADIAL_BITS = 1
 CORNER_ANGULAR_BITS = 3
 """Level-0 nodes of each corner fc < |f| < edge: 2^bits − 1 radially and over 45°."""
-MAX_LEVEL = 6
+MAX_LEVEL = 5
 
 
 @lru_cache(maxsize=16)
