@@ -12,8 +12,9 @@ from tomoscope.fourier.system import MAX_ASTERISM_ARCMIN
 
 
 def _default_frontend_dir() -> Path:
-    # A source checkout keeps the dashboard beside the package (frontend/ at the top level).
-    return Path(__file__).resolve().parents[3] / "frontend"
+    # The package carries the dashboard (tomoscope/frontend, a link to the top-level frontend/
+    # in a source checkout, real files in an installed wheel).
+    return Path(__file__).resolve().parents[1] / "frontend"
 
 
 class Settings(BaseSettings):

@@ -156,7 +156,7 @@ def reference_error(
             rows = slice(a, a + block)
             sub_x = cx[rows]
 
-            def chi(v: NDArray[np.float64], sub_x: NDArray[np.float64] = sub_x):
+            def chi(v: NDArray[np.float64], sub_x: NDArray[np.floating] = sub_x) -> NDArray:
                 ex = np.exp(2j * np.pi * np.outer(sub_x * v[0], hs)) * js
                 ey = np.exp(2j * np.pi * np.outer(cy * v[1], hs))
                 return ex @ ey.T
