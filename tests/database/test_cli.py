@@ -57,7 +57,8 @@ def test_build_from_a_file_matches_build_database(tmp_path: Path, profile_csv: P
     profiles, _ = read_profiles(profile_csv)
     ref = build_database(profiles, SystemConfig(noise_rad2=0.5, n_lgs=4), (0.5, 2.0),
                          comparisons=False)
-    np.testing.assert_array_equal(db.errors.total_nm, ref.errors.total_nm)
+    # same numbers to rounding: BLAS in another process may sum the χ table in another order
+    np.testing.assert_allclose(db.errors.total_nm, ref.errors.total_nm, rtol=1e-12, atol=0)
     np.testing.assert_array_equal(db.profiles.cn2dh, profiles.cn2dh)
     assert db.info["build"]["inputs"]["profiles"] == str(profile_csv)
     assert not (tmp_path / "db.npz.partial").exists()  # resume directory removed once written
