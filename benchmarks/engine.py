@@ -50,6 +50,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-p3", action="store_true", help="skip the P3 comparison")
     ap.add_argument("--sample", type=int, default=4, help="profiles checked against the reference")
     ap.add_argument("--repeat", type=int, default=200, help="repetitions of the single evaluation")
+    ap.add_argument(
+        "--batch-profiles",
+        type=int,
+        default=None,
+        help="evaluate only the first N default profiles in the batch (default: all)",
+    )
     args = ap.parse_args(argv)
     print(f"machine: {machine()}")
     system = SystemConfig(asterism_diameter_arcmin=2.0)
@@ -86,6 +92,8 @@ def main(argv: list[str] | None = None) -> int:
 
     # 2. the default database, three asterisms
     gen = generate_paranal()
+    if args.batch_profiles:
+        gen = gen.subset(slice(0, args.batch_profiles))
     rss0 = peak_rss_mib()
     t = time.perf_counter()
     batch = tomographic_error(gen.heights_m, gen.cn2dh, SystemConfig(), [1.0, 2.0, 4.0])
