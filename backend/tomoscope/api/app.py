@@ -17,7 +17,15 @@ from tomoscope import __version__
 from tomoscope.api import services
 from tomoscope.api.jobs import Busy, EnginePool, JobManager
 from tomoscope.api.registry import DEFAULT_ID, DatabaseRegistry
-from tomoscope.api.routers import databases, health, jobs, profiles, tomography, uploads
+from tomoscope.api.routers import (
+    databases,
+    health,
+    jobs,
+    profiles,
+    studies,
+    tomography,
+    uploads,
+)
 from tomoscope.api.settings import Settings
 from tomoscope.api.static import mount_static
 from tomoscope.api.uploads import UploadStore
@@ -190,7 +198,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.engine_pool = engine_pool
 
     for r in (health.router, databases.router, profiles.router, tomography.router,
-              jobs.router, uploads.router):
+              jobs.router, uploads.router, studies.router):
         app.include_router(r, prefix=API_PREFIX)
     _add_analyses(app)
 

@@ -1,0 +1,354 @@
+"""Studies that need new engine evaluations (DESIGN.md section 5, items 2, 5 and 7).
+
+Thin wrappers over :mod:`tomoscope.analysis.scaling` (error against asterism diameter and its
+power-law fit, Farley et al. 2019 §4.1), :mod:`tomoscope.analysis.averaging` (what averaging
+does to the error, §4.4) and :mod:`tomoscope.analysis.compression` (error against the number of
+equivalent layers, Fusco et al. 1999). Unlike the other analyses these call the engine, so they
+run on the engine pool (503 + Retry-After when it is full, like ``POST /tomography``) and their
+answers are kept in memory per database and parameters (databases never change).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+from collections.abc import Callable
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from fastapi import APIRouter, HTTPException, Query
+from pydantic import BaseModel, Field
+
+from tomoscope.api.deps import EnginePoolDep, EntryDep, SettingsDep, asterism_column, unprocessable
+from tomoscope.api.registry import DatabaseEntry, finite_list
+
+router = APIRouter(prefix="/databases/{db}", tags=["studies"])
+
+MAX_SCALING_IDS = 8
+"""Profiles per scaling request: each costs one engine evaluation per sampled diameter."""
+COMPRESSION_N_LAYERS = (1, 2, 4, 8, 16)
+"""Default N of the compression sweep: enough to show the error settling, cheap to evaluate."""
+COMPRESSION_SAMPLE = 100
+"""Default random sample of the compression sweep (seeded), ~1 % of the default database: the
+engine's cost grows with Θ (the sweep at Θ = 4′ costs ~6× that at 1′), and 100 profiles keep
+the first request within seconds at every built Θ; ask for more with ``sample``."""
+COMPRESSION_RTOL = 1e-2
+"""Engine accuracy target of the compression sweep: 1 % (the engine's default is 0.2 %). It makes
+the sweep ~2.5× cheaper and moves its percentiles by < 0.5 % (measured on the default database at
+Θ = 2′), far less than the sampling scatter of percentiles over a few hundred profiles."""
+MAX_COMPRESSION_SAMPLE = 1000
+MAX_COMPRESSION_N = 12
+_CACHE_SIZE = 32
+_CACHE = "studies"
+
+
+# --- response models ---------------------------------------------------------------------------
+
+
+class ScalingFitOut(BaseModel):
+    """σ²(Θ) = α Θ^β + σ0² fitted to one profile's errors (nm², Θ in arcmin)."""
+
+    alpha: float | None = Field(description="α in nm² arcmin^-β")
+    beta: float | None
+    sigma0_nm2: float | None = Field(description="σ0², the Θ = 0 variance, in nm²")
+    model_nm: list[float | None] = Field(description="√(α Θ^β + σ0²) at every diameter, nm")
+    residual: list[float | None] = Field(description="(σ²_data − σ²_model) / σ²_data")
+    max_abs_residual: float | None
+    flagged: bool = Field(description="the model does not fit (max |residual| > threshold)")
+
+
+class ScalingItem(BaseModel):
+    id: str
+    name: str
+    kind: str = Field(description="'profile' or the comparison kind ('eso35', 'category', ...)")
+    total_nm: list[float | None]
+    fit: ScalingFitOut
+
+
+class ScalingResult(BaseModel):
+    database: str
+    asterisms_arcmin: list[float]
+    threshold: float = Field(description="largest |fractional residual| of a good fit")
+    items: list[ScalingItem]
+
+
+class AveragedStats(BaseModel):
+    """Integrated parameters and error of the cumulative averages, one value per N."""
+
+    total_nm: list[float | None]
+    r0_m: list[float | None]
+    theta0_arcsec: list[float | None]
+    gl_fraction: list[float | None]
+
+
+class AveragingResult(BaseModel):
+    database: str
+    asterism_arcmin: float
+    n: list[int]
+    ids: list[str] = Field(description="profiles averaged, nearest to the joint median first")
+    distance: list[float | None] = Field(description="percentile-rank distance to (50, 50, 50)")
+    mean: AveragedStats
+    median: AveragedStats
+    member_error_nm: list[float | None] = Field(description="each averaged profile's own error")
+    member_median_error_nm: list[float | None] = Field(
+        description="running median of the members' own errors")
+    reference_total_cn2dh: float = Field(description="Σ J the median profiles are scaled to")
+
+
+class CompressionResult(BaseModel):
+    database: str
+    asterism_arcmin: float
+    method: str
+    n_layers: list[int]
+    percentiles_nm: dict[str, list[float | None]] = Field(
+        description="10/50/90 % error over the sample, per N, keyed '10', '50', '90'")
+    ratio_percentiles: dict[str, list[float | None]] = Field(
+        description="percentiles of error(N) / error(uncompressed), per N")
+    full_nm: list[float | None] = Field(description="10/50/90 % of the uncompressed errors")
+    sample_size: int
+    n_database: int
+    seed: int
+    elapsed_s: float
+
+
+# --- cache -------------------------------------------------------------------------------------
+
+
+def _lookup(entry: DatabaseEntry, key: tuple[Any, ...]) -> Any:
+    with entry._lock:
+        cache = entry.extra.get(_CACHE)
+        if cache is not None and key in cache:
+            cache.move_to_end(key)
+            return cache[key]
+    return None
+
+
+def _compute(entry: DatabaseEntry, key: tuple[Any, ...], fn: Callable[[], Any]) -> Any:
+    """Run ``fn`` once per key: concurrent requests for the same key wait for its result."""
+    with entry._lock:
+        locks = entry.extra.setdefault(_CACHE + "_locks", {})
+        lock = locks.setdefault(key, threading.Lock())
+    with lock:
+        hit = _lookup(entry, key)
+        if hit is not None:
+            return hit
+        value = fn()
+        with entry._lock:
+            cache = entry.extra.setdefault(_CACHE, OrderedDict())
+            cache[key] = value
+            while len(cache) > _CACHE_SIZE:
+                old, _ = cache.popitem(last=False)
+                locks.pop(old, None)
+    return value
+
+
+async def _cached(pool: Any, entry: DatabaseEntry, key: tuple[Any, ...],
+                  fn: Callable[[], Any]) -> Any:
+    hit = _lookup(entry, key)
+    if hit is not None:  # a cached answer takes no engine thread
+        return hit
+    return await pool.run(_compute, entry, key, fn)
+
+
+def _list(values: Any) -> list[Any]:
+    return finite_list(np.asarray(values, dtype=float))
+
+
+def _num(value: Any) -> float | None:
+    v = float(value)
+    return v if np.isfinite(v) else None
+
+
+# --- scaling -----------------------------------------------------------------------------------
+
+
+def _scaling_targets(entry: DatabaseEntry, ids: str | None) -> list[tuple[str, str, str]]:
+    """(id, name, kind) of the profiles asked for; default: the comparison profiles."""
+    comparisons = {c.name: c for c in entry.db.comparisons}
+    if ids is None:
+        if not comparisons:
+            raise unprocessable(["query", "ids"], "this database has no comparison profiles: "
+                                "name profile ids")
+        return [(c.name, c.name, c.kind) for c in entry.db.comparisons[:MAX_SCALING_IDS]]
+    wanted = list(dict.fromkeys(s.strip() for s in ids.split(",") if s.strip()))
+    if not wanted:
+        raise unprocessable(["query", "ids"], "no id given")
+    if len(wanted) > MAX_SCALING_IDS:
+        raise unprocessable(["query", "ids"], f"more than {MAX_SCALING_IDS} ids")
+    out = []
+    for w in wanted:
+        if w in comparisons:
+            out.append((w, w, comparisons[w].kind))
+            continue
+        try:
+            entry.db.index_of(w)
+        except KeyError:
+            raise HTTPException(
+                404, f"unknown profile id {w!r} in database {entry.id!r}") from None
+        out.append((w, w, "profile"))
+    return out
+
+
+def _scaling(entry: DatabaseEntry, targets: list[tuple[str, str, str]]) -> ScalingResult:
+    from tomoscope.analysis.scaling import (
+        DEFAULT_DIAMETERS_ARCMIN,
+        RESIDUAL_THRESHOLD,
+        asterism_scaling,
+    )
+
+    db = entry.db
+    theta = np.asarray(DEFAULT_DIAMETERS_ARCMIN, dtype=float)
+    comparisons = {c.name: c for c in db.comparisons}
+    # Database profiles share one altitude grid: one engine call for all of them.
+    rows = [db.index_of(i) for i, _, kind in targets if kind == "profile"]
+    fits: dict[str, tuple[Any, int]] = {}
+    if rows:
+        f = asterism_scaling(db.profiles.heights_m, db.profiles.cn2dh[rows], db.system, theta)
+        for k, (i, _, _) in enumerate(t for t in targets if t[2] == "profile"):
+            fits[i] = (f, k)
+    for i, _, kind in targets:
+        if kind != "profile":
+            c = comparisons[i]
+            fits[i] = (asterism_scaling(c.heights_m, c.cn2dh, db.system, theta), 0)
+    items = []
+    for i, name, kind in targets:
+        f, k = fits[i]
+        items.append(ScalingItem(
+            id=i, name=name, kind=kind, total_nm=_list(f.errors_nm[k]),
+            fit=ScalingFitOut(
+                alpha=_num(f.alpha[k]), beta=_num(f.beta[k]),
+                sigma0_nm2=_num(f.sigma0_nm[k] ** 2),
+                model_nm=_list(f.model_nm(theta)[k]), residual=_list(f.residual[k]),
+                max_abs_residual=_num(f.max_abs_residual[k]), flagged=bool(f.flag[k]),
+            ),
+        ))
+    return ScalingResult(database=entry.id, asterisms_arcmin=theta.tolist(),
+                         threshold=RESIDUAL_THRESHOLD, items=items)
+
+
+@router.get("/scaling", operation_id="asterism_scaling")
+async def scaling(
+    entry: EntryDep,
+    pool: EnginePoolDep,
+    ids: Annotated[str | None, Query(
+        max_length=2000,
+        description=f"comma-separated profile ids or comparison-profile names, at most "
+                    f"{MAX_SCALING_IDS} (default: the comparison profiles)")] = None,
+) -> ScalingResult:
+    """Total error at Θ = 0 … 4 arcmin (17 diameters) of chosen profiles, and the fit of
+    σ² = α Θ^β + σ0² to each (Farley et al. 2019, §4.1), for the database's system."""
+    targets = _scaling_targets(entry, ids)
+    key = ("scaling", tuple(t[0] for t in targets))
+    return await _cached(pool, entry, key, lambda: _scaling(entry, targets))  # type: ignore[no-any-return]
+
+
+# --- averaging ---------------------------------------------------------------------------------
+
+
+def _averaging(entry: DatabaseEntry, col: int, n: int) -> AveragingResult:
+    from tomoscope.analysis.averaging import averaging_study
+
+    db, p = entry.db, entry.parameters
+    a = float(db.errors.asterisms_arcmin[col])
+    s = averaging_study(db.profiles.heights_m, db.profiles.cn2dh, db.errors.total_nm[:, col], a,
+                        r0_m=p["r0_m"].to_numpy(), theta0_arcsec=p["theta0_arcsec"].to_numpy(),
+                        n=n, system=db.system, ids=db.profiles.ids.tolist())
+
+    def stats(kind: str) -> AveragedStats:
+        st = s.stats[kind]
+        return AveragedStats(total_nm=_list(st["error_nm"]), r0_m=_list(st["r0_m"]),
+                             theta0_arcsec=_list(st["theta0_arcsec"]),
+                             gl_fraction=_list(st["gl_fraction"]))
+
+    return AveragingResult(
+        database=entry.id, asterism_arcmin=a, n=s.n.tolist(), ids=list(s.ids or []),
+        distance=_list(s.distance), mean=stats("mean"), median=stats("median"),
+        member_error_nm=_list(s.member_error_nm),
+        member_median_error_nm=_list(s.member_median_error_nm),
+        reference_total_cn2dh=s.reference_total_cn2dh,
+    )
+
+
+@router.get("/averaging", operation_id="averaging_study")
+async def averaging(
+    entry: EntryDep,
+    pool: EnginePoolDep,
+    asterism: Annotated[float, Query(description="Θ in arcmin, one the database was built at")],
+    n: Annotated[int, Query(ge=1, le=100, description="profiles averaged")] = 50,
+) -> AveragingResult:
+    """The ``n`` profiles nearest to the joint median of r0, θ0 and error, averaged cumulatively
+    (mean, and normalised median): the averages' error, r0, θ0 and ground fraction against N
+    (Farley et al. 2019, §4.4)."""
+    col = asterism_column(entry, asterism, ["query", "asterism"])
+    n = min(n, len(entry.db))
+    return await _cached(pool, entry, ("averaging", col, n),  # type: ignore[no-any-return]
+                         lambda: _averaging(entry, col, n))
+
+
+# --- compression -------------------------------------------------------------------------------
+
+
+def _n_layers(text: str | None, n_input: int) -> list[int]:
+    if text is None:
+        return [n for n in COMPRESSION_N_LAYERS if n <= n_input] or [1]
+    loc = ["query", "n_layers"]
+    try:
+        values = sorted({int(s) for s in text.split(",") if s.strip()})
+    except ValueError:
+        raise unprocessable(loc, "comma-separated integers expected") from None
+    if not values:
+        raise unprocessable(loc, "no value given")
+    if len(values) > MAX_COMPRESSION_N:
+        raise unprocessable(loc, f"more than {MAX_COMPRESSION_N} values")
+    if values[0] < 1 or values[-1] > n_input:
+        raise unprocessable(loc, f"each N must be in 1 … {n_input} (the database's layers)")
+    return values
+
+
+def _compression(entry: DatabaseEntry, asterism: float, ns: list[int], sample: int, seed: int,
+                 method: str) -> CompressionResult:
+    from tomoscope.analysis._engine import engine_evaluator
+    from tomoscope.analysis.compression import compression_sweep
+
+    db = entry.db
+    s = compression_sweep(db.profiles.heights_m, db.profiles.cn2dh, [asterism], n_layers=ns,
+                          sample=sample, seed=seed, method=method,
+                          evaluate=engine_evaluator(db.system, rtol=COMPRESSION_RTOL))
+    keys = [f"{q:g}" for q in s.percentiles]
+    return CompressionResult(
+        database=entry.id, asterism_arcmin=asterism, method=s.method,
+        n_layers=s.n_layers.tolist(),
+        percentiles_nm={k: _list(s.error_percentiles_nm[:, i, 0]) for i, k in enumerate(keys)},
+        ratio_percentiles={k: _list(s.ratio_percentiles[:, i, 0]) for i, k in enumerate(keys)},
+        full_nm=_list(s.reference_percentiles_nm[:, 0]),
+        sample_size=int(s.sample_index.size), n_database=s.n_database, seed=seed,
+        elapsed_s=s.elapsed_s,
+    )
+
+
+@router.get("/compression", operation_id="compression_sweep")
+async def compression(
+    entry: EntryDep,
+    pool: EnginePoolDep,
+    settings: SettingsDep,
+    asterism: Annotated[float, Query(description="Θ in arcmin")],
+    n_layers: Annotated[str | None, Query(
+        max_length=200, description="comma-separated N (default "
+        + ",".join(map(str, COMPRESSION_N_LAYERS)) + ")")] = None,
+    sample: Annotated[int, Query(ge=1, le=MAX_COMPRESSION_SAMPLE,
+                                 description="seeded random sample of profiles")
+                      ] = COMPRESSION_SAMPLE,
+    seed: Annotated[int, Query(ge=0, le=2**32 - 1)] = 0,
+    method: Literal["equal-height", "equal-turbulence"] = "equal-height",
+) -> CompressionResult:
+    """10/50/90 % of the error of a seeded random sample of profiles, each compressed to N
+    equivalent layers (Fusco et al. 1999; r0 and θ0 kept exact), against N (engine accuracy
+    target 1 %)."""
+    if not (np.isfinite(asterism) and 0 <= asterism <= settings.max_asterism_arcmin):
+        raise unprocessable(["query", "asterism"],
+                            f"must be in 0 … {settings.max_asterism_arcmin:g} arcmin")
+    ns = _n_layers(n_layers, int(entry.db.profiles.heights_m.size))
+    sample = min(sample, len(entry.db))
+    key = ("compression", float(asterism), tuple(ns), sample, seed, method)
+    return await _cached(pool, entry, key,  # type: ignore[no-any-return]
+                         lambda: _compression(entry, float(asterism), ns, sample, seed, method))
