@@ -108,7 +108,9 @@ def test_export_profiles_is_a_build_input(built: Path, tmp_path: Path, capsys) -
     code, _, err = run_cli(["build", str(exported), "--out", str(out2), "--asterisms", "1",
                             "0.5", "4", "--quiet"], capsys)
     assert code == 0, err
-    np.testing.assert_array_equal(load_database(out2).errors.total_nm, db.errors.total_nm)
+    # equal to rounding: the χ tables come from BLAS products over other chunks of rows
+    np.testing.assert_allclose(load_database(out2).errors.total_nm, db.errors.total_nm,
+                               rtol=1e-12, atol=0)
 
 
 def test_build_from_a_database_reuses_its_profiles(built: Path, tmp_path: Path, capsys) -> None:

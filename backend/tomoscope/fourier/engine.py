@@ -32,12 +32,12 @@ from tomoscope.fourier.reference import REG_FLOOR
 from tomoscope.fourier.spectrum import piston_filter, sh_response2, von_karman_unit_psd
 from tomoscope.fourier.system import ARCMIN, MAX_ASTERISM_ARCMIN, SystemConfig, SystemConfigError
 
-ENGINE_VERSION = "1.0.0"
+ENGINE_VERSION = "1.1.0"
 """Changes whenever a result of the engine changes; error databases store it (staleness)."""
 
 START_LEVEL = 2
 """Quadrature level every profile is evaluated at (refined levels follow where needed)."""
-ACCEPT_SECOND = 3.0
+ACCEPT_SECOND = 1.0
 """A level is accepted when |I_ℓ − I_ℓ−1| ≤ rtol and |I_ℓ−1 − I_ℓ−2| ≤ ACCEPT_SECOND · rtol."""
 POINTS_PER_PERIOD = 32
 """Table samples per period of the fastest term of χ(u) (the highest stretched altitude)."""
