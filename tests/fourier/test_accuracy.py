@@ -54,10 +54,6 @@ CASES = _cases()
 KNOWN_FAILURES = {
     ("generated-N01-0022", "ngs", 4.0),
     ("generated-N03-0016", "ngs", 4.0),
-    ("generated-N03-0016", "ngs", 1.0),
-    ("generated-N01-0011", "ngs", 4.0),
-    ("generated-N01-0011", "lgs", 4.0),
-    ("generated-N01-0022", "lgs", 4.0),
     ("six equal", "lgs", 4.0),
     ("six equal", "ngs", 4.0),
     ("five high", "lgs", 4.0),
