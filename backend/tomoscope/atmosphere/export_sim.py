@@ -21,7 +21,6 @@ import csv
 import io
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tomoscope.atmosphere import profile as prof
+from tomoscope.atomic import atomic_write
 
 FORMATS = ("json", "csv", "fits", "p3")
 _SUFFIX = {".json": "json", ".csv": "csv", ".fits": "fits", ".fit": "fits", ".ini": "p3"}
@@ -164,20 +164,6 @@ def fits_hdul(**profile: Any) -> Any:
     return fits.HDUList([fits.PrimaryHDU(), table])
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def render(fmt: str, **profile: Any) -> bytes:
     """The profile's file content in ``fmt`` (one of :data:`FORMATS`)."""
     if fmt == "json":
@@ -204,5 +190,7 @@ def write_profile(path: str | os.PathLike[str], fmt: str | None = None, **profil
         if fmt is None:
             raise ValueError(f"fmt: cannot tell the format of {p.name!r}; give one of "
                              f"{', '.join(FORMATS)}")
-    _atomic_write(p, render(fmt, **profile))
+    data = render(fmt, **profile)
+    with atomic_write(p) as fh:
+        fh.write(data)
     return p

@@ -15,11 +15,10 @@ import csv
 import io
 import os
 import re
-import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, BinaryIO
 
 import numpy as np
 import pandas as pd
@@ -27,6 +26,7 @@ from astropy.io import fits
 from numpy.typing import NDArray
 
 from tomoscope.atmosphere.profileset import ProfileSet
+from tomoscope.atomic import atomic_write
 
 FORMATS = ("scidar", "csv-wide", "csv-long", "fits-table", "tomoscope")
 """Format names accepted by :func:`read_profiles` and :func:`write_profiles`
@@ -262,25 +262,11 @@ def write_profiles(
     return [p]
 
 
-@contextlib.contextmanager
-def atomic_open(path: Path) -> Iterator[IO[bytes]]:
-    """Binary file handle on a temporary file next to ``path``, renamed over it on success.
-
-    The data are fsync'ed before ``os.replace``, so a crash leaves either the old file or the
-    complete new one; on an exception the temporary file is removed.
-    """
+def atomic_open(path: Path) -> contextlib.AbstractContextManager[BinaryIO]:
+    """Binary file handle on a temporary file next to ``path``, renamed over it on success
+    (:func:`tomoscope.atomic.atomic_write`); missing parent directories are created first."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
+    return atomic_write(path)
 
 
 # --- the NaN / zero policy -------------------------------------------------------------------

@@ -4,12 +4,11 @@ of every analysis of an error database (tables and plotly figures, plotly.js inl
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
+from tomoscope.atomic import atomic_write
 from tomoscope.cli.errors import CLIError
 from tomoscope.cli.table import load
 
@@ -30,20 +29,6 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def run(args: argparse.Namespace) -> int:
     from tomoscope.analysis.report import ReportOptions, build_report
 
@@ -60,6 +45,7 @@ def run(args: argparse.Namespace) -> int:
                                                            file=sys.stderr))
     except ValueError as exc:
         raise CLIError(str(exc)) from exc
-    _write_atomic(out, text)
+    with atomic_write(out) as fh:
+        fh.write(text.encode("utf-8"))
     print(f"tomoscope report: wrote {out} ({len(text) / 1e6:.1f} MB)", file=sys.stderr)
     return 0

@@ -33,7 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 from tomoscope import __version__
 from tomoscope.atmosphere.profileset import ProfileSet
 from tomoscope.atmosphere.reference import ESO35_NAMES, reference_profile
-from tomoscope.database.atomic import atomic_write
+from tomoscope.atomic import atomic_write
 from tomoscope.database.model import ComparisonProfile, ErrorDatabase, ErrorTable
 from tomoscope.fourier import ENGINE_VERSION, tomographic_error
 from tomoscope.fourier.system import SystemConfig

@@ -49,7 +49,7 @@ from numpy.typing import NDArray
 
 from tomoscope import __version__
 from tomoscope.atmosphere.profileset import ProfileSet
-from tomoscope.database.atomic import atomic_write
+from tomoscope.atomic import atomic_write
 from tomoscope.database.model import (
     SCHEMA_VERSION,
     ComparisonProfile,

@@ -1,4 +1,7 @@
-"""Atomic file writes: a reader sees either the old file or the complete new one, never a part."""
+"""Atomic file writes: a reader sees either the old file or the complete new one, never a part.
+
+Standard library only, so that every layer (profile files, error databases, reports) uses it.
+"""
 
 from __future__ import annotations
 
