@@ -5,6 +5,17 @@ id is a hash of everything the result depends on (profiles, system, asterisms, e
 asking twice for the same thing returns the same job, and a finished one at once. Job records are
 kept as JSON files beside their result; on restart, jobs that were queued or running are queued
 again and resume from the chunks their build had finished (``workdir``).
+
+What a stop at any instant (SIGKILL included) can leave in the state folder, and what a restart
+does with it (:meth:`JobManager.restore`):
+
+- temporary files of interrupted atomic writes (``.<name>.*.tmp``): removed, never served;
+- a record saying ``queued`` or ``running``: the job is queued again; if its result file is
+  complete (the stop came between writing the result and the record) it is done at once, if the
+  result is damaged it is moved aside (``<name>.damaged``) and the job computed again;
+- a record saying ``done`` whose result is missing or cut short: the job is ``failed`` with an
+  error naming the file (a damaged file is moved aside), so asking again computes it anew;
+- work folders of jobs that will not run again: removed.
 """
 
 from __future__ import annotations
@@ -13,6 +24,7 @@ import asyncio
 import hashlib
 import json
 import logging
+import os
 import shutil
 import threading
 import time
@@ -107,6 +119,23 @@ class Job:
         }
 
 
+def remove_temporaries(directory: Path) -> list[Path]:
+    """Delete the temporary files of interrupted atomic writes (``.<name>.*.tmp``) in a folder.
+
+    :func:`tomoscope.atomic.atomic_write` and :func:`services.write_json_atomic` name them so; a
+    process stopped between creating one and renaming it leaves it behind. Only call this
+    before the service starts writing (at start-up): a running writer's file would go too.
+    """
+    removed = []
+    for tmp in directory.glob(".*.tmp"):
+        if tmp.is_file():
+            tmp.unlink(missing_ok=True)
+            removed.append(tmp)
+    if removed:
+        log.info("removed %d unfinished temporary file(s) in %s", len(removed), directory)
+    return removed
+
+
 def job_id(entry: DatabaseEntry, system: SystemConfig, asterisms_arcmin: list[float]) -> str:
     """Hash of everything a job's result depends on (profiles, system, asterisms, versions)."""
     # The system's own asterism diameter does not enter the table (the asterisms list does).
@@ -160,8 +189,11 @@ class JobManager:
     def restore(self) -> list[str]:
         """Read job records from the state folder; queue again the unfinished ones.
 
-        Returns the ids queued again (their builds resume from their finished chunks).
+        Returns the ids queued again (their builds resume from their finished chunks). Leftovers
+        of a stop in the middle of a write are cleared first (see the module docstring).
         """
+        for d in (self.jobs_dir, self.db_dir):
+            remove_temporaries(d)
         resumed: list[str] = []
         for rec_path in sorted(self.jobs_dir.glob("*.json")):
             try:
@@ -182,8 +214,7 @@ class JobManager:
             except (OSError, ValueError, KeyError, TypeError) as exc:
                 log.warning("job record %s unreadable (%s): ignored", rec_path.name, exc)
                 continue
-            if job.status == "done" and not self.result_path(job.id).is_file():
-                job.status, job.error = "failed", "result file missing after restart"
+            self._check_result(job)
             if job.status in ("queued", "running"):
                 job.status, job.progress, job.started = "queued", 0.0, None
                 self._jobs[job.id] = job
@@ -192,7 +223,57 @@ class JobManager:
                 log.info("job %s was unfinished at shutdown: queued again", job.id)
             else:
                 self._jobs[job.id] = job
+        for work in self.work_dir.iterdir():
+            # Chunks of a job that is not running again would never be read: reclaim the space.
+            if work.name in resumed:
+                continue
+            if work.is_dir():
+                shutil.rmtree(work, ignore_errors=True)
+            else:
+                work.unlink(missing_ok=True)
         return resumed
+
+    def _check_result(self, job: Job) -> None:
+        """Reconcile a restored record with its result file (the record is written after it).
+
+        An unfinished job's result is loaded in full (the stop may have come just after it was
+        written); a done job's is checked by its header only, which finds a file cut short
+        without reading every array at each start (the checksums are verified when it is
+        loaded). Damaged files are renamed ``<name>.damaged`` so that they are never served.
+        """
+        from tomoscope.database import store
+
+        path = self.result_path(job.id)
+        if not path.is_file():
+            if job.status == "done":
+                job.status, job.finished = "failed", job.finished or time.time()
+                job.error = f"result file {path.name} missing after restart; submit again"
+                self._persist(job)
+            return
+        try:
+            if job.status == "done":
+                store.read_header(path)
+                return
+            db, stale = services.load_database_file(path)
+        except (store.DatabaseError, OSError) as exc:
+            reason = str(exc).replace(str(path), path.name)
+            aside = path.with_name(path.name + ".damaged")
+            os.replace(path, aside)
+            log.warning("job %s: %s; moved aside to %s", job.id, reason, aside.name)
+            if job.status == "done":
+                job.status, job.result_database = "failed", None
+                job.error = f"{reason}; submit again to compute it anew"
+                self._persist(job)
+            return
+        if job.status in ("queued", "running") and not stale:
+            # Stopped after the result was written but before the record said so: it is done.
+            self.registry.add(DatabaseEntry(self.result_id(job.id), f"{job.database} / new system",
+                                            "job", db, path=path))
+            job.status, job.progress = "done", 1.0
+            job.result_database = self.result_id(job.id)
+            job.finished = job.finished or time.time()
+            shutil.rmtree(self.work_dir / job.id, ignore_errors=True)
+            self._persist(job)
 
     def shutdown(self) -> None:
         for job in list(self._jobs.values()):

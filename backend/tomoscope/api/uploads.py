@@ -2,11 +2,18 @@
 
 The client's file name never reaches the file system: the bytes go to a file named by the server
 (a random id) in the state folder, which is removed once read.
+
+A stop in the middle of an upload (SIGKILL included) can leave a partly received body in
+``uploads/incoming`` or the temporary file of an unfinished database write; neither is ever
+served (only complete ``upload-<id>`` files are), and both are deleted when the service starts
+again. A stored upload cut short (by a full disk or a copy) is moved aside as
+``<name>.damaged`` at start, with a warning naming it.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import uuid
 from pathlib import Path
@@ -52,6 +59,31 @@ class UploadStore:
         self.max_uploads = max_uploads
         self._suffix = services.database_suffix()
         self._lock = threading.Lock()
+        self.recover()
+
+    def recover(self) -> None:
+        """Clear what an interrupted upload left behind; move damaged stored uploads aside.
+
+        Called when the service starts, before any upload is received (a body being received
+        now would be deleted too). Stored uploads are checked by their header only: that finds
+        a file cut short without reading every array (the checksums are verified on loading).
+        """
+        from tomoscope.api.jobs import remove_temporaries
+        from tomoscope.database import store
+
+        for partial in self.tmp.iterdir():
+            if partial.is_file():
+                partial.unlink(missing_ok=True)
+                log.info("removed the unfinished upload %s", partial.name)
+        remove_temporaries(self.dir)
+        for path in self.dir.glob(f"upload-*{self._suffix}"):
+            try:
+                store.read_header(path)
+            except (store.DatabaseError, OSError) as exc:
+                aside = path.with_name(path.name + ".damaged")
+                os.replace(path, aside)
+                log.warning("%s; moved aside to %s", str(exc).replace(str(path), path.name),
+                            aside.name)
 
     def resolve(self, db_id: str) -> tuple[Path, str] | None:
         if not db_id.startswith("upload-") or not db_id[7:].isalnum():
