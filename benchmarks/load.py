@@ -212,7 +212,10 @@ async def run_load(base: str, pid: int, args: argparse.Namespace, ids: list[str]
         tasks = [client_loop(client, stats, ids, stop, rngs[k]) for k in range(args.clients)]
         burst_task = bursts(client, stats, stop, args.burst_size, args.burst_every) \
             if args.burst_size > 0 else asyncio.sleep(0, result=0)
-        results = await asyncio.gather(keep_a_job_running(client, stats, stop),
+        job_task = keep_a_job_running(client, stats, stop) if not args.no_job else \
+            asyncio.sleep(0, result={"started": 0, "ended": {}, "running_at_end": False,
+                                     "durations_s": []})
+        results = await asyncio.gather(job_task,
                                        sample_rss(pid, stop, rss), burst_task, *tasks)
         wall = time.perf_counter() - t0
     return {"stats": stats, "rss": rss, "jobs": results[0], "bursts": results[2], "wall": wall}
@@ -227,7 +230,8 @@ def report(res: dict[str, Any], args: argparse.Namespace) -> int:
     wall = res["wall"]
     routes = [*READS, "tomography", "tomography (burst)", "job submit"]
     print(f"\n{args.clients} clients for {wall:.1f} s, a burst of {args.burst_size} tomography "
-          f"requests every {args.burst_every:g} s ({res['bursts']} bursts), one job running")
+          f"requests every {args.burst_every:g} s ({res['bursts']} bursts), "
+          f"{'no job' if args.no_job else 'one job running'}")
     print(f"{'route':20s} {'requests':>8s} {'ok':>7s} {'429/503':>7s} {'errors':>6s} "
           f"{'p50':>9s} {'p99':>9s} {'max':>9s} {'ok/s':>7s}")
     total = 0
@@ -254,11 +258,15 @@ def report(res: dict[str, Any], args: argparse.Namespace) -> int:
     rss = res["rss"]
     if rss:
         mib = [v / 2**20 for _, v in rss]
-        half = mib[len(mib) // 2]
-        marks = ", ".join(f"{t:.0f}s {v / 2**20:.0f}" for t, v in rss[:: max(1, len(rss) // 6)])
-        print(f"server RSS (MiB, {len(mib)} samples, 1 s apart): first {mib[0]:.0f}, last "
-              f"{mib[-1]:.0f}, max {max(mib):.0f}; second half {mib[-1] - half:+.0f} "
-              f"MiB ({marks})")
+        h = len(mib) // 2
+        marks = ", ".join(f"{t:.0f}s {v / 2**20:.0f}" for t, v in rss[:: max(1, len(rss) // 8)])
+        # Medians of the two halves: one sample can catch a transient (a job's result being
+        # assembled); a steady climb shows as a second half well above the first.
+        print(f"server RSS (MiB, {len(mib)} samples 1 s apart): first {mib[0]:.0f}, last "
+              f"{mib[-1]:.0f}, max {max(mib):.0f}; median of the first half "
+              f"{statistics.median(mib[:h] or mib):.0f}, of the second "
+              f"{statistics.median(mib[h:]):.0f}")
+        print(f"  samples: {marks}")
     else:
         print("server RSS: not available")
     jobs = res["jobs"]
@@ -280,6 +288,8 @@ def main() -> int:
                     help="tomography requests sent at once in each burst (0: no bursts)")
     ap.add_argument("--burst-every", type=float, default=15.0, help="seconds between bursts")
     ap.add_argument("--timeout", type=float, default=60.0, help="per request, seconds")
+    ap.add_argument("--no-job", action="store_true",
+                    help="no job running (to see what the job costs the other requests)")
     ap.add_argument("--keep-state", action="store_true",
                     help="keep the server's state folder and log (default: removed)")
     args = ap.parse_args()
