@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 import logging
 from collections.abc import AsyncIterator
@@ -10,7 +11,9 @@ from pathlib import Path
 
 from fastapi import FastAPI, Request
 from fastapi.middleware.cors import CORSMiddleware
+from fastapi.middleware.gzip import GZipMiddleware
 from fastapi.responses import JSONResponse
+from starlette.datastructures import Headers
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from tomoscope import __version__
@@ -27,7 +30,7 @@ from tomoscope.api.routers import (
     uploads,
 )
 from tomoscope.api.settings import Settings
-from tomoscope.api.static import mount_static
+from tomoscope.api.static import accepts_gzip_header, mount_static
 from tomoscope.api.uploads import UploadStore
 
 log = logging.getLogger("tomoscope.api")
@@ -139,6 +142,20 @@ class BodySizeLimit:
             pass
 
 
+class Compression(GZipMiddleware):
+    """Starlette's gzip middleware, bypassed for clients that refuse gzip (``gzip;q=0``).
+
+    Starlette's own test is a substring search for "gzip" in Accept-Encoding.
+    """
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http" and not accepts_gzip_header(
+                Headers(scope=scope).get("accept-encoding", "")):
+            await self.app(scope, receive, send)
+            return
+        await super().__call__(scope, receive, send)
+
+
 def _resolver(jobs_: JobManager, uploads_: UploadStore):  # type: ignore[no-untyped-def]
     def resolve(db_id: str) -> tuple[Path, str] | None:
         return jobs_.resolve(db_id) or uploads_.resolve(db_id)
@@ -177,6 +194,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         resumed = job_manager.restore()
         if resumed:
             log.info("resumed %d unfinished job(s): %s", len(resumed), ", ".join(resumed))
+        # Before the first request is accepted (~1 s with the shipped database): done in the
+        # background instead, it would compete with the first page's requests for the GIL.
+        await asyncio.to_thread(warm_first_paint, app)
         try:
             yield
         finally:
@@ -213,8 +233,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         log.exception("unhandled error on %s %s", request.method, request.url.path)
         return JSONResponse({"detail": "internal server error"}, status_code=500)
 
-    mount_static(app, settings.frontend_dir)
+    mount_static(app, settings.frontend_dir, API_PREFIX)
 
+    # Compresses what is not compressed already: the table and plotly.js carry their own gzip
+    # form (built once), server-sent events are left alone. Level 6: level 9 costs about twice
+    # the CPU for ~1 % smaller answers.
+    app.add_middleware(Compression, minimum_size=1024, compresslevel=6)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     if settings.cors_origins:
         app.add_middleware(
@@ -225,6 +249,23 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
     app.add_middleware(SecurityHeaders)
     return app
+
+
+def warm_first_paint(app: FastAPI) -> None:
+    """Build once what the dashboard's first paint asks for, before anyone asks.
+
+    The default database's table as JSON and gzip (~1 s for 10 000 profiles), its comparison
+    profiles and the gzip form of plotly.js: otherwise the first page load after a start waits
+    for all of them.
+    """
+    try:
+        entry = app.state.registry.get(DEFAULT_ID)
+        if entry is not None and entry.has_errors:
+            entry.table_bytes(True)
+            databases.comparisons_bytes(entry)
+        app.state.plotly_gzip.gzip_bytes()
+    except Exception:  # the requests themselves will report it, with their context
+        log.warning("could not prepare the dashboard's first answers", exc_info=True)
 
 
 def _add_analyses(app: FastAPI) -> None:

@@ -2,19 +2,32 @@
 
 Vendored assets carry their version in the URL and are cached for a year; the dashboard's own
 files are revalidated on every load (their names carry no version).
+
+The dashboard's ``index.html`` is served rendered: the comment :data:`HEAD_MARKER` in its head is
+replaced by the versioned plotly.js ``<script defer>`` and by ``<link rel=preload>`` hints for the
+API answers the first paint is drawn from, so that the browser fetches all of them while it is
+still parsing the page instead of after a ``/health`` round trip. Served unrendered (by another
+static server), the page still works: it then asks ``/health`` where plotly.js is.
 """
 
 from __future__ import annotations
 
+import gzip
+import hashlib
+import html
 import importlib.metadata
+import threading
 from pathlib import Path
 
-from fastapi import FastAPI
+from fastapi import FastAPI, Request
 from fastapi.responses import FileResponse, HTMLResponse, Response
 from starlette.staticfiles import StaticFiles
 from starlette.types import Scope
 
+from tomoscope.api.registry import DEFAULT_ID
+
 IMMUTABLE = "public, max-age=31536000, immutable"
+HEAD_MARKER = "<!-- tomoscope:head -->"
 
 _DOCS_HTML = """<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>tomoscope API</title>
@@ -66,6 +79,98 @@ def docs_assets() -> tuple[Path, str]:
     )
 
 
+class Precompressed:
+    """The gzip form of one immutable file, compressed once per process on first use.
+
+    plotly.min.js is ~4.8 MB; compressing it per request (as a middleware would) costs more CPU
+    than the transfer it saves on a fast link, compressing it once costs ~0.3 s.
+    """
+
+    _cache: dict[Path, bytes] = {}
+    _lock = threading.Lock()
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def gzip_bytes(self) -> bytes:
+        with self._lock:
+            data = self._cache.get(self.path)
+            if data is None:
+                data = gzip.compress(self.path.read_bytes(), compresslevel=6, mtime=0)
+                self._cache[self.path] = data
+            return data
+
+
+def accepts_gzip(request: Request) -> bool:
+    """Whether the client takes gzip: listed in Accept-Encoding (or ``*``) and not with q=0."""
+    return accepts_gzip_header(request.headers.get("accept-encoding", ""))
+
+
+def accepts_gzip_header(value: str) -> bool:
+    """:func:`accepts_gzip` for the raw header value (RFC 9110 section 12.5.3)."""
+    for part in value.lower().split(","):
+        name, _, params = part.strip().partition(";")
+        if name.strip() in ("gzip", "*"):
+            q = params.strip()
+            return not (q.startswith("q=") and _float(q[2:]) == 0.0)
+    return False
+
+
+def _float(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        return 1.0
+
+
+def etag_matches(request: Request, etag: str) -> bool:
+    """``If-None-Match`` names ``etag`` (a list, ``*`` and weak forms ``W/"..."`` included).
+
+    Weak comparison, as RFC 9110 section 13.1.2 asks for If-None-Match: a proxy that compressed
+    the answer may have marked the tag weak.
+    """
+    header = request.headers.get("if-none-match")
+    if not header:
+        return False
+    bare = etag.removeprefix("W/")
+    for tag in header.split(","):
+        tag = tag.strip()
+        if tag == "*" or tag.removeprefix("W/") == bare:
+            return True
+    return False
+
+
+def first_paint_preloads(app: FastAPI, api_prefix: str) -> list[str]:
+    """API paths the dashboard's first paint is drawn from, for the default database.
+
+    The page draws the default database unless its address names another (``#db=``, which the
+    server does not see); with no default database, or one without errors, nothing is preloaded.
+    """
+    registry = getattr(app.state, "registry", None)
+    entry = registry.get(DEFAULT_ID) if registry is not None else None
+    paths = [f"{api_prefix}/databases"]
+    if entry is not None and entry.has_errors:
+        paths += [f"{api_prefix}/databases/{DEFAULT_ID}/table",
+                  f"{api_prefix}/databases/{DEFAULT_ID}/comparisons"]
+    return paths
+
+
+def render_index(template: str, plotly_url: str, preloads: list[str]) -> str:
+    """``index.html`` with :data:`HEAD_MARKER` replaced by the preloads and the plotly script.
+
+    The preloads are ``as="fetch"`` with ``crossorigin``: the page's own ``fetch()`` calls
+    (mode cors, same-origin credentials) then take the preloaded answers instead of asking again.
+    plotly.js is a ``defer`` script: it downloads in parallel with everything else and runs
+    before the page's module script (deferred scripts and module scripts run in document order),
+    so ``window.Plotly`` is there when the page needs it.
+    """
+    lines = [f'<link rel="preload" href="{html.escape(p)}" as="fetch" crossorigin>'
+             for p in preloads]
+    lines.append(f'<script defer fetchpriority="high" src="{html.escape(plotly_url)}" '
+                 'id="plotly-js"></script>')
+    return template.replace(HEAD_MARKER, "\n  ".join(lines), 1)
+
+
 class ImmutableStatic(StaticFiles):
     """Static files under a versioned URL: cached for a year."""
 
@@ -85,16 +190,27 @@ class FrontendStatic(StaticFiles):
         return resp
 
 
-def mount_static(app: FastAPI, frontend_dir: Path) -> None:
+def mount_static(app: FastAPI, frontend_dir: Path, api_prefix: str = "/api/v1") -> None:
+    """Mount the dashboard at ``/``, plotly.js at its versioned URL and the API docs pages.
+
+    ``app.state.plotly_gzip`` is the :class:`Precompressed` plotly.js (warm it with
+    ``.gzip_bytes()`` before the first page load to spare that page the compression).
+    """
     js_path, js_version = plotly_js()
     plotly_url = f"/vendor/plotly-{js_version}.min.js"
+    plotly_gz = Precompressed(js_path)
     app.state.plotly_version = js_version
     app.state.plotly_url = plotly_url
+    app.state.plotly_gzip = plotly_gz
 
     @app.get(plotly_url, include_in_schema=False)
-    def plotly_versioned() -> FileResponse:
+    def plotly_versioned(request: Request) -> Response:
+        if accepts_gzip(request):
+            return Response(plotly_gz.gzip_bytes(), media_type="text/javascript",
+                            headers={"Cache-Control": IMMUTABLE, "Content-Encoding": "gzip",
+                                     "Vary": "Accept-Encoding"})
         return FileResponse(js_path, media_type="text/javascript",
-                            headers={"Cache-Control": IMMUTABLE})
+                            headers={"Cache-Control": IMMUTABLE, "Vary": "Accept-Encoding"})
 
     try:
         assets, docs_version = docs_assets()
@@ -116,7 +232,20 @@ def mount_static(app: FastAPI, frontend_dir: Path) -> None:
         def redoc() -> HTMLResponse:
             return HTMLResponse(_REDOC_HTML.format(base=base))
 
-    if (frontend_dir / "index.html").is_file():
+    index = frontend_dir / "index.html"
+    if index.is_file():
+        def dashboard(request: Request) -> Response:
+            # Read on every request (8 kB): an edited index.html is served without a restart.
+            body = render_index(index.read_text(encoding="utf-8"), plotly_url,
+                                first_paint_preloads(request.app, api_prefix)).encode()
+            etag = '"' + hashlib.sha256(body).hexdigest()[:32] + '"'
+            headers = {"ETag": etag, "Cache-Control": "no-cache"}
+            if etag_matches(request, etag):
+                return Response(status_code=304, headers=headers)
+            return HTMLResponse(body, headers=headers)
+
+        for path in ("/", "/index.html"):
+            app.add_api_route(path, dashboard, methods=["GET", "HEAD"], include_in_schema=False)
         app.mount("/", FrontendStatic(directory=frontend_dir, html=True), name="frontend")
     else:
         @app.get("/", include_in_schema=False)

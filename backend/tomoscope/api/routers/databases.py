@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
+import gzip
+import hashlib
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from fastapi import APIRouter, Request, Response
+from pydantic import TypeAdapter
 
 from tomoscope.api.deps import EnginePoolDep, EntryDep, RegistryDep
 from tomoscope.api.models import ComparisonOut, DatabaseSummary, MedianProfile, SystemModel, Table
 from tomoscope.api.registry import DatabaseEntry
 from tomoscope.api.routers.common import errors_at, profile_parameters
+from tomoscope.api.static import accepts_gzip, etag_matches
 from tomoscope.database.model import ErrorTable
 from tomoscope.fourier import tomographic_error
 
@@ -42,19 +47,55 @@ def get_table(entry: EntryDep, request: Request) -> Response:
     ETag so a browser revalidates instead of downloading it again.
     """
     etag = entry.table_etag
+    return _cached_answer(request, etag, lambda gz: entry.table_bytes(gz))
+
+
+@router.get("/{db}/comparisons", operation_id="list_comparisons",
+            response_model=list[ComparisonOut])
+def get_comparisons(entry: EntryDep, request: Request) -> Response:
+    """Comparison profiles (ESO 35-layer, category means, cluster means and medoids) with their
+    errors for this database's system and their percentiles in its distribution.
+
+    Served like the table: JSON and gzip built once per database, with an ETag.
+    """
+    raw, gzipped, etag = comparisons_bytes(entry)
+    return _cached_answer(request, etag, lambda gz: gzipped if gz else raw)
+
+
+def _cached_answer(request: Request, etag: str, body: Callable[[bool], bytes]) -> Response:
+    """A JSON answer built once: 304 when the client has it, gzip bytes when it takes them.
+
+    ``Cache-Control: no-cache`` (store, but ask each time): a database id such as ``default``
+    may name another database after a restart, and a revalidation costs one small round trip.
+    """
     headers = {"ETag": etag, "Cache-Control": "no-cache", "Vary": "Accept-Encoding"}
-    if request.headers.get("if-none-match") == etag:
+    if etag_matches(request, etag):
         return Response(status_code=304, headers=headers)
-    gz = "gzip" in request.headers.get("accept-encoding", "")
+    gz = accepts_gzip(request)
     if gz:
         headers["Content-Encoding"] = "gzip"
-    return Response(entry.table_bytes(gz), media_type="application/json", headers=headers)
+    return Response(body(gz), media_type="application/json", headers=headers)
 
 
-@router.get("/{db}/comparisons", operation_id="list_comparisons")
-def list_comparisons(entry: EntryDep) -> list[ComparisonOut]:
-    """Comparison profiles (ESO 35-layer, category means, cluster means and medoids) with their
-    errors for this database's system and their percentiles in its distribution."""
+def comparisons_bytes(entry: DatabaseEntry) -> tuple[bytes, bytes, str]:
+    """The comparisons answer as JSON, as gzip and its ETag, built once per database."""
+    with entry._lock:
+        cached = entry.extra.get("comparisons_bytes")
+    if cached is not None:
+        return cached  # type: ignore[no-any-return]
+    raw = _COMPARISONS.dump_json(list_comparisons(entry))
+    built = (raw, gzip.compress(raw, compresslevel=6, mtime=0),
+             '"' + hashlib.sha256(raw).hexdigest()[:32] + '"')
+    with entry._lock:
+        entry.extra["comparisons_bytes"] = built
+    return built
+
+
+_COMPARISONS = TypeAdapter(list[ComparisonOut])
+
+
+def list_comparisons(entry: DatabaseEntry) -> list[ComparisonOut]:
+    """The comparison profiles of a database with their errors and percentiles, built once."""
     with entry._lock:
         cached = entry.extra.get("comparisons")
     if cached is not None:
