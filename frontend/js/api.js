@@ -67,7 +67,10 @@ const numeric = (v) => (v === null || v === undefined ? NaN : Number(v));
 /** Float64Array of a JSON column, nulls (the server's NaN) as NaN. */
 function column(values, name) {
   if (!Array.isArray(values)) throw new ApiError(`table: column ${name} is missing`);
-  return Float64Array.from(values, numeric);
+  // A plain loop: Float64Array.from with a mapping function is several times slower.
+  const out = new Float64Array(values.length);
+  for (let i = 0; i < values.length; i += 1) out[i] = numeric(values[i]);
+  return out;
 }
 
 /**

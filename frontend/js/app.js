@@ -95,20 +95,32 @@ async function draw(div, fig, name) {
 
 // -- plotly.js, served by the API from the plotly wheel under a versioned URL --------------------
 
+/** Wait for a script element to load; false if it failed. */
+function scriptLoaded(el) {
+  return new Promise((resolve) => {
+    el.addEventListener("load", () => resolve(true), { once: true });
+    el.addEventListener("error", () => resolve(false), { once: true });
+  });
+}
+
+/**
+ * plotly.js: the server writes its versioned `<script defer id="plotly-js">` into the page, so it
+ * downloads while the page parses. Only where that is missing (the page served by another
+ * static server) or failed is the URL asked from /health.
+ */
 async function loadPlotly() {
   if (window.Plotly) return;
+  const tag = document.getElementById("plotly-js");
+  if (tag && (await scriptLoaded(tag)) && window.Plotly) return;
   const health = await request("/health");
   const src = health.plotly_url
-    ?? (health.plotly_version ? `/vendor/plotly-${health.plotly_version}.min.js` : null)
-    ?? document.querySelector('meta[name="tomoscope-plotly"]')?.content;
+    ?? (health.plotly_version ? `/vendor/plotly-${health.plotly_version}.min.js` : null);
   if (!src) throw new ApiError("the server did not say where plotly.js is served (plotly_url in /health)");
-  await new Promise((resolve, reject) => {
-    const s = document.createElement("script");
-    s.src = src;
-    s.onload = resolve;
-    s.onerror = () => reject(new ApiError(`cannot load plotly.js from ${src}`));
-    document.head.append(s);
-  });
+  const s = document.createElement("script");
+  s.src = src;
+  const loaded = scriptLoaded(s);
+  document.head.append(s);
+  if (!(await loaded) || !window.Plotly) throw new ApiError(`cannot load plotly.js from ${src}`);
 }
 
 // -- databases and systems -----------------------------------------------------------------------
@@ -123,6 +135,19 @@ function describeSystem(sys) {
 
 function systemKey(baseDb, sys) {
   return JSON.stringify([baseDb, sys ?? null]);
+}
+
+/** Define `obj[name]` as `compute()`, evaluated once on first read. */
+function lazy(obj, name, compute) {
+  Object.defineProperty(obj, name, {
+    configurable: true,
+    enumerable: true,
+    get() {
+      const value = compute();
+      Object.defineProperty(obj, name, { value, enumerable: true });
+      return value;
+    },
+  });
 }
 
 /** Load (or take from the cache) the table and comparisons of one database. */
@@ -147,11 +172,13 @@ async function loadBundle(key, dbId, summary) {
     summary,
     table,
     comparisons,
-    pct: table.total.map((col) => percentileRanks(col)),
-    pctR0: percentileRanks(table.r0_m),
-    pctTheta0: percentileRanks(table.theta0_arcsec),
     tag: describeSystem(summary?.system),
   };
+  // Percentile ranks (a sort per column) are computed on first use: the histograms of the
+  // first paint do not need them.
+  lazy(bundle, "pct", () => table.total.map((col) => percentileRanks(col)));
+  lazy(bundle, "pctR0", () => percentileRanks(table.r0_m));
+  lazy(bundle, "pctTheta0", () => percentileRanks(table.theta0_arcsec));
   app.bundles.set(key, bundle);
   performance.mark("tomoscope:table-ready");
   return bundle;
@@ -271,7 +298,7 @@ async function drawAll() {
     div.dataset.asterismIndex = String(k);
     return draw(div, histogramFigure(t, k, b.comparisons, b.tag, div.clientWidth || 400), `histogram-${fmt(t.asterisms[k])}arcmin`);
   }));
-  updatePicker();
+  performance.mark("tomoscope:histograms-drawn");
   writeHash();
   if (!app.firstPaintDone) {
     // First meaningful paint: the error distribution of every asterism is on the screen.
@@ -279,6 +306,7 @@ async function drawAll() {
     app.firstPaintDone = true;
     performance.mark("tomoscope:first-meaningful-paint");
   }
+  updatePicker();
   // The two 10 000-point plots take longest; draw them after the histograms have been painted.
   await drawDensity();
   await drawPercentiles();

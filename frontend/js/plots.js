@@ -1,7 +1,7 @@
 // Plotly figure builders. Each returns {data, layout}. The selected profile is not part of the
 // figures: marker.js draws it over them, so a re-selection never redraws 10 000 points.
 
-import { densityMass, histogram, binCount, quantile } from "./stats.js";
+import { densityMass, histogram, binCount, quantile, quantileSorted, sortedFinite } from "./stats.js";
 
 export const COLOURS = {
   points: "#3b6ea8",
@@ -69,7 +69,8 @@ function verticalLines(values, names, top, style) {
  */
 export function histogramFigure(t, k, comparisons, systemTag, widthPx = 400) {
   const values = t.total[k];
-  const h = histogram(values, binCount(values));
+  const sorted = sortedFinite(values); // one sort for the bin count and the median
+  const h = histogram(values, binCount(sorted, true));
   // A click on a bar selects the member whose error is nearest the bar's centre.
   const representative = h.members.map((rows, b) => {
     let best = -1;
@@ -97,7 +98,7 @@ export function histogramFigure(t, k, comparisons, systemTag, widthPx = 400) {
       hovertemplate: "%{x:.0f} nm: %{y} profiles<br>click to select one<extra></extra>",
     },
   ];
-  const med = quantile(values, 0.5);
+  const med = quantileSorted(sorted, 0.5);
   data.push(
     verticalLines([med], [`database median ${med.toFixed(0)} nm`], top, {
       name: `database median (${med.toFixed(0)} nm)`,

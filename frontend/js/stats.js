@@ -1,49 +1,66 @@
 // Statistics computed in the browser from the columnar table: percentiles, histograms, densities.
 // Everything is O(n log n) or better so a 10 691-profile database stays interactive.
 
-/** Indices that sort `values` ascending, NaN last. */
-function argsort(values) {
-  const idx = Array.from(values, (_, i) => i);
-  idx.sort((a, b) => {
-    const x = values[a];
-    const y = values[b];
-    if (Number.isNaN(x)) return Number.isNaN(y) ? 0 : 1;
-    if (Number.isNaN(y)) return -1;
-    return x - y;
-  });
-  return idx;
+/**
+ * The finite values of a column, sorted ascending, as a Float64Array. Typed-array sort is native
+ * and numeric: ~10x faster than Array.prototype.sort with a comparator at 10 000 values, which
+ * matters because the first paint sorts every error column.
+ */
+export function sortedFinite(values) {
+  let m = 0;
+  const out = new Float64Array(values.length);
+  for (let i = 0; i < values.length; i += 1) {
+    const v = values[i];
+    if (Number.isFinite(v)) out[m++] = v;
+  }
+  return out.subarray(0, m).sort();
+}
+
+/** Number of elements of the ascending array `sorted` that are < v (strict) or <= v. */
+function countBelow(sorted, v, inclusive) {
+  let lo = 0;
+  let hi = sorted.length;
+  while (lo < hi) {
+    const mid = (lo + hi) >> 1;
+    if (sorted[mid] < v || (inclusive && sorted[mid] === v)) lo = mid + 1;
+    else hi = mid;
+  }
+  return lo;
 }
 
 /**
  * Percentile (0-100) of each value within its own column: the mid-rank definition
  * 100 (rank - 0.5) / n, so the smallest of n values sits at 50/n % and the largest at 100 - 50/n %.
  * NaN stays NaN. Ties share the mean of their ranks.
+ *
+ * With L values below v and R values at or below it, the tied ranks are L+1 .. R, their mean is
+ * (L + R + 1) / 2, so the percentile is 100 (L + R) / (2n): two binary searches in the sorted
+ * column, the same computation as the API's (scipy.stats.percentileofscore, kind="mean").
  */
 export function percentileRanks(values) {
-  const n = values.length;
-  const order = argsort(values);
-  const valid = order.filter((i) => !Number.isNaN(values[i]));
-  const m = valid.length;
-  const out = new Float64Array(n).fill(NaN);
-  let k = 0;
-  while (k < m) {
-    let j = k;
-    while (j + 1 < m && values[valid[j + 1]] === values[valid[k]]) j += 1;
-    const rank = (k + j) / 2 + 1; // ranks are 1-based
-    for (let q = k; q <= j; q += 1) out[valid[q]] = (100 * (rank - 0.5)) / m;
-    k = j + 1;
+  const sorted = sortedFinite(values);
+  const m = sorted.length;
+  const out = new Float64Array(values.length).fill(NaN);
+  for (let i = 0; i < values.length; i += 1) {
+    const v = values[i];
+    if (!Number.isFinite(v)) continue;
+    out[i] = (50 * (countBelow(sorted, v, false) + countBelow(sorted, v, true))) / m;
   }
   return out;
 }
 
+/** Quantile q in [0, 1] of an ascending array with linear interpolation (numpy's default). */
+export function quantileSorted(sorted, q) {
+  if (sorted.length === 0) return NaN;
+  const pos = q * (sorted.length - 1);
+  const lo = Math.floor(pos);
+  const hi = Math.min(lo + 1, sorted.length - 1);
+  return sorted[lo] + (pos - lo) * (sorted[hi] - sorted[lo]);
+}
+
 /** Quantile q in [0, 1] with linear interpolation (numpy's default), ignoring NaN. */
 export function quantile(values, q) {
-  const v = Array.from(values).filter((x) => !Number.isNaN(x)).sort((a, b) => a - b);
-  if (v.length === 0) return NaN;
-  const pos = q * (v.length - 1);
-  const lo = Math.floor(pos);
-  const hi = Math.min(lo + 1, v.length - 1);
-  return v[lo] + (pos - lo) * (v[hi] - v[lo]);
+  return quantileSorted(sortedFinite(values), q);
 }
 
 /**
@@ -78,13 +95,16 @@ export function histogram(values, nbins) {
   return { edges, centres, counts, members };
 }
 
-/** Freedman-Diaconis bin count, clamped to [10, 80]: enough bins to see a log-normal's skew. */
-export function binCount(values) {
-  const finite = Array.from(values).filter(Number.isFinite);
+/**
+ * Freedman-Diaconis bin count, clamped to [10, 80]: enough bins to see a log-normal's skew.
+ * @param {ArrayLike<number>} values  the column, or (`isSorted`) its finite values ascending
+ */
+export function binCount(values, isSorted = false) {
+  const finite = isSorted ? values : sortedFinite(values);
   const n = finite.length;
   if (n < 2) return 10;
-  const iqr = quantile(finite, 0.75) - quantile(finite, 0.25);
-  const range = Math.max(...finite) - Math.min(...finite);
+  const iqr = quantileSorted(finite, 0.75) - quantileSorted(finite, 0.25);
+  const range = finite[n - 1] - finite[0];
   if (!(iqr > 0) || !(range > 0)) return 10;
   const width = (2 * iqr) / Math.cbrt(n);
   return Math.max(10, Math.min(80, Math.round(range / width)));

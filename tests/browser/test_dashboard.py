@@ -238,3 +238,31 @@ def test_changing_the_asterism_diameter_recomputes_for_the_new_system(page, tabl
     assert page.locator("#histograms .card").count() == len(table["asterisms_arcmin"])
     assert jobs == []
     assert page.console.errors == []
+
+
+def test_first_paint_fetches_everything_once_and_in_parallel(page) -> None:  # noqa: ANN001
+    requests: list[str] = []
+    page.on("request", lambda r: requests.append(r.url.removeprefix(page.base)))
+    open_dashboard(page)
+    plotly_url = get_json(page.base + "/api/v1/health")["plotly_url"]
+    # plotly.js comes from the script tag the server wrote: no /health round trip first
+    assert "/api/v1/health" not in requests
+    assert requests.count(plotly_url) == 1
+    # the page's fetch() calls took the preloaded answers instead of asking again
+    for path in ("/api/v1/databases", "/api/v1/databases/default/table",
+                 "/api/v1/databases/default/comparisons"):
+        assert requests.count(path) == 1, (path, requests)
+    timing = page.evaluate(
+        "(() => { const r = Object.fromEntries(performance.getEntriesByType('resource')"
+        ".map(e => [e.name.replace(location.origin, ''), e.startTime]));"
+        " const m = Object.fromEntries(performance.getEntriesByType('mark')"
+        ".map(e => [e.name, e.startTime])); return {r, m}; })()")
+    # the table and plotly.js are requested while the page is parsed, before any module runs
+    # (the module scripts are requested with them, so none of them can have run yet)
+    first_module = timing["r"]["/js/app.js"]
+    for path in (plotly_url, "/api/v1/databases/default/table"):
+        assert timing["r"][path] <= first_module + 50, (path, timing["r"])
+    m = timing["m"]
+    assert (m["tomoscope:table-fetched"] <= m["tomoscope:histograms-drawn"]
+            <= m["tomoscope:first-meaningful-paint"] <= m["tomoscope:all-plots-drawn"])
+    assert page.console.errors == [], page.console.errors
