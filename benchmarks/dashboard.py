@@ -10,6 +10,13 @@ Performance API:
 - ``tomoscope:selection`` (a measure): from a selection to every plot showing it, the profile
   fetched and drawn, one frame later.
 
+The page loads one after another in one browser profile on disk, as a person's browser keeps
+one: the first load is cold (empty HTTP cache), the second finds plotly.js in the HTTP cache, and
+from the third on Chromium also has plotly.js compiled (V8's code cache, which Chromium fills on
+the second load of a script and which an in-memory "incognito" context never keeps). The steps
+of each load (plotly.js ready, table fetched, histograms drawn) are printed as well: they say
+where the time goes.
+
 Targets (the dashboard issue): first meaningful paint < 2 s, re-selection < 200 ms, on the default
 database. Usage::
 
@@ -34,6 +41,9 @@ from pathlib import Path
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"]
+# Marks the page sets on the way to its first paint, in order.
+STEPS = ("plotly-loaded", "table-fetched", "table-ready", "histograms-drawn",
+         "first-meaningful-paint")
 
 
 def free_port() -> int:
@@ -82,12 +92,14 @@ def main() -> int:
         proc = start_server(args.db, port, Path(state))
         base = f"http://127.0.0.1:{port}/"
         try:
-            with sync_playwright() as p:
-                browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-                ctx = browser.new_context(viewport={"width": 1440, "height": 900})
+            with sync_playwright() as p, tempfile.TemporaryDirectory() as profile:
+                ctx = p.chromium.launch_persistent_context(
+                    profile, executable_path=CHROMIUM, args=CHROMIUM_ARGS,
+                    viewport={"width": 1440, "height": 900})
                 fmp: list[float] = []
                 full: list[float] = []
                 sel: list[float] = []
+                steps: list[dict[str, float]] = []
                 n_profiles = 0
                 gl = False
                 for _ in range(args.loads):
@@ -100,6 +112,7 @@ def main() -> int:
                         ".map(e => [e.name, e.startTime]))")
                     fmp.append(marks["tomoscope:first-meaningful-paint"])
                     full.append(marks["tomoscope:all-plots-drawn"])
+                    steps.append({k: marks.get(f"tomoscope:{k}", float("nan")) for k in STEPS})
                     ids = page.evaluate("window.tomoscopeDashboard.app.current.table.ids")
                     n_profiles = len(ids)
                     gl = page.evaluate("window.tomoscopeDashboard.app.gl")
@@ -109,7 +122,7 @@ def main() -> int:
                         sel.append(page.evaluate(
                             "performance.getEntriesByName('tomoscope:selection').at(-1).duration"))
                     page.close()
-                browser.close()
+                ctx.close()
         finally:
             proc.terminate()
             proc.wait(timeout=10)
@@ -119,8 +132,10 @@ def main() -> int:
     print(f"database: {args.db or 'shipped default'} · {n_profiles} profiles · "
           f"scatter plots on {'WebGL' if gl else 'SVG'}")
     print(f"first meaningful paint: {', '.join(f'{v:.0f}' for v in fmp)} ms "
-          f"(first load cold; target < 2000 ms)")
+          f"(load 1 cold, 2 HTTP cache, 3+ compiled code cached too; target < 2000 ms)")
     print(f"all plots drawn:        {', '.join(f'{v:.0f}' for v in full)} ms")
+    for i, st in enumerate(steps, 1):
+        print(f"  load {i}: " + ", ".join(f"{k} {v:.0f}" for k, v in st.items()) + " ms")
     print(f"re-selection: median {statistics.median(sel):.0f} ms, max {max(sel):.0f} ms over "
           f"{len(sel)} selections (target < 200 ms)")
     return 0
