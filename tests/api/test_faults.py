@@ -485,3 +485,22 @@ def test_a_full_engine_pool_answers_503_and_reads_still_answer(
         blocked_engine.set()
         server.should_exit = True
         serving.join(timeout=30)
+
+
+def test_a_job_thread_leaves_a_core_to_the_requests() -> None:
+    import numba
+
+    from tomoscope.api.jobs import _leave_a_core_for_requests
+
+    before = numba.get_num_threads()
+    seen: list[int] = []
+
+    def job_thread() -> None:
+        _leave_a_core_for_requests()
+        seen.append(numba.get_num_threads())
+
+    t = threading.Thread(target=job_thread)
+    t.start()
+    t.join()
+    assert seen == [max(1, numba.config.NUMBA_NUM_THREADS - 1)]  # type: ignore[attr-defined]
+    assert numba.get_num_threads() == before  # the limit is the job thread's own

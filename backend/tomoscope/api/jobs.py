@@ -136,6 +136,22 @@ def remove_temporaries(directory: Path) -> list[Path]:
     return removed
 
 
+def _leave_a_core_for_requests() -> None:
+    """Run this thread's parallel engine loops on all cores but one.
+
+    A job's build keeps every core busy for minutes; with all of them, the requests served
+    meanwhile (reads, tomography) get a fraction of the machine and queue up. numba's thread
+    count is per calling thread, so this limits the job worker only.
+    """
+    try:
+        import numba
+    except ImportError:  # pragma: no cover - numba is a dependency of the engine
+        return
+    # NUMBA_NUM_THREADS: the size of numba's pool (the CPU count unless set in the environment)
+    n_threads = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
+    numba.set_num_threads(max(1, n_threads - 1))
+
+
 def job_id(entry: DatabaseEntry, system: SystemConfig, asterisms_arcmin: list[float]) -> str:
     """Hash of everything a job's result depends on (profiles, system, asterisms, versions)."""
     # The system's own asterism diameter does not enter the table (the asterisms list does).
@@ -334,6 +350,7 @@ class JobManager:
         self._persist(job)
 
     def _run(self, job: Job) -> None:
+        _leave_a_core_for_requests()
         if job.cancel_event.is_set():
             self._finish(job, "cancelled")
             return
