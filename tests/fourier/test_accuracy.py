@@ -46,17 +46,12 @@ def _cases():
 
 CASES = _cases()
 
-# Known failures of the engine's error estimate at Θ = 4′ (docs/engine.md, "known cases"): the
-# nested rules of levels 2-3 under-resolve the same sharp peaks of R(f) and agree with each other,
-# so the profile is accepted 0.8-1.1 % low; and on the pathological six- and five-layer profiles the
-# finest level is 0.5-0.6 % off. They are recorded here, not hidden: each still runs, and passes
-# if the engine improves.
+# Known failure: six equal layers with NGS at Θ = 4′. The engine is within 0.16 % of the 1024²
+# reference, but the reference itself moves by 0.46 % from 512² to 1024² (R(f) has peaks narrower
+# than its grid step), and the test charges that whole change to the engine. It is recorded here,
+# not hidden: it still runs, and passes once the reference converges on a finer grid.
 KNOWN_FAILURES = {
-    ("generated-N01-0022", "ngs", 4.0),
-    ("generated-N03-0016", "ngs", 4.0),
-    ("six equal", "lgs", 4.0),
     ("six equal", "ngs", 4.0),
-    ("five high", "lgs", 4.0),
 }
 SYSTEMS = {"lgs": SystemConfig(), "ngs": SystemConfig(lgs_altitude_m=None, noise_rad2=0.3)}
 
@@ -86,5 +81,5 @@ def test_fast_engine_within_half_a_percent_of_the_converged_reference(case, syst
         )
     except AssertionError as exc:
         if (name, system, asterism) in KNOWN_FAILURES:
-            pytest.xfail(f"known: nested estimate fooled or finest level short: {exc}")
+            pytest.xfail(f"known: the reference has not converged: {exc}")
         raise

@@ -6,7 +6,7 @@ import pytest
 from tomoscope.atmosphere.reference import reference_profile
 from tomoscope.fourier import SystemConfig, tomographic_error
 from tomoscope.fourier import engine as eng
-from tomoscope.fourier.quadrature import polar_rule
+from tomoscope.fourier.quadrature import MAX_LEVEL, mirror_angles, polar_rule
 from tomoscope.fourier.reference import residual_psd
 
 
@@ -21,6 +21,24 @@ def test_real_symmetric_kernel_equals_complex_kernel(system):
     assert np.allclose(a.noise_nm, b.noise_nm, rtol=1e-9)
 
 
+@pytest.mark.parametrize("n_profiles", [8, 13, 40])
+def test_lane_kernel_equals_the_one_profile_kernel(n_profiles):
+    """Many profiles go through the kernel that runs LANES profiles at once (padded to a multiple
+    of LANES, refined subsets gathered per level): same numbers as one profile at a time."""
+    names = ["eso35-median", "eso35-q1", "eso35-q2", "eso35-q3", "eso35-q4"]
+    profiles = [reference_profile(n) for n in names]
+    h = profiles[0].heights_m
+    rng = np.random.default_rng(n_profiles)
+    j = np.array([profiles[i % 5].cn2dh for i in range(n_profiles)])
+    j *= rng.uniform(0.3, 3.0, size=j.shape)  # different shapes, so levels differ
+    s = SystemConfig()
+    a = tomographic_error(h, j, s, [1.0, 4.0])
+    b = tomographic_error(h, j, s, [1.0, 4.0], kernel="scalar")
+    assert np.array_equal(a.level, b.level)
+    assert np.allclose(a.total_nm, b.total_nm, rtol=1e-12)
+    assert np.allclose(a.noise_nm, b.noise_nm, rtol=1e-12)
+
+
 @pytest.mark.parametrize("n_lgs", [6, 5, 3])
 def test_kernel_on_its_nodes_equals_the_direct_formula(n_lgs):
     """Integrating the general path's R(f) with the same rule gives the kernel's sum.
@@ -31,7 +49,7 @@ def test_kernel_on_its_nodes_equals_the_direct_formula(n_lgs):
     p = reference_profile("eso35-median")
     s = SystemConfig(n_lgs=n_lgs)
     level = 2
-    rule = polar_rule(s.cutoff_frequency, level)
+    rule = polar_rule(s.cutoff_frequency, level, n_lgs)
     r = residual_psd(p.heights_m, p.cn2dh, s, rule.fx, rule.fy, 2.0)
     direct = np.sqrt(np.dot(rule.weights, r.total)) * s.wavelength_m * 1e9 / (2 * np.pi)
     old = eng.START_LEVEL, eng.MAX_LEVEL
@@ -44,13 +62,23 @@ def test_kernel_on_its_nodes_equals_the_direct_formula(n_lgs):
     assert np.isclose(fast.total_nm[0], direct, rtol=2e-6)
 
 
-def test_quadrature_rule_integrates_polynomials_and_nests():
-    for level in range(4):
-        r = polar_rule(1.0, level)
-        if level >= 1:
-            assert np.isclose(r.weights.sum(), 4.0, rtol=1e-10)
-            assert np.isclose(np.dot(r.weights, r.fx**2 + r.fy**2), 8 / 3, rtol=1e-9)
+@pytest.mark.parametrize("n_stars", [1, 3, 4, 5, 6, 8])
+def test_quadrature_rule_integrates_polynomials_over_the_square(n_stars):
+    """∬ 1 = 4 fc² and ∬ |f|² = 8 fc⁴/3 over the square; the corners' map r_e(θ) is not a
+    polynomial in θ, so exactness is to the Gauss rule's accuracy there: ~1e-5 with the three
+    nodes of the coarsest level's corner panels, 1e-6 from level 2 on."""
+    for level in range(MAX_LEVEL + 1):
+        r = polar_rule(1.0, level, n_stars)
+        tol = 1e-4 if level < 2 else 1e-6
+        assert np.isclose(r.weights.sum(), 4.0, rtol=tol)
+        assert np.isclose(np.dot(r.weights, r.fx**2 + r.fy**2), 8 / 3, rtol=tol)
         assert np.all(r.fx >= 0) and np.all(r.fy >= 0)
         assert np.all(np.maximum(r.fx, r.fy) < 1.0)
-        # the coarse weights sit on a subset of the nodes
-        assert np.count_nonzero(r.weights_coarse) < r.size
+        assert np.all(r.weights > 0)
+
+
+@pytest.mark.parametrize("n_stars, edges_deg", [(6, [0, 30, 60, 90]), (3, [0, 30, 60, 90]),
+                                                (4, [0, 45, 90]), (5, [0, 18, 36, 54, 72, 90]),
+                                                (1, [0, 90]), (2, [0, 90])])
+def test_angular_panels_end_on_the_asterism_mirror_lines(n_stars, edges_deg):
+    assert np.allclose(np.degrees(mirror_angles(n_stars)), edges_deg)

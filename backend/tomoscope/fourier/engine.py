@@ -11,8 +11,9 @@ Speed comes from the structure of the problem:
   transform χ(u) = Σ_l J_l exp(2iπ h'_l u); χ is tabulated once per profile on a uniform grid in u
   (one matrix product for a whole database sharing an altitude grid) and interpolated;
 - for centrosymmetric asterisms the solve is a real symmetric one (see kernels.py);
-- a nested polar quadrature over one quadrant (quadrature.py) gives, from one pass, the integral
-  and an estimate of its error, and profiles whose estimate exceeds ``rtol`` are refined.
+- a polar Gauss rule over one quadrant with panels on the asterism's mirror lines
+  (quadrature.py), in a sequence of orders: each profile is integrated at two successive orders,
+  whose difference estimates the error, and refined to the next order while it exceeds ``rtol``.
 """
 
 from __future__ import annotations
@@ -32,13 +33,11 @@ from tomoscope.fourier.reference import REG_FLOOR
 from tomoscope.fourier.spectrum import piston_filter, sh_response2, von_karman_unit_psd
 from tomoscope.fourier.system import ARCMIN, MAX_ASTERISM_ARCMIN, SystemConfig, SystemConfigError
 
-ENGINE_VERSION = "1.1.0"
+ENGINE_VERSION = "2.0.0"
 """Changes whenever a result of the engine changes; error databases store it (staleness)."""
 
-START_LEVEL = 2
-"""Quadrature level every profile is evaluated at (refined levels follow where needed)."""
-ACCEPT_SECOND = 1.0
-"""A level is accepted when |I_ℓ − I_ℓ−1| ≤ rtol and |I_ℓ−1 − I_ℓ−2| ≤ ACCEPT_SECOND · rtol."""
+START_LEVEL = 1
+"""Quadrature level every profile is evaluated at, with the next one to estimate its error."""
 POINTS_PER_PERIOD = 32
 """Table samples per period of the fastest term of χ(u) (the highest stretched altitude)."""
 PROFILE_CHUNK = 1024
@@ -51,8 +50,9 @@ class EngineResult:
     """Errors in nm at the science wavelength, shape ``cn2dh.shape[:-1] + (n_asterisms,)``.
 
     ``total_nm² = tomography_nm² + noise_nm²``. ``rel_error_estimate`` is the estimated relative
-    quadrature error of ``total_nm`` (nm, conservative: the difference from the next coarser
-    nested rule). ``level`` is the quadrature level used.
+    quadrature error of ``total_nm`` (in nm: half the relative difference of the variance from the
+    rule of the order below, which the returned, finer rule usually beats). ``level`` is the
+    quadrature level used.
     """
 
     asterisms_arcmin: NDArray[np.float64]
@@ -145,7 +145,7 @@ class _NodeData:
 
 
 def _node_data(system: SystemConfig, level: int) -> _NodeData:
-    rule = polar_rule(system.cutoff_frequency, level)
+    rule = polar_rule(system.cutoff_frequency, level, system.n_lgs)
     f = np.hypot(rule.fx, rule.fy)
     pist = piston_filter(f, system.telescope_diameter_m)
     phi0 = von_karman_unit_psd(f**2, system.wavelength_m, system.outer_scale_m) * pist
@@ -208,8 +208,59 @@ def _table_spacing(h_stretched_max: float, asterism_max_arcmin: float, cutoff: f
     return du, n_table
 
 
-_NODE_SPLIT_MIN = 4096
+_PHASES: dict[tuple[bytes, float, int], tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+_PHASE_CACHE_SIZE = 8
+
+
+def _phase_table(
+    hs: NDArray[np.float64], du: float, n_table: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """cos and sin of 2π h'_l u_i, (layers × table): χ = J @ cos + i J @ sin for any profile.
+
+    It depends only on the altitude grid, so it is kept for the next call (one profile at a
+    time through the API costs mostly this otherwise).
+    """
+    key = (np.ascontiguousarray(hs).tobytes(), du, n_table)
+    hit = _PHASES.get(key)
+    if hit is None:
+        u_tab = (np.arange(n_table) - float(kernels.TABLE_GUARD)) * du
+        phase = 2.0 * np.pi * np.outer(hs, u_tab)
+        hit = (np.cos(phase), np.sin(phase))
+        if len(_PHASES) >= _PHASE_CACHE_SIZE:
+            _PHASES.pop(next(iter(_PHASES)))
+        _PHASES[key] = hit
+    return hit
+
+
+_NODE_SPLIT_MIN = 600
 _pool: Any = None
+
+
+def _integrate_lanes(tab_re, tab_im, todo, idx, w, cj, slot_args, nd, floor, jt, r):
+    """Many profiles, centrosymmetric asterism: LANES profiles at a time (kernels.py)."""
+    lanes = kernels.LANES
+    pad = (-todo.size) % lanes
+    cols = np.concatenate([todo, np.full(pad, todo[-1])]) if pad else todo
+    tre = np.ascontiguousarray(tab_re[cols].T)
+    tim = np.ascontiguousarray(tab_im[cols].T)
+    o = np.empty((cols.size, 2))
+    kernels.integrate_centrosymmetric_lanes(
+        tre,
+        tim,
+        np.ascontiguousarray(tre[kernels.TABLE_GUARD]),
+        np.ascontiguousarray(jt[cols]),
+        idx,
+        w,
+        cj,
+        *slot_args,
+        nd.phi0,
+        nd.pist,
+        nd.eps,
+        floor,
+        r.weights,
+        o,
+    )
+    return o[: todo.size]
 
 
 def _integrate_split_nodes(centro, table, todo, idx, w, cj, slot_args, nd, floor, jt, r):
@@ -220,7 +271,7 @@ def _integrate_split_nodes(centro, table, todo, idx, w, cj, slot_args, nd, floor
     parts = min(os.cpu_count() or 1, max(1, n // _NODE_SPLIT_MIN))
 
     def run(a: int, b: int) -> NDArray[np.float64]:
-        o = np.empty((todo.size, 6))
+        o = np.empty((todo.size, 2))
         fn(
             table,
             todo,
@@ -234,8 +285,6 @@ def _integrate_split_nodes(centro, table, todo, idx, w, cj, slot_args, nd, floor
             floor,
             jt,
             r.weights[a:b],
-            r.weights_coarse[a:b],
-            r.weights_coarse2[a:b],
             o,
         )
         return o
@@ -284,16 +333,18 @@ def tomographic_error(
     asterisms_arcmin : asterism diameters Θ to evaluate (default: the system's).
     rtol : target relative accuracy of ``total_nm``; profiles whose estimated quadrature error is
         larger are refined (up to the finest level).
-    kernel : ``"auto"`` (the real symmetric kernel for centrosymmetric asterisms, the complex one
-        otherwise) or ``"general"`` (always the complex kernel: a check of the specialisation).
+    kernel : ``"auto"`` (the real symmetric kernel for centrosymmetric asterisms, LANES profiles
+        at a time when there are many, the complex one otherwise), ``"scalar"`` (the real
+        symmetric kernel one profile at a time) or ``"general"`` (always the complex kernel):
+        the last two are checks of the specialisations.
 
     Returns
     -------
     EngineResult with arrays of shape ``cn2dh.shape[:-1] + (n_asterisms,)``.
     """
     system = SystemConfig() if system is None else system
-    if kernel not in ("auto", "general"):
-        raise ValueError(f"kernel must be 'auto' or 'general', got {kernel!r}")
+    if kernel not in ("auto", "general", "scalar"):
+        raise ValueError(f"kernel must be 'auto', 'general' or 'scalar', got {kernel!r}")
     h, j = _check_inputs(heights_m, cn2dh)
     if asterisms_arcmin is None:
         ast = np.array([system.asterism_diameter_arcmin], dtype=float)
@@ -331,27 +382,33 @@ def tomographic_error(
     du, n_table = _table_spacing(
         float(hs.max()) if hs.size else 0.0, float(ast.max()), system.cutoff_frequency
     )
-    u_tab = (np.arange(n_table) - float(kernels.TABLE_GUARD)) * du
-    phase = 2.0 * np.pi * np.outer(hs, u_tab)
-    cos_t, sin_t = np.cos(phase), np.sin(phase)
+    cos_t, sin_t = _phase_table(hs, du, n_table)
 
     live = np.flatnonzero(~blind)
     for c0 in range(0, live.size, PROFILE_CHUNK):
         rows = live[c0 : c0 + PROFILE_CHUNK]
-        table = np.ascontiguousarray(js[rows] @ cos_t + 1j * (js[rows] @ sin_t))
+        tab_re = js[rows] @ cos_t
+        tab_im = js[rows] @ sin_t
+        table = np.ascontiguousarray(tab_re + 1j * tab_im)
         jt = j_tot[rows]
         for ia in range(ast.size):
             todo = np.arange(rows.size)
+            previous = np.zeros(rows.size)
+            previous_diff = np.zeros(rows.size)
             level = START_LEVEL
             while todo.size:
                 nd, sl, idx, w, cj = _plan(
                     system, level, float(ast[ia]), du, n_table, general=kernel == "general"
                 )
-                out = np.empty((todo.size, 6))
+                out = np.empty((todo.size, 2))
                 r = nd.rule
                 centro = "c" in sl
                 slot_args = (sl["x"], sl["b"], sl["c"]) if centro else (sl["x"], sl["d"])
-                if todo.size >= SERIAL_BELOW:
+                if todo.size >= SERIAL_BELOW and centro and kernel != "scalar":
+                    out[:] = _integrate_lanes(
+                        tab_re, tab_im, todo, idx, w, cj, slot_args, nd, REG_FLOOR, jt, r
+                    )
+                elif todo.size >= SERIAL_BELOW:
                     fn = kernels.integrate_centrosymmetric if centro else kernels.integrate_general
                     fn(
                         table,
@@ -366,8 +423,6 @@ def tomographic_error(
                         REG_FLOOR,
                         jt,
                         r.weights,
-                        r.weights_coarse,
-                        r.weights_coarse2,
                         out,
                     )
                 else:
@@ -375,24 +430,28 @@ def tomographic_error(
                         centro, table, todo, idx, w, cj, slot_args, nd, REG_FLOOR, jt, r
                     )
                 i0 = out[:, 0] + out[:, 1]
-                i1 = out[:, 2] + out[:, 3]
-                i2 = out[:, 4] + out[:, 5]
-                scale = np.where(i0 > 0, i0, 1.0)
-                # relative errors in nm are half those of the variance
-                e1 = 0.5 * np.abs(i0 - i1) / scale
-                e2 = 0.5 * np.abs(i1 - i2) / scale
                 g = rows[todo]
                 var_t[g, ia] = out[:, 0]
                 var_n[g, ia] = out[:, 1]
-                est[g, ia] = e1
                 lev[g, ia] = level
+                if level > START_LEVEL:
+                    scale = np.where(i0 > 0, i0, 1.0)
+                    # relative errors in nm are half those of the variance
+                    e1 = 0.5 * np.abs(i0 - previous[todo]) / scale
+                    est[g, ia] = e1
+                    keep = e1 > rtol
+                    if level > START_LEVEL + 1:
+                        # Past the first accepted level, R(f) has features the coarse rules
+                        # miss (few discrete layers): two successive orders can then agree by
+                        # chance, so two successive differences must both be small.
+                        keep |= previous_diff[todo] > rtol
+                    previous_diff[todo] = e1
+                else:
+                    keep = np.ones(todo.size, dtype=bool)
                 if level >= MAX_LEVEL:
                     break
-                # Accept a level when the last two nested differences are both small: a single
-                # small difference can be luck when R(f) has sharp peaks (few discrete layers)
-                # that neither nested rule resolves.
-                ok = (e1 <= rtol) & (e2 <= ACCEPT_SECOND * rtol)
-                todo = todo[~ok]
+                previous[todo] = i0
+                todo = todo[keep]
                 level += 1
 
     to_nm = system.wavelength_m * 1e9 / (2.0 * np.pi)

@@ -7,7 +7,7 @@ right-hand side x_k = χ(f·α_k), ε = σ²/(|m|² φ0)), solve A y = x by Chol
 
     T(f) = φ0 (J_tot − xᴴy − ε_r ‖y‖²)      N(f) = φ0 ε ‖y‖²      R = T + Π N
 
-with the weights of the quadrature level and of the two nested levels below it.
+with the weights of the quadrature rule: ``out[q] = (∑ w T, ∑ w N)`` for profile ``prof[q]``.
 ``integrate_centrosymmetric`` is the specialisation for asterisms with α_{k+M} = −α_k (even
 numbers of evenly spaced stars): there the unitary change of basis (v_k ± v_{k+M})/√2 makes A
 real symmetric and x real, halving the work twice over; ``integrate_general`` handles any
@@ -67,8 +67,6 @@ def _integrate_centrosymmetric(
     eps_floor,
     j_tot,
     w_f,
-    w_c,
-    w_c2,
     out,
 ):  # pragma: no cover
     n_nodes = idx.shape[0]
@@ -81,10 +79,6 @@ def _integrate_centrosymmetric(
         chi = np.empty(idx.shape[1], dtype=np.complex128)
         tf = 0.0
         nf = 0.0
-        tc = 0.0
-        nc = 0.0
-        tc2 = 0.0
-        nc2 = 0.0
         y = np.empty(n2)
         js = table[p, TABLE_GUARD].real  # χ(0) = Σ J sensed
         jt = j_tot[p]
@@ -146,16 +140,8 @@ def _integrate_centrosymmetric(
             nn = pist[n] * phi0[n] * eps[n] * nv
             tf += w_f[n] * t
             nf += w_f[n] * nn
-            tc += w_c[n] * t
-            nc += w_c[n] * nn
-            tc2 += w_c2[n] * t
-            nc2 += w_c2[n] * nn
         out[q, 0] = tf
         out[q, 1] = nf
-        out[q, 2] = tc
-        out[q, 3] = nc
-        out[q, 4] = tc2
-        out[q, 5] = nc2
 
 
 def _integrate_general(
@@ -172,8 +158,6 @@ def _integrate_general(
     eps_floor,
     j_tot,
     w_f,
-    w_c,
-    w_c2,
     out,
 ):  # pragma: no cover
     n_nodes = idx.shape[0]
@@ -186,10 +170,6 @@ def _integrate_general(
         chi = np.empty(idx.shape[1], dtype=np.complex128)
         tf = 0.0
         nf = 0.0
-        tc = 0.0
-        nc = 0.0
-        tc2 = 0.0
-        nc2 = 0.0
         js = table[p, TABLE_GUARD].real
         jt = j_tot[p]
         for n in range(n_nodes):
@@ -233,16 +213,171 @@ def _integrate_general(
             nn = pist[n] * phi0[n] * eps[n] * nv
             tf += w_f[n] * t
             nf += w_f[n] * nn
-            tc += w_c[n] * t
-            nc += w_c[n] * nn
-            tc2 += w_c2[n] * t
-            nc2 += w_c2[n] * nn
         out[q, 0] = tf
         out[q, 1] = nf
-        out[q, 2] = tc
-        out[q, 3] = nc
-        out[q, 4] = tc2
-        out[q, 5] = nc2
+
+
+LANES = 8
+"""Profiles processed together, one per SIMD lane, by ``integrate_centrosymmetric_lanes``."""
+
+
+@nb.njit(inline="always")
+def _slot_sign(s):
+    # slot s, or the conjugate of slot −(s + 1): the row to read and the sign of its imaginary part
+    if s >= 0:
+        return s, 1.0
+    return -s - 1, -1.0
+
+
+def _integrate_centrosymmetric_lanes(
+    tab_re,
+    tab_im,
+    js_all,
+    jt_all,
+    idx,
+    wts,
+    cj,
+    slot_x,
+    slot_b,
+    slot_c,
+    phi0,
+    pist,
+    eps,
+    eps_floor,
+    w_f,
+    out,
+):  # pragma: no cover
+    """``integrate_centrosymmetric`` for LANES profiles at a time, one per SIMD lane.
+
+    The χ tables are transposed, ``tab_re[i, p] + 1j tab_im[i, p]`` = χ_p(u_i), so that the
+    interpolation of one node reads LANES neighbouring profiles with one vector load; every step
+    of the solve is then the same arithmetic on LANES independent numbers, which the compiler
+    turns into vector instructions. The number of profiles must be a multiple of LANES.
+    """
+    n_nodes = idx.shape[0]
+    n_slots = idx.shape[1]
+    m = slot_x.shape[0]
+    n2 = 2 * m
+    n_blocks = tab_re.shape[1] // LANES
+    for blk in nb.prange(n_blocks):
+        p0 = blk * LANES
+        a = np.empty((n2, n2, LANES))
+        dinv = np.empty((n2, LANES))
+        x = np.empty((n2, LANES))
+        y = np.empty((n2, LANES))
+        chr_ = np.empty((n_slots, LANES))
+        chi_ = np.empty((n_slots, LANES))
+        er = np.empty(LANES)
+        js = np.empty(LANES)
+        jt = np.empty(LANES)
+        v = np.empty(LANES)
+        qv = np.empty(LANES)
+        nv = np.empty(LANES)
+        tf = np.zeros(LANES)
+        nf = np.zeros(LANES)
+        for lane in range(LANES):
+            js[lane] = js_all[p0 + lane]
+            jt[lane] = jt_all[p0 + lane]
+        for n in range(n_nodes):
+            for s in range(n_slots):
+                i0 = idx[n, s] - 2
+                for lane in range(LANES):
+                    chr_[s, lane] = 0.0
+                    chi_[s, lane] = 0.0
+                for k in range(6):
+                    wk = wts[n, s, k]
+                    for lane in range(LANES):
+                        chr_[s, lane] += wk * tab_re[i0 + k, p0 + lane]
+                        chi_[s, lane] += wk * tab_im[i0 + k, p0 + lane]
+                if cj[n, s]:
+                    for lane in range(LANES):
+                        chi_[s, lane] = -chi_[s, lane]
+            for lane in range(LANES):
+                fl = eps_floor * js[lane]
+                er[lane] = fl if fl > eps[n] else eps[n]
+            for k in range(m):
+                sx, gx = _slot_sign(slot_x[k])
+                for lane in range(LANES):
+                    x[k, lane] = _SQRT2 * chr_[sx, lane]
+                    x[m + k, lane] = _SQRT2 * gx * chi_[sx, lane]
+                for kk in range(k, m):
+                    sc, gc = _slot_sign(slot_c[k, kk])
+                    if kk == k:
+                        for lane in range(LANES):
+                            cr = chr_[sc, lane]
+                            ci = gc * chi_[sc, lane]
+                            a[k, k, lane] = js[lane] + cr
+                            a[m + k, m + k, lane] = js[lane] - cr
+                            a[k, m + k, lane] = ci
+                            a[m + k, k, lane] = ci
+                    else:
+                        sb, gb = _slot_sign(slot_b[k, kk])
+                        for lane in range(LANES):
+                            br = chr_[sb, lane]
+                            bi = gb * chi_[sb, lane]
+                            cr = chr_[sc, lane]
+                            ci = gc * chi_[sc, lane]
+                            a[k, kk, lane] = br + cr
+                            a[m + k, m + kk, lane] = br - cr
+                            a[k, m + kk, lane] = ci - bi
+                            a[m + k, kk, lane] = bi + ci
+                            a[kk, k, lane] = br + cr
+                            a[m + kk, m + k, lane] = br - cr
+                            a[kk, m + k, lane] = bi + ci
+                            a[m + kk, k, lane] = ci - bi
+            for k in range(n2):
+                for lane in range(LANES):
+                    a[k, k, lane] += er[lane]
+            # Cholesky a = L Lᵀ in the lower triangle, with the reciprocals of the diagonal
+            for j in range(n2):
+                for lane in range(LANES):
+                    v[lane] = a[j, j, lane]
+                for k in range(j):
+                    for lane in range(LANES):
+                        v[lane] -= a[j, k, lane] * a[j, k, lane]
+                for lane in range(LANES):
+                    d = np.sqrt(v[lane])
+                    a[j, j, lane] = d
+                    dinv[j, lane] = 1.0 / d
+                for i in range(j + 1, n2):
+                    for lane in range(LANES):
+                        v[lane] = a[i, j, lane]
+                    for k in range(j):
+                        for lane in range(LANES):
+                            v[lane] -= a[i, k, lane] * a[j, k, lane]
+                    for lane in range(LANES):
+                        a[i, j, lane] = v[lane] * dinv[j, lane]
+            for i in range(n2):
+                for lane in range(LANES):
+                    v[lane] = x[i, lane]
+                for k in range(i):
+                    for lane in range(LANES):
+                        v[lane] -= a[i, k, lane] * y[k, lane]
+                for lane in range(LANES):
+                    y[i, lane] = v[lane] * dinv[i, lane]
+            for i in range(n2 - 1, -1, -1):
+                for lane in range(LANES):
+                    v[lane] = y[i, lane]
+                for k in range(i + 1, n2):
+                    for lane in range(LANES):
+                        v[lane] -= a[k, i, lane] * y[k, lane]
+                for lane in range(LANES):
+                    y[i, lane] = v[lane] * dinv[i, lane]
+            wt = w_f[n] * phi0[n]
+            wn = wt * pist[n] * eps[n]
+            for lane in range(LANES):
+                qv[lane] = 0.0
+                nv[lane] = 0.0
+            for i in range(n2):
+                for lane in range(LANES):
+                    qv[lane] += x[i, lane] * y[i, lane]
+                    nv[lane] += y[i, lane] * y[i, lane]
+            for lane in range(LANES):
+                tf[lane] += wt * (jt[lane] - qv[lane] - er[lane] * nv[lane])
+                nf[lane] += wn * nv[lane]
+        for lane in range(LANES):
+            out[p0 + lane, 0] = tf[lane]
+            out[p0 + lane, 1] = nf[lane]
 
 
 def _variant(fn, suffix):
@@ -258,6 +393,9 @@ def _variant(fn, suffix):
 # which the engine splits over the nodes in Python threads instead.
 integrate_centrosymmetric = nb.njit(parallel=True, cache=True)(
     _variant(_integrate_centrosymmetric, "_parallel")
+)
+integrate_centrosymmetric_lanes = nb.njit(parallel=True, cache=True, fastmath=True)(
+    _variant(_integrate_centrosymmetric_lanes, "_parallel")
 )
 integrate_general = nb.njit(parallel=True, cache=True)(_variant(_integrate_general, "_parallel"))
 integrate_centrosymmetric_serial = nb.njit(cache=True, nogil=True)(

@@ -1,20 +1,24 @@
-"""Nested polar quadrature over one quadrant of the DM-controlled square.
+"""Polar Gauss quadrature over one quadrant of the DM-controlled square, in a sequence of orders.
 
-The residual PSD R(f) of an evenly spaced asterism with a star on the x axis is symmetric under
-fy → −fy (the asterism's mirror) and f → −f (real phases), so one quadrant [0, fc]² carries the
-whole integral. R is nearly isotropic near f = 0, where it rises over f ≈ 1/D (piston filter, outer
-scale, noise), and carries angular ridges at large f for high layers and wide asterisms. The rule:
+The residual PSD R(f) of K evenly spaced guide stars (one on the x axis) is symmetric under
+fy → −fy and f → −f, so one quadrant [0, fc]² carries the whole integral. Its structure sets the
+rule:
 
-- the quarter disk |f| < fc is cut into annuli graded geometrically towards f = 0 (fine there,
-  where R rises over 1/D compared to fc), with fewer angles in the inner annuli (nearly
-  isotropic) than in the outer ones;
-- the two corners fc < |f| < edge of the square, one each side of 45°, are each mapped to a
-  rectangle r = fc + s (r_e(θ) − fc), with r_e(θ) = fc / max(cos θ, sin θ) smooth inside each;
-- in each panel, a tensor product of Fejér's second rule in radius and angle.
+- R is smooth in angle between the mirror lines of the asterism (multiples of π/K for even K,
+  of π/(2K) for odd K once f → −f is added; 30° for the hexagon), where it has its sharp
+  features: ridges and troughs where two guide stars project onto the same u = f·α. Angular
+  panels end on those lines, so that a Gauss rule inside each converges fast;
+- in radius R rises over f ≈ 1/D (piston filter, outer scale) and, at very low f, turns over
+  where the noise overtakes the signal of the slopes; annuli graded geometrically (octaves,
+  from fc down to fc/2^12) resolve both, with a few nodes in the inner, smooth annuli and most of
+  them in the outer octaves that hold most of the integral;
+- the two corners fc < |f| < edge of the square are mapped to rectangles
+  r = fc + s (r_e(θ) − fc), r_e(θ) = fc / max(cos θ, sin θ), split at 45° (where r_e has a kink)
+  and at the asterism's mirror lines.
 
-Fejér-2 rules with 2^k − 1 nodes are nested: the rule of level ℓ − 1 is a subset of level ℓ, so
-one evaluation at level ℓ gives the integrals of levels ℓ, ℓ − 1 and ℓ − 2, whose differences
-estimate the quadrature error. Convergence and accuracy are
+Each panel is a tensor product of Gauss-Legendre rules. The orders of the sequence grow by about
+1.5 per step; the rules are not nested, so two successive orders are two independent samplings of
+R and their difference estimates the error of the coarser one. Convergence and accuracy are
 documented in docs/engine.md.
 """
 
@@ -26,43 +30,28 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
-N_PANELS = 8
-"""Radial panels: t in [0, 2^-7], [2^-7, 2^-6], …, [1/2, 1]."""
-RADIAL_BITS = 2
-"""Level-0 radial nodes per panel: 2^RADIAL_BITS − 1."""
-ANGULAR_BITS_OUTER = 4
-"""Level-0 angular nodes over 90° in the outer annulus: 2^ANGULAR_BITS_OUTER − 1; one bit less
-per annulus inwards, down to 1 node."""
-CORNER_RADIAL_BITS = 1
-CORNER_ANGULAR_BITS = 3
-"""Level-0 nodes of each corner fc < |f| < edge: 2^bits − 1 radially and over 45°."""
-MAX_LEVEL = 5
-
-
-@lru_cache(maxsize=16)
-def fejer2(n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Fejér's second rule on [−1, 1] with n = 2^k − 1 nodes (open, nested under n → 2n + 1)."""
-    k = np.arange(1, n + 1)
-    th = k * np.pi / (n + 1)
-    j = np.arange(1, (n + 1) // 2 + 1)
-    s = np.sin(np.outer(th, 2 * j - 1)) / (2 * j - 1)
-    w = 4.0 * np.sin(th) / (n + 1) * s.sum(axis=1)
-    return np.cos(th)[::-1].copy(), w[::-1].copy()
+ORDERS = (4, 6, 9, 13, 19, 28)
+"""Gauss nodes per outer octave in radius and per 30° of angle, by level."""
+MAX_LEVEL = len(ORDERS) - 1
+GRADING_DEPTH = 12
+"""Annuli are octaves from fc down to fc/2^GRADING_DEPTH, plus the disk inside."""
+OUTER_OCTAVES = 4
+"""Annuli with order-dependent node counts; the inner ones keep a fixed small rule."""
+INNER_RADIAL = 4
+INNER_ANGULAR = 2
+"""Least nodes of an inner annulus: in radius, and per 30° of angle (they grow as order/2 and
+order/4 at the finer levels, so that every part of the rule converges)."""
+CORNER_RADIAL_FRACTION = 0.5
+"""Radial nodes of a corner panel, as a fraction of the order."""
 
 
 @dataclass(frozen=True)
 class PolarRule:
-    """Nodes (fx, fy ≥ 0) and weights of one quadrant, ×4 for the whole square.
-
-    ``weights`` integrate at this level, ``weights_coarse`` and ``weights_coarse2`` at the one
-    and two levels below with the subsets of nodes they share (zero elsewhere).
-    """
+    """Nodes (fx, fy ≥ 0) and weights of one quadrant, ×4 for the whole square."""
 
     fx: NDArray[np.float64]
     fy: NDArray[np.float64]
     weights: NDArray[np.float64]
-    weights_coarse: NDArray[np.float64]
-    weights_coarse2: NDArray[np.float64]
     level: int
 
     @property
@@ -70,65 +59,74 @@ class PolarRule:
         return int(self.fx.size)
 
 
-def _panel_rule(n: int, a: float, b: float) -> tuple[NDArray[np.float64], ...]:
-    """Nodes and weights of Fejér-2 on [a, b] with n nodes, and of its two nested sub-rules.
+@lru_cache(maxsize=64)
+def _gauss(n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    return np.polynomial.legendre.leggauss(n)
 
-    A rule too small to have a sub-rule stands for it (its error is then not estimated).
+
+def _gauss_on(n: int, a: float, b: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    x, w = _gauss(n)
+    return 0.5 * (a + b) + 0.5 * (b - a) * x, 0.5 * (b - a) * w
+
+
+def mirror_angles(n_stars: int) -> NDArray[np.float64]:
+    """The asterism's mirror lines in [0, π/2] (with f → −f), as angular panel edges (rad)."""
+    step = np.pi / n_stars if n_stars % 2 == 0 else np.pi / (2 * n_stars)
+    k = int(np.floor((np.pi / 2) / step + 1e-9))
+    edges = [i * step for i in range(k + 1)]
+    if edges[-1] < np.pi / 2 - 1e-12:
+        edges.append(np.pi / 2)
+    return np.array(edges)
+
+
+def _angular_nodes(order: int, width: float, minimum: int = 2) -> int:
+    return max(minimum, int(round(order * width / (np.pi / 6))))
+
+
+@lru_cache(maxsize=64)
+def polar_rule(cutoff: float, level: int, n_stars: int = 6) -> PolarRule:
+    """Quadrature of ∬ over |fx|, |fy| < cutoff of a function with the quadrant symmetry.
+
+    Parameters
+    ----------
+    cutoff : fc = 1/(2 pitch), m⁻¹.
+    level : index into ``ORDERS``.
+    n_stars : number of evenly spaced guide stars (sets the angular panels).
     """
-    x, w = fejer2(n)
-    t = 0.5 * (a + b) + 0.5 * (b - a) * x
-    wf = 0.5 * (b - a) * w
-    wc = wf.copy()
-    wc2 = wf.copy()
-    if n >= 3:
-        wc = np.zeros(n)
-        wc[1::2] = 0.5 * (b - a) * fejer2((n - 1) // 2)[1]
-        wc2 = wc.copy()
-    if n >= 7:
-        wc2 = np.zeros(n)
-        wc2[3::4] = 0.5 * (b - a) * fejer2((n - 3) // 4)[1]
-    return t, wf, wc, wc2
-
-
-@lru_cache(maxsize=32)
-def polar_rule(cutoff: float, level: int) -> PolarRule:
-    """Quadrature of ∬ over |fx|, |fy| < cutoff of a function with the quadrant symmetry."""
     if not 0 <= level <= MAX_LEVEL:
         raise ValueError(f"level must be in [0, {MAX_LEVEL}]")
-    fxs, fys, ws, wcs, wc2s = [], [], [], [], []
+    if n_stars < 1:
+        raise ValueError("n_stars must be at least 1")
+    order = ORDERS[level]
+    ang = mirror_angles(n_stars)
+    fxs, fys, ws = [], [], []
 
-    def add(r, th, jac, rr, tt):
+    def add(r, th, jac, wr, wt):
         fxs.append((r * np.cos(th)).ravel())
         fys.append((r * np.sin(th)).ravel())
-        ws.append((4.0 * jac * np.outer(rr[1], tt[1])).ravel())
-        wcs.append((4.0 * jac * np.outer(rr[2], tt[2])).ravel())
-        wc2s.append((4.0 * jac * np.outer(rr[3], tt[3])).ravel())
+        ws.append((4.0 * jac * np.outer(wr, wt)).ravel())
 
-    # annuli of the quarter disk r < fc: R is nearly isotropic there, fewer angles inwards
-    edges = [0.0] + [cutoff * 2.0 ** (-(N_PANELS - 1 - i)) for i in range(N_PANELS)]
-    for p in range(N_PANELS):
-        depth = N_PANELS - 1 - p  # 0 for the outer annulus
-        nr = 2 ** (RADIAL_BITS + level) - 1
-        nth = 2 ** (max(0, ANGULAR_BITS_OUTER - depth) + level) - 1
-        rr = _panel_rule(nr, edges[p], edges[p + 1])
-        tt = _panel_rule(nth, 0.0, np.pi / 2)
-        R, TH = np.meshgrid(rr[0], tt[0], indexing="ij")
-        add(R, TH, R, rr, tt)
-    # the two corners fc < r < r_e(θ), each over 45°, r = fc + s (r_e − fc)
-    nr = 2 ** (CORNER_RADIAL_BITS + level) - 1
-    nth = 2 ** (CORNER_ANGULAR_BITS + level) - 1
-    ss = _panel_rule(nr, 0.0, 1.0)
-    for th_lo, th_hi in ((0.0, np.pi / 4), (np.pi / 4, np.pi / 2)):
-        tt = _panel_rule(nth, th_lo, th_hi)
-        S, TH = np.meshgrid(ss[0], tt[0], indexing="ij")
+    edges = [0.0] + [cutoff * 2.0 ** (-k) for k in range(GRADING_DEPTH, -1, -1)]
+    n_annuli = len(edges) - 1
+    for p in range(n_annuli):
+        outer = p >= n_annuli - OUTER_OCTAVES
+        n_r = order if outer else max(INNER_RADIAL, order // 2)
+        rr, wr = _gauss_on(n_r, edges[p], edges[p + 1])
+        inner_angular = max(INNER_ANGULAR, order // 4)
+        for a, b in zip(ang[:-1], ang[1:], strict=True):
+            n_th = _angular_nodes(order, b - a) if outer else max(
+                1, int(round(inner_angular * (b - a) / (np.pi / 6)))
+            )
+            tt, wt = _gauss_on(n_th, a, b)
+            R, TH = np.meshgrid(rr, tt, indexing="ij")
+            add(R, TH, R, wr, wt)
+    corner_edges = np.unique(np.round(np.concatenate([ang, [np.pi / 4]]), 12))
+    ss, wss = _gauss_on(max(2, int(np.ceil(order * CORNER_RADIAL_FRACTION))), 0.0, 1.0)
+    for a, b in zip(corner_edges[:-1], corner_edges[1:], strict=True):
+        # at least 3 nodes: r_e(θ) = fc / max(cos θ, sin θ) is not a polynomial in θ
+        tt, wt = _gauss_on(_angular_nodes(order, b - a, 3), a, b)
+        S, TH = np.meshgrid(ss, tt, indexing="ij")
         re = cutoff / np.maximum(np.cos(TH), np.sin(TH))
         R = cutoff + S * (re - cutoff)
-        add(R, TH, R * (re - cutoff), ss, tt)
-    return PolarRule(
-        np.concatenate(fxs),
-        np.concatenate(fys),
-        np.concatenate(ws),
-        np.concatenate(wcs),
-        np.concatenate(wc2s),
-        level,
-    )
+        add(R, TH, R * (re - cutoff), wss, wt)
+    return PolarRule(np.concatenate(fxs), np.concatenate(fys), np.concatenate(ws), level)
