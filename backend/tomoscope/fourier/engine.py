@@ -232,7 +232,7 @@ def _phase_table(
     return hit
 
 
-_NODE_SPLIT_MIN = 600
+_NODE_SPLIT_MIN = 4096
 _pool: Any = None
 
 
@@ -333,10 +333,11 @@ def tomographic_error(
     asterisms_arcmin : asterism diameters Θ to evaluate (default: the system's).
     rtol : target relative accuracy of ``total_nm``; profiles whose estimated quadrature error is
         larger are refined (up to the finest level).
-    kernel : ``"auto"`` (the real symmetric kernel for centrosymmetric asterisms, LANES profiles
-        at a time when there are many, the complex one otherwise), ``"scalar"`` (the real
-        symmetric kernel one profile at a time) or ``"general"`` (always the complex kernel):
-        the last two are checks of the specialisations.
+    kernel : ``"auto"`` (the real symmetric kernel for centrosymmetric asterisms, run on LANES
+        profiles or, for a few profiles, LANES nodes at a time; the complex one otherwise),
+        ``"scalar"`` (the real symmetric kernel one profile and one node at a time) or
+        ``"general"`` (always the complex kernel): the last two are checks of the
+        specialisations.
 
     Returns
     -------
@@ -387,8 +388,8 @@ def tomographic_error(
     live = np.flatnonzero(~blind)
     for c0 in range(0, live.size, PROFILE_CHUNK):
         rows = live[c0 : c0 + PROFILE_CHUNK]
-        tab_re = js[rows] @ cos_t
-        tab_im = js[rows] @ sin_t
+        tab_re = np.ascontiguousarray(js[rows] @ cos_t)
+        tab_im = np.ascontiguousarray(js[rows] @ sin_t)
         table = np.ascontiguousarray(tab_re + 1j * tab_im)
         jt = j_tot[rows]
         for ia in range(ast.size):
@@ -425,6 +426,24 @@ def tomographic_error(
                         r.weights,
                         out,
                     )
+                elif centro and kernel != "scalar":
+                    for q, row in enumerate(todo):
+                        kernels.integrate_centrosymmetric_nodes(
+                            tab_re[row],
+                            tab_im[row],
+                            float(tab_re[row, kernels.TABLE_GUARD]),
+                            float(jt[row]),
+                            idx,
+                            w,
+                            cj,
+                            *slot_args,
+                            nd.phi0,
+                            nd.pist,
+                            nd.eps,
+                            REG_FLOOR,
+                            r.weights,
+                            out[q],
+                        )
                 else:
                     out[:] = _integrate_split_nodes(
                         centro, table, todo, idx, w, cj, slot_args, nd, REG_FLOOR, jt, r

@@ -218,7 +218,10 @@ def _integrate_general(
 
 
 LANES = 8
-"""Profiles processed together, one per SIMD lane, by ``integrate_centrosymmetric_lanes``."""
+"""Independent solves run together, one per lane, by the lane kernels: 8 profiles at one node
+(``integrate_centrosymmetric_lanes``) or one profile at 8 nodes
+(``integrate_centrosymmetric_nodes``). The lanes' arithmetic is independent, so the processor
+overlaps their long-latency steps (square roots, divisions) instead of waiting on each."""
 
 
 @nb.njit(inline="always")
@@ -227,6 +230,104 @@ def _slot_sign(s):
     if s >= 0:
         return s, 1.0
     return -s - 1, -1.0
+
+
+@nb.njit(inline="always")
+def _solve_lanes(chr_, chi_, js, er, slot_x, slot_b, slot_c, a, dinv, x, y, v, qv, nv):
+    """Per lane: build the real symmetric Ã + εI and x̃ from the χ samples, solve, return x̃ᵀy
+    and ‖y‖² in ``qv`` and ``nv`` (the algebra of ``integrate_centrosymmetric``)."""
+    m = slot_x.shape[0]
+    n2 = 2 * m
+    for k in range(m):
+        sx, gx = _slot_sign(slot_x[k])
+        for lane in range(LANES):
+            x[k, lane] = _SQRT2 * chr_[sx, lane]
+            x[m + k, lane] = _SQRT2 * gx * chi_[sx, lane]
+        for kk in range(k, m):
+            sc, gc = _slot_sign(slot_c[k, kk])
+            if kk == k:
+                for lane in range(LANES):
+                    cr = chr_[sc, lane]
+                    ci = gc * chi_[sc, lane]
+                    a[k, k, lane] = js[lane] + cr
+                    a[m + k, m + k, lane] = js[lane] - cr
+                    a[k, m + k, lane] = ci
+                    a[m + k, k, lane] = ci
+            else:
+                sb, gb = _slot_sign(slot_b[k, kk])
+                for lane in range(LANES):
+                    br = chr_[sb, lane]
+                    bi = gb * chi_[sb, lane]
+                    cr = chr_[sc, lane]
+                    ci = gc * chi_[sc, lane]
+                    a[k, kk, lane] = br + cr
+                    a[m + k, m + kk, lane] = br - cr
+                    a[k, m + kk, lane] = ci - bi
+                    a[m + k, kk, lane] = bi + ci
+                    a[kk, k, lane] = br + cr
+                    a[m + kk, m + k, lane] = br - cr
+                    a[kk, m + k, lane] = bi + ci
+                    a[m + kk, k, lane] = ci - bi
+    for k in range(n2):
+        for lane in range(LANES):
+            a[k, k, lane] += er[lane]
+    # Cholesky a = L Lᵀ in the lower triangle, with the reciprocals of the diagonal
+    for j in range(n2):
+        for lane in range(LANES):
+            v[lane] = a[j, j, lane]
+        for k in range(j):
+            for lane in range(LANES):
+                v[lane] -= a[j, k, lane] * a[j, k, lane]
+        for lane in range(LANES):
+            d = np.sqrt(v[lane])
+            a[j, j, lane] = d
+            dinv[j, lane] = 1.0 / d
+        for i in range(j + 1, n2):
+            for lane in range(LANES):
+                v[lane] = a[i, j, lane]
+            for k in range(j):
+                for lane in range(LANES):
+                    v[lane] -= a[i, k, lane] * a[j, k, lane]
+            for lane in range(LANES):
+                a[i, j, lane] = v[lane] * dinv[j, lane]
+    for i in range(n2):
+        for lane in range(LANES):
+            v[lane] = x[i, lane]
+        for k in range(i):
+            for lane in range(LANES):
+                v[lane] -= a[i, k, lane] * y[k, lane]
+        for lane in range(LANES):
+            y[i, lane] = v[lane] * dinv[i, lane]
+    for i in range(n2 - 1, -1, -1):
+        for lane in range(LANES):
+            v[lane] = y[i, lane]
+        for k in range(i + 1, n2):
+            for lane in range(LANES):
+                v[lane] -= a[k, i, lane] * y[k, lane]
+        for lane in range(LANES):
+            y[i, lane] = v[lane] * dinv[i, lane]
+    for lane in range(LANES):
+        qv[lane] = 0.0
+        nv[lane] = 0.0
+    for i in range(n2):
+        for lane in range(LANES):
+            qv[lane] += x[i, lane] * y[i, lane]
+            nv[lane] += y[i, lane] * y[i, lane]
+
+
+@nb.njit(inline="always")
+def _lane_scratch(n2, n_slots):
+    return (
+        np.empty((n_slots, LANES)),
+        np.empty((n_slots, LANES)),
+        np.empty((n2, n2, LANES)),
+        np.empty((n2, LANES)),
+        np.empty((n2, LANES)),
+        np.empty((n2, LANES)),
+        np.empty(LANES),
+        np.empty(LANES),
+        np.empty(LANES),
+    )
 
 
 def _integrate_centrosymmetric_lanes(
@@ -247,32 +348,22 @@ def _integrate_centrosymmetric_lanes(
     w_f,
     out,
 ):  # pragma: no cover
-    """``integrate_centrosymmetric`` for LANES profiles at a time, one per SIMD lane.
+    """``integrate_centrosymmetric`` for LANES profiles at a time, one per lane.
 
     The χ tables are transposed, ``tab_re[i, p] + 1j tab_im[i, p]`` = χ_p(u_i), so that the
-    interpolation of one node reads LANES neighbouring profiles with one vector load; every step
-    of the solve is then the same arithmetic on LANES independent numbers, which the compiler
-    turns into vector instructions. The number of profiles must be a multiple of LANES.
+    interpolation of one node reads the LANES profiles' samples from adjacent memory. The number
+    of profiles must be a multiple of LANES.
     """
     n_nodes = idx.shape[0]
     n_slots = idx.shape[1]
-    m = slot_x.shape[0]
-    n2 = 2 * m
+    n2 = 2 * slot_x.shape[0]
     n_blocks = tab_re.shape[1] // LANES
     for blk in nb.prange(n_blocks):
         p0 = blk * LANES
-        a = np.empty((n2, n2, LANES))
-        dinv = np.empty((n2, LANES))
-        x = np.empty((n2, LANES))
-        y = np.empty((n2, LANES))
-        chr_ = np.empty((n_slots, LANES))
-        chi_ = np.empty((n_slots, LANES))
+        chr_, chi_, a, dinv, x, y, v, qv, nv = _lane_scratch(n2, n_slots)
         er = np.empty(LANES)
         js = np.empty(LANES)
         jt = np.empty(LANES)
-        v = np.empty(LANES)
-        qv = np.empty(LANES)
-        nv = np.empty(LANES)
         tf = np.zeros(LANES)
         nf = np.zeros(LANES)
         for lane in range(LANES):
@@ -295,89 +386,83 @@ def _integrate_centrosymmetric_lanes(
             for lane in range(LANES):
                 fl = eps_floor * js[lane]
                 er[lane] = fl if fl > eps[n] else eps[n]
-            for k in range(m):
-                sx, gx = _slot_sign(slot_x[k])
-                for lane in range(LANES):
-                    x[k, lane] = _SQRT2 * chr_[sx, lane]
-                    x[m + k, lane] = _SQRT2 * gx * chi_[sx, lane]
-                for kk in range(k, m):
-                    sc, gc = _slot_sign(slot_c[k, kk])
-                    if kk == k:
-                        for lane in range(LANES):
-                            cr = chr_[sc, lane]
-                            ci = gc * chi_[sc, lane]
-                            a[k, k, lane] = js[lane] + cr
-                            a[m + k, m + k, lane] = js[lane] - cr
-                            a[k, m + k, lane] = ci
-                            a[m + k, k, lane] = ci
-                    else:
-                        sb, gb = _slot_sign(slot_b[k, kk])
-                        for lane in range(LANES):
-                            br = chr_[sb, lane]
-                            bi = gb * chi_[sb, lane]
-                            cr = chr_[sc, lane]
-                            ci = gc * chi_[sc, lane]
-                            a[k, kk, lane] = br + cr
-                            a[m + k, m + kk, lane] = br - cr
-                            a[k, m + kk, lane] = ci - bi
-                            a[m + k, kk, lane] = bi + ci
-                            a[kk, k, lane] = br + cr
-                            a[m + kk, m + k, lane] = br - cr
-                            a[kk, m + k, lane] = bi + ci
-                            a[m + kk, k, lane] = ci - bi
-            for k in range(n2):
-                for lane in range(LANES):
-                    a[k, k, lane] += er[lane]
-            # Cholesky a = L Lᵀ in the lower triangle, with the reciprocals of the diagonal
-            for j in range(n2):
-                for lane in range(LANES):
-                    v[lane] = a[j, j, lane]
-                for k in range(j):
-                    for lane in range(LANES):
-                        v[lane] -= a[j, k, lane] * a[j, k, lane]
-                for lane in range(LANES):
-                    d = np.sqrt(v[lane])
-                    a[j, j, lane] = d
-                    dinv[j, lane] = 1.0 / d
-                for i in range(j + 1, n2):
-                    for lane in range(LANES):
-                        v[lane] = a[i, j, lane]
-                    for k in range(j):
-                        for lane in range(LANES):
-                            v[lane] -= a[i, k, lane] * a[j, k, lane]
-                    for lane in range(LANES):
-                        a[i, j, lane] = v[lane] * dinv[j, lane]
-            for i in range(n2):
-                for lane in range(LANES):
-                    v[lane] = x[i, lane]
-                for k in range(i):
-                    for lane in range(LANES):
-                        v[lane] -= a[i, k, lane] * y[k, lane]
-                for lane in range(LANES):
-                    y[i, lane] = v[lane] * dinv[i, lane]
-            for i in range(n2 - 1, -1, -1):
-                for lane in range(LANES):
-                    v[lane] = y[i, lane]
-                for k in range(i + 1, n2):
-                    for lane in range(LANES):
-                        v[lane] -= a[k, i, lane] * y[k, lane]
-                for lane in range(LANES):
-                    y[i, lane] = v[lane] * dinv[i, lane]
+            _solve_lanes(chr_, chi_, js, er, slot_x, slot_b, slot_c, a, dinv, x, y, v, qv, nv)
             wt = w_f[n] * phi0[n]
             wn = wt * pist[n] * eps[n]
-            for lane in range(LANES):
-                qv[lane] = 0.0
-                nv[lane] = 0.0
-            for i in range(n2):
-                for lane in range(LANES):
-                    qv[lane] += x[i, lane] * y[i, lane]
-                    nv[lane] += y[i, lane] * y[i, lane]
             for lane in range(LANES):
                 tf[lane] += wt * (jt[lane] - qv[lane] - er[lane] * nv[lane])
                 nf[lane] += wn * nv[lane]
         for lane in range(LANES):
             out[p0 + lane, 0] = tf[lane]
             out[p0 + lane, 1] = nf[lane]
+
+
+def _integrate_centrosymmetric_nodes(
+    tab_re,
+    tab_im,
+    js1,
+    jt1,
+    idx,
+    wts,
+    cj,
+    slot_x,
+    slot_b,
+    slot_c,
+    phi0,
+    pist,
+    eps,
+    eps_floor,
+    w_f,
+    out,
+):  # pragma: no cover
+    """``integrate_centrosymmetric`` for one profile, LANES nodes at a time, one per lane.
+
+    ``tab_re + 1j tab_im`` is the profile's χ table; ``out[0:2]`` receives (∑ w T, ∑ w N).
+    Nodes past the end of a last, partial group repeat the last node with weight 0.
+    """
+    n_nodes = idx.shape[0]
+    n_slots = idx.shape[1]
+    n2 = 2 * slot_x.shape[0]
+    chr_, chi_, a, dinv, x, y, v, qv, nv = _lane_scratch(n2, n_slots)
+    er = np.empty(LANES)
+    js = np.full(LANES, js1)
+    node = np.empty(LANES, dtype=np.int64)
+    wl = np.empty(LANES)
+    tf = 0.0
+    nf = 0.0
+    fl = eps_floor * js1
+    for n0 in range(0, n_nodes, LANES):
+        for lane in range(LANES):
+            n = n0 + lane
+            if n < n_nodes:
+                node[lane] = n
+                wl[lane] = w_f[n]
+            else:
+                node[lane] = n_nodes - 1
+                wl[lane] = 0.0
+        for s in range(n_slots):
+            for lane in range(LANES):
+                n = node[lane]
+                i0 = idx[n, s] - 2
+                re = 0.0
+                im = 0.0
+                for k in range(6):
+                    wk = wts[n, s, k]
+                    re += wk * tab_re[i0 + k]
+                    im += wk * tab_im[i0 + k]
+                chr_[s, lane] = re
+                chi_[s, lane] = -im if cj[n, s] else im
+        for lane in range(LANES):
+            e = eps[node[lane]]
+            er[lane] = fl if fl > e else e
+        _solve_lanes(chr_, chi_, js, er, slot_x, slot_b, slot_c, a, dinv, x, y, v, qv, nv)
+        for lane in range(LANES):
+            n = node[lane]
+            wt = wl[lane] * phi0[n]
+            tf += wt * (jt1 - qv[lane] - er[lane] * nv[lane])
+            nf += wt * pist[n] * eps[n] * nv[lane]
+    out[0] = tf
+    out[1] = nf
 
 
 def _variant(fn, suffix):
@@ -396,6 +481,9 @@ integrate_centrosymmetric = nb.njit(parallel=True, cache=True)(
 )
 integrate_centrosymmetric_lanes = nb.njit(parallel=True, cache=True, fastmath=True)(
     _variant(_integrate_centrosymmetric_lanes, "_parallel")
+)
+integrate_centrosymmetric_nodes = nb.njit(cache=True, nogil=True, fastmath=True)(
+    _variant(_integrate_centrosymmetric_nodes, "_serial")
 )
 integrate_general = nb.njit(parallel=True, cache=True)(_variant(_integrate_general, "_parallel"))
 integrate_centrosymmetric_serial = nb.njit(cache=True, nogil=True)(
