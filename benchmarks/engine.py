@@ -4,9 +4,10 @@ Prints, for this machine:
 1. the time per evaluation (one profile, one asterism) of tomoscope and of TipTop's P3 Fourier
    model on the same inputs in the same run (ESO 35-layer median, Θ = 2′, reference system), and
    their ratio;
-2. the time and peak memory to evaluate the 10 691 generated default profiles (100 layers on the
-   250 m grid) for Θ = 1, 2 and 4′, with the accuracy reached: the engine's own error estimates
-   and a check of a random sample against the converged uniform-grid reference.
+2. the time and peak memory (measured before P3 is loaded) to evaluate the 10 691 generated
+   default profiles (100 layers on the 250 m grid) for Θ = 1, 2 and 4′, with the accuracy
+   reached: the engine's own error estimates and a check of a random sample against the
+   converged uniform-grid reference.
 
 Run: ``python benchmarks/engine.py [--no-p3] [--sample N]``. The numba kernels are compiled (or
 loaded from the on-disk cache) in a warm-up call that is timed separately.
@@ -62,35 +63,11 @@ def main(argv: list[str] | None = None) -> int:
     eso = reference_profile("eso35-median")
 
     t = time.perf_counter()
-    tomographic_error(eso.heights_m, eso.cn2dh, system)
+    tomographic_error(eso.heights_m, eso.cn2dh, system)  # the one-profile kernel
+    tomographic_error(eso.heights_m, np.tile(eso.cn2dh, (16, 1)), system)  # the 8-profile one
     print(f"warm-up (kernel compile or cache load): {time.perf_counter() - t:.2f} s")
 
-    # 1. one profile, one asterism
-    times = []
-    for _ in range(args.repeat):
-        t = time.perf_counter()
-        res = tomographic_error(eso.heights_m, eso.cn2dh, system)
-        times.append(time.perf_counter() - t)
-    t_tomo = float(np.median(times))
-    print(
-        f"tomoscope, eso35-median, 2': total {res.total_nm[0]:.2f} nm "
-        f"(tomography {res.tomography_nm[0]:.2f}, noise {res.noise_nm[0]:.2f}); "
-        f"median {t_tomo * 1e6:.0f} us per evaluation over {args.repeat} "
-        f"(min {min(times) * 1e6:.0f} us)"
-    )
-    if not args.no_p3:
-        from tests.fourier.p3_reference import p3_tomography
-
-        p3 = p3_tomography(eso.heights_m, eso.cn2dh, system, psd_step_factor=4)
-        t_p3 = p3["seconds"]
-        print(
-            f"P3 fourierModel (step 1/(4D), {int(p3['n_cells'])} cells), same inputs: total "
-            f"{p3['total_nm']:.2f} nm (tomography {p3['tomography_nm']:.2f}, noise "
-            f"{p3['noise_nm']:.2f}); {t_p3:.2f} s per evaluation"
-        )
-        print(f"ratio P3 / tomoscope per evaluation: {t_p3 / t_tomo:,.0f}x")
-
-    # 2. the default database, three asterisms
+    # 1. the default database, three asterisms
     gen = generate_paranal()
     if args.batch_profiles:
         gen = gen.subset(slice(0, args.batch_profiles))
@@ -113,6 +90,32 @@ def main(argv: list[str] | None = None) -> int:
             f"{np.percentile(est[:, i], 99) * 100:.3f} %, max {est[:, i].max() * 100:.3f} %; "
             f"profiles per level {dict((k, int(v)) for k, v in enumerate(lv) if v)}"
         )
+    # 2. one profile, one asterism, then P3 on the same inputs
+    times = []
+    for _ in range(args.repeat):
+        t = time.perf_counter()
+        res = tomographic_error(eso.heights_m, eso.cn2dh, system)
+        times.append(time.perf_counter() - t)
+    t_tomo = float(np.median(times))
+    print(
+        f"tomoscope, eso35-median, 2': total {res.total_nm[0]:.2f} nm "
+        f"(tomography {res.tomography_nm[0]:.2f}, noise {res.noise_nm[0]:.2f}); "
+        f"median {t_tomo * 1e6:.0f} us per evaluation over {args.repeat} "
+        f"(min {min(times) * 1e6:.0f} us)"
+    )
+    # P3 after the batch, so that the batch's peak memory is the engine's alone
+    if not args.no_p3:
+        from tests.fourier.p3_reference import p3_tomography
+
+        p3 = p3_tomography(eso.heights_m, eso.cn2dh, system, psd_step_factor=4)
+        t_p3 = p3["seconds"]
+        print(
+            f"P3 fourierModel (step 1/(4D), {int(p3['n_cells'])} cells), same inputs: total "
+            f"{p3['total_nm']:.2f} nm (tomography {p3['tomography_nm']:.2f}, noise "
+            f"{p3['noise_nm']:.2f}); {t_p3:.2f} s per evaluation"
+        )
+        print(f"ratio P3 / tomoscope per evaluation: {t_p3 / t_tomo:,.0f}x")
+
     rng = np.random.default_rng(0)
     worst = 0.0
     for k in rng.choice(len(gen), args.sample, replace=False):
