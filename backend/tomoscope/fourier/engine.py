@@ -33,12 +33,12 @@ from tomoscope.fourier.reference import REG_FLOOR
 from tomoscope.fourier.spectrum import piston_filter, sh_response2, von_karman_unit_psd
 from tomoscope.fourier.system import ARCMIN, MAX_ASTERISM_ARCMIN, SystemConfig, SystemConfigError
 
-ENGINE_VERSION = "2.0.0"
+ENGINE_VERSION = "2.1.0"
 """Changes whenever a result of the engine changes; error databases store it (staleness)."""
 
 START_LEVEL = 1
 """Quadrature level every profile is evaluated at, with the next one to estimate its error."""
-POINTS_PER_PERIOD = 32
+POINTS_PER_PERIOD = 96
 """Table samples per period of the fastest term of χ(u) (the highest stretched altitude)."""
 PROFILE_CHUNK = 1024
 SERIAL_BELOW = 8
@@ -118,17 +118,17 @@ def _slots(
 
 
 def _interp_plan(u: NDArray[np.float64], du: float, n_table: int):
-    """Index and 6-point Lagrange weights for χ(u) from a table at u_i = (i − guard) Δu.
+    """Index and INTERP_POINTS-point Lagrange weights for χ(u) from a table at u_i = (i − guard) Δu.
 
     χ(−u) = χ(u)* (real layers), so only u ≥ 0 is tabulated; the returned flag marks u < 0.
     """
     pos = np.abs(u) / du + kernels.TABLE_GUARD
     i = np.floor(pos).astype(np.int64)
-    if i.size and i.max() + 3 >= n_table:
+    if i.size and i.max() + kernels.INTERP_POINTS - kernels.INTERP_BACK - 1 >= n_table:
         raise AssertionError("χ table too short for the quadrature nodes")
     t = (pos - i)[..., None]
-    nodes = np.arange(-2, 4)
-    w = np.ones(t.shape[:-1] + (6,))
+    nodes = np.arange(kernels.INTERP_POINTS) - kernels.INTERP_BACK
+    w = np.ones(t.shape[:-1] + (kernels.INTERP_POINTS,))
     for a, na in enumerate(nodes):
         for nb in nodes:
             if nb != na:

@@ -1,7 +1,7 @@
 """Compiled (numba) kernels of the fast path: per frequency a small Hermitian solve per profile.
 
 Both kernels read χ(u) = Σ_l J_l exp(2iπ h'_l u), the one-dimensional transform of a profile's
-sensed layers, from a table on a uniform grid (6-point Lagrange interpolation), build the
+sensed layers, from a table on a uniform grid (4-point Lagrange interpolation), build the
 normalised covariance A = X + ε I of the guide-star measurements (X_kk' = χ(f·(α_k − α_k')),
 right-hand side x_k = χ(f·α_k), ε = σ²/(|m|² φ0)), solve A y = x by Cholesky and accumulate
 
@@ -24,6 +24,10 @@ import numpy as np
 _SQRT2 = np.sqrt(2.0)
 
 
+INTERP_POINTS = 4
+"""Lagrange interpolation of the χ table: INTERP_POINTS samples from i − INTERP_BACK on, around
+u = (i + t) Δu, 0 ≤ t < 1."""
+INTERP_BACK = INTERP_POINTS // 2 - 1
 TABLE_GUARD = 3
 """Samples below u = 0 at the start of a χ table: the table holds χ((i − TABLE_GUARD) Δu)."""
 
@@ -38,12 +42,12 @@ def _get(chi, s):
 
 @nb.njit(inline="always")
 def _interp(table, p, idx, wts, cj, n, s):
-    # 6-point Lagrange on the uniform table: error ~ 1e-2 (2π/n)^6 at n samples per period
+    # 4-point Lagrange on the uniform table: error ~ 0.023 (2π/n)^4 at n samples per period
     i = idx[n, s]
     re = 0.0
     im = 0.0
-    for k in range(6):
-        t = table[p, i - 2 + k]
+    for k in range(INTERP_POINTS):
+        t = table[p, i - INTERP_BACK + k]
         wk = wts[n, s, k]
         re += wk * t.real
         im += wk * t.imag
@@ -371,11 +375,11 @@ def _integrate_centrosymmetric_lanes(
             jt[lane] = jt_all[p0 + lane]
         for n in range(n_nodes):
             for s in range(n_slots):
-                i0 = idx[n, s] - 2
+                i0 = idx[n, s] - INTERP_BACK
                 for lane in range(LANES):
                     chr_[s, lane] = 0.0
                     chi_[s, lane] = 0.0
-                for k in range(6):
+                for k in range(INTERP_POINTS):
                     wk = wts[n, s, k]
                     for lane in range(LANES):
                         chr_[s, lane] += wk * tab_re[i0 + k, p0 + lane]
@@ -443,10 +447,10 @@ def _integrate_centrosymmetric_nodes(
         for s in range(n_slots):
             for lane in range(LANES):
                 n = node[lane]
-                i0 = idx[n, s] - 2
+                i0 = idx[n, s] - INTERP_BACK
                 re = 0.0
                 im = 0.0
-                for k in range(6):
+                for k in range(INTERP_POINTS):
                     wk = wts[n, s, k]
                     re += wk * tab_re[i0 + k]
                     im += wk * tab_im[i0 + k]
