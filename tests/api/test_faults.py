@@ -504,3 +504,22 @@ def test_a_job_thread_leaves_a_core_to_the_requests() -> None:
     t.join()
     assert seen == [max(1, numba.config.NUMBA_NUM_THREADS - 1)]  # type: ignore[attr-defined]
     assert numba.get_num_threads() == before  # the limit is the job thread's own
+
+
+def test_a_result_damaged_after_the_start_is_named_to_the_client(
+        fault_db_path: Path, fault_db: ErrorDatabase, tmp_path: Path,
+        job_result_bytes: bytes) -> None:
+    """A flipped byte inside a done job's result is not seen at the start (the file is whole);
+    the request that loads it gets a 500 naming the file, without the server's directories."""
+    state = tmp_path / "state"
+    raw = bytearray(job_result_bytes)
+    raw[len(raw) // 2] ^= 0x5A
+    jid, result = plant_job(state, fault_db, fault_db_path, "done", 0.8, bytes(raw))
+    s = Settings(db_path=fault_db_path, state_dir=state)
+    with TestClient(create_app(s), raise_server_exceptions=False) as c:
+        r = c.get(f"{API}/databases/job-{jid}/table")
+        assert r.status_code == 500, r.text
+        detail = r.json()["detail"]
+        assert f"job-{jid}.npz" in detail and "internal server error" not in detail
+        assert str(state) not in detail and str(tmp_path) not in detail
+        assert c.get(f"{API}/health").status_code == 200  # the service itself keeps going

@@ -32,6 +32,7 @@ from tomoscope.api.routers import (
 from tomoscope.api.settings import Settings
 from tomoscope.api.static import accepts_gzip_header, mount_static
 from tomoscope.api.uploads import UploadStore
+from tomoscope.database import store
 
 log = logging.getLogger("tomoscope.api")
 
@@ -226,6 +227,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def busy(request: Request, exc: Busy) -> JSONResponse:
         return JSONResponse({"detail": str(exc)}, status_code=exc.status_code,
                             headers={"Retry-After": str(exc.retry_after)})
+
+    @app.exception_handler(store.DatabaseError)
+    async def damaged(request: Request, exc: store.DatabaseError) -> JSONResponse:
+        # A database file on the server that does not load (damaged after the start): the
+        # client learns which file and why, not the server's directories.
+        log.error("database file unusable on %s %s: %s", request.method, request.url.path, exc)
+        reason = str(exc).removeprefix(f"{exc.path}: ")
+        return JSONResponse({"detail": f"database file {exc.path.name}: {reason}"},
+                            status_code=500)
 
     @app.exception_handler(Exception)
     async def internal(request: Request, exc: Exception) -> JSONResponse:
