@@ -21,11 +21,12 @@ def test_real_symmetric_kernel_equals_complex_kernel(system):
     assert np.allclose(a.noise_nm, b.noise_nm, rtol=1e-9)
 
 
-@pytest.mark.parametrize("n_profiles", [1, 3, 8, 13, 40])
+@pytest.mark.parametrize("n_profiles", [1, 3, 8, 13, 40, 150])
 def test_lane_kernel_equals_the_one_profile_kernel(n_profiles):
-    """Many profiles go through the kernel that runs LANES profiles at once (padded to a multiple
-    of LANES, refined subsets gathered per level), a few through the one that runs LANES nodes at
-    once (a partial last group of nodes): same numbers as one profile and one node at a time."""
+    """Many profiles go through the kernel that runs lanes of profiles at once (8 to 64 lanes,
+    the columns padded to a multiple of the lane count, refined subsets gathered per level), a
+    few through the one that runs lanes of nodes (a partial last group of nodes): same numbers
+    as one profile and one node at a time."""
     names = ["eso35-median", "eso35-q1", "eso35-q2", "eso35-q3", "eso35-q4"]
     profiles = [reference_profile(n) for n in names]
     h = profiles[0].heights_m

@@ -236,19 +236,42 @@ _NODE_SPLIT_MIN = 4096
 _pool: Any = None
 
 
-def _integrate_lanes(tab_re, tab_im, todo, idx, w, cj, slot_args, nd, floor, jt, r):
-    """Many profiles, centrosymmetric asterism: LANES profiles at a time (kernels.py)."""
-    lanes = kernels.LANES
-    pad = (-todo.size) % lanes
-    cols = np.concatenate([todo, np.full(pad, todo[-1])]) if pad else todo
-    tre = np.ascontiguousarray(tab_re[cols].T)
-    tim = np.ascontiguousarray(tab_im[cols].T)
+def _lane_count(n_profiles: int) -> int:
+    """Lanes of the profile kernel for n profiles: PROFILE_LANES, or fewer (a multiple of 8) so
+    that a small set is padded little and still makes two blocks for the threads."""
+    if n_profiles >= 2 * kernels.PROFILE_LANES:
+        return kernels.PROFILE_LANES
+    return max(8, 8 * -(-n_profiles // 16))
+
+
+def _padded(cols: NDArray[np.int64], lanes: int) -> NDArray[np.int64]:
+    # columns padded to a multiple of the lane count with copies of the last one
+    pad = (-cols.size) % lanes
+    return np.concatenate([cols, np.full(pad, cols[-1])]) if pad else cols
+
+
+def _integrate_lanes(tab_re, tab_im, n_rows, todo, idx, w, cj, slot_args, nd, floor, jt, r):
+    """Many profiles, centrosymmetric asterism: lanes of profiles at a time (kernels.py).
+
+    ``tab_re``, ``tab_im`` are the chunk's transposed χ tables (samples × columns), the first
+    ``n_rows`` columns its profiles and the rest padding to a multiple of the chunk's lane count:
+    all profiles of the chunk run on them in place, a refined subset on a gathered copy.
+    """
+    lanes = _lane_count(n_rows)
+    if todo.size == n_rows and tab_re.shape[1] % lanes == 0:
+        cols = np.arange(tab_re.shape[1])
+        tre, tim = tab_re, tab_im
+    else:
+        lanes = _lane_count(todo.size)
+        cols = _padded(todo, lanes)
+        tre = np.take(tab_re, cols, axis=1)
+        tim = np.take(tab_im, cols, axis=1)
     o = np.empty((cols.size, 2))
     kernels.integrate_centrosymmetric_lanes(
         tre,
         tim,
         np.ascontiguousarray(tre[kernels.TABLE_GUARD]),
-        np.ascontiguousarray(jt[cols]),
+        np.ascontiguousarray(jt[np.minimum(cols, n_rows - 1)]),
         idx,
         w,
         cj,
@@ -259,6 +282,7 @@ def _integrate_lanes(tab_re, tab_im, todo, idx, w, cj, slot_args, nd, floor, jt,
         floor,
         r.weights,
         o,
+        lanes,
     )
     return o[: todo.size]
 
@@ -333,8 +357,8 @@ def tomographic_error(
     asterisms_arcmin : asterism diameters Θ to evaluate (default: the system's).
     rtol : target relative accuracy of ``total_nm``; profiles whose estimated quadrature error is
         larger are refined (up to the finest level).
-    kernel : ``"auto"`` (the real symmetric kernel for centrosymmetric asterisms, run on LANES
-        profiles or, for a few profiles, LANES nodes at a time; the complex one otherwise),
+    kernel : ``"auto"`` (the real symmetric kernel for centrosymmetric asterisms, run on lanes of
+        profiles or, for a few profiles, lanes of nodes; the complex one otherwise),
         ``"scalar"`` (the real symmetric kernel one profile and one node at a time) or
         ``"general"`` (always the complex kernel): the last two are checks of the
         specialisations.
@@ -388,14 +412,23 @@ def tomographic_error(
     live = np.flatnonzero(~blind)
     for c0 in range(0, live.size, PROFILE_CHUNK):
         rows = live[c0 : c0 + PROFILE_CHUNK]
-        tab_re = np.ascontiguousarray(js[rows] @ cos_t)
-        tab_im = np.ascontiguousarray(js[rows] @ sin_t)
-        table = np.ascontiguousarray(tab_re + 1j * tab_im)
+        n_rows = rows.size
+        # χ tables of the chunk as (samples × profiles): for the lane kernel contiguous in that
+        # order, the columns padded to a multiple of its lane count with copies of the last
+        # profile; for a few profiles, views of profile-major tables (one contiguous row each)
+        if n_rows >= SERIAL_BELOW:
+            j_cols = js[_padded(rows, _lane_count(n_rows))].T
+            tab_re = cos_t.T @ j_cols
+            tab_im = sin_t.T @ j_cols
+        else:
+            tab_re = (js[rows] @ cos_t).T
+            tab_im = (js[rows] @ sin_t).T
+        table = None  # (profiles × samples), complex, for the other kernels when needed
         jt = j_tot[rows]
         for ia in range(ast.size):
-            todo = np.arange(rows.size)
-            previous = np.zeros(rows.size)
-            previous_diff = np.zeros(rows.size)
+            todo = np.arange(n_rows)
+            previous = np.zeros(n_rows)
+            previous_diff = np.zeros(n_rows)
             level = START_LEVEL
             while todo.size:
                 nd, sl, idx, w, cj = _plan(
@@ -405,9 +438,12 @@ def tomographic_error(
                 r = nd.rule
                 centro = "c" in sl
                 slot_args = (sl["x"], sl["b"], sl["c"]) if centro else (sl["x"], sl["d"])
-                if todo.size >= SERIAL_BELOW and centro and kernel != "scalar":
+                lanes_ok = centro and kernel != "scalar"
+                if table is None and not lanes_ok:
+                    table = np.ascontiguousarray((tab_re[:, :n_rows] + 1j * tab_im[:, :n_rows]).T)
+                if todo.size >= SERIAL_BELOW and lanes_ok:
                     out[:] = _integrate_lanes(
-                        tab_re, tab_im, todo, idx, w, cj, slot_args, nd, REG_FLOOR, jt, r
+                        tab_re, tab_im, n_rows, todo, idx, w, cj, slot_args, nd, REG_FLOOR, jt, r
                     )
                 elif todo.size >= SERIAL_BELOW:
                     fn = kernels.integrate_centrosymmetric if centro else kernels.integrate_general
@@ -426,12 +462,12 @@ def tomographic_error(
                         r.weights,
                         out,
                     )
-                elif centro and kernel != "scalar":
+                elif lanes_ok:
                     for q, row in enumerate(todo):
                         kernels.integrate_centrosymmetric_nodes(
-                            tab_re[row],
-                            tab_im[row],
-                            float(tab_re[row, kernels.TABLE_GUARD]),
+                            np.ascontiguousarray(tab_re[:, row]),
+                            np.ascontiguousarray(tab_im[:, row]),
+                            float(tab_re[kernels.TABLE_GUARD, row]),
                             float(jt[row]),
                             idx,
                             w,
@@ -443,6 +479,7 @@ def tomographic_error(
                             REG_FLOOR,
                             r.weights,
                             out[q],
+                            kernels.NODE_LANES,
                         )
                 else:
                     out[:] = _integrate_split_nodes(

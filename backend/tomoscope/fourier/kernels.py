@@ -221,11 +221,14 @@ def _integrate_general(
         out[q, 1] = nf
 
 
-LANES = 8
-"""Independent solves run together, one per lane, by the lane kernels: 8 profiles at one node
-(``integrate_centrosymmetric_lanes``) or one profile at 8 nodes
-(``integrate_centrosymmetric_nodes``). The lanes' arithmetic is independent, so the processor
-overlaps their long-latency steps (square roots, divisions) instead of waiting on each."""
+PROFILE_LANES = 64
+"""Profiles solved together by ``integrate_centrosymmetric_lanes`` (one per lane, at one node)."""
+NODE_LANES = 32
+"""Nodes solved together for one profile by ``integrate_centrosymmetric_nodes``."""
+# The lane kernels run many independent small solves side by side, the lane index innermost. The
+# lane count is a run-time argument, not a constant: loops of a constant short count are unrolled
+# into scalar code, while loops of a run-time count are vectorised (SIMD, with a run-time alias
+# check), and their independent lanes overlap the long-latency square roots and divisions.
 
 
 @nb.njit(inline="always")
@@ -242,15 +245,16 @@ def _solve_lanes(chr_, chi_, js, er, slot_x, slot_b, slot_c, a, dinv, x, y, v, q
     and ‖y‖² in ``qv`` and ``nv`` (the algebra of ``integrate_centrosymmetric``)."""
     m = slot_x.shape[0]
     n2 = 2 * m
+    nl = v.shape[0]
     for k in range(m):
         sx, gx = _slot_sign(slot_x[k])
-        for lane in range(LANES):
+        for lane in range(nl):
             x[k, lane] = _SQRT2 * chr_[sx, lane]
             x[m + k, lane] = _SQRT2 * gx * chi_[sx, lane]
         for kk in range(k, m):
             sc, gc = _slot_sign(slot_c[k, kk])
             if kk == k:
-                for lane in range(LANES):
+                for lane in range(nl):
                     cr = chr_[sc, lane]
                     ci = gc * chi_[sc, lane]
                     a[k, k, lane] = js[lane] + cr
@@ -259,7 +263,7 @@ def _solve_lanes(chr_, chi_, js, er, slot_x, slot_b, slot_c, a, dinv, x, y, v, q
                     a[m + k, k, lane] = ci
             else:
                 sb, gb = _slot_sign(slot_b[k, kk])
-                for lane in range(LANES):
+                for lane in range(nl):
                     br = chr_[sb, lane]
                     bi = gb * chi_[sb, lane]
                     cr = chr_[sc, lane]
@@ -273,64 +277,64 @@ def _solve_lanes(chr_, chi_, js, er, slot_x, slot_b, slot_c, a, dinv, x, y, v, q
                     a[kk, m + k, lane] = bi + ci
                     a[m + kk, k, lane] = ci - bi
     for k in range(n2):
-        for lane in range(LANES):
+        for lane in range(nl):
             a[k, k, lane] += er[lane]
     # Cholesky a = L Lᵀ in the lower triangle, with the reciprocals of the diagonal
     for j in range(n2):
-        for lane in range(LANES):
+        for lane in range(nl):
             v[lane] = a[j, j, lane]
         for k in range(j):
-            for lane in range(LANES):
+            for lane in range(nl):
                 v[lane] -= a[j, k, lane] * a[j, k, lane]
-        for lane in range(LANES):
+        for lane in range(nl):
             d = np.sqrt(v[lane])
             a[j, j, lane] = d
             dinv[j, lane] = 1.0 / d
         for i in range(j + 1, n2):
-            for lane in range(LANES):
+            for lane in range(nl):
                 v[lane] = a[i, j, lane]
             for k in range(j):
-                for lane in range(LANES):
+                for lane in range(nl):
                     v[lane] -= a[i, k, lane] * a[j, k, lane]
-            for lane in range(LANES):
+            for lane in range(nl):
                 a[i, j, lane] = v[lane] * dinv[j, lane]
     for i in range(n2):
-        for lane in range(LANES):
+        for lane in range(nl):
             v[lane] = x[i, lane]
         for k in range(i):
-            for lane in range(LANES):
+            for lane in range(nl):
                 v[lane] -= a[i, k, lane] * y[k, lane]
-        for lane in range(LANES):
+        for lane in range(nl):
             y[i, lane] = v[lane] * dinv[i, lane]
     for i in range(n2 - 1, -1, -1):
-        for lane in range(LANES):
+        for lane in range(nl):
             v[lane] = y[i, lane]
         for k in range(i + 1, n2):
-            for lane in range(LANES):
+            for lane in range(nl):
                 v[lane] -= a[k, i, lane] * y[k, lane]
-        for lane in range(LANES):
+        for lane in range(nl):
             y[i, lane] = v[lane] * dinv[i, lane]
-    for lane in range(LANES):
+    for lane in range(nl):
         qv[lane] = 0.0
         nv[lane] = 0.0
     for i in range(n2):
-        for lane in range(LANES):
+        for lane in range(nl):
             qv[lane] += x[i, lane] * y[i, lane]
             nv[lane] += y[i, lane] * y[i, lane]
 
 
 @nb.njit(inline="always")
-def _lane_scratch(n2, n_slots):
+def _lane_scratch(n2, n_slots, nl):
     return (
-        np.empty((n_slots, LANES)),
-        np.empty((n_slots, LANES)),
-        np.empty((n2, n2, LANES)),
-        np.empty((n2, LANES)),
-        np.empty((n2, LANES)),
-        np.empty((n2, LANES)),
-        np.empty(LANES),
-        np.empty(LANES),
-        np.empty(LANES),
+        np.empty((n_slots, nl)),
+        np.empty((n_slots, nl)),
+        np.empty((n2, n2, nl)),
+        np.empty((n2, nl)),
+        np.empty((n2, nl)),
+        np.empty((n2, nl)),
+        np.empty(nl),
+        np.empty(nl),
+        np.empty(nl),
     )
 
 
@@ -351,52 +355,53 @@ def _integrate_centrosymmetric_lanes(
     eps_floor,
     w_f,
     out,
+    nl,
 ):  # pragma: no cover
-    """``integrate_centrosymmetric`` for LANES profiles at a time, one per lane.
+    """``integrate_centrosymmetric`` for ``nl`` profiles at a time, one per lane.
 
     The χ tables are transposed, ``tab_re[i, p] + 1j tab_im[i, p]`` = χ_p(u_i), so that the
-    interpolation of one node reads the LANES profiles' samples from adjacent memory. The number
-    of profiles must be a multiple of LANES.
+    interpolation of one node reads the lanes' samples from adjacent memory. The number of
+    profiles (columns of the tables) must be a multiple of ``nl``.
     """
     n_nodes = idx.shape[0]
     n_slots = idx.shape[1]
     n2 = 2 * slot_x.shape[0]
-    n_blocks = tab_re.shape[1] // LANES
+    n_blocks = tab_re.shape[1] // nl
     for blk in nb.prange(n_blocks):
-        p0 = blk * LANES
-        chr_, chi_, a, dinv, x, y, v, qv, nv = _lane_scratch(n2, n_slots)
-        er = np.empty(LANES)
-        js = np.empty(LANES)
-        jt = np.empty(LANES)
-        tf = np.zeros(LANES)
-        nf = np.zeros(LANES)
-        for lane in range(LANES):
+        p0 = blk * nl
+        chr_, chi_, a, dinv, x, y, v, qv, nv = _lane_scratch(n2, n_slots, nl)
+        er = np.empty(nl)
+        js = np.empty(nl)
+        jt = np.empty(nl)
+        tf = np.zeros(nl)
+        nf = np.zeros(nl)
+        for lane in range(nl):
             js[lane] = js_all[p0 + lane]
             jt[lane] = jt_all[p0 + lane]
         for n in range(n_nodes):
             for s in range(n_slots):
                 i0 = idx[n, s] - INTERP_BACK
-                for lane in range(LANES):
+                for lane in range(nl):
                     chr_[s, lane] = 0.0
                     chi_[s, lane] = 0.0
                 for k in range(INTERP_POINTS):
                     wk = wts[n, s, k]
-                    for lane in range(LANES):
+                    for lane in range(nl):
                         chr_[s, lane] += wk * tab_re[i0 + k, p0 + lane]
                         chi_[s, lane] += wk * tab_im[i0 + k, p0 + lane]
                 if cj[n, s]:
-                    for lane in range(LANES):
+                    for lane in range(nl):
                         chi_[s, lane] = -chi_[s, lane]
-            for lane in range(LANES):
+            for lane in range(nl):
                 fl = eps_floor * js[lane]
                 er[lane] = fl if fl > eps[n] else eps[n]
             _solve_lanes(chr_, chi_, js, er, slot_x, slot_b, slot_c, a, dinv, x, y, v, qv, nv)
             wt = w_f[n] * phi0[n]
             wn = wt * pist[n] * eps[n]
-            for lane in range(LANES):
+            for lane in range(nl):
                 tf[lane] += wt * (jt[lane] - qv[lane] - er[lane] * nv[lane])
                 nf[lane] += wn * nv[lane]
-        for lane in range(LANES):
+        for lane in range(nl):
             out[p0 + lane, 0] = tf[lane]
             out[p0 + lane, 1] = nf[lane]
 
@@ -418,8 +423,9 @@ def _integrate_centrosymmetric_nodes(
     eps_floor,
     w_f,
     out,
+    nl,
 ):  # pragma: no cover
-    """``integrate_centrosymmetric`` for one profile, LANES nodes at a time, one per lane.
+    """``integrate_centrosymmetric`` for one profile, ``nl`` nodes at a time, one per lane.
 
     ``tab_re + 1j tab_im`` is the profile's χ table; ``out[0:2]`` receives (∑ w T, ∑ w N).
     Nodes past the end of a last, partial group repeat the last node with weight 0.
@@ -427,16 +433,16 @@ def _integrate_centrosymmetric_nodes(
     n_nodes = idx.shape[0]
     n_slots = idx.shape[1]
     n2 = 2 * slot_x.shape[0]
-    chr_, chi_, a, dinv, x, y, v, qv, nv = _lane_scratch(n2, n_slots)
-    er = np.empty(LANES)
-    js = np.full(LANES, js1)
-    node = np.empty(LANES, dtype=np.int64)
-    wl = np.empty(LANES)
+    chr_, chi_, a, dinv, x, y, v, qv, nv = _lane_scratch(n2, n_slots, nl)
+    er = np.empty(nl)
+    js = np.full(nl, js1)
+    node = np.empty(nl, dtype=np.int64)
+    wl = np.empty(nl)
     tf = 0.0
     nf = 0.0
     fl = eps_floor * js1
-    for n0 in range(0, n_nodes, LANES):
-        for lane in range(LANES):
+    for n0 in range(0, n_nodes, nl):
+        for lane in range(nl):
             n = n0 + lane
             if n < n_nodes:
                 node[lane] = n
@@ -445,7 +451,7 @@ def _integrate_centrosymmetric_nodes(
                 node[lane] = n_nodes - 1
                 wl[lane] = 0.0
         for s in range(n_slots):
-            for lane in range(LANES):
+            for lane in range(nl):
                 n = node[lane]
                 i0 = idx[n, s] - INTERP_BACK
                 re = 0.0
@@ -456,11 +462,11 @@ def _integrate_centrosymmetric_nodes(
                     im += wk * tab_im[i0 + k]
                 chr_[s, lane] = re
                 chi_[s, lane] = -im if cj[n, s] else im
-        for lane in range(LANES):
+        for lane in range(nl):
             e = eps[node[lane]]
             er[lane] = fl if fl > e else e
         _solve_lanes(chr_, chi_, js, er, slot_x, slot_b, slot_c, a, dinv, x, y, v, qv, nv)
-        for lane in range(LANES):
+        for lane in range(nl):
             n = node[lane]
             wt = wl[lane] * phi0[n]
             tf += wt * (jt1 - qv[lane] - er[lane] * nv[lane])
