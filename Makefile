@@ -39,6 +39,7 @@ test: install-test chromium lint
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 bench: install-test
+	$(BIN)/pip install --quiet -e ".[test,bench]"
 	$(BIN)/python benchmarks/engine.py
 	$(BIN)/python benchmarks/build.py
 	$(BIN)/python benchmarks/analyses.py

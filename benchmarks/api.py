@@ -1,7 +1,7 @@
 """Latency of the REST API under concurrent clients on loopback, and the time of a job.
 
 Starts ``tomoscope serve`` as a separate process on a free 127.0.0.1 port, then for a bounded
-time per endpoint runs 20 concurrent clients (httpx, async) and prints the median and 99th
+time per endpoint runs 20 concurrent clients (aiohttp) and prints the median and 99th
 percentile latency, the request rate and the error count; finally submits a job recomputing the
 served database for a new system (noise doubled) and times it from POST to "done".
 
@@ -25,6 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import aiohttp
 import httpx
 
 API = "/api/v1"
@@ -38,22 +39,30 @@ def free_port() -> int:
 
 async def hammer(base: str, method: str, path: str, json: object, clients: int,
                  seconds: float) -> dict[str, float]:
+    """``clients`` closed-loop clients on one aiohttp session for ``seconds``.
+
+    A latency is the time from sending a request to having read its whole body. Bodies are read
+    as they come (gzip, when the server compresses), not decompressed: that is client work, and
+    in Python it would cost more than the server's answer on the same two cores.
+    """
     latencies: list[float] = []
     errors = 0
     stop = time.perf_counter() + seconds
-    limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
-    async with httpx.AsyncClient(base_url=base, timeout=30, limits=limits,
-                                 headers={"Accept-Encoding": "gzip"}) as client:
+    connector = aiohttp.TCPConnector(limit=clients)
+    timeout = aiohttp.ClientTimeout(total=30)
+    async with aiohttp.ClientSession(base, connector=connector, timeout=timeout,
+                                     auto_decompress=False,
+                                     headers={"Accept-Encoding": "gzip"}) as session:
 
         async def one() -> None:
             nonlocal errors
             while time.perf_counter() < stop:
                 t0 = time.perf_counter()
                 try:
-                    r = await client.request(method, path, json=json)
-                    await r.aread()
-                    failed = r.status_code >= 400
-                except httpx.HTTPError:
+                    async with session.request(method, path, json=json) as r:
+                        await r.read()
+                        failed = r.status >= 400
+                except (aiohttp.ClientError, asyncio.TimeoutError):
                     failed = True
                 latencies.append(time.perf_counter() - t0)
                 errors += failed
