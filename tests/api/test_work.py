@@ -352,14 +352,23 @@ def test_cors_is_closed_unless_configured(session_client, settings_for):
         assert "access-control-allow-origin" not in r.headers
 
 
-def test_internal_errors_carry_no_traceback(client, settings):
-    # A damaged result file: loading it fails inside the store.
-    jobs_db = settings.resolved_state_dir() / "databases"
-    (jobs_db / f"job-abc{services.database_suffix()}").write_bytes(b"PK\x03\x04 garbage")
-    r = client.get(f"{API}/databases/job-abc/table")
+def test_internal_errors_carry_no_traceback(settings, monkeypatch):
+    # An unexpected exception inside a route (a damaged database file has its own answer,
+    # tests/api/test_faults.py): the client gets a bare 500, the log gets the traceback.
+    from tomoscope.api.routers import profiles as profiles_router
+
+    secret = str(settings.resolved_state_dir())
+
+    def broken(entry, i):
+        raise RuntimeError(f"unexpected failure under {secret}")
+
+    monkeypatch.setattr(profiles_router, "_detail", broken)
+    with TestClient(create_app(settings), raise_server_exceptions=False) as c:
+        pid = c.get(f"{API}/databases/default/profiles?limit=1").json()["items"][0]["id"]
+        r = c.get(f"{API}/databases/default/profiles/{pid}")
     assert r.status_code == 500
     assert r.json() == {"detail": "internal server error"}
-    assert "Traceback" not in r.text
+    assert "Traceback" not in r.text and secret not in r.text
 
 
 def test_upload_file_name_never_reaches_the_file_system(client, settings):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import gc
 import json
 import logging
 from collections.abc import AsyncIterator
@@ -198,6 +199,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         # Before the first request is accepted (~1 s with the shipped database): done in the
         # background instead, it would compete with the first page's requests for the GIL.
         await asyncio.to_thread(warm_first_paint, app)
+        # What start-up made (the database, its cached answers) lives as long as the process:
+        # out of the collector's generations, a full collection does not walk those objects in
+        # the middle of a request (tens of milliseconds with the default database loaded).
+        gc.collect()
+        gc.freeze()
         try:
             yield
         finally:

@@ -36,7 +36,14 @@ def _utc(t: datetime | None) -> pd.Timestamp | None:
     return ts.tz_localize("UTC") if ts.tzinfo is None else ts.tz_convert("UTC")
 
 
-@router.get("", operation_id="list_profiles")
+def _json(model: ProfilePage | ProfileDetail) -> Response:
+    # The answer serialised by pydantic-core directly: FastAPI would dump the model to a dict,
+    # validate that dict against the response model again and encode it with json, which for a
+    # page of 50 profiles costs several times the handler itself.
+    return Response(model.model_dump_json(), media_type="application/json")
+
+
+@router.get("", operation_id="list_profiles", response_model=ProfilePage)
 def list_profiles(
     entry: EntryDep,
     offset: Annotated[int, Query(ge=0)] = 0,
@@ -51,7 +58,7 @@ def list_profiles(
     night: Annotated[str | None, Query(max_length=64)] = None,
     time_from: Annotated[datetime | None, Query(description="ISO 8601; UTC if no zone")] = None,
     time_to: datetime | None = None,
-) -> ProfilePage:
+) -> Response:
     """Profiles matching every filter given (ranges inclusive), in database order."""
     p = entry.parameters
     mask = _mask_range(p["r0_m"].to_numpy(), r0_min, r0_max)
@@ -83,7 +90,7 @@ def list_profiles(
         )
         for i in page.tolist()
     ]
-    return ProfilePage(total=int(rows.size), offset=offset, limit=limit, items=items)
+    return _json(ProfilePage(total=int(rows.size), offset=offset, limit=limit, items=items))
 
 
 def _s(v: object) -> str:
@@ -113,10 +120,10 @@ def _detail(entry: DatabaseEntry, i: int) -> ProfileDetail:
     )
 
 
-@router.get("/{profile_id}", operation_id="get_profile")
-def get_profile(entry: EntryDep, profile_id: ProfileIdPath) -> ProfileDetail:
+@router.get("/{profile_id}", operation_id="get_profile", response_model=ProfileDetail)
+def get_profile(entry: EntryDep, profile_id: ProfileIdPath) -> Response:
     """One profile: layers, integrated parameters, errors and their percentiles per asterism."""
-    return _detail(entry, _row(entry, profile_id))
+    return _json(_detail(entry, _row(entry, profile_id)))
 
 
 @router.get(
