@@ -62,7 +62,7 @@ async def hammer(base: str, method: str, path: str, json: object, clients: int,
                     async with session.request(method, path, json=json) as r:
                         await r.read()
                         failed = r.status >= 400
-                except (aiohttp.ClientError, asyncio.TimeoutError):
+                except (TimeoutError, aiohttp.ClientError):
                     failed = True
                 latencies.append(time.perf_counter() - t0)
                 errors += failed
