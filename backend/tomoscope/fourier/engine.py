@@ -154,8 +154,19 @@ def _node_data(system: SystemConfig, level: int) -> _NodeData:
     return _NodeData(rule, phi0, pist, eps)
 
 
+_NODES: dict[tuple[Any, ...], _NodeData] = {}
 _PLANS: dict[tuple[Any, ...], tuple[Any, ...]] = {}
 _PLAN_CACHE_SIZE = 64
+
+
+def _cached(cache: dict[tuple[Any, ...], Any], key: tuple[Any, ...], make: Any) -> Any:
+    hit = cache.get(key)
+    if hit is None:
+        hit = make()
+        if len(cache) >= _PLAN_CACHE_SIZE:
+            cache.pop(next(iter(cache)))
+        cache[key] = hit
+    return hit
 
 
 def _plan(
@@ -166,32 +177,33 @@ def _plan(
     n_table: int,
     general: bool = False,
 ):
-    """Profile-independent data of one quadrature level (nodes, spectra, interpolation plan)."""
-    key = (
+    """Profile-independent data of one quadrature level (nodes, spectra, interpolation plan).
+
+    Two caches: the spectra at the nodes (small) per system, and the interpolation plan (the
+    large part: an index and weights per node and table sample) per node set, asterism and
+    table, so that systems differing only in noise, wavelength, L0 or subaperture (the jobs a
+    user asks for) share it.
+    """
+    node_key = (
+        system.cutoff_frequency,
+        system.n_lgs,
         system.telescope_diameter_m,
         system.subaperture_m,
-        system.dm_pitch_m,
-        system.n_lgs,
         system.outer_scale_m,
         system.noise_rad2_at_science,
         system.wavelength_m,
         level,
-        asterism,
-        du,
-        n_table,
-        general,
     )
-    hit = _PLANS.get(key)
-    if hit is None:
-        nd = _node_data(system, level)
+    nd = _cached(_NODES, node_key, lambda: _node_data(system, level))
+
+    def interpolation() -> tuple[Any, ...]:
         sl = _slots(system, asterism, general)
         u = np.outer(nd.rule.fx, sl["vecs"][:, 0]) + np.outer(nd.rule.fy, sl["vecs"][:, 1])
-        idx, w, cj = _interp_plan(u, du, n_table)
-        hit = (nd, sl, idx, w, cj)
-        if len(_PLANS) >= _PLAN_CACHE_SIZE:
-            _PLANS.pop(next(iter(_PLANS)))
-        _PLANS[key] = hit
-    return hit
+        return (sl, *_interp_plan(u, du, n_table))
+
+    plan_key = (system.cutoff_frequency, system.n_lgs, level, asterism, du, n_table, general)
+    sl, idx, w, cj = _cached(_PLANS, plan_key, interpolation)
+    return nd, sl, idx, w, cj
 
 
 def _table_spacing(h_stretched_max: float, asterism_max_arcmin: float, cutoff: float):
