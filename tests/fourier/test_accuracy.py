@@ -2,9 +2,10 @@
 
 The reference is the general path (direct χ, complex solve) integrated by the midpoint rule on
 uniform grids of the whole controlled square, independent of the polar rule, the χ table and the
-kernels. Its own error is bounded by the change from the 512² to the 1024² grid (the midpoint
-rule converges as h², so the 1024² value is within a third of that change once asymptotic); the
-test charges that whole change to the engine: |fast/ref − 1| + |ref_1024/ref_512 − 1| ≤ 0.5 %.
+kernels, refined from 512² by doubling until it stops moving (a change under REF_SETTLED, or
+2048²). Its own error is bounded by its last change (the midpoint rule converges as h², so the
+finest value is within a third of that change once asymptotic); the test charges that whole
+change to the engine: |fast/ref_2n − 1| + |ref_2n/ref_n − 1| ≤ 0.5 %.
 Cases: ESO 35-layer profiles, generated database profiles (100 bins of 250 m), and profiles of
 two to six discrete thin layers, where R(f) is sharply peaked.
 """
@@ -46,13 +47,10 @@ def _cases():
 
 CASES = _cases()
 
-# Known failure: six equal layers with NGS at Θ = 4′. The engine is within 0.16 % of the 1024²
-# reference, but the reference itself moves by 0.46 % from 512² to 1024² (R(f) has peaks narrower
-# than its grid step), and the test charges that whole change to the engine. It is recorded here,
-# not hidden: it still runs, and passes once the reference converges on a finer grid.
-KNOWN_FAILURES = {
-    ("six equal", "ngs", 4.0),
-}
+REF_SETTLED = 2e-3
+"""A reference change from n² to (2n)² below this ends the refinement. Six equal layers with
+NGS at 4′ need 2048²: R(f) has peaks narrower than the 1024² step there (512² → 1024² moves the
+reference by 0.46 %, 1024² → 2048² by 0.05 %)."""
 SYSTEMS = {"lgs": SystemConfig(), "ngs": SystemConfig(lgs_altitude_m=None, noise_rad2=0.3)}
 
 
@@ -66,20 +64,22 @@ def test_fast_engine_within_half_a_percent_of_the_converged_reference(case, syst
         pytest.skip("NGS checked on a subset to bound the run time")
     fast = tomographic_error(h, j, s, [asterism])
     to_nm = s.wavelength_m * 1e9 / (2 * np.pi)
-    r512 = np.sqrt(reference_error(h, j, s, asterism, 512)["total"]) * to_nm
-    ref = reference_error(h, j, s, asterism, 1024)
-    r1024 = np.sqrt(ref["total"]) * to_nm
-    ref_uncertainty = abs(r1024 / r512 - 1)
-    err = abs(fast.total_nm[0] / r1024 - 1)
-    try:
-        assert err + ref_uncertainty <= TOL, (name, fast.total_nm[0], r1024, r512)
-        # the engine's own estimate bounds its error (it is meant to be conservative)
-        assert fast.rel_error_estimate[0] + 1e-4 >= err or err < 1e-3, (
-            name,
-            fast.rel_error_estimate[0],
-            err,
-        )
-    except AssertionError as exc:
-        if (name, system, asterism) in KNOWN_FAILURES:
-            pytest.xfail(f"known: the reference has not converged: {exc}")
-        raise
+    n = 512
+    coarse = np.sqrt(reference_error(h, j, s, asterism, n)["total"]) * to_nm
+    while True:
+        n *= 2
+        ref = np.sqrt(reference_error(h, j, s, asterism, n)["total"]) * to_nm
+        ref_uncertainty = abs(ref / coarse - 1)
+        if ref_uncertainty < REF_SETTLED or n >= 2048:
+            break
+        coarse = ref
+    err = abs(fast.total_nm[0] / ref - 1)
+    assert err + ref_uncertainty <= TOL, (name, fast.total_nm[0], ref, coarse, n)
+    # the engine's own estimate bounds its error (it is meant to be conservative), up to the
+    # reference's own uncertainty, which is part of the error measured here
+    assert fast.rel_error_estimate[0] + 1e-4 + ref_uncertainty >= err or err < 1e-3, (
+        name,
+        fast.rel_error_estimate[0],
+        err,
+        ref_uncertainty,
+    )
