@@ -226,7 +226,9 @@ export function percentileFigure(t, pct, ka, kb, systemTag, gl) {
   const y = Array.from(pct[kb]);
   const moved = x.map((v, i) => [Math.abs(v - y[i]), i]).filter((p) => Number.isFinite(p[0]));
   moved.sort((p, q) => q[0] - p[0]);
-  const named = moved.slice(0, 5).map((p) => p[1]);
+  // Profiles that moved by less than half a percentile point are not named: with the same
+  // asterism on both axes nothing moves.
+  const named = moved.filter((p) => p[0] >= 0.5).slice(0, 5).map((p) => p[1]);
   const data = [
     {
       type: gl ? "scattergl" : "scatter",
@@ -256,6 +258,10 @@ export function percentileFigure(t, pct, ka, kb, systemTag, gl) {
   const layout = baseLayout(`Percentile at ${fmt(t.asterisms[ka])}′ against ${fmt(t.asterisms[kb])}′`, systemTag);
   layout.xaxis = { title: { text: `percentile of error at Θ = ${fmt(t.asterisms[ka])}′` }, range: [-2, 102] };
   layout.yaxis = { title: { text: `percentile of error at Θ = ${fmt(t.asterisms[kb])}′` }, range: [-2, 102], scaleanchor: "x" };
+  if (ka === kb) {
+    const why = t.asterisms.length > 1 ? "choose two different asterisms to compare" : "this system has one asterism: nothing to compare";
+    layout.annotations.push({ text: `Same asterism on both axes: ${why}`, x: 50, y: 12, showarrow: false, font: { size: 12, color: "#555" } });
+  }
   return { data, layout };
 }
 
@@ -280,9 +286,11 @@ export function profileFigure(profiles, title) {
   // Five decades below the strongest layer: the weak background further down carries nothing
   // that matters for the error and would squash the layers that do.
   const peak = Math.max(0, ...profiles.flatMap((p) => p.cn2dh.filter((v) => v > 0)));
-  const range = peak > 0 ? [Math.log10(peak) - 5, Math.log10(peak) + 0.3] : undefined;
+  // With nothing to draw yet, the span of a typical measured profile rather than plotly's
+  // default of seven empty decades.
+  const range = peak > 0 ? [Math.log10(peak) - 5, Math.log10(peak) + 0.3] : [-17, -12];
   layout.xaxis = { type: "log", title: { text: "Cn²dh (m^1/3)" }, exponentformat: "power", range };
-  layout.yaxis = { title: { text: "altitude above the telescope (km)" }, rangemode: "tozero" };
+  layout.yaxis = { title: { text: "altitude above the telescope (km)" }, rangemode: "tozero", range: peak > 0 ? undefined : [0, 25] };
   layout.uirevision = undefined;
   return { data, layout };
 }

@@ -110,21 +110,40 @@ function tr(cells, tagName) {
 async function drawAveraging(div, enc) {
   const { app } = ctx;
   const r = await request(`/databases/${enc}/averaging?asterism=${encodeURIComponent(app.state.a)}`);
-  const n = r.n ?? r.n_profiles_averaged ?? (r.mean?.total_nm ?? []).map((_, i) => i + 1);
+  // One panel per quantity (error, r0, θ0, ground fraction), the mean and the normalised median
+  // profile of the N nearest profiles in each, N on every x axis.
+  const panels = [
+    ["total_nm", "total error (nm)", 1, ".0f"],
+    ["r0_m", "r0 at 500 nm (cm)", 100, ".2f"],
+    ["theta0_arcsec", "θ0 (″)", 1, ".2f"],
+    ["gl_fraction", "ground fraction (< 1 km)", 1, ".2f"],
+  ];
   const data = [];
-  const add = (name, y, colour, dash, axis) => {
-    if (Array.isArray(y)) data.push({ type: "scatter", mode: "lines+markers", name, x: n, y, yaxis: axis, line: { color: colour, dash }, marker: { size: 4 } });
-  };
-  add("mean profile: error (nm)", r.mean?.total_nm ?? r.mean_total_nm, COLOURS.eso35, "solid", "y");
-  add("median profile: error (nm)", r.median?.total_nm ?? r.median_total_nm, COLOURS.category, "solid", "y");
-  add("mean profile: r0 (cm)", (r.mean?.r0_m ?? r.mean_r0_m)?.map((v) => v * 100), COLOURS.eso35, "dot", "y2");
-  add("median profile: r0 (cm)", (r.median?.r0_m ?? r.median_r0_m)?.map((v) => v * 100), COLOURS.category, "dot", "y2");
+  panels.forEach(([key, , scale, f], i) => {
+    const ax = i === 0 ? "" : String(i + 1);
+    for (const [which, colour] of [["mean", COLOURS.eso35], ["median", COLOURS.category]]) {
+      data.push({
+        type: "scatter", mode: "lines+markers", name: `${which} of the N profiles`, legendgroup: which, showlegend: i === 0,
+        x: r.n, y: r[which][key].map((v) => (v == null ? null : v * scale)), xaxis: `x${ax}`, yaxis: `y${ax}`,
+        line: { color: colour }, marker: { size: 3, color: colour },
+        hovertemplate: `N = %{x}: %{y:${f}}<extra>${which}</extra>`,
+      });
+    }
+  });
+  data.push({
+    type: "scatter", mode: "lines", name: "median of the members' own errors", x: r.n, y: r.member_median_error_nm,
+    xaxis: "x", yaxis: "y", line: { color: "#999", dash: "dash" }, hovertemplate: "N = %{x}: %{y:.0f} nm<extra>members</extra>",
+  });
   const layout = baseLayout(`Averaging study, Θ = ${fmt(app.state.a)}′`, tag());
   layout.shapes = [];
   layout.annotations = [];
-  layout.xaxis = { title: { text: "number of profiles averaged N" } };
-  layout.yaxis = { title: { text: "total tomographic error (nm)" } };
-  layout.yaxis2 = { title: { text: "r0 (cm)" }, overlaying: "y", side: "right" };
+  layout.grid = { rows: 2, columns: 2, pattern: "independent", xgap: 0.15, ygap: 0.3 };
+  layout.legend = { ...layout.legend, y: -0.16 };
+  panels.forEach(([, label], i) => {
+    const ax = i === 0 ? "" : String(i + 1);
+    layout[`xaxis${ax}`] = { title: { text: i >= 2 ? "profiles averaged N" : "" } };
+    layout[`yaxis${ax}`] = { title: { text: label } };
+  });
   await Plotly.react(div, data, layout, config("averaging"));
 }
 
@@ -144,7 +163,13 @@ async function drawCompression(div, enc) {
   const layout = baseLayout(`Layer compression, Θ = ${fmt(app.state.a)}′`, tag());
   layout.shapes = [];
   layout.annotations = [];
-  layout.xaxis = { title: { text: "number of equivalent layers N" }, type: "log" };
+  // N on a log axis, ticked at the N computed (plotly's own log ticks would label 0.9 and skip
+  // most of them)
+  layout.xaxis = {
+    title: { text: "number of equivalent layers N" }, type: "log", tickvals: n, ticktext: n.map(String),
+    range: [Math.log10(Math.min(...n)) - 0.05, Math.log10(Math.max(...n)) + 0.05],
+  };
+  layout.legend = { ...layout.legend, y: -0.22 };
   layout.yaxis = { title: { text: "total tomographic error (nm)" } };
   await Plotly.react(div, data, layout, config("compression"));
 }

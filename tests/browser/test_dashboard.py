@@ -229,6 +229,12 @@ def test_changing_the_asterism_diameter_recomputes_for_the_new_system(page, tabl
     e4 = np.array(table["total_nm"]["4"])
     assert np.all((e2 <= e3 * (1 + 1e-9)) & (e3 <= e4 * (1 + 1e-9)))
     assert "ast=3" in page.evaluate("location.hash")
+    # one asterism: the percentile plot names nobody as having moved, and says why
+    pct = page.locator("#plot-percentiles").evaluate(
+        "d => ({moved: d.data.find(t => t.name === 'moved most').x.length,"
+        " notes: (d.layout.annotations || []).map(a => a.text)})")
+    assert pct["moved"] == 0
+    assert any("one asterism" in t for t in pct["notes"]), pct["notes"]
     screenshot(page, "another-system")
     # going back is instant: no new job, the cached table is drawn again
     jobs: list[str] = []
@@ -266,3 +272,24 @@ def test_first_paint_fetches_everything_once_and_in_parallel(page) -> None:  # n
     assert (m["tomoscope:table-fetched"] <= m["tomoscope:histograms-drawn"]
             <= m["tomoscope:first-meaningful-paint"] <= m["tomoscope:all-plots-drawn"])
     assert page.console.errors == [], page.console.errors
+
+
+@pytest.mark.parametrize("view", ["scaling", "averaging", "compression"])
+def test_the_study_views_draw(page, table, view) -> None:  # noqa: ANN001
+    """Each study tab fetches its analysis, draws it (and says what it shows), puts the view in
+    the address, and leaves no error."""
+    open_dashboard(page, "#profile=" + table["ids"][len(table["ids"]) // 2])
+    wait_selected(page)
+    page.locator(f".tabs a[data-view='{view}']").click()
+    plot = page.locator(f"#plot-{view}")
+    page.wait_for_selector(f"#plot-{view}[data-drawn='true']", state="attached", timeout=120_000)
+    assert page.locator(f"#view-{view}").is_visible()
+    assert page.locator("#view-distributions").is_hidden()
+    traces = plot.evaluate("d => d.data.map(t => ({n: (t.y || []).length, name: t.name || ''}))")
+    assert traces and all(t["n"] > 0 for t in traces), traces
+    assert plot.locator(".scatterlayer .trace").count() > 0  # drawn, not just data
+    assert plot.evaluate("d => d.layout.title.text")  # titled, with the system it shows
+    assert f"view={view}" in page.evaluate("location.hash")
+    assert page.locator("#errors .error").count() == 0
+    assert page.console.errors == [], page.console.errors
+    screenshot(page, f"view-{view}")
