@@ -262,28 +262,76 @@ def _padded(cols: NDArray[np.int64], lanes: int) -> NDArray[np.int64]:
     return np.concatenate([cols, np.full(pad, cols[-1])]) if pad else cols
 
 
-def _integrate_lanes(tab_re, tab_im, n_rows, todo, idx, w, cj, slot_args, nd, floor, jt, r):
-    """Many profiles, centrosymmetric asterism: lanes of profiles at a time (kernels.py).
+class _Tables:
+    """The χ tables of a chunk of profiles, in blocks of lanes: ``re[b, i, l] + 1j im[b, i, l]``
+    = χ_p(u_i) for profile p = b·lanes + l of the chunk.
 
-    ``tab_re``, ``tab_im`` are the chunk's transposed χ tables (samples × columns), the first
-    ``n_rows`` columns its profiles and the rest padding to a multiple of the chunk's lane count:
-    all profiles of the chunk run on them in place, a refined subset on a gathered copy.
+    The lane kernel reads, at each node, a few samples of every lane of one block: with each
+    block contiguous (n_table × lanes, a few MB) they stay in the core's cache, where one table
+    of the whole chunk (samples × profiles) would be read 512 bytes per 8 kB row. Columns past
+    the chunk's profiles repeat its last one. A few profiles get one lane per block, so that each
+    profile's table is one contiguous row.
     """
-    lanes = _lane_count(n_rows)
-    if todo.size == n_rows and tab_re.shape[1] % lanes == 0:
-        cols = np.arange(tab_re.shape[1])
-        tre, tim = tab_re, tab_im
-    else:
+
+    re: NDArray[np.float64]
+    im: NDArray[np.float64]
+
+    def __init__(self, js: NDArray[np.float64], cos_t: NDArray[np.float64],
+                 sin_t: NDArray[np.float64], previous: _Tables | None = None) -> None:
+        n_rows = js.shape[0]
+        self.n_rows = n_rows
+        self.lanes = _lane_count(n_rows) if n_rows >= SERIAL_BELOW else 1
+        cols = _padded(np.arange(n_rows), self.lanes)
+        n_blocks = cols.size // self.lanes
+        n_table = cos_t.shape[1]
+        shape = (n_blocks, n_table, self.lanes)
+        p = previous
+        if p is not None and p.re.shape[1:] == shape[1:] and p.re.shape[0] >= n_blocks:
+            # the previous chunk's memory, already mapped (~100 MB per chunk of 1024 profiles)
+            self.re, self.im = p.re[:n_blocks], p.im[:n_blocks]
+        else:
+            self.re, self.im = np.empty(shape), np.empty(shape)
+        cos_tt, sin_tt = cos_t.T, sin_t.T
+        for b in range(n_blocks):
+            jb = js[cols[b * self.lanes : (b + 1) * self.lanes]].T
+            np.matmul(cos_tt, jb, out=self.re[b])
+            np.matmul(sin_tt, jb, out=self.im[b])
+
+    def row(self, q: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """One profile's table (re, im), contiguous."""
+        b, lane = divmod(q, self.lanes)
+        return (np.ascontiguousarray(self.re[b, :, lane]),
+                np.ascontiguousarray(self.im[b, :, lane]))
+
+    def complex(self) -> NDArray[np.complex128]:
+        """(profiles × samples) complex, for the complex and scalar kernels."""
+        t = (self.re + 1j * self.im).transpose(0, 2, 1).reshape(-1, self.re.shape[1])
+        return np.ascontiguousarray(t[: self.n_rows])
+
+    def blocks(self, todo: NDArray[np.int64]) -> tuple[Any, Any, NDArray[np.int64], int]:
+        """Tables of the profiles ``todo`` in blocks for the lane kernel: the chunk's own when
+        it is all of them, else gathered; with the chunk rows of the columns and the lanes."""
+        if todo.size == self.n_rows and self.lanes > 1:
+            cols = _padded(np.arange(self.n_rows), self.lanes)
+            return self.re, self.im, cols, self.lanes
         lanes = _lane_count(todo.size)
         cols = _padded(todo, lanes)
-        tre = np.take(tab_re, cols, axis=1)
-        tim = np.take(tab_im, cols, axis=1)
+        b, lane = np.divmod(cols, self.lanes)
+        shape = (cols.size // lanes, lanes, self.re.shape[1])
+        re = np.ascontiguousarray(self.re[b, :, lane].reshape(shape).transpose(0, 2, 1))
+        im = np.ascontiguousarray(self.im[b, :, lane].reshape(shape).transpose(0, 2, 1))
+        return re, im, cols, lanes
+
+
+def _integrate_lanes(tables, todo, idx, w, cj, slot_args, nd, floor, jt, r):
+    """Many profiles, centrosymmetric asterism: lanes of profiles at a time (kernels.py)."""
+    tre, tim, cols, lanes = tables.blocks(todo)
     o = np.empty((cols.size, 2))
     kernels.integrate_centrosymmetric_lanes(
         tre,
         tim,
-        np.ascontiguousarray(tre[kernels.TABLE_GUARD]),
-        np.ascontiguousarray(jt[np.minimum(cols, n_rows - 1)]),
+        np.ascontiguousarray(tre[:, kernels.TABLE_GUARD, :].reshape(-1)),
+        np.ascontiguousarray(jt[cols]),
         idx,
         w,
         cj,
@@ -422,19 +470,11 @@ def tomographic_error(
     cos_t, sin_t = _phase_table(hs, du, n_table)
 
     live = np.flatnonzero(~blind)
+    tables: _Tables | None = None
     for c0 in range(0, live.size, PROFILE_CHUNK):
         rows = live[c0 : c0 + PROFILE_CHUNK]
         n_rows = rows.size
-        # χ tables of the chunk as (samples × profiles): for the lane kernel contiguous in that
-        # order, the columns padded to a multiple of its lane count with copies of the last
-        # profile; for a few profiles, views of profile-major tables (one contiguous row each)
-        if n_rows >= SERIAL_BELOW:
-            j_cols = js[_padded(rows, _lane_count(n_rows))].T
-            tab_re = cos_t.T @ j_cols
-            tab_im = sin_t.T @ j_cols
-        else:
-            tab_re = (js[rows] @ cos_t).T
-            tab_im = (js[rows] @ sin_t).T
+        tables = _Tables(js[rows], cos_t, sin_t, tables)
         table = None  # (profiles × samples), complex, for the other kernels when needed
         jt = j_tot[rows]
         for ia in range(ast.size):
@@ -452,10 +492,10 @@ def tomographic_error(
                 slot_args = (sl["x"], sl["b"], sl["c"]) if centro else (sl["x"], sl["d"])
                 lanes_ok = centro and kernel != "scalar"
                 if table is None and not lanes_ok:
-                    table = np.ascontiguousarray((tab_re[:, :n_rows] + 1j * tab_im[:, :n_rows]).T)
+                    table = tables.complex()
                 if todo.size >= SERIAL_BELOW and lanes_ok:
                     out[:] = _integrate_lanes(
-                        tab_re, tab_im, n_rows, todo, idx, w, cj, slot_args, nd, REG_FLOOR, jt, r
+                        tables, todo, idx, w, cj, slot_args, nd, REG_FLOOR, jt, r
                     )
                 elif todo.size >= SERIAL_BELOW:
                     fn = kernels.integrate_centrosymmetric if centro else kernels.integrate_general
@@ -476,10 +516,11 @@ def tomographic_error(
                     )
                 elif lanes_ok:
                     for q, row in enumerate(todo):
+                        t_re, t_im = tables.row(int(row))
                         kernels.integrate_centrosymmetric_nodes(
-                            np.ascontiguousarray(tab_re[:, row]),
-                            np.ascontiguousarray(tab_im[:, row]),
-                            float(tab_re[kernels.TABLE_GUARD, row]),
+                            t_re,
+                            t_im,
+                            float(t_re[kernels.TABLE_GUARD]),
                             float(jt[row]),
                             idx,
                             w,

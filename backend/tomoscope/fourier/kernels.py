@@ -359,14 +359,14 @@ def _integrate_centrosymmetric_lanes(
 ):  # pragma: no cover
     """``integrate_centrosymmetric`` for ``nl`` profiles at a time, one per lane.
 
-    The χ tables are transposed, ``tab_re[i, p] + 1j tab_im[i, p]`` = χ_p(u_i), so that the
-    interpolation of one node reads the lanes' samples from adjacent memory. The number of
-    profiles (columns of the tables) must be a multiple of ``nl``.
+    The χ tables come in blocks of ``nl`` profiles, ``tab_re[b, i, l] + 1j tab_im[b, i, l]`` =
+    χ_p(u_i) for p = b·nl + l, so that the interpolation of one node reads the lanes' samples
+    from adjacent memory, and a block's table stays in the core's cache.
     """
     n_nodes = idx.shape[0]
     n_slots = idx.shape[1]
     n2 = 2 * slot_x.shape[0]
-    n_blocks = tab_re.shape[1] // nl
+    n_blocks = tab_re.shape[0]
     for blk in nb.prange(n_blocks):
         p0 = blk * nl
         chr_, chi_, a, dinv, x, y, v, qv, nv = _lane_scratch(n2, n_slots, nl)
@@ -387,8 +387,8 @@ def _integrate_centrosymmetric_lanes(
                 for k in range(INTERP_POINTS):
                     wk = wts[n, s, k]
                     for lane in range(nl):
-                        chr_[s, lane] += wk * tab_re[i0 + k, p0 + lane]
-                        chi_[s, lane] += wk * tab_im[i0 + k, p0 + lane]
+                        chr_[s, lane] += wk * tab_re[blk, i0 + k, lane]
+                        chi_[s, lane] += wk * tab_im[blk, i0 + k, lane]
                 if cj[n, s]:
                     for lane in range(nl):
                         chi_[s, lane] = -chi_[s, lane]
