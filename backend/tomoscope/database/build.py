@@ -43,9 +43,10 @@ ProgressCallback = Callable[[int, int], None]
 An exception raised by the callback aborts the build (finished chunks stay for a resume)."""
 LogCallback = Callable[[str], None]
 
-DEFAULT_CHUNK_SIZE = 256
-"""Profiles per task: big enough that the engine's per-call overhead is amortised, small enough
-that an interrupted build loses little and two workers stay balanced on 10 691 profiles."""
+DEFAULT_CHUNK_SIZE = 1024
+"""Profiles per task: the engine's own chunk, so that its per-call work (χ tables, the refined
+subsets' lanes) is amortised (10 691 × 3 in 256-profile tasks took 30 % longer), while an
+interrupted build loses a fraction of a second and two workers stay balanced on 11 tasks."""
 
 def engine_default_rtol() -> float:
     """The engine's own default relative tolerance (a build uses it unless told otherwise)."""
