@@ -63,6 +63,8 @@ class ErrorDatabase:
     schema_version: int = SCHEMA_VERSION
     comparisons: list[ComparisonProfile] = field(default_factory=list)
     info: dict[str, Any] = field(default_factory=dict)
+    _rows: tuple[Any, dict[str, int]] | None = field(
+        default=None, init=False, repr=False, compare=False)
 
     def __len__(self) -> int:
         return len(self.profiles)
@@ -72,11 +74,21 @@ class ErrorDatabase:
         return self.errors.asterisms_arcmin
 
     def index_of(self, profile_id: str) -> int:
-        """Row of a profile id; ``KeyError`` naming the id when it is not in the database."""
-        hits = np.flatnonzero(self.profiles.ids == str(profile_id))
-        if hits.size == 0:
-            raise KeyError(f"unknown profile id {profile_id!r}")
-        return int(hits[0])
+        """Row of a profile id (the first, if ids repeat); ``KeyError`` naming the id when it is
+        not in the database."""
+        ids = self.profiles.ids
+        rows = self._rows
+        if rows is None or rows[0] is not ids:
+            # a dict kept beside the ids it was made from: a lookup instead of a scan of every id
+            first: dict[str, int] = {}
+            for i, v in enumerate(ids.tolist()):
+                first.setdefault(str(v), i)
+            rows = (ids, first)
+            self._rows = rows
+        try:
+            return rows[1][str(profile_id)]
+        except KeyError:
+            raise KeyError(f"unknown profile id {profile_id!r}") from None
 
 
 def asterism_index(asterisms_arcmin: NDArray[np.float64], value: float) -> int:
