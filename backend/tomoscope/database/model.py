@@ -76,14 +76,15 @@ class ErrorDatabase:
     def index_of(self, profile_id: str) -> int:
         """Row of a profile id (the first, if ids repeat); ``KeyError`` naming the id when it is
         not in the database."""
-        ids = self.profiles.ids
+        meta = self.profiles.meta
         rows = self._rows
-        if rows is None or rows[0] is not ids:
-            # a dict kept beside the ids it was made from: a lookup instead of a scan of every id
+        if rows is None or rows[0] is not meta:
+            # a dict kept beside the table it was made from: a lookup, where the ids array (made
+            # from that table on each access) would be built and scanned whole
             first: dict[str, int] = {}
-            for i, v in enumerate(ids.tolist()):
+            for i, v in enumerate(self.profiles.ids.tolist()):
                 first.setdefault(str(v), i)
-            rows = (ids, first)
+            rows = (meta, first)
             self._rows = rows
         try:
             return rows[1][str(profile_id)]
