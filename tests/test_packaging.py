@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -37,10 +38,16 @@ def _get(url: str) -> tuple[int, bytes, dict[str, str]]:
 
 
 def test_the_installed_wheel_serves_the_dashboard_and_the_default_database(tmp_path: Path) -> None:
+    # A copy of the checkout (its links into data/ and frontend/ kept as links): setuptools
+    # writes build/ and *.egg-info/ into the tree it builds.
+    source = tmp_path / "source"
+    shutil.copytree(ROOT, source, symlinks=True, ignore=shutil.ignore_patterns(
+        ".git", ".venv", "artifacts", "build", "dist", "*.egg-info", "__pycache__", ".*_cache",
+        ".hypothesis"))
     wheels = tmp_path / "wheels"
     build = subprocess.run(
         [sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet", "-w", str(wheels),
-         str(ROOT)], capture_output=True, text=True, timeout=600)
+         str(source)], capture_output=True, text=True, timeout=600)
     assert build.returncode == 0, build.stderr[-3000:]
     (wheel,) = wheels.glob("tomoscope-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())

@@ -14,7 +14,7 @@ import pytest
 import uvicorn
 from fastapi.testclient import TestClient
 
-from tomoscope.api.app import create_app
+from tomoscope.api.app import create_app, server_config
 from tomoscope.api.settings import Settings
 
 
@@ -89,9 +89,9 @@ class LiveServer:
 
     def __init__(self, settings: Settings) -> None:
         self.port = free_port()
-        config = uvicorn.Config(create_app(settings), host="127.0.0.1", port=self.port,
-                                log_level="warning", lifespan="on")
-        self.server = uvicorn.Server(config)
+        settings = settings.model_copy(update={"host": "127.0.0.1", "port": self.port})
+        # the configuration `tomoscope serve` runs with
+        self.server = uvicorn.Server(server_config(create_app(settings), settings, "warning"))
         self.thread = threading.Thread(target=self.server.run, daemon=True)
 
     @property

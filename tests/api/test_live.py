@@ -29,6 +29,35 @@ def test_health_and_databases(live):
     assert any(d["id"] == "default" for d in dbs)
 
 
+def test_an_idle_connection_outlives_a_client_pools_expiry(live_server):
+    """A connection left idle for longer than client pools keep theirs (httpx: 5 s, which is
+    also uvicorn's own default) is still open: the server is never the side that closes a
+    connection a client is about to reuse."""
+    import socket
+
+    request = b"GET /api/v1/health HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n"
+
+    def answer(sock):
+        data = b""
+        while b"\r\n\r\n" not in data:
+            chunk = sock.recv(65536)
+            assert chunk, "the server closed the connection"
+            data += chunk
+        head, _, body = data.partition(b"\r\n\r\n")
+        length = int(next(ln.split(b":")[1] for ln in head.split(b"\r\n")
+                          if ln.lower().startswith(b"content-length")))
+        while len(body) < length:
+            body += sock.recv(65536)
+        return head.split(b"\r\n")[0]
+
+    with socket.create_connection(("127.0.0.1", live_server.port), timeout=10) as sock:
+        sock.sendall(request)
+        assert answer(sock) == b"HTTP/1.1 200 OK"
+        time.sleep(6.0)
+        sock.sendall(request)
+        assert answer(sock) == b"HTTP/1.1 200 OK"
+
+
 def test_table_over_the_wire_is_gzip(live, api_db):
     r = live.get(f"{API}/databases/default/table", headers={"Accept-Encoding": "gzip"})
     assert r.status_code == 200 and r.headers["content-encoding"] == "gzip"

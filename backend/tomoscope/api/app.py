@@ -9,6 +9,7 @@ import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
+from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.middleware.cors import CORSMiddleware
@@ -163,6 +164,16 @@ def _resolver(jobs_: JobManager, uploads_: UploadStore):  # type: ignore[no-unty
         return jobs_.resolve(db_id) or uploads_.resolve(db_id)
 
     return resolve
+
+
+def server_config(app: FastAPI, settings: Settings, log_level: str = "info") -> Any:
+    """The uvicorn configuration ``tomoscope serve`` runs ``app`` with: the settings' address
+    and keep-alive, no proxy headers (the token check must see the real peer)."""
+    import uvicorn
+
+    return uvicorn.Config(app, host=settings.host, port=settings.port, log_level=log_level,
+                          proxy_headers=False, timeout_keep_alive=settings.keep_alive_s,
+                          lifespan="on")
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:

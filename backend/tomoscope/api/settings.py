@@ -62,6 +62,11 @@ class Settings(BaseSettings):
     )
     max_uploads: int = Field(default=50, gt=0, description="Uploaded databases kept.")
     cors_origins: list[str] = Field(default_factory=list)
+    keep_alive_s: int = Field(
+        default=75, gt=0,
+        description="Seconds an idle keep-alive connection stays open. Longer than clients and "
+        "proxies keep theirs idle (httpx and aiohttp 5-15 s, nginx 60 s), so the server never "
+        "closes a connection at the moment a client reuses it (the client would see a reset).")
 
     @field_validator("cors_origins")
     @classmethod

@@ -29,7 +29,7 @@ def run(args: argparse.Namespace) -> int:
     import uvicorn
     from pydantic import ValidationError
 
-    from tomoscope.api.app import create_app
+    from tomoscope.api.app import create_app, server_config
     from tomoscope.api.settings import Settings
     from tomoscope.cli.errors import CLIError
 
@@ -51,6 +51,5 @@ def run(args: argparse.Namespace) -> int:
     if not settings.is_loopback and settings.token is None:
         print(f"tomoscope serve: bound to {settings.host} without TOMOSCOPE_TOKEN: jobs and "
               "uploads are refused, reads are open")
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level=args.log_level,
-                proxy_headers=False)
+    uvicorn.Server(server_config(app, settings, args.log_level)).run()
     return 0
