@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
 
     t = time.perf_counter()
     tomographic_error(eso.heights_m, eso.cn2dh, system)  # the one-profile kernel
-    tomographic_error(eso.heights_m, np.tile(eso.cn2dh, (16, 1)), system)  # the 8-profile one
+    tomographic_error(eso.heights_m, np.tile(eso.cn2dh, (16, 1)), system)  # the lane one
     print(f"warm-up (kernel compile or cache load): {time.perf_counter() - t:.2f} s")
 
     # 1. the default database, three asterisms

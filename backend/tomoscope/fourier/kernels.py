@@ -11,7 +11,8 @@ with the weights of the quadrature rule: ``out[q] = (∑ w T, ∑ w N)`` for pro
 ``integrate_centrosymmetric`` is the specialisation for asterisms with α_{k+M} = −α_k (even
 numbers of evenly spaced stars): there the unitary change of basis (v_k ± v_{k+M})/√2 makes A
 real symmetric and x real, halving the work twice over; ``integrate_general`` handles any
-layout with a complex Cholesky.
+layout with a complex Cholesky. The lane kernels below run the real symmetric solve for many
+profiles (or many nodes of one profile) side by side, vectorised.
 """
 
 from __future__ import annotations
