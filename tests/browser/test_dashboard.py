@@ -3,6 +3,7 @@ links, the representative-profile picker and recomputing for another system."""
 
 from __future__ import annotations
 
+import json
 import math
 import re
 
@@ -293,3 +294,37 @@ def test_the_study_views_draw(page, table, view) -> None:  # noqa: ANN001
     assert page.locator("#errors .error").count() == 0
     assert page.console.errors == [], page.console.errors
     screenshot(page, f"view-{view}")
+
+
+def test_the_selected_profile_and_a_plot_are_exported(page, table) -> None:  # noqa: ANN001
+    """The download links give the selected profile as JSON, CSV, FITS and a TipTop ini, and a
+    plot's PNG button gives a PNG: the files a user walks away with."""
+    from pathlib import Path
+
+    pid = table["ids"][len(table["ids"]) // 3]
+    open_dashboard(page, "#profile=" + pid)
+    wait_selected(page, pid)
+    page.wait_for_selector("#selection-body:not([hidden])", state="visible")
+    got = {}
+    for fmt in ("json", "csv", "fits", "ini"):
+        with page.expect_download() as info:
+            page.locator(f"#sel-downloads a[data-format='{fmt}']").click()
+        dl = info.value
+        assert dl.suggested_filename.endswith(f".{fmt}"), dl.suggested_filename
+        got[fmt] = Path(dl.path()).read_bytes()
+    body = json.loads(got["json"])
+    assert body["id"] == pid
+    assert len(body["cn2dh"]) == len(body["heights_m"]) > 1
+    assert pid in got["csv"].decode()
+    assert got["fits"].startswith(b"SIMPLE  =")
+    assert b"[atmosphere]" in got["ini"]
+    # an SVG plot and a WebGL one
+    for card, name in (("#card-profile", "profile"), ("#card-density", "error-vs-r0")):
+        page.wait_for_selector(f"{card} .plot[data-drawn]", state="attached")
+        with page.expect_download() as info:
+            page.locator(f"{card} [data-png='{name}']").click()
+        png = info.value
+        assert png.suggested_filename == f"tomoscope-{name}.png"
+        data = Path(png.path()).read_bytes()
+        assert data.startswith(b"\x89PNG\r\n\x1a\n") and len(data) > 10_000
+    assert page.console.errors == [], page.console.errors
