@@ -65,12 +65,6 @@ class DatabaseEntry:
         return self.db.errors.asterisms_arcmin.size > 0
 
     @cached_property
-    def ids(self) -> list[str]:
-        """Profile ids in database order (built once: the profile set makes its array anew on
-        each access)."""
-        return [str(v) for v in self.db.profiles.ids.tolist()]
-
-    @cached_property
     def sorted_total_nm(self) -> NDArray[np.float64]:
         """Total errors sorted along the profiles, shape (P, A): percentiles by binary search."""
         return np.sort(self.db.errors.total_nm, axis=0)

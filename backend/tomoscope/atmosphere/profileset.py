@@ -31,6 +31,8 @@ class ProfileSet:
     cn2dh: NDArray[np.float64]
     meta: pd.DataFrame
     wind_speed_m_s: NDArray[np.float64] | None = field(default=None)
+    _id_index: tuple[pd.DataFrame, NDArray[np.str_], dict[str, int]] | None = field(
+        default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         self.heights_m = np.asarray(self.heights_m, dtype=float)
@@ -54,9 +56,25 @@ class ProfileSet:
     def __len__(self) -> int:
         return int(self.cn2dh.shape[0])
 
+    def _ids(self) -> tuple[pd.DataFrame, NDArray[np.str_], dict[str, int]]:
+        # The ids as an array and as a row lookup, made once per metadata table (a new table
+        # assigned to ``meta`` makes them again) rather than converted on every access.
+        cached = self._id_index
+        if cached is None or cached[0] is not self.meta:
+            ids = self.meta["id"].to_numpy(dtype=str)
+            ids.flags.writeable = False
+            cached = (self.meta, ids, {v: i for i, v in enumerate(ids.tolist())})
+            self._id_index = cached
+        return cached
+
     @property
     def ids(self) -> NDArray[np.str_]:
-        return self.meta["id"].to_numpy(dtype=str)
+        """Profile ids in order (read-only)."""
+        return self._ids()[1]
+
+    def row_of(self, profile_id: str) -> int:
+        """Row of a profile id (ids are unique); ``KeyError`` when it is not in the set."""
+        return self._ids()[2][str(profile_id)]
 
     def subset(self, index: NDArray[np.intp] | slice) -> ProfileSet:
         idx = np.arange(len(self))[index]

@@ -63,8 +63,6 @@ class ErrorDatabase:
     schema_version: int = SCHEMA_VERSION
     comparisons: list[ComparisonProfile] = field(default_factory=list)
     info: dict[str, Any] = field(default_factory=dict)
-    _rows: tuple[Any, dict[str, int]] | None = field(
-        default=None, init=False, repr=False, compare=False)
 
     def __len__(self) -> int:
         return len(self.profiles)
@@ -74,20 +72,9 @@ class ErrorDatabase:
         return self.errors.asterisms_arcmin
 
     def index_of(self, profile_id: str) -> int:
-        """Row of a profile id (the first, if ids repeat); ``KeyError`` naming the id when it is
-        not in the database."""
-        meta = self.profiles.meta
-        rows = self._rows
-        if rows is None or rows[0] is not meta:
-            # a dict kept beside the table it was made from: a lookup, where the ids array (made
-            # from that table on each access) would be built and scanned whole
-            first: dict[str, int] = {}
-            for i, v in enumerate(self.profiles.ids.tolist()):
-                first.setdefault(str(v), i)
-            rows = (meta, first)
-            self._rows = rows
+        """Row of a profile id; ``KeyError`` naming the id when it is not in the database."""
         try:
-            return rows[1][str(profile_id)]
+            return self.profiles.row_of(profile_id)
         except KeyError:
             raise KeyError(f"unknown profile id {profile_id!r}") from None
 

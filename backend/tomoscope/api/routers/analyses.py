@@ -152,7 +152,7 @@ def percentiles(
     def run() -> dict[str, Any]:
         errs = entry.db.errors
         res = percentile_shift(errs.total_nm, errs.asterisms_arcmin, a, b, n_named=n_named,
-                               ids=entry.ids)
+                               ids=entry.db.profiles.ids.tolist())
         return dict(res.to_dict())
 
     return _result(entry, "percentiles", _cached(entry, ("pct", a, b, n_named), run))
@@ -175,7 +175,7 @@ def pairs(
         p = entry.parameters
         res = similar_pairs(p["r0_m"].to_numpy(), p["theta0_arcsec"].to_numpy(),
                             entry.db.errors.total_nm[:, col], r0_rtol, theta0_rtol, n_pairs,
-                            ids=entry.ids)
+                            ids=entry.db.profiles.ids.tolist())
         return dict(res.to_dict())
 
     key = ("pairs", col, r0_rtol, theta0_rtol, n_pairs)
@@ -218,6 +218,6 @@ def select(entry: EntryDep, req: SelectRequest) -> AnalysisResult:
         errs.asterisms_arcmin[cols],
         targets={"error": req.error_pct, "r0": req.r0_pct, "theta0": req.theta0_pct},
         weights={str(k): v for k, v in req.weights.items()} if req.weights else None,
-        n=min(req.n, len(entry.db)), joint=req.joint, ids=entry.ids,
+        n=min(req.n, len(entry.db)), joint=req.joint, ids=entry.db.profiles.ids.tolist(),
     )
     return _result(entry, "select", {"selections": [s.to_dict() for s in out]})

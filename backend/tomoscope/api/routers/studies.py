@@ -252,7 +252,7 @@ def _averaging(entry: DatabaseEntry, col: int, n: int) -> AveragingResult:
     a = float(db.errors.asterisms_arcmin[col])
     s = averaging_study(db.profiles.heights_m, db.profiles.cn2dh, db.errors.total_nm[:, col], a,
                         r0_m=p["r0_m"].to_numpy(), theta0_arcsec=p["theta0_arcsec"].to_numpy(),
-                        n=n, system=db.system, ids=entry.ids)
+                        n=n, system=db.system, ids=db.profiles.ids.tolist())
 
     def stats(kind: str) -> AveragedStats:
         st = s.stats[kind]
