@@ -16,6 +16,8 @@ from tomoscope.fourier import ENGINE_VERSION, SystemConfig, tomographic_error
 SAMPLE = 50
 # The engine is deterministic; across CPUs only the last bits of a sum may differ.
 RTOL = 1e-9
+# A regenerated profile equals the shipped one to this relative tolerance (see the test).
+PROFILE_RTOL = 1e-12
 
 
 @pytest.fixture(scope="module")
@@ -48,13 +50,16 @@ def test_profiles_regenerate_exactly(default_db) -> None:
     assert inputs["profiles"] == "default"
     assert inputs["generator_version"] == generator.GENERATOR_VERSION
     fresh = generator.generate_paranal(seed=inputs["seed"])
-    np.testing.assert_array_equal(fresh.cn2dh, default_db.profiles.cn2dh)
+    # The draws are the same; numpy's vectorised exp/log may differ in the last bits between
+    # releases and CPUs (8e-14 relative seen between numpy 2.3 and 2.4), so the layers are compared
+    # to 1e-12 relative: far below any physical difference, far above rounding.
+    np.testing.assert_allclose(fresh.cn2dh, default_db.profiles.cn2dh, rtol=PROFILE_RTOL, atol=0)
     assert fresh.ids.tolist() == default_db.profiles.ids.tolist()
     assert fresh.meta["time"].tolist() == default_db.profiles.meta["time"].tolist()
     assert fresh.meta["night"].tolist() == default_db.profiles.meta["night"].tolist()
     params = fresh.parameters()
     for c in params.columns:
-        np.testing.assert_allclose(default_db.parameters[c], params[c], rtol=1e-12,
+        np.testing.assert_allclose(default_db.parameters[c], params[c], rtol=PROFILE_RTOL,
                                    equal_nan=True, err_msg=c)
 
 
