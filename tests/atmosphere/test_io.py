@@ -297,7 +297,7 @@ def test_broken_fits(tmp_path: Path, sample: ProfileSet) -> None:
         hdul[0].header["FMTVER"] = 99
     _expect(p, None, "FMTVER", "version 99")
     p.write_bytes(b"SIMPLE  = garbage" + b" " * 100)
-    _expect(p, None, None, "not a readable FITS file")
+    _expect(p, None, None, "header cut short")
     _expect(tmp_path / "missing.csv", None, None, "no such file")
 
 
