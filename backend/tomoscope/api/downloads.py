@@ -12,6 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tomoscope.atmosphere import profile as prof
+from tomoscope.atmosphere.export_sim import P3_SEEING_COEF
 
 MEDIA_TYPES = {
     "json": "application/json",
@@ -80,7 +81,9 @@ def profile_ini(
     """
     total = float(np.sum(cn2dh))
     weights = np.asarray(cn2dh, float) / total
-    seeing = float(prof.seeing_arcsec(prof.r0_from_cn2dh(cn2dh)))
+    # P3's r0 = 0.976 lambda / seeing: written so, P3 (and the ini reader) recover this r0
+    seeing = float(P3_SEEING_COEF * prof.WAVELENGTH_REF_M / prof.r0_from_cn2dh(cn2dh)
+                   / prof.ARCSEC)
     if wind_speed_m_s is None or not np.isfinite(wind_speed_m_s).all():
         # P3 needs winds for its temporal terms only; a uniform 10 m/s keeps the file valid.
         wind = np.full(heights_m.shape, 10.0)

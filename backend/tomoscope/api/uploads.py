@@ -1,4 +1,5 @@
-"""Uploaded profile databases: read with the package's readers into a new served database.
+"""Uploaded profile files: read with the package's readers (any format ``tomoscope import``
+reads but the folders) into a new served database.
 
 The client's file name never reaches the file system: the bytes go to a file named by the server
 (a random id) in the state folder, which is removed once read.
@@ -41,11 +42,28 @@ class UploadRejected(ValueError):
         self.column = column
 
 
+COMPRESSED_MAGIC = (b"\x1f\x8b", b"BZh")
+
+
 def sniff_format(head: bytes, declared: str) -> str:
-    """``csv`` or ``fits`` from the declared format or the file's first bytes."""
+    """The format name the readers resolve (``csv``, ``fits``, ``ini`` or ``json``), from the
+    declared format or the file's first bytes.
+
+    gzip- and bzip2-compressed uploads are taken as FITS; the FITS reader decompresses them as
+    a bounded stream (never more than its size limit) and refuses anything else.
+    """
     if declared != "auto":
         return declared
-    return "fits" if head.startswith(FITS_MAGIC) else "csv"
+    if head.startswith(FITS_MAGIC) or head.startswith(COMPRESSED_MAGIC):
+        return "fits"
+    text = head[:4096].decode("utf-8", errors="replace").lstrip("\ufeff")
+    first = next((ln.strip() for ln in text.splitlines()
+                  if ln.strip() and not ln.lstrip().startswith(("#", ";"))), "")
+    if first.startswith("{"):
+        return "json"
+    if first.startswith("["):
+        return "ini"
+    return "csv"
 
 
 class UploadStore:
@@ -115,7 +133,8 @@ class UploadStore:
                 profiles, report = services.read_profile_file(path, fmt)
             except ValueError as exc:
                 raise UploadRejected(
-                    _scrub(str(exc), path), getattr(exc, "row", None), getattr(exc, "column", None)
+                    _scrub(str(exc), path), getattr(exc, "row", None),
+                    getattr(exc, "column", None) or getattr(exc, "keyword", None)
                 ) from None
         finally:
             path.unlink(missing_ok=True)

@@ -4,12 +4,17 @@ check a profile file)."""
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import warnings
+from pathlib import Path
 from typing import Any
 
 from tomoscope.atmosphere import generator
 from tomoscope.atmosphere.io import (
     FORMATS,
+    READ_FORMATS,
+    ImageOptions,
     ProfileFormatError,
     csv_wide_text,
     read_profiles,
@@ -45,19 +50,37 @@ def register(subparsers: Any) -> None:
     imp = subparsers.add_parser(
         "import",
         help="read a profile file, print the import report, optionally convert it",
-        description="Read a profile file (Stereo-SCIDAR night text file or directory, CSV wide "
-        "or long, FITS table, tomoscope profile file), print what was kept, changed and "
-        "dropped, and optionally write it in another format.",
+        description="Read a profile file (Stereo-SCIDAR night text file or folder, CSV wide "
+        "or long, FITS table, FITS profile image as ESO publishes them, TipTop/P3 ini file or "
+        "folder, JSON, tomoscope profile file), print what was read, guessed, kept, changed and "
+        "dropped, and optionally write it in another format. The options on FITS images "
+        "override what the reader would detect.",
     )
-    imp.add_argument("file", help="profile file (or a directory of Stereo-SCIDAR nights)")
-    imp.add_argument("--out", default=None, help="output file")
-    imp.add_argument("--input-format", choices=("csv", "fits", *FORMATS), default=None,
-                     help="format of FILE (default: detected)")
+    imp.add_argument("file", help="profile file (or a folder of Stereo-SCIDAR nights or of "
+                     "TipTop ini files)")
+    imp.add_argument("--out", default=None, help="output file (its folder must exist)")
+    imp.add_argument("--input-format", choices=("csv", "fits", "ini", *READ_FORMATS),
+                     default=None, help="format of FILE (default: detected)")
     imp.add_argument("--format", choices=_OUT_FORMATS, default=None,
                      help="output format (default: from the extension of --out)")
     imp.add_argument("--max-nan-fraction", type=float, default=0.1,
                      help="keep a profile with up to this share of NaN bins, zeroed "
                      "(default %(default)s)")
+    img = imp.add_argument_group("FITS profile images")
+    alt = img.add_mutually_exclusive_group()
+    alt.add_argument("--altitude-row", type=int, default=None, metavar="N",
+                     help="0-based image row holding the altitudes (default: row 0, or "
+                     "column 0 of a transposed image)")
+    alt.add_argument("--altitude-column", type=int, default=None, metavar="N",
+                     help="0-based image column holding the altitudes (a transposed image)")
+    img.add_argument("--altitude-unit", choices=("m", "km"), default=None,
+                     help="unit of the altitudes (default: from the header, else from the "
+                     "values: at most 100 is km)")
+    img.add_argument("--values", choices=("fractions", "percent", "cn2dh"), default=None,
+                     help="what the profile rows hold (default: detected from the values)")
+    img.add_argument("--r0", default=None, metavar="R0[,R0...]",
+                     help="r0 in m at 500 nm, zenith: one for every profile or one per "
+                     "profile, comma-separated (default: header keywords R0<name>)")
     imp.set_defaults(func=_import)
 
 
@@ -93,14 +116,52 @@ def _generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _image_options(args: argparse.Namespace) -> ImageOptions:
+    r0: tuple[float, ...] | None = None
+    if args.r0 is not None:
+        try:
+            r0 = tuple(float(v) for v in args.r0.split(","))
+        except ValueError:
+            raise CLIError(f"--r0: not a number or comma-separated numbers: {args.r0!r}") from None
+    for name in ("altitude_row", "altitude_column"):
+        v = getattr(args, name)
+        if v is not None and v < 0:
+            raise CLIError(f"--{name.replace('_', '-')}: must be >= 0, got {v}")
+    try:
+        return ImageOptions(altitude_row=args.altitude_row, altitude_column=args.altitude_column,
+                            altitude_unit=args.altitude_unit, values=args.values, r0_m=r0)
+    except ValueError as exc:
+        raise CLIError(f"--{str(exc).replace('_m:', ':').replace('_', '-')}") from None
+
+
+def _check_out(out: str) -> None:
+    """``--out`` must name a file in an existing folder (or an existing folder): a mistyped path
+    is an error, not a folder created on the way."""
+    target = Path(out)
+    if out.endswith(("/", os.sep)) or target.is_dir():
+        if not target.is_dir():
+            raise CLIError(f"--out: folder {target} does not exist")
+        return
+    parent = target.parent
+    if not parent.is_dir():
+        raise CLIError(f"--out: folder {parent} does not exist")
+
+
 def _import(args: argparse.Namespace) -> int:
     if not 0.0 <= args.max_nan_fraction <= 1.0:
         raise CLIError(f"--max-nan-fraction: must be in [0, 1], got {args.max_nan_fraction}")
-    try:
-        profiles, report = read_profiles(args.file, args.input_format,
-                                         max_nan_fraction=args.max_nan_fraction)
-    except (ProfileFormatError, ValueError) as exc:
-        raise CLIError(str(exc)) from exc
+    if args.out is not None:
+        _check_out(args.out)
+    options = _image_options(args)
+    with warnings.catch_warnings():
+        # every problem of the file is in the report or in the one error line
+        warnings.simplefilter("ignore")
+        try:
+            profiles, report = read_profiles(args.file, args.input_format,
+                                             max_nan_fraction=args.max_nan_fraction,
+                                             image=options)
+        except (ProfileFormatError, ValueError, OSError) as exc:
+            raise CLIError(str(exc)) from exc
     print(report.summary())
     if args.out is not None:
         _write(profiles, args.out, args.format)

@@ -270,6 +270,9 @@ def _from_image(data: NDArray[np.float64], header: Any, path: Path, hdu: int,
     stated, key = _header_unit(header, alt)
     if opt.altitude_unit is not None:
         unit = opt.altitude_unit
+        if unit == "km" and hmax > 1000:
+            raise ProfileFormatError(f"altitude unit km given, but the altitudes reach {hmax:g}: "
+                                     "that many km is above any turbulence", path, hdu=hdu)
         read.append(f"altitude unit: {unit} (given)")
         if stated and stated != unit:
             ignored.append(f"header keyword {key} says {stated}: overridden")
