@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from tomoscope.atmosphere import profile as prof
 from tomoscope.atmosphere.formats.common import ProfileFormatError, _Raw
-from tomoscope.atmosphere.formats.fits_safety import HduInfo, open_fits
+from tomoscope.atmosphere.formats.fits_safety import HduInfo, open_fits, safe_header
 
 MAX_IMAGE_VALUES = 2**23
 """Largest profile image read (8 388 608 values, 64 MiB as float64): checked from the header."""
@@ -127,7 +127,7 @@ def _first_problem(a: NDArray[np.float64]) -> str | None:
     return None
 
 
-def _header_unit(header: Any, alt_index: int) -> tuple[str | None, str | None]:
+def _header_unit(header: dict[str, Any], alt_index: int) -> tuple[str | None, str | None]:
     """Altitude unit stated in the header and the keyword saying it."""
     for key in _UNIT_KEYS:
         if key in header:
@@ -181,7 +181,7 @@ def _wind_like(row: NDArray[np.float64]) -> bool:
     return bool(f.size and (f >= 0).all() and (f <= WIND_MAX).all())
 
 
-def _float_key(header: Any, key: str, path: Path, hdu: int) -> float:
+def _float_key(header: dict[str, Any], key: str, path: Path, hdu: int) -> float:
     try:
         v = float(str(header[key]).strip())
     except ValueError:
@@ -217,16 +217,18 @@ def read_fits_image(path: Path, options: ImageOptions | None = None) -> _Raw:
                 f"is larger than the {MAX_IMAGE_VALUES} values a profile image may hold", path,
                 hdu=index, keyword=f"NAXIS{int(np.argmax(info.shape)) + 1}")
         big = [n for n in reversed(info.shape) if n > 1]
-        header = hdul[index].header
+        bad_cards: list[str] = []
+        header = safe_header(hdul[index].header, bad_cards)
         data = np.asarray(hdul[index].data, dtype=float).reshape(big)
     raw = _from_image(data, header, path, index, opt)
+    raw.ignored.extend(bad_cards)
     raw.read.insert(0, f"HDU {index}: image of {big[0]} rows x {big[1]} columns")
     raw.ignored.extend(n for n in notes if n.startswith("content after"))
     raw.read.extend(n for n in notes if not n.startswith("content after"))
     return raw
 
 
-def _from_image(data: NDArray[np.float64], header: Any, path: Path, hdu: int,
+def _from_image(data: NDArray[np.float64], header: dict[str, Any], path: Path, hdu: int,
                 opt: ImageOptions) -> _Raw:
     read: list[str] = []
     guessed: list[str] = []

@@ -23,7 +23,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, cast
+from typing import IO, Any, cast
 
 from astropy.io import fits
 
@@ -208,6 +208,24 @@ def scan_fits(path: Path, max_bytes: int = MAX_FITS_BYTES) -> tuple[bytes, list[
     if not infos:
         raise ProfileFormatError("empty file: not a FITS file", path)
     return bytes(out), infos, notes
+
+
+def safe_header(header: fits.Header, ignored: list[str] | None = None) -> dict[str, Any]:
+    """The header's cards as keyword -> value, the first of each keyword; cards astropy cannot
+    parse are left out (and said in ``ignored``) instead of failing the read."""
+    out: dict[str, Any] = {}
+    bad: list[str] = []
+    for card in header.cards:
+        key = str(card.keyword)
+        if not key or key in ("COMMENT", "HISTORY") or key in out:
+            continue
+        try:
+            out[key] = card.value
+        except Exception:  # astropy's VerifyError and its kin: the card is unusable
+            bad.append(key)
+    if bad and ignored is not None:
+        ignored.append(f"header cards {', '.join(bad[:10])}: not parsable, not read")
+    return out
 
 
 def _largest_axis(info: HduInfo) -> str:

@@ -94,10 +94,11 @@ def read_profiles(
             raw = readers[fmt](p)
         except ProfileFormatError:
             raise
-        except (ValueError, TypeError, IndexError, KeyError, OSError, MemoryError) as exc:
+        except Exception as exc:
             if fmt not in _FITS_FORMATS:
                 raise
-            # astropy's own checks on a header that the size scan let through
+            # astropy's own checks (VerifyError and others) on what the size scan let through:
+            # a hostile file gets one line naming it, whatever astropy raises
             raise ProfileFormatError(f"not a readable FITS file ({type(exc).__name__}: "
                                      f"{str(exc)[:200]})", p) from exc
         ps, report = _apply_policy(raw, p, fmt, max_nan_fraction)
