@@ -17,6 +17,7 @@ import bz2
 import gzip
 import io
 import math
+import threading
 import warnings
 import zlib
 from collections.abc import Iterator
@@ -36,6 +37,9 @@ MAX_HEADER_BLOCKS = 1000
 """Largest header of one HDU, in 2880-byte blocks (36 000 cards)."""
 MAX_HDUS = 1000
 _BITPIX = (8, 16, 32, 64, -32, -64)
+WARNINGS_LOCK = threading.RLock()
+"""Held while astropy's warnings are caught: ``warnings.catch_warnings`` swaps process-wide
+state, so two threads reading FITS files at once (uploads) take turns."""
 
 
 @dataclass(frozen=True)
@@ -251,7 +255,7 @@ def open_fits(path: Path, notes: list[str] | None = None,
     data, infos, scan_notes = scan_fits(path, max_bytes)
     if notes is not None:
         notes.extend(scan_notes)
-    with warnings.catch_warnings(record=True) as caught:
+    with WARNINGS_LOCK, warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
             hdul = fits.open(io.BytesIO(data), memmap=False, lazy_load_hdus=False)

@@ -26,6 +26,7 @@ from tomoscope.atmosphere.formats.csv_tables import (
 )
 from tomoscope.atmosphere.formats.detection import _resolve_format, detect_format
 from tomoscope.atmosphere.formats.fits_image import ImageOptions, read_fits_image
+from tomoscope.atmosphere.formats.fits_safety import WARNINGS_LOCK
 from tomoscope.atmosphere.formats.fits_table import _read_fits_table, _write_fits_table
 from tomoscope.atmosphere.formats.json_profiles import _write_json, read_json
 from tomoscope.atmosphere.formats.scidar import _read_scidar, _read_scidar_dir, _write_scidar
@@ -88,15 +89,16 @@ def read_profiles(
         "tiptop-ini": read_tiptop_ini,
         "json": read_json,
     }
-    with warnings.catch_warnings(record=True) as caught:
+    if fmt not in _FITS_FORMATS:
+        return _apply_policy(readers[fmt](p), p, fmt, max_nan_fraction)
+    # astropy's warnings are caught (catch_warnings swaps process-wide state: under a lock)
+    with WARNINGS_LOCK, warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
             raw = readers[fmt](p)
         except ProfileFormatError:
             raise
         except Exception as exc:
-            if fmt not in _FITS_FORMATS:
-                raise
             # astropy's own checks (VerifyError and others) on what the size scan let through:
             # a hostile file gets one line naming it, whatever astropy raises
             raise ProfileFormatError(f"not a readable FITS file ({type(exc).__name__}: "
