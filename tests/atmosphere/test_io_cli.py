@@ -140,6 +140,22 @@ def test_import_image_options(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert "FITS images only" in line
 
 
+def test_import_hostile_headers_is_one_line(tmp_path: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    trillion = tmp_path / "trillion.fits"
+    trillion.write_bytes(_header(SIMPLE=True, BITPIX=-64, NAXIS=2, NAXIS1=35,
+                                 NAXIS2=999999999999) + b"\0" * 2880)
+    line = one_error_line(*main_run(capsys, "import", str(trillion))[::2])
+    assert "HDU 0, keyword NAXIS2: declares" in line
+    bomb = tmp_path / "bomb.fits.gz"
+    bomb.write_bytes(_bomb(_header(SIMPLE=True, BITPIX=8, NAXIS=2, NAXIS1=2**17,
+                                   NAXIS2=2**16), 8 * 2**30))
+    line = one_error_line(*main_run(capsys, "import", str(bomb), "--out",
+                                    str(tmp_path / "x.csv"))[::2])
+    assert "HDU 0" in line and "may hold" in line
+    assert not (tmp_path / "x.csv").exists()
+
+
 def test_build_reads_an_ini_folder(tmp_path: Path) -> None:
     from tomoscope.atmosphere.export_sim import format_p3_ini
     from tomoscope.database.store import load_database

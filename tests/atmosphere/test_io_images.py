@@ -334,3 +334,36 @@ def test_the_published_eso_file_gives_the_eso_reference_profiles(eso: dict) -> N
     theirs = tomographic_error(refs[0].heights_m, np.vstack([r.cn2dh for r in refs]))
     np.testing.assert_allclose(ours.total_nm, theirs.total_nm, rtol=1e-9)
     assert np.all(np.isfinite(ours.total_nm)) and np.all(ours.total_nm > 0)
+
+
+# --- fuzz: mutated FITS files give a profile set or a ProfileFormatError, nothing else --------
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_ESO_BYTES = (DATA / "cn2_eso_258292_2.fits").read_bytes()
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                  HealthCheck.function_scoped_fixture])
+@given(edits=st.lists(st.tuples(
+    st.one_of(st.integers(0, 2879), st.integers(0, len(_ESO_BYTES) - 1)),  # header or anywhere
+    st.one_of(st.binary(min_size=1, max_size=12),
+              st.text("0123456789 =-+'.TFENDAXISBPR", min_size=1, max_size=12).map(str.encode))),
+    min_size=1, max_size=6),
+       cut=st.one_of(st.none(), st.integers(0, len(_ESO_BYTES))))
+def test_fuzz_mutated_fits(tmp_path_factory: pytest.TempPathFactory,
+                           edits: list[tuple[int, bytes]], cut: int | None) -> None:
+    data = bytearray(_ESO_BYTES)
+    for pos, b in edits:
+        data[pos:pos + len(b)] = b
+    if cut is not None:
+        del data[cut:]
+    path = tmp_path_factory.mktemp("fuzz") / "m.fits"
+    path.write_bytes(bytes(data))
+    try:
+        ps, report = read_profiles(path)
+    except ProfileFormatError as exc:
+        assert exc.file == str(path)
+    else:
+        assert report.n_kept == len(ps) > 0
