@@ -94,6 +94,12 @@ def test_km_image_with_cn2dh_and_a_header_saying_km(eso: dict, tmp_path: Path) -
     assert ps.ids.tolist() == ["P10", "P25", "P50", "P75", "P90"]
     assert "altitude unit: km (header keyword 1STVEC)" in report.read
     assert ps.wind_speed_m_s is None
+    # the seeing keywords do not match these profiles' seeing (0.98 lambda / r0): said
+    assert any("differ from the seeing of the Cn2dh values" in i for i in report.ignored)
+    for k, key in zip(KEYS, ("P10SEE", "P25SEE", "P50SEE", "P75SEE", "P90SEE"), strict=True):
+        hdu.header[key] = str(0.98 * 500e-9 / eso["profiles"][k]["r0_m"] * 180 * 3600 / math.pi)
+    _, report = read_profiles(write(hdu, tmp_path / "km2.fits"))
+    assert any("agree with the seeing of the Cn2dh values" in r for r in report.read)
 
 
 def test_km_guessed_from_values_and_transposed_image(eso: dict, tmp_path: Path) -> None:

@@ -203,6 +203,34 @@ def _spans(idx: list[int]) -> str:
     return ", ".join(map(str, idx))
 
 
+def _compare_header(header: dict[str, Any], j: NDArray[np.float64], r0_keys: list[str],
+                    see_keys: list[str], n_prof: int, path: Path, hdu: int, read: list[str],
+                    ignored: list[str]) -> None:
+    """Cn2dh values fix r0 themselves: header r0 or seeing keywords are checked against them."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r0 = prof.r0_from_cn2dh(np.nan_to_num(j))
+    for keys, what, ours in ((r0_keys, "r0", r0), (see_keys, "seeing",
+                                                   prof.seeing_arcsec(r0))):
+        if not keys:
+            continue
+        if len(keys) != n_prof:
+            ignored.append(f"header keywords {', '.join(keys)}: not one per profile, not used")
+            continue
+        try:
+            theirs = np.array([float(str(header[k]).strip()) for k in keys])
+        except ValueError:
+            ignored.append(f"header keywords {', '.join(keys)}: not numbers, not used")
+            continue
+        with np.errstate(invalid="ignore", divide="ignore"):
+            d = float(np.nanmax(np.abs(theirs / ours - 1)))
+        if d <= 0.02:
+            read.append(f"header {what} keywords {', '.join(keys)} agree with the {what} of the "
+                        f"Cn2dh values (within {d:.1%})")
+        else:
+            ignored.append(f"header {what} keywords {', '.join(keys)} differ from the {what} of "
+                           f"the Cn2dh values by up to {d:.0%}: the values are used")
+
+
 def read_fits_image(path: Path, options: ImageOptions | None = None) -> _Raw:
     """Profiles of the first 2-dimensional image HDU of a FITS file (see the module docstring)."""
     opt = options or ImageOptions()
@@ -396,9 +424,7 @@ def _from_image(data: NDArray[np.float64], header: dict[str, Any], path: Path, h
                 f"profile, or r0 given); the header has {len(r0_keys)} R0 keywords for "
                 f"{n_prof} profiles", path, hdu=hdu, keyword="R0")
     else:
-        if r0_keys:
-            ignored.append(f"header keywords {', '.join(r0_keys)}: the values are Cn2dh, "
-                           "which fix r0 themselves")
+        _compare_header(header, w, r0_keys, see_keys, n_prof, path, hdu, read, ignored)
     if r0 is not None:
         with np.errstate(invalid="ignore", divide="ignore"):
             total = np.nansum(w, axis=1, keepdims=True)
