@@ -229,3 +229,50 @@ def test_eso_image_and_ini_uploads(client: TestClient, tmp_path: Path) -> None:
     r = client.post(f"{API}/uploads", files={"file": ("p.ini", ini)})
     assert r.status_code == 201, r.text
     assert r.json()["report"]["format"] == "tiptop-ini"
+
+
+def test_hostile_fits_uploads_against_a_real_server(small_db_path: Path, tmp_path: Path) -> None:
+    """The same through uvicorn as ``tomoscope serve`` runs it: 422s, and the server serves on."""
+    import socket
+    import threading
+    import time
+
+    import httpx
+    import uvicorn
+
+    from tomoscope.api.app import create_app, server_config
+    from tomoscope.api.settings import Settings
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = int(sock.getsockname()[1])
+    settings = Settings(db_path=small_db_path, state_dir=tmp_path / "state", host="127.0.0.1",
+                        port=port)
+    server = uvicorn.Server(server_config(create_app(settings), settings, "warning"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    try:
+        deadline = time.monotonic() + 60
+        while not server.started:
+            assert thread.is_alive() and time.monotonic() < deadline, "uvicorn did not start"
+            time.sleep(0.05)
+        trillion = _header(SIMPLE=True, BITPIX=-64, NAXIS=2, NAXIS1=35, NAXIS2=999999999999)
+        bomb = _bomb(_header(SIMPLE=True, BITPIX=8, NAXIS=2, NAXIS1=2**17, NAXIS2=2**16),
+                     8 * 2**30)
+        small = fits.HDUList([fits.PrimaryHDU(np.vstack([np.arange(1.0, 36.0), np.ones(35)]))])
+        buf = tmp_path / "s.fits"
+        small.writeto(buf)
+        trailing = _bomb(buf.read_bytes(), 8 * 2**30)  # a good image, then 8 GiB of zeros
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=120) as c:
+            for name, body in (("t.fits", trillion + b"\0" * 2880), ("b.fits.gz", bomb)):
+                r = c.post(f"{API}/uploads", files={"file": (name, body)})
+                assert r.status_code == 422, r.text
+                assert "HDU 0" in r.json()["detail"][0]["msg"]
+            r = c.post(f"{API}/uploads", files={"file": ("g.fits.gz", trailing)})
+            # altitudes 1..35 (km, guessed), one row of 1s: neither Cn2dh, percent nor fractions
+            assert r.status_code == 422, r.text
+            assert "neither Cn2dh" in r.json()["detail"][0]["msg"]
+            assert c.get(f"{API}/health").status_code == 200
+    finally:
+        server.should_exit = True
+        thread.join(timeout=10)
