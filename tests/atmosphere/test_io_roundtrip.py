@@ -255,3 +255,58 @@ def test_dashboard_downloads_read_back(sample: ProfileSet, tmp_path: Path) -> No
             assert back.ids.tolist() == [meta["id"]], name
     with fits.open(io.BytesIO(files["d.fits"])) as hdul:
         assert hdul["PROFILE"].header["PROF_ID"] == meta["id"]
+
+
+# --- fuzz: any JSON or ini content gives a profile set or a ProfileFormatError ------------------
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_num = st.one_of(st.integers(-10**400, 10**400), st.floats(allow_nan=True, allow_infinity=True),
+                 st.sampled_from([0, 1e-13, 2e-14, 0.15, 30.0, 1000.0]))
+_json = st.recursive(st.one_of(st.none(), st.booleans(), _num, st.text(max_size=5)),
+                     lambda kids: st.one_of(st.lists(kids, max_size=4),
+                                            st.dictionaries(st.text(max_size=4), kids,
+                                                            max_size=3)),
+                     max_leaves=12)
+_keys = st.sampled_from(["heights_m", "cn2dh", "profiles", "wind_speed_m_s", "r0_m",
+                         "fractions_percent", "id", "time", "format", "version"])
+_doc = st.dictionaries(_keys, st.one_of(_json, st.lists(_num, min_size=1, max_size=3),
+                                        st.dictionaries(st.text(max_size=3),
+                                                        st.dictionaries(_keys, _json,
+                                                                        max_size=3),
+                                                        max_size=2)), max_size=5)
+
+
+def _read_any(tmp_path_factory: pytest.TempPathFactory, name: str, text: str) -> None:
+    path = tmp_path_factory.mktemp("fz") / name
+    path.write_text(text, encoding="utf-8", errors="surrogatepass")
+    try:
+        ps, report = read_profiles(path)
+    except ProfileFormatError as exc:
+        assert exc.file == str(path)
+    else:
+        assert report.n_kept == len(ps) > 0
+
+
+@settings(max_examples=300, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(doc=_doc)
+def test_fuzz_json(tmp_path_factory: pytest.TempPathFactory, doc: dict) -> None:
+    _read_any(tmp_path_factory, "f.json", json.dumps(doc))
+
+
+_value = st.one_of(_num.map(repr), st.lists(_num, max_size=4).map(repr),
+                   st.text(max_size=8), st.sampled_from(["[0, 1000]", "[0.5, 0.5]", "0.6", "[]"]))
+
+
+@settings(max_examples=300, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(items=st.dictionaries(st.sampled_from(["Seeing", "r0_Value", "Wavelength", "L0",
+                                               "Cn2Heights", "Cn2Weights", "WindSpeed",
+                                               "WindDirection", "seeing", "x"]),
+                             _value, max_size=6),
+       section=st.sampled_from(["atmosphere", "Atmosphere", "telescope"]))
+def test_fuzz_ini(tmp_path_factory: pytest.TempPathFactory, items: dict, section: str) -> None:
+    lines = [f"[{section}]"] + [f"{k} = {v}" for k, v in items.items()]
+    _read_any(tmp_path_factory, "f.ini", "\n".join(lines) + "\n")

@@ -38,7 +38,11 @@ def _vec(v: Any, key: str, path: Path, n: int | None = None, nan_ok: bool = Fals
             (isinstance(x, int | float) and not isinstance(x, bool)) or (nan_ok and x is None)
             for x in v):
         raise ProfileFormatError("must be a non-empty list of numbers", path, keyword=key)
-    a = np.array([np.nan if x is None else x for x in v], dtype=float)
+    try:
+        a = np.array([np.nan if x is None else x for x in v], dtype=float)
+    except OverflowError:
+        raise ProfileFormatError("holds a number too large for a float", path,
+                                 keyword=key) from None
     if n is not None and a.size != n:
         raise ProfileFormatError(f"{a.size} values for {n} altitudes", path, keyword=key)
     return a
@@ -127,7 +131,7 @@ def read_json(path: Path) -> _Raw:
                                              "with r0_m", path, keyword=key)
                 r0 = p.get("r0_m")
                 if (isinstance(r0, bool) or not isinstance(r0, int | float)
-                        or not (math.isfinite(r0) and 0 < r0 < 100)):
+                        or not 0 < r0 < 100):
                     raise ProfileFormatError("r0_m must be a number in (0, 100) m", path,
                                              keyword=f"{key}.r0_m")
                 w = _vec(p[wkey], f"{key}.{wkey}", path, n)

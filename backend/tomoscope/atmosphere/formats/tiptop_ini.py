@@ -47,7 +47,11 @@ def _literal(value: str, key: str, path: Path) -> Any:
 
 def _number(value: str, key: str, path: Path) -> float:
     v = _literal(value, key, path)
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+    try:
+        finite = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+    except OverflowError:  # an integer too large for a float
+        finite = False
+    if not finite:
         raise ProfileFormatError(f"must be a finite number, got {value.strip()[:60]!r}", path,
                                  keyword=key)
     return float(v)
@@ -61,7 +65,11 @@ def _vector(value: str, key: str, path: Path) -> np.ndarray:
             isinstance(x, int | float) and not isinstance(x, bool) for x in v):
         raise ProfileFormatError(f"must be a list of numbers, got {value.strip()[:60]!r}", path,
                                  keyword=key)
-    a = np.asarray(v, dtype=float)
+    try:
+        a = np.asarray(v, dtype=float)
+    except OverflowError:
+        raise ProfileFormatError("holds a number too large for a float", path,
+                                 keyword=key) from None
     if not np.isfinite(a).all():
         k = int(np.flatnonzero(~np.isfinite(a))[0])
         raise ProfileFormatError(f"entry {k} is {a[k]}: values must be finite", path,
