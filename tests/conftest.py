@@ -8,6 +8,8 @@ that file loaded back by :func:`tomoscope.database.store.load_database`.
 
 from __future__ import annotations
 
+import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +17,12 @@ import pandas as pd
 import pytest
 
 from tomoscope.atmosphere.profileset import ProfileSet
+
+# In-process API tests talk to the app through Starlette's TestClient, whose requests carry
+# ``Host: testserver``: that name is served here besides the default loopback names (tests of
+# the allow-list itself give ``allowed_hosts`` explicitly).
+os.environ.setdefault("TOMOSCOPE_ALLOWED_HOSTS",
+                      json.dumps(["localhost", "127.0.0.1", "::1", "testserver"]))
 
 SMALL_DB_PROFILES = 96
 SMALL_DB_NIGHTS = 3

@@ -170,10 +170,10 @@ def test_other_answers_are_compressed_by_the_middleware(session_client: TestClie
 def test_first_paint_answers_are_built_before_the_first_request(settings) -> None:  # noqa: ANN001
     app = create_app(settings)
     entry = app.state.registry.get("default")
-    assert "table_gzip" not in entry.extra
+    assert "table" not in entry.cache
     with TestClient(app):
         # the lifespan start built them: no request has been made yet
-        assert {"table_json", "table_gzip", "comparisons_bytes"} <= set(entry.extra)
+        assert {"table", "comparisons_bytes"} <= set(entry.cache.keys())
 
 
 def test_accept_encoding_and_if_none_match_parsing() -> None:

@@ -6,20 +6,28 @@ import asyncio
 import gc
 import json
 import logging
-from collections.abc import AsyncIterator
+import math
+import re
+from collections.abc import AsyncIterator, Iterable
 from contextlib import asynccontextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
-from fastapi import FastAPI, Request
+from fastapi import APIRouter, FastAPI, Request
+from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.middleware.gzip import GZipMiddleware
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
+from fastapi.routing import APIRoute
 from starlette.datastructures import Headers
+from starlette.routing import compile_path
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from tomoscope import __version__
 from tomoscope.api import services
+from tomoscope.api.deps import token_refusal
 from tomoscope.api.jobs import Busy, EnginePool, JobManager
 from tomoscope.api.registry import DEFAULT_ID, DatabaseRegistry
 from tomoscope.api.routers import (
@@ -34,6 +42,7 @@ from tomoscope.api.routers import (
 from tomoscope.api.settings import Settings
 from tomoscope.api.static import accepts_gzip_header, mount_static
 from tomoscope.api.uploads import UploadStore
+from tomoscope.cache import MemoryCache
 from tomoscope.database import store
 
 log = logging.getLogger("tomoscope.api")
@@ -79,6 +88,297 @@ class SecurityHeaders:
             await send(message)
 
         await self.app(scope, receive, send_with_headers)
+
+
+TOKEN_OPERATIONS = frozenset({
+    # engine work started by a request
+    "tomography", "create_job", "upload_profiles",
+    "asterism_scaling", "averaging_study", "compression_sweep", "get_median_profile",
+    # and the one that stops it
+    "cancel_job",
+})
+"""Operations that run the engine (or cancel its work): off loopback they need the token."""
+LARGE_BODY_OPERATIONS = frozenset({"tomography", "upload_profiles"})
+"""Operations whose bodies may be up to ``max_body_bytes``; every other body is bounded by
+``max_json_body_bytes``."""
+ENGINE_GET_OPERATIONS = frozenset({
+    "asterism_scaling", "averaging_study", "compression_sweep", "get_median_profile",
+})
+"""GETs that run the engine: refused when a browser says they come from another site."""
+SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+
+
+async def send_json(send: Send, status: int, detail: Any,
+                    headers: Iterable[tuple[str, str]] = ()) -> None:
+    """A complete ``{"detail": ...}`` JSON answer, sent from a middleware."""
+    body = json.dumps({"detail": detail}, ensure_ascii=True).encode()
+    raw = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
+    raw += [(k.lower().encode("latin-1"), v.encode("latin-1")) for k, v in headers]
+    await send({"type": "http.response.start", "status": status, "headers": raw})
+    await send({"type": "http.response.body", "body": body})
+
+
+def host_and_port(header: str | None) -> tuple[str, str] | None:
+    """Host (lower-case, without IPv6 brackets or a final dot) and port ('' if none) of a
+    ``Host`` header; None when it is not one."""
+    h = (header or "").strip().lower()
+    if h.startswith("["):
+        end = h.find("]")
+        rest = h[end + 1:] if end > 0 else "?"
+        if rest and not (rest[0] == ":" and rest[1:].isdigit()):
+            return None
+        name, port = h[1:end], rest[1:]
+        if not re.fullmatch(r"[0-9a-f:.]+", name):
+            return None
+        return name, port
+    name, sep, port = h.partition(":")
+    if sep and not port.isdigit():
+        return None
+    name = name.rstrip(".")
+    if not re.fullmatch(r"[a-z0-9._-]+", name):
+        return None
+    return name, port
+
+
+def host_name(header: str | None) -> str | None:
+    """The host of a ``Host`` header without its port (see :func:`host_and_port`)."""
+    hp = host_and_port(header)
+    return None if hp is None else hp[0]
+
+
+def host_allowed(name: str, allowed: Iterable[str]) -> bool:
+    for a in allowed:
+        if a == "*" or a == name or (a.startswith("*.") and name.endswith(a[1:])):
+            return True
+    return False
+
+
+def _authority(host: str, port: str) -> str:
+    host = f"[{host}]" if ":" in host else host
+    return host if port in ("", "80", "443") else f"{host}:{port}"
+
+
+def origin_authority(origin: str) -> str | None:
+    """``host[:port]`` of an http(s) origin (default ports left out), None for anything else
+    (``null``, other schemes, malformed)."""
+    try:
+        parts = urlsplit(origin.strip().lower())
+        port = parts.port
+    except ValueError:
+        return None
+    if parts.scheme not in ("http", "https") or not parts.hostname or parts.path not in ("", "/"):
+        return None
+    return _authority(parts.hostname, "" if port is None else str(port))
+
+
+def host_authority(header: str | None) -> str | None:
+    """``host[:port]`` of a ``Host`` header, in the form :func:`origin_authority` gives."""
+    hp = host_and_port(header)
+    return None if hp is None else _authority(*hp)
+
+
+class HostAllowList:
+    """400 for a request whose ``Host`` is not one the server is meant to be reached by.
+
+    A page of another site can make a browser send requests to a loopback server by having its
+    own name resolve to 127.0.0.1 (DNS rebinding); the browser then sends that name as Host.
+    """
+
+    def __init__(self, app: ASGIApp, allowed: list[str]) -> None:
+        self.app = app
+        self.allowed = allowed
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] in ("http", "websocket"):
+            host = Headers(scope=scope).get("host")
+            name = host_name(host)
+            if name is None or not host_allowed(name, self.allowed):
+                if scope["type"] == "http":
+                    await send_json(send, 400, f"host {host!r} is not served here (the "
+                                    "server's allowed_hosts: TOMOSCOPE_ALLOWED_HOSTS)")
+                else:
+                    await send({"type": "websocket.close", "code": 1008})
+                return
+        await self.app(scope, receive, send)
+
+
+class OriginPolicy:
+    """Which origins may send state-changing requests: the server's own (the ``Origin``
+    header names the host and port of the ``Host`` header) and those of ``cors_origins``.
+
+    A request without ``Origin`` (curl, the Python clients) passes unless ``Sec-Fetch-Site``
+    says a browser sends it for another site.
+    """
+
+    def __init__(self, cors_origins: list[str]) -> None:
+        self.allowed = {o.strip().lower().rstrip("/") for o in cors_origins}
+
+    def refusal(self, headers: Headers) -> str | None:
+        """Why the request is refused, or None."""
+        origin = headers.get("origin")
+        if origin is None:
+            if headers.get("sec-fetch-site") == "cross-site":
+                return "cross-site request refused"
+            return None
+        if origin.strip().lower().rstrip("/") in self.allowed:
+            return None
+        own = host_authority(headers.get("host"))
+        if own is not None and origin_authority(origin) == own:
+            return None
+        return (f"request from origin {origin!r} refused: only the server's own pages and "
+                "cors_origins (TOMOSCOPE_CORS_ORIGINS) may send it")
+
+
+class OriginCheck:
+    """403 for a state-changing request (anything but GET, HEAD, OPTIONS) that a browser sends
+    from another origin (:class:`OriginPolicy`): a web page the user visits cannot make the
+    server work."""
+
+    def __init__(self, app: ASGIApp, policy: OriginPolicy) -> None:
+        self.app = app
+        self.policy = policy
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http" and scope["method"] not in SAFE_METHODS:
+            why = self.policy.refusal(Headers(scope=scope))
+            if why is not None:
+                await send_json(send, 403, why)
+                return
+        await self.app(scope, receive, send)
+
+
+@dataclass(frozen=True)
+class RoutePolicy:
+    """What is checked before one operation runs."""
+
+    operation_id: str
+    path: re.Pattern[str]
+    methods: frozenset[str]
+    token: bool
+    max_body_bytes: int | None
+    engine_get: bool
+
+
+def route_policies(routers: Iterable[APIRouter], prefix: str, settings: Settings
+                   ) -> list[RoutePolicy]:
+    """The policies of the routes of ``routers`` mounted at ``prefix``; every operation named in
+    :data:`TOKEN_OPERATIONS` must be among them (a renamed route must not lose its check)."""
+    out = []
+    for router in routers:
+        for route in router.routes:
+            if not isinstance(route, APIRoute) or route.operation_id is None:
+                continue
+            op, methods = route.operation_id, frozenset(route.methods or ())
+            has_body = bool(methods - SAFE_METHODS - {"DELETE"})
+            max_body = (None if op in LARGE_BODY_OPERATIONS or not has_body
+                        else settings.max_json_body_bytes)
+            token = op in TOKEN_OPERATIONS
+            if not (token or max_body is not None or op in ENGINE_GET_OPERATIONS):
+                continue
+            regex, _, _ = compile_path(prefix + route.path)
+            out.append(RoutePolicy(op, regex, methods, token, max_body,
+                                   op in ENGINE_GET_OPERATIONS))
+    missing = (TOKEN_OPERATIONS | ENGINE_GET_OPERATIONS) - {p.operation_id for p in out}
+    if missing:
+        raise RuntimeError(f"operations to guard not found among the routes: {sorted(missing)}")
+    return out
+
+
+class RouteGuard:
+    """The checks of :class:`RoutePolicy`, made before the route reads its body or runs.
+
+    Off loopback the token (401/403); a bounded body (413) for routes that take small JSON
+    bodies, so that decoding and validating them costs the event loop little; for the GETs that
+    run the engine, a browser request another site made (``Sec-Fetch-Site: cross-site``) is
+    refused unless its origin is in ``cors_origins``.
+    """
+
+    def __init__(self, app: ASGIApp, settings: Settings, policies: list[RoutePolicy],
+                 origins: OriginPolicy) -> None:
+        self.app = app
+        self.settings = settings
+        self.policies = policies
+        self.origins = origins
+        self._limited = {p.max_body_bytes: BodySizeLimit(app, p.max_body_bytes)
+                         for p in policies if p.max_body_bytes is not None}
+
+    def match(self, method: str, path: str) -> RoutePolicy | None:
+        for p in self.policies:
+            if method in p.methods and p.path.match(path):
+                return p
+        return None
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        root = scope.get("root_path", "")
+        path = scope["path"][len(root):] if root and scope["path"].startswith(root) \
+            else scope["path"]
+        method = "GET" if scope["method"] == "HEAD" else scope["method"]
+        policy = self.match(method, path)
+        if policy is None:
+            await self.app(scope, receive, send)
+            return
+        headers = Headers(scope=scope)
+        if policy.engine_get and headers.get("sec-fetch-site") == "cross-site" \
+                and self.origins.refusal(headers) is not None:
+            await send_json(send, 403, "cross-site request refused: this route runs the engine")
+            return
+        if policy.token:
+            refusal = token_refusal(self.settings, headers.get("authorization"))
+            if refusal is not None:
+                await send_json(send, refusal.status_code, refusal.detail,
+                                (refusal.headers or {}).items())
+                return
+        if policy.max_body_bytes is not None:
+            await self._limited[policy.max_body_bytes](scope, receive, send)
+            return
+        await self.app(scope, receive, send)
+
+
+def _json_safe_scalar(v: Any) -> bool:
+    if v is None or isinstance(v, bool):
+        return True
+    if isinstance(v, int):
+        return abs(v) < 2**63
+    if isinstance(v, float):
+        return math.isfinite(v)
+    return isinstance(v, str) and len(v) <= 200
+
+
+MAX_VALIDATION_ERRORS = 50
+"""Validation errors listed in one 422 (the first ones)."""
+
+
+def validation_body(errors: list[Any]) -> bytes:
+    """The 422 body for request validation errors: ``loc``, ``msg``, ``type`` of each, the
+    rejected value only when it is a short JSON scalar (an echoed 7 MB list, NaN or a lone
+    surrogate would cost seconds or could not be written), at most
+    :data:`MAX_VALIDATION_ERRORS` of them."""
+    detail = []
+    for e in errors[:MAX_VALIDATION_ERRORS]:
+        item: dict[str, Any] = {
+            "loc": [x if isinstance(x, (int, str)) else str(x) for x in e.get("loc", ())],
+            "msg": str(e.get("msg", "")),
+            "type": str(e.get("type", "")),
+        }
+        if "input" in e and _json_safe_scalar(e["input"]):
+            item["input"] = e["input"]
+        ctx = e.get("ctx")
+        if isinstance(ctx, dict):
+            item["ctx"] = {str(k): v if _json_safe_scalar(v) else str(v)[:200]
+                           for k, v in ctx.items()}
+        detail.append(item)
+    return json.dumps({"detail": detail}, ensure_ascii=True, allow_nan=False).encode()
+
+
+class TomoscopeApp(FastAPI):
+    """FastAPI with :class:`SecurityHeaders` outside everything else, the error middleware
+    included: its 500 answers carry the headers too."""
+
+    def build_middleware_stack(self) -> ASGIApp:
+        return SecurityHeaders(super().build_middleware_stack())
 
 
 class _TooLarge(Exception):
@@ -186,7 +486,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     state_dir = settings.resolved_state_dir()
     state_dir.mkdir(parents=True, exist_ok=True)
 
-    registry = DatabaseRegistry(loader=services.load_database_file)
+    cache = MemoryCache(settings.cache_max_bytes)
+    registry = DatabaseRegistry(loader=services.load_database_file, cache=cache)
     job_manager = JobManager(registry, state_dir, settings.job_queue_length)
     upload_store = UploadStore(registry, state_dir, settings.max_uploads)
     registry._resolver = _resolver(job_manager, upload_store)
@@ -221,7 +522,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             job_manager.shutdown()
             engine_pool.shutdown()
 
-    app = FastAPI(
+    app = TomoscopeApp(
         title="tomoscope",
         version=__version__,
         summary="Tomographic error of laser-tomography AO over turbulence-profile databases.",
@@ -234,11 +535,24 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.jobs = job_manager
     app.state.uploads = upload_store
     app.state.engine_pool = engine_pool
+    app.state.cache = cache
 
-    for r in (health.router, databases.router, profiles.router, tomography.router,
-              jobs.router, uploads.router, studies.router):
+    routers = [health.router, databases.router, profiles.router, tomography.router,
+               jobs.router, uploads.router, studies.router]
+    for r in routers:
         app.include_router(r, prefix=API_PREFIX)
-    _add_analyses(app)
+    analyses_router = _add_analyses(app)
+    if analyses_router is not None:
+        routers.append(analyses_router)
+    policies = route_policies(routers, API_PREFIX, settings)
+    if settings.token_required:
+        _document_token(app, policies)
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid(request: Request, exc: RequestValidationError) -> Response:
+        # Built off the event loop: a large invalid body does not hold up other requests.
+        body = await asyncio.to_thread(validation_body, list(exc.errors()))
+        return Response(body, status_code=422, media_type="application/json")
 
     @app.exception_handler(Busy)
     async def busy(request: Request, exc: Busy) -> JSONResponse:
@@ -256,15 +570,21 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @app.exception_handler(Exception)
     async def internal(request: Request, exc: Exception) -> JSONResponse:
-        # Never a traceback to the client: it is in the server's log.
+        # Never a traceback to the client: it is in the server's log. The security headers
+        # are added by TomoscopeApp's outermost middleware.
         log.exception("unhandled error on %s %s", request.method, request.url.path)
         return JSONResponse({"detail": "internal server error"}, status_code=500)
 
-    mount_static(app, settings.frontend_dir, API_PREFIX)
+    mount_static(app, settings.frontend_dir, API_PREFIX, cache=cache)
 
     # Compresses what is not compressed already: the table and plotly.js carry their own gzip
     # form (built once), server-sent events are left alone. Level 6: level 9 costs about twice
     # the CPU for ~1 % smaller answers.
+    # Outermost last: the Host allow-list sees a request first, then the Origin check, CORS,
+    # the body size limit, compression and the checks of the route the request goes to.
+    # SecurityHeaders wraps all of them and the error middleware (TomoscopeApp).
+    origins = OriginPolicy(settings.cors_origins)
+    app.add_middleware(RouteGuard, settings=settings, policies=policies, origins=origins)
     app.add_middleware(Compression, minimum_size=1024, compresslevel=6)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     if settings.cors_origins:
@@ -274,8 +594,37 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             allow_methods=["GET", "POST", "DELETE"],
             allow_headers=["Authorization", "Content-Type"],
         )
-    app.add_middleware(SecurityHeaders)
+    app.add_middleware(OriginCheck, policy=origins)
+    app.add_middleware(HostAllowList, allowed=settings.served_hosts)
     return app
+
+
+def _document_token(app: FastAPI, policies: list[RoutePolicy]) -> None:
+    """The schema says which operations need the bearer token (when this server asks for it)."""
+    guarded = {p.operation_id for p in policies if p.token}
+    openapi = app.openapi
+
+    def schema() -> dict[str, Any]:
+        if app.openapi_schema is not None:
+            return app.openapi_schema
+        doc = openapi()
+        doc.setdefault("components", {}).setdefault("securitySchemes", {})["bearerToken"] = {
+            "type": "http", "scheme": "bearer",
+            "description": "TOMOSCOPE_TOKEN; needed off loopback by the operations that run "
+                           "the engine",
+        }
+        for item in doc.get("paths", {}).values():
+            for op in item.values():
+                if isinstance(op, dict) and op.get("operationId") in guarded:
+                    op["security"] = [{"bearerToken": []}]
+                    op.setdefault("responses", {}).update({
+                        "401": {"description": "missing or wrong bearer token"},
+                        "403": {"description": "no token configured: the server accepts no "
+                                               "work"}})
+        app.openapi_schema = doc
+        return doc
+
+    app.openapi = schema  # type: ignore[method-assign]
 
 
 def warm_first_paint(app: FastAPI) -> None:
@@ -295,11 +644,12 @@ def warm_first_paint(app: FastAPI) -> None:
         log.warning("could not prepare the dashboard's first answers", exc_info=True)
 
 
-def _add_analyses(app: FastAPI) -> None:
+def _add_analyses(app: FastAPI) -> APIRouter | None:
     """The analyses' routes, where the analysis functions they call are installed."""
     try:
         from tomoscope.api.routers import analyses
     except ImportError as exc:  # pragma: no cover - depends on the installation
         log.warning("analysis routes unavailable: %s", exc)
-        return
+        return None
     app.include_router(analyses.router, prefix=API_PREFIX)
+    return analyses.router

@@ -50,16 +50,29 @@ def get_entry(
 EntryDep = Annotated[DatabaseEntry, Depends(get_entry)]
 
 
-def require_token(request: Request, settings: SettingsDep) -> None:
-    """Work-starting endpoints and uploads need ``Authorization: Bearer <token>`` off loopback."""
+def token_refusal(settings: Settings, authorization: str | None) -> HTTPException | None:
+    """Why a request with this ``Authorization`` header may not run the engine, or None.
+
+    Off loopback (or with ``require_token``) the request needs ``Authorization: Bearer
+    <token>``: 401 without it or with another token, 403 when the server has no token (it then
+    accepts no work at all).
+    """
     if not settings.token_required:
-        return
+        return None
     if settings.token is None:
-        raise HTTPException(403, "this server accepts no work: no token is configured")
-    got = request.headers.get("authorization", "")
+        return HTTPException(403, "this server accepts no work: no token is configured")
     expected = "Bearer " + settings.token.get_secret_value()
-    if not hmac.compare_digest(got.encode(), expected.encode()):
-        raise HTTPException(401, "missing or wrong bearer token", {"WWW-Authenticate": "Bearer"})
+    if not hmac.compare_digest((authorization or "").encode(), expected.encode()):
+        return HTTPException(401, "missing or wrong bearer token", {"WWW-Authenticate": "Bearer"})
+    return None
+
+
+def require_token(request: Request, settings: SettingsDep) -> None:
+    """Work-starting endpoints and uploads need ``Authorization: Bearer <token>`` off loopback
+    (the app checks it for every such route before the route runs; see ``api/app.py``)."""
+    refusal = token_refusal(settings, request.headers.get("authorization"))
+    if refusal is not None:
+        raise refusal
 
 
 TokenDep = Annotated[None, Depends(require_token)]

@@ -3,12 +3,16 @@
 An entry wraps an :class:`~tomoscope.database.model.ErrorDatabase` with what the endpoints need
 again and again (sorted errors for percentiles, parsed times, the JSON bytes of the whole table),
 computed once per database. Databases are immutable once registered, so the caches never go stale.
+Answers built from a database (its table as JSON, comparisons, analyses) are kept in the
+entry's :attr:`DatabaseEntry.cache`: a part of the registry's one
+:class:`~tomoscope.cache.MemoryCache`, so that all databases together stay within its bound.
 """
 
 from __future__ import annotations
 
 import gzip
 import hashlib
+import itertools
 import json
 import threading
 from collections import OrderedDict
@@ -22,9 +26,17 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from tomoscope.cache import CacheView, MemoryCache
 from tomoscope.database.model import ErrorDatabase
 
 DEFAULT_ID = "default"
+DEFAULT_CACHE_BYTES = 256 * 1024 * 1024
+"""Bound of the answers kept for the databases of one registry (``Settings.cache_max_bytes``)."""
+_SERIAL = itertools.count()
+
+
+def _own_cache() -> CacheView:
+    return MemoryCache(DEFAULT_CACHE_BYTES).view(next(_SERIAL))
 
 
 def finite_list(values: NDArray[np.float64] | Any) -> list[Any]:
@@ -53,7 +65,8 @@ class DatabaseEntry:
     db: ErrorDatabase
     path: Path | None = None
     stale: bool = False
-    extra: dict[str, Any] = field(default_factory=dict)
+    cache: CacheView = field(default_factory=_own_cache, repr=False)
+    """Answers built from this database (an entry outside a registry has a cache of its own)."""
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     @property
@@ -162,20 +175,23 @@ class DatabaseEntry:
             "noise_nm": {k: finite_list(errs.noise_nm[:, i]) for i, k in enumerate(keys)},
         }
 
+    def _table(self) -> tuple[bytes, bytes, str]:
+        def build() -> tuple[bytes, bytes, str]:
+            raw = json.dumps(self.table_payload(), separators=(",", ":")).encode()
+            return (raw, gzip.compress(raw, compresslevel=6, mtime=0),
+                    '"' + hashlib.sha256(raw).hexdigest()[:32] + '"')
+
+        return self.cache.get_or_compute("table", build)
+
     def table_bytes(self, gzipped: bool) -> bytes:
         """The table as JSON bytes (and gzip-compressed), built once: later requests cost a copy."""
-        with self._lock:
-            if "table_json" not in self.extra:
-                raw = json.dumps(self.table_payload(), separators=(",", ":")).encode()
-                self.extra["table_json"] = raw
-                self.extra["table_gzip"] = gzip.compress(raw, compresslevel=6, mtime=0)
-                self.extra["table_etag"] = '"' + hashlib.sha256(raw).hexdigest()[:32] + '"'
-        return self.extra["table_gzip" if gzipped else "table_json"]
+        raw, gz, _ = self._table()
+        return gz if gzipped else raw
 
     @property
     def table_etag(self) -> str:
-        self.table_bytes(False)
-        return str(self.extra["table_etag"])
+        """The table's ETag (a hash of its JSON: the same after it was rebuilt)."""
+        return self._table()[2]
 
 
 class DatabaseRegistry:
@@ -192,7 +208,9 @@ class DatabaseRegistry:
         loader: Callable[[Path], tuple[ErrorDatabase, bool]],
         resolver: Callable[[str], tuple[Path, str] | None] | None = None,
         max_loaded: int = 16,
+        cache: MemoryCache | None = None,
     ) -> None:
+        self.cache = cache if cache is not None else MemoryCache(DEFAULT_CACHE_BYTES)
         self._loader = loader
         self._resolver = resolver
         self._entries: OrderedDict[str, DatabaseEntry] = OrderedDict()
@@ -201,7 +219,14 @@ class DatabaseRegistry:
         self._max_loaded = max_loaded
 
     def add(self, entry: DatabaseEntry) -> DatabaseEntry:
+        """Register ``entry`` (replacing one of the same id); its answers go to this registry's
+        cache from now on."""
+        if entry.cache.cache is not self.cache:
+            entry.cache = self.cache.view(next(_SERIAL))
         with self._lock:
+            old = self._entries.get(entry.id)
+            if old is not None and old is not entry:
+                old.cache.clear()
             self._entries[entry.id] = entry
             self._entries.move_to_end(entry.id)
             self._summaries[entry.id] = entry.summary()
@@ -228,8 +253,10 @@ class DatabaseRegistry:
 
     def remove(self, db_id: str) -> None:
         with self._lock:
-            self._entries.pop(db_id, None)
+            entry = self._entries.pop(db_id, None)
             self._summaries.pop(db_id, None)
+        if entry is not None:
+            entry.cache.clear()
 
     def summaries(self) -> list[dict[str, Any]]:
         """What ``GET /databases`` lists: every database registered so far, loaded or not."""
@@ -240,4 +267,6 @@ class DatabaseRegistry:
         # The default database never leaves memory; others can be read again from their file.
         others = [k for k, e in self._entries.items() if not e.is_default and e.path is not None]
         while len(others) > self._max_loaded:
-            self._entries.pop(others.pop(0), None)
+            entry = self._entries.pop(others.pop(0), None)
+            if entry is not None:
+                entry.cache.clear()

@@ -10,6 +10,9 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from tomoscope.fourier.system import MAX_ASTERISM_ARCMIN
 
+LOOPBACK_HOSTS = ("localhost", "127.0.0.1", "::1")
+"""Host names served by default: a page on another name (DNS rebinding) gets 400."""
+
 
 def _default_frontend_dir() -> Path:
     # The package carries the dashboard (tomoscope/frontend, a link to the top-level frontend/
@@ -61,7 +64,23 @@ class Settings(BaseSettings):
         default=500, ge=0, description="Uploads up to this size get their errors at once."
     )
     max_uploads: int = Field(default=50, gt=0, description="Uploaded databases kept.")
-    cors_origins: list[str] = Field(default_factory=list)
+    cors_origins: list[str] = Field(
+        default_factory=list,
+        description="Other origins (scheme://host[:port]) whose pages may call the API: CORS "
+        "headers for them, and their state-changing requests pass the Origin check.")
+    allowed_hosts: list[str] = Field(
+        default_factory=lambda: list(LOOPBACK_HOSTS),
+        description="Host header values served (names or addresses, without port; "
+        "'*.example.org' for its subdomains, '*' for any). Others get 400: a DNS-rebinding "
+        "page cannot reach the server. The address given as 'host' is added when it is a "
+        "specific one (not 0.0.0.0 or ::).")
+    max_json_body_bytes: int = Field(
+        default=64 * 1024, gt=0,
+        description="JSON bodies of every route but POST /tomography (select, jobs) -> 413.")
+    cache_max_bytes: int = Field(
+        default=256 * 1024 * 1024, gt=0,
+        description="Memory kept for answers computed once per database (tables, comparisons, "
+        "analyses, studies) and static files' gzip forms; least recently used out first.")
     keep_alive_s: int = Field(
         default=75, gt=0,
         description="Seconds an idle keep-alive connection stays open. Longer than clients and "
@@ -74,6 +93,28 @@ class Settings(BaseSettings):
         if "*" in v:
             raise ValueError("cors_origins: list the origins explicitly, '*' is not accepted")
         return v
+
+    @field_validator("allowed_hosts")
+    @classmethod
+    def _host_names(cls, v: list[str]) -> list[str]:
+        out = []
+        for name in v:
+            name = name.strip().lower().rstrip(".")
+            if name.startswith("[") and name.endswith("]"):
+                name = name[1:-1]
+            if not name or "/" in name or (name != "*" and "*" in name.lstrip("*.")):
+                raise ValueError(f"allowed_hosts: {name!r} is not a host name, '*.domain' or '*'")
+            out.append(name)
+        return out
+
+    @property
+    def served_hosts(self) -> list[str]:
+        """``allowed_hosts``, and the listening address when it names one host."""
+        hosts = list(self.allowed_hosts)
+        bound = self.host.strip().lower().strip("[]")
+        if bound and bound not in ("0.0.0.0", "::") and bound not in hosts:
+            hosts.append(bound)
+        return hosts
 
     @property
     def is_loopback(self) -> bool:

@@ -16,7 +16,7 @@ import gzip
 import hashlib
 import html
 import importlib.metadata
-import threading
+from collections.abc import Callable
 from pathlib import Path
 
 from fastapi import FastAPI, Request
@@ -25,6 +25,7 @@ from starlette.staticfiles import StaticFiles
 from starlette.types import Scope
 
 from tomoscope.api.registry import DEFAULT_ID
+from tomoscope.cache import MemoryCache
 
 IMMUTABLE = "public, max-age=31536000, immutable"
 HEAD_MARKER = "<!-- tomoscope:head -->"
@@ -79,26 +80,45 @@ def docs_assets() -> tuple[Path, str]:
     )
 
 
+STATIC_CACHE_BYTES = 64 * 1024 * 1024
+"""Bound of the gzip forms kept when no cache is given (plotly.js's is ~1.4 MB)."""
+_STATIC_CACHE = MemoryCache(STATIC_CACHE_BYTES)
+
+
 class Precompressed:
-    """The gzip form of one immutable file, compressed once per process on first use.
+    """The gzip form of one immutable file (or of bytes made from it), compressed on first use
+    and kept in ``cache``.
 
     plotly.min.js is ~4.8 MB; compressing it per request (as a middleware would) costs more CPU
     than the transfer it saves on a fast link, compressing it once costs ~0.3 s.
     """
 
-    _cache: dict[Path, bytes] = {}
-    _lock = threading.Lock()
-
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, cache: MemoryCache | None = None,
+                 content: Callable[[], bytes] | None = None) -> None:
         self.path = path
+        self.cache = cache if cache is not None else _STATIC_CACHE
+        self._content = content or path.read_bytes
+
+    def raw_bytes(self) -> bytes:
+        return self.cache.get_or_compute(("static", str(self.path), "raw"), self._content)
 
     def gzip_bytes(self) -> bytes:
-        with self._lock:
-            data = self._cache.get(self.path)
-            if data is None:
-                data = gzip.compress(self.path.read_bytes(), compresslevel=6, mtime=0)
-                self._cache[self.path] = data
-            return data
+        return self.cache.get_or_compute(
+            ("static", str(self.path), "gzip"),
+            lambda: gzip.compress(self._content(), compresslevel=6, mtime=0))
+
+
+REDOC_LOGO_URL = "https://cdn.redoc.ly/redoc/logo-mini.svg"
+"""The one address of another origin in ReDoc's bundle: the logo beside "API docs by Redocly"."""
+REDOC_LOGO = ("data:image/svg+xml,%3Csvg xmlns='http://www.w3.org/2000/svg' width='16' "
+              "height='16'/%3E")
+"""Served instead: an empty image of the same size, inline (the page loads nothing else)."""
+
+
+def offline_redoc(path: Path) -> bytes:
+    """ReDoc's standalone bundle with its CDN logo replaced by :data:`REDOC_LOGO`."""
+    text = path.read_bytes()
+    return text.replace(REDOC_LOGO_URL.encode(), REDOC_LOGO.encode())
 
 
 def accepts_gzip(request: Request) -> bool:
@@ -190,15 +210,17 @@ class FrontendStatic(StaticFiles):
         return resp
 
 
-def mount_static(app: FastAPI, frontend_dir: Path, api_prefix: str = "/api/v1") -> None:
+def mount_static(app: FastAPI, frontend_dir: Path, api_prefix: str = "/api/v1",
+                 cache: MemoryCache | None = None) -> None:
     """Mount the dashboard at ``/``, plotly.js at its versioned URL and the API docs pages.
 
     ``app.state.plotly_gzip`` is the :class:`Precompressed` plotly.js (warm it with
-    ``.gzip_bytes()`` before the first page load to spare that page the compression).
+    ``.gzip_bytes()`` before the first page load to spare that page the compression). The gzip
+    forms are kept in ``cache`` (the app's one cache; default: one of this module).
     """
     js_path, js_version = plotly_js()
     plotly_url = f"/vendor/plotly-{js_version}.min.js"
-    plotly_gz = Precompressed(js_path)
+    plotly_gz = Precompressed(js_path, cache)
     app.state.plotly_version = js_version
     app.state.plotly_url = plotly_url
     app.state.plotly_gzip = plotly_gz
@@ -218,6 +240,19 @@ def mount_static(app: FastAPI, frontend_dir: Path, api_prefix: str = "/api/v1") 
         assets, docs_version = None, ""
     if assets is not None:
         base = f"/vendor/docs-{docs_version}"
+        redoc_js = Precompressed(assets / "redoc.standalone.js", cache,
+                                 lambda: offline_redoc(assets / "redoc.standalone.js"))
+
+        # before the mount of the folder: this route answers for the file
+        @app.get(f"{base}/redoc.standalone.js", include_in_schema=False)
+        def redoc_bundle(request: Request) -> Response:
+            headers = {"Cache-Control": IMMUTABLE, "Vary": "Accept-Encoding"}
+            if accepts_gzip(request):
+                return Response(redoc_js.gzip_bytes(), media_type="text/javascript",
+                                headers={**headers, "Content-Encoding": "gzip"})
+            return Response(redoc_js.raw_bytes(), media_type="text/javascript",
+                            headers=headers)
+
         app.mount(base, ImmutableStatic(directory=assets), name="docs-assets")
 
         @app.get("/docs", include_in_schema=False)

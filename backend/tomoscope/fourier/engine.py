@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from tomoscope.cache import MemoryCache
 from tomoscope.fourier import kernels
 from tomoscope.fourier.geometry import layer_geometry
 from tomoscope.fourier.quadrature import MAX_LEVEL, PolarRule, polar_rule
@@ -154,19 +155,16 @@ def _node_data(system: SystemConfig, level: int) -> _NodeData:
     return _NodeData(rule, phi0, pist, eps)
 
 
-_NODES: dict[tuple[Any, ...], _NodeData] = {}
-_PLANS: dict[tuple[Any, ...], tuple[Any, ...]] = {}
-_PLAN_CACHE_SIZE = 64
+NODE_CACHE_BYTES = 64 * 1024 * 1024
+PLAN_CACHE_BYTES = 512 * 1024 * 1024
+"""Memory kept for spectra at the nodes and for interpolation plans, shared by every thread
+(least recently used out first; tomoscope.cache)."""
+_NODES = MemoryCache(NODE_CACHE_BYTES)
+_PLANS = MemoryCache(PLAN_CACHE_BYTES)
 
 
-def _cached(cache: dict[tuple[Any, ...], Any], key: tuple[Any, ...], make: Any) -> Any:
-    hit = cache.get(key)
-    if hit is None:
-        hit = make()
-        if len(cache) >= _PLAN_CACHE_SIZE:
-            cache.pop(next(iter(cache)))
-        cache[key] = hit
-    return hit
+def _cached(cache: MemoryCache, key: tuple[Any, ...], make: Any) -> Any:
+    return cache.get_or_compute(key, make)
 
 
 def _plan(
@@ -220,8 +218,8 @@ def _table_spacing(h_stretched_max: float, asterism_max_arcmin: float, cutoff: f
     return du, n_table
 
 
-_PHASES: dict[tuple[bytes, float, int], tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
-_PHASE_CACHE_SIZE = 8
+PHASE_CACHE_BYTES = 256 * 1024 * 1024
+_PHASES = MemoryCache(PHASE_CACHE_BYTES)
 
 
 def _phase_table(
@@ -232,16 +230,13 @@ def _phase_table(
     It depends only on the altitude grid, so it is kept for the next call (one profile at a
     time through the API costs mostly this otherwise).
     """
-    key = (np.ascontiguousarray(hs).tobytes(), du, n_table)
-    hit = _PHASES.get(key)
-    if hit is None:
+    def make() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         u_tab = (np.arange(n_table) - float(kernels.TABLE_GUARD)) * du
         phase = 2.0 * np.pi * np.outer(hs, u_tab)
-        hit = (np.cos(phase), np.sin(phase))
-        if len(_PHASES) >= _PHASE_CACHE_SIZE:
-            _PHASES.pop(next(iter(_PHASES)))
-        _PHASES[key] = hit
-    return hit
+        return np.cos(phase), np.sin(phase)
+
+    key = (np.ascontiguousarray(hs).tobytes(), du, n_table)
+    return _PHASES.get_or_compute(key, make)  # type: ignore[no-any-return]
 
 
 _NODE_SPLIT_MIN = 4096

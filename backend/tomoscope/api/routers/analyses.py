@@ -6,8 +6,6 @@ Each route picks the arrays from the database, calls one analysis function and r
 
 from __future__ import annotations
 
-import threading
-from collections import OrderedDict
 from collections.abc import Callable
 from typing import Annotated, Any, Literal
 
@@ -20,8 +18,6 @@ from tomoscope.api.registry import DatabaseEntry
 
 router = APIRouter(prefix="/databases/{db}", tags=["analyses"])
 
-_CACHE_SIZE = 64
-
 
 class AnalysisResult(BaseModel):
     """An analysis result: the database it ran on and the analysis' own fields."""
@@ -33,22 +29,9 @@ class AnalysisResult(BaseModel):
 
 
 def _cached(entry: DatabaseEntry, key: tuple[Any, ...], fn: Callable[[], Any]) -> Any:
-    with entry._lock:
-        cache = entry.extra.setdefault("analyses", OrderedDict())
-        lock = entry.extra.setdefault("analyses_lock", threading.Lock())
-        if key in cache:
-            cache.move_to_end(key)
-            return cache[key]
-    with lock:  # one computation per database at a time; the others wait for its result
-        with entry._lock:
-            if key in cache:
-                return cache[key]
-        value = fn()
-        with entry._lock:
-            cache[key] = value
-            while len(cache) > _CACHE_SIZE:
-                cache.popitem(last=False)
-    return value
+    """``fn()``'s result, computed once per database and key (concurrent requests for the same
+    key wait for the first one's result)."""
+    return entry.cache.get_or_compute(("analyses", *key), fn)
 
 
 def _result(entry: DatabaseEntry, name: str, payload: dict[str, Any]) -> AnalysisResult:

@@ -79,16 +79,12 @@ def _cached_answer(request: Request, etag: str, body: Callable[[bool], bytes]) -
 
 def comparisons_bytes(entry: DatabaseEntry) -> tuple[bytes, bytes, str]:
     """The comparisons answer as JSON, as gzip and its ETag, built once per database."""
-    with entry._lock:
-        cached = entry.extra.get("comparisons_bytes")
-    if cached is not None:
-        return cached  # type: ignore[no-any-return]
-    raw = _COMPARISONS.dump_json(list_comparisons(entry))
-    built = (raw, gzip.compress(raw, compresslevel=6, mtime=0),
-             '"' + hashlib.sha256(raw).hexdigest()[:32] + '"')
-    with entry._lock:
-        entry.extra["comparisons_bytes"] = built
-    return built
+    def build() -> tuple[bytes, bytes, str]:
+        raw = _COMPARISONS.dump_json(list_comparisons(entry))
+        return (raw, gzip.compress(raw, compresslevel=6, mtime=0),
+                '"' + hashlib.sha256(raw).hexdigest()[:32] + '"')
+
+    return entry.cache.get_or_compute("comparisons_bytes", build)
 
 
 _COMPARISONS = TypeAdapter(list[ComparisonOut])
@@ -96,10 +92,10 @@ _COMPARISONS = TypeAdapter(list[ComparisonOut])
 
 def list_comparisons(entry: DatabaseEntry) -> list[ComparisonOut]:
     """The comparison profiles of a database with their errors and percentiles, built once."""
-    with entry._lock:
-        cached = entry.extra.get("comparisons")
-    if cached is not None:
-        return cached  # type: ignore[no-any-return]
+    return entry.cache.get_or_compute("comparisons", lambda: _comparisons(entry))
+
+
+def _comparisons(entry: DatabaseEntry) -> list[ComparisonOut]:
     out = []
     for c in entry.db.comparisons:
         heights = np.asarray(c.heights_m, dtype=float)
@@ -113,8 +109,6 @@ def list_comparisons(entry: DatabaseEntry) -> list[ComparisonOut]:
             errors=errors_at(entry, c.errors, 0),
             info=_json_safe(c.info),
         ))
-    with entry._lock:
-        entry.extra["comparisons"] = out
     return out
 
 
@@ -126,10 +120,10 @@ def _json_safe(info: dict[str, Any]) -> dict[str, Any]:
 
 def median_profile(entry: DatabaseEntry) -> MedianProfile:
     """J̃(h) = median over profiles of J/ΣJ, times the median ΣJ (DESIGN.md section 5, item 5)."""
-    with entry._lock:
-        cached = entry.extra.get("median_profile")
-    if cached is not None:
-        return cached  # type: ignore[no-any-return]
+    return entry.cache.get_or_compute("median_profile", lambda: _median_profile(entry))
+
+
+def _median_profile(entry: DatabaseEntry) -> MedianProfile:
     db = entry.db
     cn2dh = db.profiles.cn2dh
     total = cn2dh.sum(axis=-1)
@@ -154,8 +148,6 @@ def median_profile(entry: DatabaseEntry) -> MedianProfile:
         parameters=profile_parameters(heights, med),
         errors=errors,
     )
-    with entry._lock:
-        entry.extra["median_profile"] = out
     return out
 
 

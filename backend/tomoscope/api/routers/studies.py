@@ -10,8 +10,6 @@ answers are kept in memory per database and parameters (databases never change).
 
 from __future__ import annotations
 
-import threading
-from collections import OrderedDict
 from collections.abc import Callable
 from typing import Annotated, Any, Literal
 
@@ -38,8 +36,6 @@ the sweep ~2.5× cheaper and moves its percentiles by < 0.5 % (measured on the d
 Θ = 2′), far less than the sampling scatter of percentiles over a few hundred profiles."""
 MAX_COMPRESSION_SAMPLE = 1000
 MAX_COMPRESSION_N = 12
-_CACHE_SIZE = 32
-_CACHE = "studies"
 
 
 # --- response models ---------------------------------------------------------------------------
@@ -114,40 +110,15 @@ class CompressionResult(BaseModel):
 # --- cache -------------------------------------------------------------------------------------
 
 
-def _lookup(entry: DatabaseEntry, key: tuple[Any, ...]) -> Any:
-    with entry._lock:
-        cache = entry.extra.get(_CACHE)
-        if cache is not None and key in cache:
-            cache.move_to_end(key)
-            return cache[key]
-    return None
-
-
-def _compute(entry: DatabaseEntry, key: tuple[Any, ...], fn: Callable[[], Any]) -> Any:
-    """Run ``fn`` once per key: concurrent requests for the same key wait for its result."""
-    with entry._lock:
-        locks = entry.extra.setdefault(_CACHE + "_locks", {})
-        lock = locks.setdefault(key, threading.Lock())
-    with lock:
-        hit = _lookup(entry, key)
-        if hit is not None:
-            return hit
-        value = fn()
-        with entry._lock:
-            cache = entry.extra.setdefault(_CACHE, OrderedDict())
-            cache[key] = value
-            while len(cache) > _CACHE_SIZE:
-                old, _ = cache.popitem(last=False)
-                locks.pop(old, None)
-    return value
-
-
 async def _cached(pool: Any, entry: DatabaseEntry, key: tuple[Any, ...],
                   fn: Callable[[], Any]) -> Any:
-    hit = _lookup(entry, key)
+    """``fn()``'s result, computed once per database and key on the engine pool (concurrent
+    requests for the same key wait for the first one's result)."""
+    key = ("studies", *key)
+    hit = entry.cache.get(key)
     if hit is not None:  # a cached answer takes no engine thread
         return hit
-    return await pool.run(_compute, entry, key, fn)
+    return await pool.run(entry.cache.get_or_compute, key, fn)
 
 
 def _list(values: Any) -> list[Any]:
