@@ -8,12 +8,15 @@ that file loaded back by :func:`tomoscope.database.store.load_database`.
 
 from __future__ import annotations
 
+import contextlib
+import functools
+import importlib
+import io
 import json
 import os
+import warnings
 from pathlib import Path
 
-import numpy as np
-import pandas as pd
 import pytest
 
 from tomoscope.atmosphere.profileset import ProfileSet
@@ -24,6 +27,41 @@ from tomoscope.atmosphere.profileset import ProfileSet
 os.environ.setdefault("TOMOSCOPE_ALLOWED_HOSTS",
                       json.dumps(["localhost", "127.0.0.1", "::1", "testserver"]))
 
+
+
+def running_in_ci() -> bool:
+    """``CI=true`` (as CI services set it): there every optional reference must be present."""
+    return os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
+
+
+@functools.cache
+def p3_import_error() -> str | None:
+    """Why astro-p3 (TipTop's P3) cannot be imported, or None."""
+    os.environ.setdefault("P3_DISABLE_GPU", "TRUE")  # P3 picks CuPy at import time otherwise
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    try:
+        with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            importlib.import_module("p3.aoSystem.fourierModel")
+    except ImportError as exc:
+        return str(exc)
+    return None
+
+
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    """Tests marked ``p3`` compare with astro-p3: without it they fail under ``CI=true`` (a
+    skipped comparison must not pass as a green run) and are skipped elsewhere."""
+    if item.get_closest_marker("p3") is None:
+        return
+    error = p3_import_error()
+    if error is None:
+        return
+    if running_in_ci():
+        pytest.fail(f"astro-p3 cannot be imported ({error}): under CI=true the comparisons "
+                    "with P3 must run (pip install -e '.[test]')", pytrace=False)
+    pytest.skip(f"astro-p3 cannot be imported: {error}")
+
+
 SMALL_DB_PROFILES = 96
 SMALL_DB_NIGHTS = 3
 SMALL_DB_ASTERISMS = (1.0, 2.0, 4.0)
@@ -32,42 +70,10 @@ SMALL_DB_SEED = 7
 
 def small_profiles(n_profiles: int = SMALL_DB_PROFILES, n_nights: int = SMALL_DB_NIGHTS,
                    seed: int = SMALL_DB_SEED) -> ProfileSet:
-    """Synthetic Paranal profiles from the generator, or physically built ones without it.
+    """Synthetic Paranal profiles from :mod:`tomoscope.atmosphere.generator`."""
+    from tomoscope.atmosphere.generator import generate_paranal
 
-    The fallback (used only when :mod:`tomoscope.atmosphere.generator` is absent) has the
-    structure of real profiles on the 100 × 250 m grid: 60-80 % of Σ J in the ground bin, a
-    weak background decaying with altitude, and three Gaussian layers (FWHM ~1 km) with
-    log-normal strengths; Σ J log-normal about the Paranal median 3.3e-13 m^(1/3).
-    """
-    try:
-        from tomoscope.atmosphere.generator import generate_paranal
-    except ImportError:
-        pass
-    else:
-        return generate_paranal(n_nights=n_nights, n_profiles=n_profiles, seed=seed)
-    rng = np.random.default_rng(seed)
-    h = np.arange(100) * 250.0
-    total = 3.3e-13 * rng.lognormal(0.0, 0.5, n_profiles)
-    gl = rng.uniform(0.6, 0.8, n_profiles)
-    background = np.exp(-h / 8000.0)[None, :] * np.ones((n_profiles, 1))
-    background[:, 0] = 0.0
-    layers = np.zeros((n_profiles, 100))
-    for centre in (3500.0, 7000.0, 13000.0):
-        c = centre + rng.normal(0.0, 500.0, n_profiles)
-        w = rng.lognormal(0.0, 1.0, n_profiles)
-        layers += w[:, None] * np.exp(-0.5 * ((h[None, :] - c[:, None]) / 425.0) ** 2)
-    free = 0.3 * background / background.sum(1, keepdims=True) \
-        + 0.7 * layers / layers.sum(1, keepdims=True)
-    j = free * ((1.0 - gl) * total)[:, None]
-    j[:, 0] += gl * total
-    night = np.repeat(np.arange(n_nights), -(-n_profiles // n_nights))[:n_profiles]
-    meta = pd.DataFrame({
-        "id": [f"T{n + 1:02d}-{i + 1:04d}" for i, n in enumerate(night)],
-        "time": "",
-        "night": [f"2018-04-{n + 10:02d}" for n in night],
-        "source": "test-fallback",
-    })
-    return ProfileSet(h, j, meta)
+    return generate_paranal(n_nights=n_nights, n_profiles=n_profiles, seed=seed)
 
 
 @pytest.fixture(scope="session")

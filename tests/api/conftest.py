@@ -19,21 +19,9 @@ from tomoscope.api.settings import Settings
 
 
 @pytest.fixture(scope="session")
-def api_db_path(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The shared ``small_db_path`` of tests/conftest.py, or one built here the same way."""
-    try:
-        return Path(request.getfixturevalue("small_db_path"))
-    except pytest.FixtureLookupError:
-        pass
-    from tomoscope.atmosphere.generator import generate_paranal
-    from tomoscope.database.build import build_database
-    from tomoscope.database.store import save_database
-
-    profiles = generate_paranal(n_nights=3, profiles_per_night=20, seed=7)
-    db = build_database(profiles, None, (1.0, 2.0, 4.0), comparisons=True)
-    path = tmp_path_factory.mktemp("apidb") / "small.npz"
-    save_database(db, path)
-    return path
+def api_db_path(small_db_path: Path) -> Path:
+    """The shared ``small_db_path`` of tests/conftest.py."""
+    return Path(small_db_path)
 
 
 @pytest.fixture(scope="session")

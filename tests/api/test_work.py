@@ -29,23 +29,9 @@ def wait_job(client: TestClient, job_id: str, timeout: float = 120.0) -> dict:
 
 
 # -- tomography --------------------------------------------------------------------------------
-def _has_tomo_contract() -> bool:
-    """The tomo command exposes ``evaluate_request`` (the function the route calls)."""
-    try:
-        import tomoscope.fourier.request as tomo
-    except ImportError:
-        return False
-    return hasattr(tomo, "evaluate_request")
-
-
-needs_tomo = pytest.mark.skipif(
-    not _has_tomo_contract(),
-    reason="tomoscope.fourier.request has no evaluate_request",
-)
 TWO_LAYERS = {"heights_m": [0.0, 10_000.0], "cn2dh": [3e-13, 1e-13]}
 
 
-@needs_tomo
 def test_tomography_matches_the_engine(client):
     body = {"profile": TWO_LAYERS, "system": {"asterism_diameter_arcmin": 1.5, "noise_rad2": 0.5}}
     r = client.post(f"{API}/tomography", json=body)
@@ -62,7 +48,6 @@ def test_tomography_matches_the_engine(client):
     assert r.status_code == 200 and len(r.json()) == 2
 
 
-@needs_tomo
 @pytest.mark.parametrize(
     "body, loc",
     [

@@ -162,8 +162,8 @@ def test_p3_reads_the_section(tmp_path, monkeypatch):
     import os
 
     monkeypatch.setenv("P3_DISABLE_GPU", "TRUE")
-    p3 = pytest.importorskip("p3.aoSystem.aoSystem")
     import p3.aoSystem as p3pkg
+    import p3.aoSystem.aoSystem as p3  # tests marked p3 need astro-p3 (tests/conftest.py)
 
     from tomoscope.atmosphere import export_sim
 

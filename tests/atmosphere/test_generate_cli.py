@@ -92,10 +92,7 @@ def test_registered_in_the_tomoscope_command(capsys: pytest.CaptureFixture[str])
     from tomoscope.cli import main
 
     assert "tomoscope.cli.generate" in main.SUBCOMMAND_MODULES
-    try:
-        parser = main.build_parser()
-    except ImportError as exc:  # another sub-command's module is not there yet
-        pytest.skip(f"the full command cannot be built here: {exc}")
+    parser = main.build_parser()
     with pytest.raises(SystemExit):
         parser.parse_args(["generate", "--help"])
     assert "--report" in capsys.readouterr().out

@@ -32,7 +32,6 @@ def _stop(proc: subprocess.Popen) -> None:
 @pytest.fixture(scope="session")
 def dask_scheduler(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     """A real Dask scheduler and two single-threaded worker processes on loopback TCP."""
-    pytest.importorskip("distributed")
     tmp = tmp_path_factory.mktemp("dask")
     sched_file = tmp / "scheduler.json"
     env = {**os.environ, "DASK_DISTRIBUTED__WORKER__DAEMON": "False"}

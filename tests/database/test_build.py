@@ -81,18 +81,13 @@ def test_comparisons_evaluated_with_the_same_engine_and_system(profiles) -> None
         np.testing.assert_allclose(c.errors.total_nm[0], direct.total_nm, rtol=1e-12)
         assert c.errors.total_nm.shape == (1, 2)
     kinds = {c.kind for c in db.comparisons}
-    try:
-        import tomoscope.analysis.comparison  # noqa: F401
-    except ImportError:
-        assert kinds == {"eso35"}
-    else:
-        assert {"cluster-mean", "cluster-medoid"} <= kinds
-        assert "category" in kinds or any("category means skipped" in m for m in logs)
-        medoids = [c for c in db.comparisons if c.kind == "cluster-medoid"]
-        for c in medoids:  # a medoid is a real profile and carries that profile's errors
-            row = int(np.flatnonzero(np.all(profiles.cn2dh == c.cn2dh, axis=1))[0])
-            np.testing.assert_allclose(c.errors.total_nm[0], db.errors.total_nm[row],
-                                       rtol=1e-12)
+    assert {"cluster-mean", "cluster-medoid"} <= kinds
+    assert "category" in kinds or any("category means skipped" in m for m in logs)
+    medoids = [c for c in db.comparisons if c.kind == "cluster-medoid"]
+    assert medoids
+    for c in medoids:  # a medoid is a real profile and carries that profile's errors
+        row = int(np.flatnonzero(np.all(profiles.cn2dh == c.cn2dh, axis=1))[0])
+        np.testing.assert_allclose(c.errors.total_nm[0], db.errors.total_nm[row], rtol=1e-12)
 
 
 def test_progress_reports_every_chunk(profiles) -> None:

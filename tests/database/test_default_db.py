@@ -24,7 +24,8 @@ PROFILE_RTOL = 1e-12
 def default_db():
     path = default_database_path()
     if not path.exists():
-        pytest.skip(f"{path} not built yet (tomoscope build default --out {path})")
+        pytest.fail(f"{path} is missing: the package ships it (tomoscope build default "
+                    f"--out {path} makes it again)")
     header = read_header(path)
     assert header["engine_version"] == ENGINE_VERSION, (
         f"{path} was built by engine {header['engine_version']}, this is {ENGINE_VERSION}: "

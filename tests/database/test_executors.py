@@ -80,6 +80,5 @@ def test_dask_client_can_be_given(dask_scheduler: str, profiles, in_process) -> 
 
 
 def test_unreachable_scheduler_is_a_clear_error() -> None:
-    pytest.importorskip("distributed")
     with pytest.raises(ConnectionError, match="scheduler: cannot connect to tcp://127.0.0.1:9"):
         DaskExecutor("tcp://127.0.0.1:9", timeout_s=2)

@@ -44,15 +44,11 @@ from .p3_reference import (
     ESO35_THETAS_ARCMIN,
     THIN_LAYER_CASES,
     ThinLayerCase,
-    import_p3,
     p3_tomography,
 )
 
-try:
-    import_p3()
-except ImportError as exc:  # pragma: no cover - depends on the environment
-    pytest.skip(f"astro-p3 cannot be imported: {exc}", allow_module_level=True)
-
+# astro-p3 missing: these tests fail under CI=true and are skipped elsewhere (tests/conftest.py,
+# for every test marked p3).
 pytestmark = [pytest.mark.p3, pytest.mark.timeout(900)]
 
 TOTAL_RTOL = 0.01
@@ -109,10 +105,15 @@ def test_eso35_profiles(name: str) -> None:
 # apart the residual peaks with a width set by the regularisation, which differs between the two
 # codes (P3: 1e-12 × the largest diagonal term; tomoscope: 1e-9 × Σ J sensed). tomoscope agrees
 # with its own converged uniform-grid reference on the first case (177.33 nm both); on the second
-# even that reference has not converged at 1024² (214.9 nm at 512², 207.2 nm at 1024²).
-KNOWN_DIFFERENCES = {
-    "four layers, 3 LGS, no noise": "noise-free: the answer depends on the regularisation floor",
-    "five layers, 4 NGS, no noise": "noise-free: neither code's grid has converged",
+# even that reference has not converged at 1024² (214.9 nm at 512², 207.2 nm at 1024²). For these
+# two the test holds the disagreement to what was measured (tomoscope / P3 of the total: 0.978 and
+# 0.939 with astro-p3 1.6 at the grids of p3_reference), within ±1.5 points: a change of either
+# code's answer beyond that fails, as does an agreement within 1 % (then this list is wrong).
+KNOWN_DIFFERENCES: dict[str, tuple[float, float, str]] = {
+    "four layers, 3 LGS, no noise": (
+        0.963, 0.993, "noise-free: the answer depends on the regularisation floor"),
+    "five layers, 4 NGS, no noise": (
+        0.924, 0.954, "noise-free: neither code's grid has converged"),
 }
 
 
@@ -127,12 +128,15 @@ def test_thin_layer_profiles(case: ThinLayerCase) -> None:
     if system.noise_rad2 == 0:
         # Without noise nothing is propagated, in either model.
         assert eng["noise_nm"] == 0.0 and ref["noise_nm"] == 0.0
-    try:
+    if case.name not in KNOWN_DIFFERENCES:
         _check(eng, ref)
-    except AssertionError as exc:
-        if case.name in KNOWN_DIFFERENCES:
-            pytest.xfail(f"{KNOWN_DIFFERENCES[case.name]}: {exc}")
-        raise
+        return
+    lo, hi, why = KNOWN_DIFFERENCES[case.name]
+    ratio = eng["total_nm"] / ref["total_nm"]
+    assert lo <= ratio <= hi, (
+        f"{why}: tomoscope {eng['total_nm']:.3f} nm, P3 {ref['total_nm']:.3f} nm, ratio "
+        f"{ratio:.4f} outside the measured band [{lo}, {hi}]")
+    assert abs(ratio - 1) > TOTAL_RTOL, "the codes now agree: move the case out of the list"
 
 
 def test_harness_reproduces_a_closed_form_limit() -> None:

@@ -373,12 +373,36 @@ def validation_body(errors: list[Any]) -> bytes:
     return json.dumps({"detail": detail}, ensure_ascii=True, allow_nan=False).encode()
 
 
+class AnsweredErrors:
+    """Keeps an exception that was answered already (the error middleware sends its 500, logs
+    and raises again) from reaching uvicorn, which would close the connection at once: the
+    client could then see a reset instead of the 500."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        answered = False
+
+        async def tracking_send(message: Message) -> None:
+            nonlocal answered
+            await send(message)
+            if message["type"] == "http.response.body" and not message.get("more_body", False):
+                answered = True
+
+        try:
+            await self.app(scope, receive, tracking_send)
+        except Exception:
+            if not answered:
+                raise
+
+
 class TomoscopeApp(FastAPI):
     """FastAPI with :class:`SecurityHeaders` outside everything else, the error middleware
-    included: its 500 answers carry the headers too."""
+    included: its 500 answers carry the headers too (and reach the client whole)."""
 
     def build_middleware_stack(self) -> ASGIApp:
-        return SecurityHeaders(super().build_middleware_stack())
+        return SecurityHeaders(AnsweredErrors(super().build_middleware_stack()))
 
 
 class _TooLarge(Exception):
