@@ -13,8 +13,9 @@ Two servers run as separate processes on free loopback ports, over the shipped d
 For each: the idle ``/health`` latency (median of 50), then four clients each post a 7.5 MB body
 (1.5 million asterisms) while one client asks ``/health`` every 20 ms; printed are the median
 and the largest ``/health`` latency while the bodies are in flight, and how long the four took.
-A second round does the same with 6 MB invalid bodies to ``POST /tomography``, the one route
-that takes bodies that large, to show what remains there.
+A second round does the same with 4 MB bodies to ``POST /tomography``, the one route that takes
+bodies that large (600 000 numbers and one unknown field: 422), to show what remains there:
+decoding and validating the body on the event loop.
 
     python benchmarks/json_bodies.py [--bodies 4]
 """
@@ -39,6 +40,7 @@ API = "/api/v1"
 SERVER = """
 import sys
 import uvicorn
+from fastapi.exception_handlers import request_validation_exception_handler
 from fastapi.exceptions import RequestValidationError
 from tomoscope.api.app import create_app, server_config
 from tomoscope.api.settings import Settings
@@ -48,7 +50,7 @@ kw = {"max_json_body_bytes": 16 * 1024 * 1024} if mode == "before" else {}
 settings = Settings(port=port, state_dir=state, **kw)
 app = create_app(settings)
 if mode == "before":
-    app.exception_handlers.pop(RequestValidationError)
+    app.exception_handlers[RequestValidationError] = request_validation_exception_handler
 uvicorn.Server(server_config(app, settings, "warning")).run()
 """
 
@@ -138,7 +140,9 @@ def main() -> None:
     print(f"machine: {cpu_model()}, {os.cpu_count()} CPUs, {platform.platform()}, "
           f"python {platform.python_version()}")
     select = json.dumps({"asterisms_arcmin": [1.0] * 1_500_000}).encode()
-    tomo = json.dumps({"profile": {"heights_m": ["x"] * 1_200_000, "cn2dh": [1e-13]}}).encode()
+    # valid numbers, one unknown field: one error, but FastAPI's own handler echoes the body
+    tomo = json.dumps({"profile": {"heights_m": [1000.5] * 600_000, "cn2dh": [1e-13]},
+                       "unknown": 1}).encode()
     cases = [("select", f"{API}/databases/default/select", select),
              ("tomography", f"{API}/tomography", tomo)]
     results: dict[tuple[str, str], dict[str, float]] = {}

@@ -155,8 +155,8 @@ def _node_data(system: SystemConfig, level: int) -> _NodeData:
     return _NodeData(rule, phi0, pist, eps)
 
 
-NODE_CACHE_BYTES = 64 * 1024 * 1024
-PLAN_CACHE_BYTES = 512 * 1024 * 1024
+NODE_CACHE_BYTES = 32 * 1024 * 1024
+PLAN_CACHE_BYTES = 256 * 1024 * 1024
 """Memory kept for spectra at the nodes and for interpolation plans, shared by every thread
 (least recently used out first; tomoscope.cache)."""
 _NODES = MemoryCache(NODE_CACHE_BYTES)
@@ -218,7 +218,7 @@ def _table_spacing(h_stretched_max: float, asterism_max_arcmin: float, cutoff: f
     return du, n_table
 
 
-PHASE_CACHE_BYTES = 256 * 1024 * 1024
+PHASE_CACHE_BYTES = 128 * 1024 * 1024
 _PHASES = MemoryCache(PHASE_CACHE_BYTES)
 
 
