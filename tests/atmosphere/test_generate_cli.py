@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tomoscope.atmosphere import profile as prof
 from tomoscope.atmosphere.generator import generate_paranal
 from tomoscope.atmosphere.io import read_profiles
 from tomoscope.cli import generate as cli
@@ -43,9 +44,21 @@ def test_generate_csv_on_stdout(capsys: pytest.CaptureFixture[str], tmp_path: Pa
                                                      seed=1).cn2dh)
 
 
+def _sections(text: str) -> list[list[str]]:
+    out: list[list[str]] = [[]]
+    for line in text.splitlines():
+        if line.strip():
+            out[-1].append(line)
+        else:
+            out.append([])
+    return [s for s in out if s]
+
+
 def test_generate_report_is_an_aligned_table(capsys: pytest.CaptureFixture[str]) -> None:
-    assert run(["generate", "--nights", "5", "--profiles", "400", "--report"]) == 0
-    lines = capsys.readouterr().out.splitlines()
+    assert run(["generate", "--nights", "5", "--profiles", "400", "--report", "--no-errors"]) == 0
+    sections = _sections(capsys.readouterr().out)
+    assert len(sections) == 2  # no error section without the engine
+    lines = sections[0]
     assert lines[0].startswith("400 profiles, 5 nights")
     table = lines[1:]
     assert table[0].split() == ["quantity", "target", "generated", "ratio"]
@@ -53,6 +66,85 @@ def test_generate_report_is_an_aligned_table(capsys: pytest.CaptureFixture[str])
     r0 = next(line for line in table if line.startswith("median r0 [m]"))
     assert r0.split()[3] == "0.157"
     assert any(line.startswith("layer 4 (10-17 km): median altitude") for line in table)
+
+
+def test_generate_report_seeing_quartiles_beside_eso(capsys: pytest.CaptureFixture[str]) -> None:
+    from tomoscope.atmosphere.calibration import seeing_quartile_bins
+    from tomoscope.atmosphere.reference import reference_profile
+
+    assert run(["generate", "--nights", "8", "--profiles", "800", "--seed", "4", "--report",
+                "--no-errors"]) == 0
+    quart = _sections(capsys.readouterr().out)[1]
+    assert quart[0].split()[:2] == ["seeing", "quartile"]
+    assert len({len(line) for line in quart}) == 1
+    rows = {}
+    name = ""
+    for line in quart[2:]:
+        head, _, rest = line.rpartition("  ESO  ") if "  ESO  " in line else ("", "", "")
+        if head:
+            name = head.strip()
+            rows[(name, "ESO")] = [float(v) for v in rest.split()]
+        else:
+            rows[(name, "generated")] = [float(v) for v in line.split()[1:]]
+    # ESO's own Q1-Q4, read independently from data/eso35.json
+    q1, q4 = reference_profile("eso35-q1"), reference_profile("eso35-q4")
+    eso_free = [p.cn2dh[p.heights_m >= 1000].sum() * 1e13 for p in (q1, q4)]
+    assert rows[("free-atmosphere J [1e-13 m^1/3]", "ESO")][0] == pytest.approx(eso_free[0],
+                                                                               abs=1e-3)
+    assert rows[("free-atmosphere J [1e-13 m^1/3]", "ESO")][3] == pytest.approx(eso_free[1],
+                                                                               abs=1e-3)
+    assert rows[("r0 [m]", "ESO")][:4] == pytest.approx([0.234, 0.178, 0.139, 0.097], abs=1e-3)
+    # The generated columns are the quartile-bin means of the generated profiles.
+    ps = generate_paranal(n_nights=8, n_profiles=800, seed=4)
+    bins = seeing_quartile_bins(ps)
+    for k in range(4):
+        mean = ps.cn2dh[bins == k].mean(axis=0)
+        free = mean[ps.heights_m >= 1000].sum() * 1e13
+        below1 = mean[ps.heights_m < 1000].sum() / mean.sum()
+        assert rows[("free-atmosphere J [1e-13 m^1/3]", "generated")][k] == pytest.approx(
+            free, abs=1e-3)
+        assert rows[("share below 1 km", "generated")][k] == pytest.approx(below1, abs=1e-3)
+        # the ESO-altitude compression keeps θ0 (Σ J h^5/3 per slab)
+        assert rows[("theta0 [arcsec]", "generated")][k] == pytest.approx(
+            float(prof.theta0_arcsec(mean, ps.heights_m)), abs=1e-3)
+
+
+@pytest.mark.slow
+def test_generate_report_error_structure(capsys: pytest.CaptureFixture[str]) -> None:
+    from scipy.stats import spearmanr
+
+    from tomoscope.fourier import tomographic_error
+
+    assert run(["generate", "--nights", "3", "--profiles", "150", "--seed", "2",
+                "--report"]) == 0
+    errs = _sections(capsys.readouterr().out)[2]
+    assert errs[0].split() == ["tomographic", "error", "[nm]", "1'", "2'", "4'"]
+    ps = generate_paranal(n_nights=3, n_profiles=150, seed=2)
+    e = tomographic_error(ps.heights_m, ps.cn2dh, asterisms_arcmin=np.array([1.0, 2.0, 4.0]))
+    med = [float(v) for v in errs[2].split()[1:]]
+    assert med == pytest.approx(np.median(e.total_nm, axis=0).tolist(), abs=0.06)
+    th = ps.parameters()["theta0_arcsec"]
+    line = next(x for x in errs if x.strip().startswith("theta0"))
+    assert float(line.split()[-1]) == pytest.approx(spearmanr(th, e.total_nm[:, 1])[0],
+                                                    abs=6e-4)
+    assert any("within ±2 % of the medians" in x for x in errs)
+    assert any(x.strip().startswith("eso35-q4") for x in errs)
+
+
+def test_generate_tiptop_model(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from tomoscope.atmosphere.tiptop_model import generate_tiptop
+
+    out = tmp_path / "t.fits"
+    assert run(["generate", "--model", "tiptop", "--nights", "2", "--profiles", "40",
+                "--seed", "3", "--out", str(out)]) == 0
+    ps, _ = read_profiles(out)
+    expected = generate_tiptop(n_nights=2, n_profiles=40, seed=3)
+    np.testing.assert_allclose(ps.cn2dh, expected.cn2dh, rtol=1e-12)
+    assert run(["generate", "--model", "tiptop", "--nights", "2", "--profiles", "40",
+                "--report", "--no-errors"]) == 0
+    text = capsys.readouterr().out
+    assert "TipTop model" in text.splitlines()[0]
+    assert "layer 4 (10-17 km)" not in text  # no thin-layer truth for this model
 
 
 def test_generate_bad_options_are_cli_errors() -> None:

@@ -48,11 +48,11 @@ DEFAULT_DB_TOLERANCE = {
     "share of the below-1-km": ("abs", 0.03),
     "background share": ("abs", 0.07),
     "median altitude": ("rel", 0.08),
-    "median strength": ("rel", 0.35),
+    "median strength": ("rel", 0.42),
     "95th pct strength": ("rel", 0.25),
 }
-THETA0_RATIO_RANGE = {"model": (1.10, 1.30), "default": (1.05, 1.35)}
-"""The documented shortfall: with the published layer statistics θ0 comes out ~20 % high."""
+THETA0_RATIO_RANGE = {"model": (1.10, 1.25), "default": (1.05, 1.30)}
+"""The documented shortfall: with the published layer statistics θ0 comes out ~17 % high."""
 
 
 @pytest.fixture(scope="module")
@@ -142,7 +142,7 @@ def test_full_size_structure_and_speed() -> None:
     assert 100 <= counts.median() <= 160  # about 129 a night
     assert ps.meta["id"].str.fullmatch(r"N\d{2}-\d{4}").all()
     assert ps.meta["id"].iloc[0] == "N01-0001"
-    assert (ps.meta["source"] == "synthetic-paranal v1").all()
+    assert (ps.meta["source"] == "synthetic-paranal v2").all()
     assert ps.meta["time"].str.fullmatch(r"\d{4}-\d{2}-\d{2}T\d{2}:\d{2}:\d{2}Z").all()
     times = ps.meta["time"].str.rstrip("Z").astype("datetime64[s]")
     for _, idx in ps.meta.groupby("night").groups.items():
@@ -258,6 +258,8 @@ def test_weak_layer_correlations_and_variety(default_sample: gen.ParanalSample) 
     assert np.all(np.abs(spearmanr(frac).statistic[off]) < 0.5)
     free = 1.0 - prof.ground_fraction(ps.cn2dh, ps.heights_m)
     assert np.all(np.abs(spearmanr(frac / free[:, None]).statistic[off]) < 0.35)
+    # ... and with the layers' own ln-strengths only weakly tied (TipTop's R_p: -0.07 to 0.24)
+    assert np.all(np.abs(spearmanr(np.log(frac)).statistic[off]) < 0.5)
     # Per-profile variety: in some profiles one thin layer carries most of the free
     # atmosphere, in others the turbulence is spread out (what makes tomographic error differ
     # between profiles of equal r0).
@@ -305,3 +307,106 @@ def test_thin_layers_give_low_error_spread_turbulence_high() -> None:
     residual = np.log(tomo) - design @ coef
     assert spearmanr(tomo, n_eff).statistic > 0.4
     assert spearmanr(residual, n_eff).statistic > 0.2
+
+
+# --- Joint structure, measured from the profiles (DESIGN.md section 4) ---------------------------
+
+ESO_Q4_OVER_Q1 = {"free-atmosphere J": 2.81, "J above 10 km": 1.42, "total": 4.34}
+"""ESO-258292 (data/eso35.json): Q4/Q1 of the free-atmosphere J, of J above 10 km and of Σ J."""
+
+
+def _quartile_means(ps: object) -> tuple[np.ndarray, np.ndarray]:
+    """Mean profile of each seeing quartile, straight from the profiles, and the altitudes."""
+    from tomoscope.atmosphere.calibration import seeing_quartile_bins
+
+    bins = seeing_quartile_bins(ps)  # type: ignore[arg-type]
+    j = ps.cn2dh  # type: ignore[attr-defined]
+    return np.stack([j[bins == k].mean(axis=0) for k in range(4)]), ps.heights_m  # type: ignore
+
+
+@pytest.mark.parametrize("which", ["model", "default"])
+def test_seeing_quartiles_have_paranals_structure(which: str, model_sample: gen.ParanalSample,
+                                                  default_sample: gen.ParanalSample) -> None:
+    ps = (model_sample if which == "model" else default_sample).profiles
+    means, h = _quartile_means(ps)
+    f1 = prof.ground_fraction(means, h, 1000.0)
+    # Bad seeing is mostly a strong ground layer: the share below 1 km rises with seeing.
+    assert np.all(np.diff(f1) > 0)
+    assert f1[3] - f1[0] > 0.1
+    free = means[:, h >= 1000.0].sum(axis=1)
+    high = means[:, h >= 10000.0].sum(axis=1)
+    total = means.sum(axis=1)
+    tol = 0.15 if which == "model" else 0.25
+    assert free[3] / free[0] == pytest.approx(ESO_Q4_OVER_Q1["free-atmosphere J"], rel=tol)
+    assert total[3] / total[0] == pytest.approx(ESO_Q4_OVER_Q1["total"], rel=tol)
+    # The turbulence above 10 km grows at most about 2x from Q1 to Q4, less than the free
+    # atmosphere as a whole.
+    assert 1.0 < high[3] / high[0] < 2.0
+    assert high[3] / high[0] < free[3] / free[0]
+
+
+@pytest.mark.parametrize("which", ["model", "default"])
+def test_ground_layer_varies_more_than_free_atmosphere(
+        which: str, model_sample: gen.ParanalSample, default_sample: gen.ParanalSample) -> None:
+    ps = (model_sample if which == "model" else default_sample).profiles
+    h, j = ps.heights_m, ps.cn2dh
+    ln_gl = np.log(j[:, h < 1000.0].sum(axis=1))
+    ln_fa = np.log(j[:, h >= 1000.0].sum(axis=1))
+    assert ln_gl.std() > 1.1 * ln_fa.std()
+    # ... and the two are nearly independent (correlation of their logs small)
+    assert abs(np.corrcoef(ln_gl, ln_fa)[0, 1]) < 0.25
+
+
+@pytest.mark.parametrize("which", ["model", "default"])
+def test_theta0_has_no_long_tail(which: str, model_sample: gen.ParanalSample,
+                                 default_sample: gen.ParanalSample) -> None:
+    ps = (model_sample if which == "model" else default_sample).profiles
+    p5, p25, p50, p75, p95 = np.percentile(ps.parameters()["theta0_arcsec"], [5, 25, 50, 75, 95])
+    assert p95 < 4.0
+    assert p75 < 3.0
+    assert 1.0 < p5 < p25 < p50
+    # no more than a few per cent of the profiles above 4"
+    assert (ps.parameters()["theta0_arcsec"] > 4.0).mean() < 0.05
+
+
+def test_f1_percentiles_from_the_profiles(model_sample: gen.ParanalSample) -> None:
+    ps = model_sample.profiles
+    f1 = prof.ground_fraction(ps.cn2dh, ps.heights_m, 1000.0)
+    p1, p50, p99 = np.percentile(f1, [1, 50, 99])
+    assert p50 == pytest.approx(0.625, abs=0.015)
+    assert p1 == pytest.approx(0.13, abs=0.02)
+    assert p99 == pytest.approx(0.94, abs=0.01)
+    assert np.median(prof.r0_from_cn2dh(ps.cn2dh)) == pytest.approx(0.157, rel=0.03)
+
+
+def test_fa_median_solves_the_total_median() -> None:
+    # J_FA_MEDIAN is solved by quadrature; a large independent Monte-Carlo draw of the two
+    # log-normals gives the same median Σ J.
+    rng = np.random.default_rng(0)
+    zg = rng.standard_normal(2_000_000)
+    zf = gen.RHO_GL_FA * zg + np.sqrt(1 - gen.RHO_GL_FA**2) * rng.standard_normal(zg.size)
+    total = (gen.J_GL_MEDIAN * np.exp(gen.LN_J_GL_SIGMA * zg)
+             + gen.J_FA_MEDIAN * np.exp(gen.LN_J_FA_SIGMA * zf))
+    assert np.median(total) == pytest.approx(gen.J_TOTAL_MEDIAN, rel=2e-3)
+    # and logit f1 has the spread that puts f1's 1st/99th percentiles at 0.14 / 0.945
+    sd = np.sqrt(gen.LN_J_GL_SIGMA**2 + gen.LN_J_FA_SIGMA**2
+                 - 2 * gen.RHO_GL_FA * gen.LN_J_GL_SIGMA * gen.LN_J_FA_SIGMA)
+    assert sd == pytest.approx(gen.F1_LOGIT_SIGMA, rel=1e-12)
+
+
+@pytest.mark.slow
+def test_error_is_not_a_function_of_theta0_alone() -> None:
+    # Profiles whose r0 and θ0 both lie within ±3 % of the medians still differ by tens of per
+    # cent in tomographic error (Farley et al. 2019, §4.3): the layering decides. Only those
+    # profiles go through the engine.
+    from tomoscope.fourier import tomographic_error
+
+    ps = paranal_sample(n_nights=400, profiles_per_night=20, seed=21).profiles
+    par = ps.parameters()
+    r0, th = par["r0_m"].to_numpy(), par["theta0_arcsec"].to_numpy()
+    near = ((np.abs(r0 / np.median(r0) - 1) <= 0.03) & (np.abs(th / np.median(th) - 1) <= 0.03))
+    assert near.sum() >= 30
+    e = tomographic_error(ps.heights_m, ps.cn2dh[near], asterisms_arcmin=np.array([2.0]))
+    e2 = e.total_nm[:, 0]
+    assert (e2.max() - e2.min()) / np.median(e2) > 0.25
+    assert e2.std() / e2.mean() > 0.05

@@ -82,3 +82,29 @@ def test_eso35_comparison_errors_regenerate(default_db) -> None:
         fresh = tomographic_error(ref.heights_m, ref.cn2dh, default_db.system,
                                   default_db.asterisms_arcmin)
         np.testing.assert_allclose(c.errors.total_nm[0], fresh.total_nm, rtol=RTOL)
+
+
+def test_error_is_decided_by_shape_not_theta0(default_db) -> None:
+    # The shipped database shows what the product exists to show: profiles of near-equal r0 and
+    # θ0 (both within ±2 % of the medians) differ by tens of per cent in tomographic error, and
+    # θ0 alone does not fix the error.
+    from tomoscope.atmosphere.calibration import error_structure
+
+    s = error_structure(default_db.profiles, default_db.errors.total_nm,
+                        default_db.asterisms_arcmin, asterism_arcmin=2.0, tolerance=0.02)
+    spread = s.near_median_spread
+    assert spread["n"] >= 10
+    assert spread["range_over_median"] > 0.25
+    assert abs(s.spearman["theta0_arcsec"]) < 0.9
+    assert abs(s.spearman["r0_m"]) < 0.7
+    # the spread of the error over the database is moderate (IQR / median at 2')
+    iqr = (s.quartiles_nm[2] - s.quartiles_nm[0]) / s.quartiles_nm[1]
+    assert np.all(iqr < 0.45)
+
+
+def test_averaged_eso_profile_is_pessimistic(default_db) -> None:
+    # Farley et al. 2019: the ESO 35-layer median profile (an average of many measurements)
+    # gives a tomographic error above the median of single profiles.
+    eso = next(c for c in default_db.comparisons if c.name == "eso35-median")
+    median = np.median(default_db.errors.total_nm, axis=0)
+    assert np.all(eso.errors.total_nm[0] > median)

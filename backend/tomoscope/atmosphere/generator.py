@@ -7,6 +7,12 @@ free-atmosphere layers whose altitudes and strengths drift smoothly during a nig
 log-normal strengths that vary from profile to profile (the property that makes tomographic error
 differ between profiles of equal r0, Farley et al. 2019, MNRAS 488, 213).
 
+The joint structure follows Paranal's: the ground layer (Σ J below 1 km) and the free atmosphere
+are drawn as two log-normals with their own spreads, the ground layer the more variable, nearly
+independent, so that bad seeing is mostly a strong ground layer (ESO-258292's seeing quartiles);
+the upper free atmosphere (layers above 5 km and the tropopause part of the background) has its
+own share of the free atmosphere, which is what θ0 follows, without a long tail.
+
 Every random quantity is a Gaussian latent variable mapped to its physical range. A latent is the
 sum of a per-night offset and an Ornstein-Uhlenbeck process in time within the night, so values
 drift smoothly from one profile to the next and nights differ. The model and the origin of every
@@ -27,7 +33,7 @@ from scipy.special import expit, logit, ndtr
 from tomoscope.atmosphere import profile as prof
 from tomoscope.atmosphere.profileset import ProfileSet
 
-GENERATOR_VERSION = "1"
+GENERATOR_VERSION = "2"
 SOURCE_LABEL = f"synthetic-paranal v{GENERATOR_VERSION}"
 DEFAULT_SEED = 20190213
 """Seed of the shipped default database (the date of Farley et al. 2019's acceptance is as good a
@@ -48,22 +54,56 @@ def default_heights_m() -> NDArray[np.float64]:
 GL_BOUNDARY_M = 1000.0
 """Altitude separating the ground layer from the free atmosphere (TipTop's statistical model)."""
 
-# Integrated turbulence Σ J: log-normal.
-J_TOTAL_MEDIAN = 3.3e-13
-"""Median Σ J in m^(1/3): r0 = 0.157 m at 500 nm (Osborn et al. 2018; DESIGN.md section 1)."""
-LN_J_TOTAL_SIGMA = 0.58
-"""σ of ln Σ J: from the ESO 35-layer seeing quartiles (r0 0.234 m in Q1, 0.097 m in Q4)."""
-
-# Fraction of Σ J below 1 km: logit-normal.
+# Ground layer and free atmosphere: two correlated log-normals, J_gl (Σ J below 1 km) and
+# J_fa (Σ J at or above 1 km). f1 = J_gl / (J_gl + J_fa), so logit f1 = ln J_gl - ln J_fa is
+# normal with median ln(J_GL_MEDIAN / J_FA_MEDIAN) and variance
+# LN_J_GL_SIGMA² + LN_J_FA_SIGMA² - 2 RHO_GL_FA LN_J_GL_SIGMA LN_J_FA_SIGMA = F1_LOGIT_SIGMA².
 F1_MEDIAN = 0.625
 F1_LOGIT_SIGMA = 1.0
-"""With F1_MEDIAN this puts the 1st and 99th percentiles at expit(logit(0.625) ∓ 2.326 σ) =
-0.140 and 0.945, the compromise between the published 0.13 (σ = 1.04) and 0.94 (σ = 0.96)."""
-RHO_J_F1 = -0.3
-"""Correlation of ln Σ J with logit(ground fraction). Negative, so that strong turbulence comes
-with a stronger free atmosphere: it is the sign the published mean-profile figures (40 % below
-600 m, 50 % below 2 km, dominated by the strongest profiles) need; moderate on purpose."""
+"""With F1_MEDIAN this puts the 1st and 99th percentiles of f1 at expit(logit(0.625) ∓ 2.326 σ)
+= 0.140 and 0.945, the compromise between the published 0.13 (σ = 1.04) and 0.94 (σ = 0.96)."""
+LN_J_GL_SIGMA = 0.80
+"""σ of ln J_gl: the ground layer is the more variable part (bad seeing at Paranal is mostly a
+strong ground layer). Set with LN_J_FA_SIGMA so that the seeing quartiles of a generated database
+have ESO-258292's structure: Q4/Q1 total 4.4×, free atmosphere 2.8× (docs/generator.md)."""
+LN_J_FA_SIGMA = 0.66
+"""σ of ln J_fa, the free atmosphere at and above 1 km."""
+RHO_GL_FA = float(
+    (LN_J_GL_SIGMA**2 + LN_J_FA_SIGMA**2 - F1_LOGIT_SIGMA**2) / (2 * LN_J_GL_SIGMA * LN_J_FA_SIGMA)
+)
+"""Correlation of ln J_gl with ln J_fa, fixed by the two spreads and the spread of logit f1."""
+J_TOTAL_MEDIAN = 3.3e-13
+"""Target median Σ J in m^(1/3): r0 = 0.157 m at 500 nm (Osborn et al. 2018; DESIGN.md §1)."""
 
+
+def _fa_median(total_median: float) -> float:
+    """Median of J_fa for which Σ J = J_gl + J_fa has the median ``total_median``.
+
+    With J_fa = m e^(σ_f z_f), J_gl = m (F1_MEDIAN / (1 - F1_MEDIAN)) e^(σ_g z_g), Σ J / m has a
+    fixed law; its median x solves P(Σ J / m ≤ x) = 1/2, computed by Gauss-Hermite quadrature
+    over z_g (z_f given z_g is normal), then m = total_median / x.
+    """
+    z, w = np.polynomial.hermite_e.hermegauss(160)
+    w = w / w.sum()
+    gl = F1_MEDIAN / (1.0 - F1_MEDIAN) * np.exp(LN_J_GL_SIGMA * z)
+    sd = np.sqrt(1.0 - RHO_GL_FA**2)
+
+    def cdf(x: float) -> float:
+        rest = x - gl
+        ok = rest > 0
+        arg = (np.log(rest[ok]) / LN_J_FA_SIGMA - RHO_GL_FA * z[ok]) / sd
+        return float(w[ok] @ ndtr(arg))
+
+    lo, hi = 1e-3, 1e3
+    for _ in range(200):  # bisection in log space, to far below float precision
+        mid = np.sqrt(lo * hi)
+        lo, hi = (mid, hi) if cdf(mid) < 0.5 else (lo, mid)
+    return total_median / float(np.sqrt(lo * hi))
+
+
+J_FA_MEDIAN = _fa_median(J_TOTAL_MEDIAN)
+"""Median J_fa in m^(1/3), so that the median of Σ J is J_TOTAL_MEDIAN (1.125e-13)."""
+J_GL_MEDIAN = J_FA_MEDIAN * F1_MEDIAN / (1.0 - F1_MEDIAN)
 # Share of the below-1-km turbulence in the lowest bin: logit-normal.
 G0_MEDIAN = 0.70
 G0_LOGIT_SIGMA = 0.5
@@ -85,25 +125,38 @@ LAYER_ALTITUDE_LOGIT_SIGMA = 1.0
 time in the middle half of the window but visits the edges). Not published: a modelling choice."""
 LAYER_FWHM_RANGE_M = (800.0, 1600.0)
 """Thin-layer FWHM, uniform in this range (TipTop's statistical model)."""
-LAYER_LOGW_MU = (-2.641, -2.775, -2.544, -2.208, -4.528)
-LAYER_LOGW_SIGMA = (1.751, 1.473, 1.329, 0.965, 0.995)
-"""ln-weights of the thin layers in the free-atmosphere composition; fitted so that the layer
-strengths as fractions of Σ J have the published medians (3.0, 2.4, 3.0, 4.3, 0.4 %) and 95th
-percentiles (26, 20, 21, 21, 2.8 %); see docs/generator.md for the fit."""
-BACKGROUND_LOGW_MU = -1.342
+LAYER_LOGW_MU = (-1.579, -1.734, -4.656, -4.271, -6.519)
+LAYER_LOGW_SIGMA = (2.453, 1.429, 2.095, 1.618, 1.178)
+"""ln-weights of the thin layers in the composition of their part of the free atmosphere; fitted
+so that the layer strengths as fractions of Σ J have the published medians (3.0, 2.4, 3.0, 4.3,
+0.4 %) and 95th percentiles (26, 20, 21, 21, 2.8 %); see docs/generator.md for the fit."""
+BACKGROUND_LOGW_MU = (-2.3, -3.768)
 BACKGROUND_LOGW_SIGMA = 0.5
-"""ln-weight of the smooth background: fitted to a median share of 31 % of the free atmosphere."""
-RHO_LAYERS = 0.1
-"""Correlation between the ln-strengths of any two thin layers: weak (TipTop's model)."""
+"""ln-weights of the smooth background's lower part (exponential decay above 1 km, in the lower
+composition) and of its tropopause bump (in the upper one). The lower part is a modelling choice
+(the ESO 35-layer profiles hold their smooth free-atmosphere turbulence at the tropopause); the
+bump is fitted with the layers to a median background share of 31 % of the free atmosphere."""
+UPPER_LAYERS = (2, 3, 4)
+"""Thin layers (0-based) in the upper part of the free atmosphere: 5-10, 10-17, 17-25 km."""
+UPPER_SHARE_MEDIAN = 0.70
+UPPER_SHARE_LOGIT_SIGMA = 0.9
+"""Share of J_fa in the upper part (layers 3-5 and the tropopause bump): logit-normal. Drawn for
+itself rather than left to the composition, so that a strong low layer does not empty the upper
+atmosphere (which gave θ0 a long tail); see docs/generator.md."""
+UPPER_VS_FA = 0.95
+"""Correlation of logit(upper share) with -ln J_fa: when the free atmosphere is strong it is
+strong mostly low down, so J above 10 km varies less than J_fa (ESO-258292: from Q1 to Q4 J above
+10 km grows 1.4× while J_fa grows 2.8×). The upper atmosphere follows the synoptic weather, the
+lower free atmosphere the boundary layer."""
+RHO_LAYERS = 0.4
+"""Correlation between the latent ln-weights of any two thin layers. The composition's
+normalisation makes the layers of one part compete (negative correlation); 0.4 leaves the
+observed correlations of the layer strengths weak (|ρ| < 0.3), as in the data (TipTop's R_p:
+-0.07 to 0.24)."""
 
 # Shape of the smooth background above 1 km: exponential decay plus a broad tropopause bump.
 BG_SCALE_HEIGHT_MEDIAN_M = 2500.0
 BG_SCALE_HEIGHT_LN_SIGMA = 0.3
-BG_TROPOPAUSE_WEIGHT = 3.0
-"""Peak of the tropopause bump relative to the background at 1 km. With the thin layers fixed by
-their published statistics the background's altitude is what is left to set the median θ0; even
-all of it at the tropopause leaves θ0 near 2.05" instead of 1.75" (docs/generator.md), and 3 puts
-most of it there (as the ESO 35-layer profile's 12.5-14.5 km bump) for a median θ0 of ~2.1"."""
 BG_TROPOPAUSE_WIDTH_M = 3000.0
 
 # Winds: Bufton (1973, Appl. Opt. 12, 1785) profile v(h) = v_g + v_j exp(-((h - h_j)/T)²).
@@ -142,11 +195,12 @@ class _Latent:
 # the night). Paranal turbulence changes on time scales of tens of minutes to hours
 # (Osborn et al. 2018 show hour-long drifts of layers); the values are modelling choices.
 _LATENTS = (
-    _Latent("ln_j", 1, 5400.0, 0.5),
-    _Latent("f1", 1, 5400.0, 0.5),
+    _Latent("ln_jg", 1, 5400.0, 0.5),
+    _Latent("ln_jf", 1, 7200.0, 0.6),
     _Latent("g0", 1, 3600.0, 0.5),
     _Latent("gl_height", 1, 7200.0, 0.5),
-    _Latent("bg_w", 1, 3600.0, 0.5),
+    _Latent("bg_w", 2, 3600.0, 0.5),
+    _Latent("upper", 1, 5400.0, 0.5),
     _Latent("layer_w", 5, 7200.0, 0.3),
     _Latent("layer_h", 5, 10800.0, 0.6),
     _Latent("layer_fwhm", 5, 10800.0, 0.6),
@@ -213,7 +267,7 @@ def generate_paranal(
     ProfileSet
         ``cn2dh`` (P, L) in m^(1/3), wind speeds (P, L) in m/s, meta with ids ``Nnn-kkkk``,
         ISO-8601 UTC times, night labels ``YYYY-MM-DD`` (local date of the evening) and source
-        ``synthetic-paranal v1``.
+        ``synthetic-paranal v2``.
     """
     return paranal_sample(n_nights, profiles_per_night, n_profiles, seed, heights_m).profiles
 
@@ -243,16 +297,16 @@ def paranal_sample(
     step_idx = np.concatenate([np.arange(c) for c in counts])
     z = _latent_processes(rng, counts, cadence_s, night_idx, step_idx)
 
-    # Integrated turbulence and the ground-layer split, correlated (RHO_J_F1).
-    z_j = z["ln_j"][:, 0]
-    z_f1 = RHO_J_F1 * z_j + np.sqrt(1.0 - RHO_J_F1**2) * z["f1"][:, 0]
-    j_total = J_TOTAL_MEDIAN * np.exp(LN_J_TOTAL_SIGMA * z_j)
-    f1 = expit(logit(F1_MEDIAN) + F1_LOGIT_SIGMA * z_f1)
+    # Ground layer and free atmosphere, separate log-normals correlated by RHO_GL_FA.
+    z_g = z["ln_jg"][:, 0]
+    z_f = RHO_GL_FA * z_g + np.sqrt(1.0 - RHO_GL_FA**2) * z["ln_jf"][:, 0]
+    j_low = J_GL_MEDIAN * np.exp(LN_J_GL_SIGMA * z_g)
+    j_free = J_FA_MEDIAN * np.exp(LN_J_FA_SIGMA * z_f)
+    j_total = j_low + j_free
     g0 = expit(logit(G0_MEDIAN) + G0_LOGIT_SIGMA * z["g0"][:, 0])
     gl_height = GL_SCALE_HEIGHT_MEDIAN_M * np.exp(GL_SCALE_HEIGHT_LN_SIGMA * z["gl_height"][:, 0])
 
     low = h < GL_BOUNDARY_M
-    j_low = f1 * j_total
     cn2dh = np.zeros((len(night_idx), h.size))
     rest = np.flatnonzero(low)[1:]
     if rest.size:
@@ -263,15 +317,25 @@ def paranal_sample(
     else:
         cn2dh[:, 0] = j_low
 
-    # Free atmosphere: log-normal composition of the background and five thin layers.
+    # Free atmosphere: an upper part (layers 3-5 and the tropopause bump of the background) with
+    # a logit-normal share of J_fa, and a lower part (layers 1-2 and the lower background); each
+    # a log-normal composition of its components.
+    up_logit = -UPPER_VS_FA * z_f + np.sqrt(1.0 - UPPER_VS_FA**2) * z["upper"][:, 0]
+    s_up = expit(logit(UPPER_SHARE_MEDIAN) + UPPER_SHARE_LOGIT_SIGMA * up_logit)
     mix = _equicorrelated_cholesky(5, RHO_LAYERS)
     z_w = z["layer_w"] @ mix.T
     w_layers = np.exp(np.asarray(LAYER_LOGW_MU) + np.asarray(LAYER_LOGW_SIGMA) * z_w)
-    w_bg = np.exp(BACKGROUND_LOGW_MU + BACKGROUND_LOGW_SIGMA * z["bg_w"][:, 0])
-    w_sum = w_bg + w_layers.sum(axis=1)
-    j_free = (1.0 - f1) * j_total
-    bg_share = w_bg / w_sum
-    layer_j = j_free[:, None] * w_layers / w_sum[:, None]
+    w_bg = np.exp(np.asarray(BACKGROUND_LOGW_MU) + BACKGROUND_LOGW_SIGMA * z["bg_w"])
+    upper = np.zeros(5, dtype=bool)
+    upper[list(UPPER_LAYERS)] = True
+    w_lo = w_bg[:, 0] + w_layers[:, ~upper].sum(axis=1)
+    w_up = w_bg[:, 1] + w_layers[:, upper].sum(axis=1)
+    part = np.where(upper[None, :], (j_free * s_up / w_up)[:, None],
+                    (j_free * (1.0 - s_up) / w_lo)[:, None])
+    layer_j = part * w_layers
+    bg_lo_j = j_free * (1.0 - s_up) * w_bg[:, 0] / w_lo
+    bg_up_j = j_free * s_up * w_bg[:, 1] / w_up
+    bg_share = (bg_lo_j + bg_up_j) / j_free
 
     lo, hi = np.asarray(LAYER_WINDOWS_M).T
     med = np.asarray(LAYER_ALTITUDE_MEDIAN_M)
@@ -287,11 +351,11 @@ def paranal_sample(
     # The tropopause bump of the background follows the jet stream.
     jet_h = WIND_JET_ALTITUDE_M + WIND_JET_ALTITUDE_SIGMA_M * z["jet_h"][:, 0]
     bg_scale = BG_SCALE_HEIGHT_MEDIAN_M * np.exp(BG_SCALE_HEIGHT_LN_SIGMA * z["bg_height"][:, 0])
-    bg = np.exp(-(hf[None, :] - hf[0]) / bg_scale[:, None]) + BG_TROPOPAUSE_WEIGHT * np.exp(
-        -0.5 * ((hf[None, :] - jet_h[:, None]) / BG_TROPOPAUSE_WIDTH_M) ** 2
-    )
-    bg /= bg.sum(axis=1, keepdims=True)
-    cn2dh[:, free] = (j_free * bg_share)[:, None] * bg
+    bg_lo = np.exp(-(hf[None, :] - hf[0]) / bg_scale[:, None])
+    bg_up = np.exp(-0.5 * ((hf[None, :] - jet_h[:, None]) / BG_TROPOPAUSE_WIDTH_M) ** 2)
+    bg_lo /= bg_lo.sum(axis=1, keepdims=True)
+    bg_up /= bg_up.sum(axis=1, keepdims=True)
+    cn2dh[:, free] = bg_lo_j[:, None] * bg_lo + bg_up_j[:, None] * bg_up
     cn2dh[:, free] += _gaussian_layers(layer_h, layer_fwhm, layer_j, edges)
 
     wind = _winds(h, z, jet_h)
@@ -365,6 +429,7 @@ def _latent_processes(
     cadence_s: NDArray[np.float64],
     night_idx: NDArray[np.intp],
     step_idx: NDArray[np.intp],
+    latents: tuple[_Latent, ...] = _LATENTS,
 ) -> dict[str, NDArray[np.float64]]:
     """Standard-normal latents per profile: √s · (night offset) + √(1-s) · OU(τ) within the night.
 
@@ -373,10 +438,10 @@ def _latent_processes(
     latent is N(0, 1) for every profile and its autocorrelation is exp(-|t - t'|/τ).
     """
     n_nights, n_steps = counts.size, int(counts.max())
-    sizes = [lat.size for lat in _LATENTS]
+    sizes = [lat.size for lat in latents]
     k = sum(sizes)
-    tau = np.repeat([lat.tau_s for lat in _LATENTS], sizes)
-    share = np.repeat([lat.night_share for lat in _LATENTS], sizes)
+    tau = np.repeat([lat.tau_s for lat in latents], sizes)
+    share = np.repeat([lat.night_share for lat in latents], sizes)
     night = rng.standard_normal((n_nights, k))
     eps = rng.standard_normal((n_steps, n_nights, k))
     rho = np.exp(-cadence_s[:, None] / tau[None, :])
@@ -388,7 +453,7 @@ def _latent_processes(
     z = np.sqrt(share) * night[night_idx] + np.sqrt(1.0 - share) * ou[step_idx, night_idx]
     out: dict[str, NDArray[np.float64]] = {}
     start = 0
-    for lat in _LATENTS:
+    for lat in latents:
         out[lat.name] = z[:, start:start + lat.size]
         start += lat.size
     return out

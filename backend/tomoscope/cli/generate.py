@@ -18,6 +18,9 @@ from tomoscope.atmosphere.io import (
 from tomoscope.cli.errors import CLIError
 
 _OUT_FORMATS = ("csv", *FORMATS)
+MODELS = ("paranal", "tiptop")
+REPORT_ASTERISMS_ARCMIN = (1.0, 2.0, 4.0)
+_CHUNK = 1024
 
 
 def register(subparsers: Any) -> None:
@@ -38,8 +41,15 @@ def register(subparsers: Any) -> None:
     gen.add_argument("--out", default=None, help="output file (directory for scidar)")
     gen.add_argument("--format", choices=_OUT_FORMATS, default=None,
                      help="output format (default: from the extension of --out)")
+    gen.add_argument("--model", choices=MODELS, default="paranal",
+                     help="generator: 'paranal' (the default database's) or 'tiptop' (TipTop's "
+                     "parametric Stereo-SCIDAR model fed with a joint r0, theta0 law)")
     gen.add_argument("--report", action="store_true",
-                     help="print the calibration table: published targets beside generated values")
+                     help="print the calibration: published targets beside generated values, the "
+                     "seeing-quartile structure beside ESO-258292 Q1-Q4, and what decides the "
+                     "tomographic error (reference system, 1/2/4 arcmin)")
+    gen.add_argument("--no-errors", action="store_true",
+                     help="with --report: leave out the tomographic-error part (no engine run)")
     gen.set_defaults(func=_generate)
 
     imp = subparsers.add_parser(
@@ -73,23 +83,69 @@ def _write(profiles: Any, out: str | None, fmt: str | None) -> None:
           file=sys.stderr)
 
 
-def _generate(args: argparse.Namespace) -> int:
+def _sample(args: argparse.Namespace) -> tuple[Any, Any, str]:
+    """(profiles, thin layers or None, description line) of the chosen model."""
+    kwargs = {"n_nights": args.nights, "profiles_per_night": args.profiles_per_night,
+              "n_profiles": args.profiles, "seed": args.seed}
     try:
-        sample = generator.paranal_sample(
-            n_nights=args.nights,
-            profiles_per_night=args.profiles_per_night,
-            n_profiles=args.profiles,
-            seed=args.seed,
-        )
+        if args.model == "tiptop":
+            from tomoscope.atmosphere import tiptop_model
+
+            tip = tiptop_model.tiptop_sample(**kwargs)
+            note = (f", TipTop model ({tip.n_condition_redraws} (r0, theta0) pairs out of the "
+                    "model's reach drawn again)")
+            return tip.profiles, None, note
+        sample = generator.paranal_sample(**kwargs)
     except ValueError as exc:
         raise CLIError(str(exc)) from exc
+    return sample.profiles, sample.layers, f", generator v{generator.GENERATOR_VERSION}"
+
+
+def _errors(profiles: Any) -> tuple[Any, Any]:
+    """Total tomographic error (P, 3) of the profiles and (5, 3) of the ESO 35-layer profiles."""
+    import numpy as np
+
+    from tomoscope.atmosphere.reference import ESO35_NAMES, reference_profile
+    from tomoscope.database.build import terminal_progress
+    from tomoscope.fourier import SystemConfig, tomographic_error
+
+    system = SystemConfig()
+    ast = np.asarray(REPORT_ASTERISMS_ARCMIN)
+    n = len(profiles)
+    out = np.empty((n, ast.size))
+    with terminal_progress(desc="tomographic error") as bar:
+        for start in range(0, n, _CHUNK):
+            stop = min(n, start + _CHUNK)
+            out[start:stop] = tomographic_error(profiles.heights_m, profiles.cn2dh[start:stop],
+                                                system, ast).total_nm
+            if bar is not None:
+                bar(stop, n)
+    eso = np.stack([tomographic_error(reference_profile(name).heights_m,
+                                      reference_profile(name).cn2dh, system, ast).total_nm
+                    for name in ESO35_NAMES])
+    return out, eso
+
+
+def _generate(args: argparse.Namespace) -> int:
+    profiles, layers, note = _sample(args)
     if args.report:
-        rows = generator.calibration_report(sample.profiles, sample.layers)
-        print(f"{len(sample.profiles)} profiles, {args.nights} nights, seed {args.seed}")
+        from tomoscope.atmosphere import calibration
+
+        rows = generator.calibration_report(profiles, layers)
+        nights = profiles.meta["night"].nunique()
+        print(f"{len(profiles)} profiles, {nights} nights, seed {args.seed}{note}")
         print(generator.format_calibration_report(rows))
+        print()
+        print(calibration.format_seeing_quartiles(calibration.seeing_quartiles(profiles)))
+        if not args.no_errors:
+            errors, eso = _errors(profiles)
+            structure = calibration.error_structure(profiles, errors, REPORT_ASTERISMS_ARCMIN,
+                                                    eso35_errors_nm=eso)
+            print()
+            print(calibration.format_error_structure(structure))
         if args.out is None:
             return 0
-    _write(sample.profiles, args.out, args.format)
+    _write(profiles, args.out, args.format)
     return 0
 
 
