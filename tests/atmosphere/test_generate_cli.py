@@ -152,6 +152,13 @@ def test_generate_bad_options_are_cli_errors() -> None:
         run(["generate", "--nights", "10", "--profiles", "3"])
     with pytest.raises(CLIError, match="n_nights"):
         run(["generate", "--nights", "0", "--report"])
+    with pytest.raises(CLIError, match="--no-errors"):
+        run(["generate", "--nights", "2", "--no-errors"])
+    with pytest.raises(CLIError, match="heights_m|n_profiles"):
+        run(["generate", "--model", "tiptop", "--nights", "10", "--profiles", "3"])
+    with pytest.raises(SystemExit) as exc:
+        run(["generate", "--model", "p3"])
+    assert exc.value.code == 2
 
 
 def test_import_prints_report_and_converts(tmp_path: Path,

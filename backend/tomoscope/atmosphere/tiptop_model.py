@@ -28,6 +28,7 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -37,7 +38,6 @@ from scipy.stats import norm
 from tomoscope.atmosphere import generator as gen
 from tomoscope.atmosphere import profile as prof
 from tomoscope.atmosphere.profileset import ProfileSet
-from tomoscope.paths import data_dir
 
 TIPTOP_MODEL_VERSION = "1"
 SOURCE_LABEL = f"synthetic-tiptop v{TIPTOP_MODEL_VERSION}"
@@ -113,8 +113,13 @@ class _Model:
 
 @lru_cache(maxsize=1)
 def model() -> _Model:
-    """TipTop's model constants (``cn2_bump_model.npz`` of astro-tiptop 1.6.0)."""
-    with np.load(data_dir() / "tiptop_cn2_bump_model.npz") as m:
+    """TipTop's model constants (``cn2_bump_model.npz`` of astro-tiptop 1.6.0).
+
+    Read from the package's own data directory, not ``$TOMOSCOPE_DATA_DIR``: they are part of
+    the model, not data a deployment replaces.
+    """
+    path = Path(__file__).resolve().parent.parent / "data" / "tiptop_cn2_bump_model.npz"
+    with np.load(path) as m:
         grid = np.asarray(m["h"], dtype=float)
         names = [str(n) for n in m["names"]]
         return _Model(

@@ -127,6 +127,8 @@ def _errors(profiles: Any) -> tuple[Any, Any]:
 
 
 def _generate(args: argparse.Namespace) -> int:
+    if args.no_errors and not args.report:
+        raise CLIError("--no-errors: only goes with --report")
     profiles, layers, note = _sample(args)
     if args.report:
         from tomoscope.atmosphere import calibration
