@@ -432,9 +432,9 @@ def blocked_engine(monkeypatch: pytest.MonkeyPatch) -> Iterator[threading.Event]
     release = threading.Event()
     real = tomography._evaluate
 
-    def blocked(body):  # type: ignore[no-untyped-def]
+    def blocked(*args):  # type: ignore[no-untyped-def]
         release.wait(60)
-        return real(body)
+        return real(*args)
 
     monkeypatch.setattr(tomography, "_evaluate", blocked)
     yield release

@@ -17,14 +17,6 @@ from tomoscope.api.settings import Settings
 EXAMPLES_PER_OPERATION = 25
 
 
-def _has_tomo_contract() -> bool:
-    try:
-        import tomoscope.fourier.request as tomo
-    except ImportError:
-        return False
-    return hasattr(tomo, "evaluate_request")
-
-
 @pytest.fixture(scope="module")
 def fuzz_schema(api_db_path, tmp_path_factory):
     # A job queue of one and short request lists keep the cost of fuzzed work bounded (the
@@ -40,9 +32,6 @@ def test_no_server_errors(fuzz_schema):
     for result in fuzz_schema.get_all_operations():
         operation = result.ok()
         n_ops += 1
-        if operation.definition.raw.get("operationId") == "tomography" and not _has_tomo_contract():
-            continue  # tested in test_work.py once the tomo command's evaluate_request exists
-
         @given(case=operation.as_strategy())
         @settings(max_examples=EXAMPLES_PER_OPERATION, deadline=None, database=None,
                   suppress_health_check=list(HealthCheck))

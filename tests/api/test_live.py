@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import gzip
-import importlib
 import subprocess
 import sys
 import time
 
 import httpx
 import numpy as np
-import pytest
 
 API = "/api/v1"
 
@@ -96,9 +94,6 @@ def test_job_and_its_events(live):
     assert t["n_lgs"] == 4
 
 
-@pytest.mark.skipif(
-    not hasattr(importlib.import_module("tomoscope.fourier.request"), "evaluate_request"),
-    reason="tomoscope.fourier.request has no evaluate_request")
 def test_tomography(live):
     body = {"profile": {"heights_m": [0.0, 8000.0], "cn2dh": [2e-13, 1e-13]}}
     r = live.post(f"{API}/tomography", json=body)

@@ -29,23 +29,9 @@ def wait_job(client: TestClient, job_id: str, timeout: float = 120.0) -> dict:
 
 
 # -- tomography --------------------------------------------------------------------------------
-def _has_tomo_contract() -> bool:
-    """The tomo command exposes ``evaluate_request`` (the function the route calls)."""
-    try:
-        import tomoscope.fourier.request as tomo
-    except ImportError:
-        return False
-    return hasattr(tomo, "evaluate_request")
-
-
-needs_tomo = pytest.mark.skipif(
-    not _has_tomo_contract(),
-    reason="tomoscope.fourier.request has no evaluate_request",
-)
 TWO_LAYERS = {"heights_m": [0.0, 10_000.0], "cn2dh": [3e-13, 1e-13]}
 
 
-@needs_tomo
 def test_tomography_matches_the_engine(client):
     body = {"profile": TWO_LAYERS, "system": {"asterism_diameter_arcmin": 1.5, "noise_rad2": 0.5}}
     r = client.post(f"{API}/tomography", json=body)
@@ -62,7 +48,6 @@ def test_tomography_matches_the_engine(client):
     assert r.status_code == 200 and len(r.json()) == 2
 
 
-@needs_tomo
 @pytest.mark.parametrize(
     "body, loc",
     [
@@ -191,14 +176,26 @@ def test_job_events_stream_progress_until_the_end(client):
         ({"database": "nope"}, ["body", "database"]),
         ({"system": {"n_lgs": 0}}, ["body", "system", "n_lgs"]),
         ({"system": {"dm_pitch": 1}}, ["body", "system", "dm_pitch"]),
-        ({"asterisms": [1, 20]}, ["body", "asterisms_arcmin", 1]),
+        # the key the client sent is named ('asterisms' is accepted for 'asterisms_arcmin')
+        ({"asterisms": [1, 20]}, ["body", "asterisms", 1]),
+        ({"asterisms_arcmin": [1, 20]}, ["body", "asterisms_arcmin", 1]),
         ({"asterisms": []}, ["body", "asterisms"]),
+        ({"asterisms": [1, 1]}, ["body", "asterisms_arcmin"]),
+        ({"asterisms": [True, False]}, ["body", "asterisms", 0]),
+        ({"system": {"outer_scale_m": 1e300}}, ["body", "system", "outer_scale_m"]),
+        ({"system": {"wavelength_m": 1e-300}}, ["body", "system", "wavelength_m"]),
+        ({"system": {"n_lgs": "6"}}, ["body", "system", "n_lgs"]),
+        ({"system": {"dm_pitch_m": 1e-4}}, ["body", "system", "dm_pitch_m"]),
+        ({"system": {"lgs_altitude_m": 24_750.001}}, ["body", "system", "lgs_altitude_m"]),
     ],
 )
 def test_bad_job_requests_name_the_field(client, body, loc):
     r = client.post(f"{API}/jobs", json=body)
     assert r.status_code == 422, r.text
-    assert r.json()["detail"][0]["loc"] == loc
+    detail = r.json()["detail"]
+    assert detail[0]["loc"] == loc
+    # every problem is about the field named (no spurious "should be a valid list" beside it)
+    assert all(d["loc"][:2] == loc[:2] for d in detail), detail
 
 
 def test_unfinished_jobs_are_queued_again_after_a_restart(settings_for):

@@ -1,12 +1,18 @@
-"""Request and response models of the REST API (units in the field names, as in the package)."""
+"""Response models of the REST API (units in the field names, as in the package).
+
+Requests (tomography, jobs, select) and the tomography answer are defined once, for the
+command line and the API, in :mod:`tomoscope.service.models`.
+"""
 
 from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import AliasChoices, BaseModel, ConfigDict, Field
+from pydantic import BaseModel, Field
 
-from tomoscope.fourier.system import MAX_ASTERISM_ARCMIN, MAX_GUIDE_STARS
+from tomoscope.service.models import SystemModel
+
+__all__ = ["SystemModel"]
 
 
 class Health(BaseModel):
@@ -15,43 +21,6 @@ class Health(BaseModel):
     engine_version: str
     plotly_version: str
     plotly_url: str = Field(description="Where the dashboard loads plotly.js from (versioned).")
-
-
-class SystemModel(BaseModel):
-    """The full AO system an error table was computed for (DESIGN.md section 2)."""
-
-    telescope_diameter_m: float
-    subaperture_m: float
-    dm_pitch_m: float
-    n_lgs: int
-    asterism_diameter_arcmin: float
-    lgs_altitude_m: float | None
-    outer_scale_m: float
-    noise_rad2: float
-    noise_wavelength_m: float
-    wavelength_m: float
-    zenith_deg: float
-
-
-class SystemOverrides(BaseModel):
-    """Overrides of the reference system: the ``system`` object of ``tomoscope tomo``.
-
-    Ranges are checked again by the system model, whose messages name the field.
-    """
-
-    model_config = ConfigDict(extra="forbid")
-
-    telescope_diameter_m: float | None = Field(default=None, gt=0, le=100)
-    subaperture_m: float | None = Field(default=None, gt=0)
-    dm_pitch_m: float | None = Field(default=None, gt=0)
-    n_lgs: int | None = Field(default=None, ge=1, le=MAX_GUIDE_STARS)
-    asterism_diameter_arcmin: float | None = Field(default=None, ge=0, le=MAX_ASTERISM_ARCMIN)
-    lgs_altitude_m: float | None = Field(default=None, gt=0)
-    outer_scale_m: float | None = Field(default=None, gt=0)
-    noise_rad2: float | None = Field(default=None, ge=0)
-    noise_wavelength_m: float | None = Field(default=None, gt=0)
-    wavelength_m: float | None = Field(default=None, gt=0)
-    zenith_deg: float | None = Field(default=None, ge=0, le=70)
 
 
 class DatabaseSummary(BaseModel):
@@ -154,34 +123,6 @@ class MedianProfile(BaseModel):
     cn2dh: list[float]
     parameters: Parameters
     errors: list[ErrorAt]
-
-
-class TomographyResult(BaseModel):
-    """The answer of ``tomoscope tomo`` for one request (extra fields are passed through)."""
-
-    model_config = ConfigDict(extra="allow")
-
-    tomo_nm: float
-    tomography_nm: float
-    noise_nm: float
-    r0_m: float
-    theta0_arcsec: float
-
-
-class JobRequest(BaseModel):
-    """Error database of another system over the profiles of an existing database."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    database: str = Field(default="default", max_length=64)
-    system: SystemOverrides | None = None
-    asterisms_arcmin: list[float] | None = Field(
-        default=None,
-        min_length=1,
-        validation_alias=AliasChoices("asterisms_arcmin", "asterisms"),
-        description="Diameters Θ in arcmin (also accepted as 'asterisms'); default: the "
-        "database's.",
-    )
 
 
 JobStatus = Literal["queued", "running", "done", "failed", "cancelled"]

@@ -68,6 +68,20 @@ class Settings(BaseSettings):
         "proxies keep theirs idle (httpx and aiohttp 5-15 s, nginx 60 s), so the server never "
         "closes a connection at the moment a client reuses it (the client would see a reset).")
 
+    # Work bounds (tomoscope.service.limits): estimated before any allocation, 422 beyond.
+    max_request_memory_bytes: int = Field(
+        default=512 * 1024**2, gt=0,
+        description="Estimated peak memory of one request's engine work (tomography, studies, "
+        "one chunk of a job).")
+    max_request_seconds: float = Field(
+        default=20.0, gt=0, description="Estimated engine time of one request.")
+    max_job_seconds: float = Field(
+        default=3600.0, gt=0, description="Estimated engine time of one job.")
+    memory_ceiling_bytes: int = Field(
+        default=2 * 1024**3, gt=0,
+        description="Resident memory the server never exceeds: engine work waits (then 503) "
+        "while the process and the work in flight would go over it.")
+
     @field_validator("cors_origins")
     @classmethod
     def _explicit_origins(cls, v: list[str]) -> list[str]:

@@ -25,25 +25,27 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def run(args: argparse.Namespace) -> int:
-    from tomoscope.fourier.request import RequestError, evaluate_requests
+    from tomoscope.service import tomography
+    from tomoscope.service.errors import InvalidRequest
+    from tomoscope.service.jsonio import decode_json
 
     try:
         if args.file == "-":
-            text = sys.stdin.read()
+            data = sys.stdin.buffer.read()
         else:
-            with open(args.file, encoding="utf-8") as fh:
-                text = fh.read()
+            with open(args.file, "rb") as fh:
+                data = fh.read()
     except OSError as exc:
-        raise CLIError(f"cannot read {args.file}: {exc.strerror}") from None
+        raise CLIError(f"cannot read {args.file}: {exc.strerror or exc}") from None
     try:
-        # NaN and Infinity parse to floats so that the validator can name the field
-        obj = json.loads(text)
-    except ValueError as exc:
-        raise CLIError(f"request: invalid JSON: {exc}") from None
-    try:
-        answer = evaluate_requests(obj)
-    except RequestError as exc:
+        parsed = tomography.parse(decode_json(data))
+        answer = tomography.answer(parsed, tomography.evaluate(parsed))
+    except InvalidRequest as exc:
         raise CLIError(str(exc)) from None
-    json.dump(answer, sys.stdout, indent=args.indent)
-    sys.stdout.write("\n")
+    try:
+        json.dump(answer, sys.stdout, indent=args.indent)
+        sys.stdout.write("\n")
+        sys.stdout.flush()
+    except OSError as exc:  # a closed pipe, a full disk behind a redirection
+        raise CLIError(f"cannot write the answer: {exc.strerror or exc}") from None
     return 0

@@ -11,12 +11,16 @@ from collections import OrderedDict
 from collections.abc import Callable
 from typing import Annotated, Any, Literal
 
-import numpy as np
-from fastapi import APIRouter, Query
-from pydantic import BaseModel, ConfigDict, Field
+from fastapi import APIRouter, Query, Request
+from fastapi.concurrency import run_in_threadpool
+from pydantic import BaseModel, ConfigDict
 
+from tomoscope.api import contract
 from tomoscope.api.deps import EntryDep, asterism_column, unprocessable
 from tomoscope.api.registry import DatabaseEntry
+from tomoscope.service import work
+from tomoscope.service.errors import InvalidRequest
+from tomoscope.service.models import SelectRequest
 
 router = APIRouter(prefix="/databases/{db}", tags=["analyses"])
 
@@ -182,25 +186,21 @@ def pairs(
     return _result(entry, "pairs", _cached(entry, key, run))
 
 
-class SelectRequest(BaseModel):
-    """Percentiles (0-100) wanted for error, r0 and θ0, their weights, how many profiles."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    asterisms_arcmin: list[float] | None = Field(
-        default=None, min_length=1, max_length=32, description="default: every one built"
-    )
-    error_pct: float = Field(default=50.0, ge=0, le=100)
-    r0_pct: float = Field(default=50.0, ge=0, le=100)
-    theta0_pct: float = Field(default=50.0, ge=0, le=100)
-    weights: dict[Literal["error", "r0", "theta0"], float] | None = None
-    n: int = Field(default=10, ge=1, le=200)
-    joint: bool = False
-
-
-@router.post("/select", operation_id="select_profiles")
-def select(entry: EntryDep, req: SelectRequest) -> AnalysisResult:
+@router.post(
+    "/select", operation_id="select_profiles",
+    openapi_extra=contract.json_body(SelectRequest, "target percentiles, weights, how many"),
+)
+async def select(entry: EntryDep, request: Request) -> AnalysisResult:
     """Single profiles nearest to given percentiles of error, r0 and θ0 at once, ranked."""
+    obj = await contract.body_json(request)
+    try:
+        req = work.parse_select(obj)
+    except InvalidRequest as exc:
+        raise contract.unprocessable(exc) from None
+    return await run_in_threadpool(_select, entry, req)
+
+
+def _select(entry: DatabaseEntry, req: SelectRequest) -> AnalysisResult:
     from tomoscope.analysis.selection import select_profiles
 
     if req.asterisms_arcmin is None:
@@ -208,9 +208,6 @@ def select(entry: EntryDep, req: SelectRequest) -> AnalysisResult:
     else:
         cols = [asterism_column(entry, a, ["body", "asterisms_arcmin", k])
                 for k, a in enumerate(req.asterisms_arcmin)]
-    if req.weights is not None and any((not np.isfinite(w)) or w < 0
-                                       for w in req.weights.values()):
-        raise unprocessable(["body", "weights"], "weights must be finite and >= 0")
     p = entry.parameters
     errs = entry.db.errors
     out = select_profiles(

@@ -9,18 +9,16 @@ from collections.abc import AsyncIterator
 from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Path, Request, Response
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
-from tomoscope.api.deps import (
-    JobsDep,
-    RegistryDep,
-    SettingsDep,
-    TokenDep,
-    unprocessable,
-)
+from tomoscope.api import contract
+from tomoscope.api.deps import JobsDep, RegistryDep, TokenDep
 from tomoscope.api.jobs import TERMINAL, Job
-from tomoscope.api.models import JobOut, JobRequest
-from tomoscope.fourier.system import SystemConfig, SystemConfigError
+from tomoscope.api.models import JobOut
+from tomoscope.service import work
+from tomoscope.service.errors import InvalidRequest
+from tomoscope.service.models import JobRequest
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
 
@@ -40,37 +38,31 @@ def _job(jobs: JobsDep, job_id: str) -> Job:
     return job
 
 
-@router.post("", operation_id="create_job", status_code=202)
-def create_job(
-    req: JobRequest, registry: RegistryDep, jobs: JobsDep, settings: SettingsDep,
-    response: Response, _: TokenDep,
+@router.post(
+    "", operation_id="create_job", status_code=202,
+    openapi_extra=contract.json_body(JobRequest, "the database, system overrides, asterisms"),
+    responses={422: {"description": "bad input or over a work limit; `loc` names the field"}},
+)
+async def create_job(
+    request: Request, registry: RegistryDep, jobs: JobsDep, response: Response, _: TokenDep,
 ) -> JobOut:
     """Queue the computation of ``database``'s errors for another system (or return the job that
-    already did it: jobs are cached by configuration). 429 + Retry-After when the queue is full."""
-    entry = registry.get(req.database)
-    if entry is None:
-        raise unprocessable(["body", "database"], f"unknown database {req.database!r}")
-    base = entry.db.system.to_dict()
-    overrides = req.system.model_dump(exclude_unset=True) if req.system is not None else {}
+    already did it: jobs are cached by configuration). 429 + Retry-After when the queue is full.
+    The system and asterisms are validated and the job's work bounded before it is queued."""
+    obj = await contract.body_json(request)
+    limits = contract.limits(request)
     try:
-        system = SystemConfig.from_dict({**base, **overrides})
-    except SystemConfigError as exc:
-        raise unprocessable(["body", "system", exc.field], str(exc)) from None
-    if req.asterisms_arcmin is not None:
-        asterisms = req.asterisms_arcmin
-    elif entry.has_errors:
-        asterisms = entry.db.errors.asterisms_arcmin.tolist()
-    else:
-        asterisms = [system.asterism_diameter_arcmin]
-    loc = ["body", "asterisms_arcmin"]
-    if len(asterisms) > settings.max_asterisms:
-        raise unprocessable(loc, f"more than {settings.max_asterisms} asterisms")
-    for k, a in enumerate(asterisms):
-        if not 0 <= a <= settings.max_asterism_arcmin:
-            raise unprocessable([*loc, k], f"must be within [0, {settings.max_asterism_arcmin:g}]")
-    if len(set(asterisms)) != len(asterisms):
-        raise unprocessable(loc, "duplicate asterism diameters")
-    job = jobs.submit(entry, system, asterisms)
+        req = work.parse_job(obj)
+        entry = registry.get(req.database)
+        if entry is None:
+            raise InvalidRequest.one(("database",), f"unknown database {req.database!r}")
+        built = entry.db.errors.asterisms_arcmin.tolist() if entry.has_errors else None
+        plan = await run_in_threadpool(
+            work.plan_job, req, entry.db.system, entry.db.profiles.heights_m, len(entry.db),
+            built, limits)
+    except InvalidRequest as exc:
+        raise contract.unprocessable(exc) from None
+    job = jobs.submit(entry, plan.system, plan.asterisms_arcmin)
     if job.status == "done":
         response.status_code = 200
     return _out(job)

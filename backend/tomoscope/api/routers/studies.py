@@ -16,11 +16,15 @@ from collections.abc import Callable
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from fastapi import APIRouter, HTTPException, Query
+from fastapi import APIRouter, HTTPException, Query, Request
 from pydantic import BaseModel, Field
 
+from tomoscope.api import contract
 from tomoscope.api.deps import EnginePoolDep, EntryDep, SettingsDep, asterism_column, unprocessable
 from tomoscope.api.registry import DatabaseEntry, finite_list
+from tomoscope.service import work
+from tomoscope.service.errors import InvalidRequest
+from tomoscope.service.limits import Limits
 
 router = APIRouter(prefix="/databases/{db}", tags=["studies"])
 
@@ -226,8 +230,37 @@ def _scaling(entry: DatabaseEntry, targets: list[tuple[str, str, str]]) -> Scali
                          threshold=RESIDUAL_THRESHOLD, items=items)
 
 
+def _bound_scaling(entry: DatabaseEntry, targets: list[tuple[str, str, str]],
+                   limits: Limits) -> None:
+    from tomoscope.analysis.scaling import DEFAULT_DIAMETERS_ARCMIN
+
+    db = entry.db
+    comparisons = {c.name: c for c in db.comparisons}
+    n_rows = sum(1 for t in targets if t[2] == "profile")
+    loc = ("query", "ids")
+    seconds = 0.0
+    if n_rows:
+        seconds += work.study_check(db.profiles.heights_m, db.system, DEFAULT_DIAMETERS_ARCMIN,
+                                    n_rows, limits, loc, "the profiles asked for").seconds
+    for i, _, kind in targets:
+        if kind != "profile":
+            c = comparisons[i]
+            seconds += work.study_check(np.asarray(c.heights_m, dtype=float), db.system,
+                                        DEFAULT_DIAMETERS_ARCMIN, 1, limits, loc,
+                                        f"comparison profile {i}").seconds
+    _check_total(seconds, limits, loc)
+
+
+def _check_total(seconds: float, limits: Limits, loc: tuple[str, ...]) -> None:
+    if seconds > limits.max_request_seconds:
+        raise unprocessable(list(loc), (
+            f"the study would take about {seconds:.3g} s, over the limit of "
+            f"{limits.max_request_seconds:g} s per request"), "work_limit")
+
+
 @router.get("/scaling", operation_id="asterism_scaling")
 async def scaling(
+    request: Request,
     entry: EntryDep,
     pool: EnginePoolDep,
     ids: Annotated[str | None, Query(
@@ -238,6 +271,7 @@ async def scaling(
     """Total error at Θ = 0 … 4 arcmin (17 diameters) of chosen profiles, and the fit of
     σ² = α Θ^β + σ0² to each (Farley et al. 2019, §4.1), for the database's system."""
     targets = _scaling_targets(entry, ids)
+    _bound(lambda: _bound_scaling(entry, targets, contract.limits(request)))
     key = ("scaling", tuple(t[0] for t in targets))
     return await _cached(pool, entry, key, lambda: _scaling(entry, targets))  # type: ignore[no-any-return]
 
@@ -271,6 +305,7 @@ def _averaging(entry: DatabaseEntry, col: int, n: int) -> AveragingResult:
 
 @router.get("/averaging", operation_id="averaging_study")
 async def averaging(
+    request: Request,
     entry: EntryDep,
     pool: EnginePoolDep,
     asterism: Annotated[float, Query(description="Θ in arcmin, one the database was built at")],
@@ -281,6 +316,9 @@ async def averaging(
     (Farley et al. 2019, §4.4)."""
     col = asterism_column(entry, asterism, ["query", "asterism"])
     n = min(n, len(entry.db))
+    _bound(lambda: work.study_check(
+        entry.db.profiles.heights_m, entry.db.system, asterism, 2 * n, contract.limits(request),
+        ("query", "n"), f"averaging {n} profiles"))
     return await _cached(pool, entry, ("averaging", col, n),  # type: ignore[no-any-return]
                          lambda: _averaging(entry, col, n))
 
@@ -326,8 +364,33 @@ def _compression(entry: DatabaseEntry, asterism: float, ns: list[int], sample: i
     )
 
 
+def _bound_compression(entry: DatabaseEntry, asterism: float, ns: list[int], sample: int,
+                       limits: Limits) -> None:
+    """The sample's uncompressed errors (one call) and each compressed profile alone (its
+    altitudes are its own): bounded with the database's top altitude for every layer."""
+    h = entry.db.profiles.heights_m
+    loc = ("query", "sample")
+    what = f"a sample of {sample} profiles at {asterism:g} arcmin"
+    seconds = work.study_check(h, entry.db.system, asterism, sample, limits, loc, what).seconds
+    top = float(h.max())
+    for n in ns:
+        hc = np.linspace(0.0, top, n) if n > 1 else np.array([top])
+        first = work.study_check(hc, entry.db.system, asterism, 1, limits, loc, what)
+        rest = work.study_check(hc, entry.db.system, asterism, 1, limits, loc, what, plan=False)
+        seconds += first.seconds + (sample - 1) * rest.seconds
+    _check_total(seconds, limits, loc)
+
+
+def _bound(check: Callable[[], Any]) -> None:
+    try:
+        check()
+    except InvalidRequest as exc:
+        raise contract.unprocessable(exc, ()) from None
+
+
 @router.get("/compression", operation_id="compression_sweep")
 async def compression(
+    request: Request,
     entry: EntryDep,
     pool: EnginePoolDep,
     settings: SettingsDep,
@@ -349,6 +412,7 @@ async def compression(
                             f"must be in 0 … {settings.max_asterism_arcmin:g} arcmin")
     ns = _n_layers(n_layers, int(entry.db.profiles.heights_m.size))
     sample = min(sample, len(entry.db))
+    _bound_compression(entry, float(asterism), ns, sample, contract.limits(request))
     key = ("compression", float(asterism), tuple(ns), sample, seed, method)
     return await _cached(pool, entry, key,  # type: ignore[no-any-return]
                          lambda: _compression(entry, float(asterism), ns, sample, seed, method))

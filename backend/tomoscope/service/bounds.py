@@ -1,0 +1,193 @@
+"""Work bounds: the memory and time a request will take, estimated before anything is allocated.
+
+The engine's cost is set by a few sizes it derives from the system and the profile
+(DESIGN.md section 3, fourier/engine.py):
+
+- the χ table: samples of the profile transform χ(u) = Σ J e^{2iπ h' u} from u = 0 to
+  √2 fc Θ_max, spaced to resolve the highest stretched altitude h'_max (rounded up to 5 km)
+  with ``POINTS_PER_PERIOD`` samples a period, so ``T ≈ 96 √2 fc Θ h'_max``. fc = 1/(2 pitch)
+  grows as the pitch shrinks, h' = h / (1 − h/H) without bound as a layer nears the LGS from
+  below, and natural guide stars see every layer at its own altitude;
+- the phase table cos, sin(2π h'_l u_i) of the sensed layers (L_s × T), the χ tables of the
+  profiles of a chunk (P × T), and the interpolation plan of each quadrature level (nodes ×
+  table samples used per node);
+- the quadrature nodes (a few hundred to some 13 000 per level) times the K × K solves.
+
+The estimate is an upper bound of the peak (every refinement level counted, every temporary
+of the table build counted) computed in microseconds from those sizes; ``tests/service``
+checks it against the peak measured by tracemalloc. A request over a limit is refused naming
+the field that drives the cost.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tomoscope.fourier.geometry import layer_geometry
+from tomoscope.fourier.quadrature import MAX_LEVEL, polar_rule
+from tomoscope.fourier.system import ARCMIN, SystemConfig
+from tomoscope.service.errors import InvalidRequest, Loc
+from tomoscope.service.limits import GIB, MIB, Limits
+
+POINTS_PER_PERIOD = 96
+TABLE_GUARD = 8
+PROFILE_CHUNK = 1024
+LANES = 64
+
+# Bytes per element of each array family at its peak (temporaries included).
+PHASE_BYTES = 24  # outer product, 2π × it, cos and sin (three live at once)
+CHI_BYTES = 64  # re, im, and the complex copy and its transpose of the general kernel
+PLAN_BYTES = 96  # u (×3 while built), position, index, 4 Lagrange weights, conjugation flag
+BASE_BYTES = 8 * MIB
+
+# Seconds per unit of work, measured on a shared 2-core EPYC (benchmarks/bounds.py prints the
+# measured against the estimated times; the estimates are upper bounds, up to ~30× above a warm
+# engine's time for lists, since they count every refinement level for every profile).
+PHASE_S = 200e-9  # per phase-table element (cos and sin of the outer product)
+MATMUL_S = 2e-9  # per profile × layer × table sample (the χ tables)
+TABLE_S = 120e-9  # per profile × table sample × level (a refined profile's table is gathered)
+SLOT_S = 80e-6  # per K² × slots of a level's plan (distinct samples found pair by pair)
+PLAN_S = 100e-9  # per node × slot of a level's interpolation plan
+NODE_S = 150e-9  # per node and profile, beside the solve
+SOLVE_S_CENTRO = 8e-9  # per node × m³ of the real m × m Cholesky (m = K/2)
+SOLVE_S_GENERAL = 5e-9  # per node × K³ of the complex K × K solve
+CALL_S = 5e-3  # fixed cost of an engine call
+
+
+@lru_cache(maxsize=64)
+def _nodes(n_stars: int) -> tuple[int, ...]:
+    """Quadrature nodes per level (independent of the cut-off frequency)."""
+    return tuple(polar_rule(1.0, level, n_stars).size for level in range(MAX_LEVEL + 1))
+
+
+def _slots(k: int) -> int:
+    """Upper bound of the distinct table samples a node needs."""
+    if k % 2 == 0:
+        m = k // 2
+        return m + m * m
+    return k + k * (k - 1) // 2
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """Estimated peak memory (bytes) and time (s) of one engine call, and what drives them."""
+
+    bytes: int
+    seconds: float
+    table_samples: int
+    sensed_layers: int
+    profiles: int
+    driver: str
+    """'pitch', 'height', 'asterism', 'layers' or 'profiles'."""
+    driver_layer: int
+    """Index of the layer with the highest stretched altitude (-1 if none is sensed)."""
+    stretched_max_m: float
+
+
+def estimate(heights_m: NDArray[np.float64], system: SystemConfig,
+             asterisms_arcmin: NDArray[np.float64] | None = None,
+             n_profiles: int = 1, plan: bool = True) -> Estimate:
+    """Upper bound of the memory and time of ``tomographic_error(heights, J (n_profiles, L),
+    system, asterisms)``; ``plan=False`` leaves out the profile-independent set-up (the
+    quadrature plans, the phase table) that an identical earlier call has already made."""
+    ast = (np.array([system.asterism_diameter_arcmin]) if asterisms_arcmin is None
+           else np.atleast_1d(np.asarray(asterisms_arcmin, dtype=float)))
+    geo = layer_geometry(np.asarray(heights_m, dtype=float), system)
+    hs = geo.stretched_m[geo.sensed]
+    n_sensed = int(hs.size)
+    if n_sensed:
+        i_max = int(np.flatnonzero(geo.sensed)[int(np.argmax(hs))])
+        h_max = float(hs.max())
+    else:
+        i_max, h_max = -1, 0.0
+    if not math.isfinite(h_max):
+        h_max = 1e300
+    fc = system.cutoff_frequency
+    theta = float(ast.max()) if ast.size else 0.0
+    hq = 5000.0 * math.ceil(max(h_max, 1.0) / 5000.0)
+    u_max = math.sqrt(2.0) * fc * theta * ARCMIN
+    samples = u_max * hq * POINTS_PER_PERIOD + 2 * TABLE_GUARD + 2
+    t = samples if samples < 1e18 else 1e18
+    k = system.n_lgs
+    nodes = _nodes(k)
+    total_nodes = sum(nodes)
+    slots = _slots(k)
+    chunk = min(max(n_profiles, 1), PROFILE_CHUNK)
+    chunk_padded = LANES * math.ceil(chunk / LANES) if chunk >= 8 else chunk
+    live = n_profiles if n_sensed else 0
+    n_ast = int(ast.size)
+    mem = (BASE_BYTES + PHASE_BYTES * n_sensed * t + (CHI_BYTES * chunk_padded * t if live else 0)
+           + PLAN_BYTES * total_nodes * slots * n_ast)
+    if k % 2 == 0:
+        per_node = NODE_S + SOLVE_S_CENTRO * (k // 2) ** 3
+    else:
+        per_node = NODE_S + SOLVE_S_GENERAL * k**3
+    levels = len(nodes)
+    setup = (PHASE_S * n_sensed * t
+             + (SLOT_S * k * k * slots * levels + PLAN_S * total_nodes * slots) * n_ast)
+    secs = (CALL_S + (setup if plan else 0.0) + MATMUL_S * live * n_sensed * t
+            + TABLE_S * live * t * levels * n_ast + per_node * total_nodes * live * n_ast)
+    ratios = {
+        "pitch": fc / 1.0,
+        "height": hq / 35000.0,
+        "asterism": theta / 4.0,
+        "layers": n_sensed / 100.0,
+        "profiles": n_profiles / 100.0,
+    }
+    driver = max(ratios, key=lambda name: ratios[name])
+    return Estimate(int(min(mem, 1e30)), float(min(secs, 1e30)), int(t), n_sensed, n_profiles,
+                    driver, i_max, h_max)
+
+
+def _size(n: float) -> str:
+    if n >= GIB:
+        return f"{n / GIB:.3g} GiB"
+    return f"{n / MIB:.3g} MiB"
+
+
+def blame(est: Estimate, heights_m: NDArray[np.float64], system: SystemConfig,
+          profile_loc: Loc, system_loc: Loc, list_loc: Loc | None = None,
+          asterism_loc: Loc | None = None) -> tuple[Loc, str]:
+    """The field that drives a costly estimate, and why."""
+    h = np.asarray(heights_m, dtype=float)
+    if est.driver == "height" and est.driver_layer >= 0:
+        i = est.driver_layer
+        hl = float(h[i]) * system.airmass
+        H = system.lgs_range_m
+        if H is not None and est.stretched_max_m > 2.0 * hl:
+            why = (f"the layer at {h[i]:.9g} m is {H - hl:.6g} m below the LGS "
+                   f"({system.lgs_altitude_m:.9g} m): the cone stretches it to "
+                   f"{est.stretched_max_m:.3g} m")
+        else:
+            why = f"the layer at {h[i]:.9g} m is seen at {est.stretched_max_m:.3g} m"
+        return (*profile_loc, "heights_m", i), why
+    if est.driver == "pitch":
+        return (*system_loc, "dm_pitch_m"), (
+            f"a DM pitch of {system.dm_pitch_m:.3g} m controls frequencies up to "
+            f"{system.cutoff_frequency:.3g} m⁻¹")
+    if est.driver == "asterism":
+        return (asterism_loc or (*system_loc, "asterism_diameter_arcmin")), (
+            "the asterism is wide")
+    if est.driver == "profiles" and list_loc is not None:
+        return list_loc, f"{est.profiles} profiles"
+    return (*profile_loc, "heights_m"), f"{est.sensed_layers} sensed layers"
+
+
+def check(est: Estimate, limits: Limits, loc: Loc, why: str,
+          max_seconds: float | None = None) -> None:
+    """Refuse (:class:`InvalidRequest` at ``loc``) an estimate over the limits."""
+    limit_s = limits.max_request_seconds if max_seconds is None else max_seconds
+    if est.bytes > limits.max_request_bytes:
+        raise InvalidRequest.one(loc, (
+            f"{why}; the evaluation would need about {_size(est.bytes)} (χ table of "
+            f"{est.table_samples:.3g} samples × {est.sensed_layers} layers), over the limit of "
+            f"{_size(limits.max_request_bytes)} per request"), "work_limit")
+    if est.seconds > limit_s:
+        raise InvalidRequest.one(loc, (
+            f"{why}; the evaluation would take about {est.seconds:.3g} s, over the limit of "
+            f"{limit_s:g} s per request"), "work_limit")

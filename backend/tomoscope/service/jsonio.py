@@ -1,0 +1,64 @@
+"""Decoding a request's JSON, the same way for the command line and the web API.
+
+Bytes must be UTF-8 (a latin-1 byte is refused, naming its position). ``NaN``, ``Infinity`` and
+numbers beyond the float range (``1e309``) decode to non-finite floats, so that validation can
+name the field they were given for instead of a parse error. Nesting deeper than
+:data:`MAX_DEPTH` is refused before it is decoded: no recursion limit is ever reached.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from typing import Any
+
+from tomoscope.service.errors import InvalidRequest
+
+MAX_DEPTH = 64
+"""Deepest nesting of arrays and objects accepted (a request needs 4)."""
+
+_TOKENS = re.compile(rb'"(?:[^"\\]|\\.)*+"|[\[\]{}]', re.DOTALL)
+
+
+def _depth(data: bytes) -> int:
+    """Deepest nesting of ``data``'s arrays and objects (string contents skipped whole)."""
+    depth = best = 0
+    for m in _TOKENS.finditer(data):
+        c = m.group()
+        if c in (b"[", b"{"):
+            depth += 1
+            if depth > best:
+                best = depth
+                if best > MAX_DEPTH:
+                    break
+        elif c in (b"]", b"}"):
+            depth -= 1
+    return best
+
+
+def decode_json(data: bytes | str) -> Any:
+    """The JSON value of a request body or file; :class:`InvalidRequest` (loc ``()``) if none."""
+    if isinstance(data, str):
+        try:
+            raw = data.encode("utf-8")
+        except UnicodeEncodeError:
+            raise InvalidRequest.one((), "text is not valid Unicode", "json_invalid") from None
+    else:
+        raw = data
+        try:
+            data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise InvalidRequest.one(
+                (), f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})",
+                "json_invalid") from None
+    if not raw.strip():
+        raise InvalidRequest.one((), "empty: a JSON request is expected", "missing")
+    if _depth(raw) > MAX_DEPTH:
+        raise InvalidRequest.one(
+            (), f"JSON nested deeper than {MAX_DEPTH} levels", "json_invalid")
+    try:
+        return json.loads(raw.decode("utf-8"))
+    except ValueError as exc:
+        raise InvalidRequest.one((), f"invalid JSON: {exc}", "json_invalid") from None
+    except RecursionError:  # pragma: no cover - the depth check comes first
+        raise InvalidRequest.one((), "JSON nested too deeply", "json_invalid") from None
