@@ -10,7 +10,6 @@ an interrupted build resumes when rerun.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import sys
@@ -18,11 +17,19 @@ import time
 from pathlib import Path
 from typing import Any
 
+from pydantic import ValidationError
+
+from tomoscope.atmosphere import generator as gen
+from tomoscope.atmosphere.io import read_profiles
 from tomoscope.atmosphere.profileset import ProfileSet
 from tomoscope.cli.errors import CLIError
 from tomoscope.database import build as dbbuild
 from tomoscope.database.store import DatabaseError, load_database, save_database
 from tomoscope.fourier.system import SystemConfig, SystemConfigError
+from tomoscope.service.errors import InvalidRequest, from_validation_error
+from tomoscope.service.jsonio import decode_json
+from tomoscope.service.models import SystemIn
+from tomoscope.service.tomography import build_system
 
 THROTTLE_ENV = "TOMOSCOPE_BUILD_THROTTLE_S"
 """Seconds to wait after each chunk; only to make a build slow enough to interrupt in tests."""
@@ -56,40 +63,38 @@ def register(subparsers: Any) -> None:
 
 
 def read_system(path: str | None) -> SystemConfig:
-    """The system of ``--system FILE`` (JSON object of overrides), or the reference system."""
+    """The system of ``--system FILE`` (the JSON ``system`` object of ``tomoscope tomo``,
+    validated by the same models), or the reference system."""
     if path is None:
         return SystemConfig()
     try:
-        with open(path, encoding="utf-8") as fh:
-            data = json.load(fh)
+        with open(path, "rb") as fh:
+            data = decode_json(fh.read())
     except FileNotFoundError:
         raise CLIError(f"--system: no such file {path}") from None
-    except (OSError, ValueError) as exc:
-        raise CLIError(f"--system: {path}: not valid JSON ({exc})") from exc
+    except OSError as exc:
+        raise CLIError(f"--system: cannot read {path}: {exc.strerror or exc}") from None
+    except InvalidRequest as exc:
+        raise CLIError(f"--system: {path}: {exc.problems[0].msg}") from None
     if isinstance(data, dict) and isinstance(data.get("system"), dict) and len(data) == 1:
         data = data["system"]  # a file holding {"system": {...}} is accepted too
+    if not isinstance(data, dict):
+        raise CLIError(f"--system: {path}: must be a JSON object of system parameters")
     try:
-        return SystemConfig.from_dict(data)
-    except SystemConfigError as exc:
-        raise CLIError(f"--system: {path}: {exc}") from exc
+        return build_system(SystemIn.model_validate(data), loc=())
+    except ValidationError as exc:
+        raise CLIError(f"--system: {path}: {from_validation_error(exc)}") from None
+    except InvalidRequest as exc:
+        raise CLIError(f"--system: {path}: {exc}") from None
 
 
 def read_profile_source(source: str) -> tuple[ProfileSet, dict[str, Any]]:
     """Profiles from ``default``, a tomoscope database, or a profile file; and a description."""
     if source == "default":
-        try:
-            from tomoscope.atmosphere.generator import generate_paranal
-        except ImportError as exc:
-            raise CLIError("default: the synthetic profile generator is not available "
-                           f"({exc})") from exc
-        from tomoscope.atmosphere import generator as gen
-
-        return generate_paranal(), {
+        return gen.generate_paranal(), {
             "profiles": "default", "generator": "tomoscope.atmosphere.generator.generate_paranal",
-            "generator_version": getattr(gen, "GENERATOR_VERSION", None),
-            "seed": getattr(gen, "DEFAULT_SEED", None),
-            "n_nights": getattr(gen, "DEFAULT_N_NIGHTS", None),
-            "n_profiles": getattr(gen, "DEFAULT_N_PROFILES", None)}
+            "generator_version": gen.GENERATOR_VERSION, "seed": gen.DEFAULT_SEED,
+            "n_nights": gen.DEFAULT_N_NIGHTS, "n_profiles": gen.DEFAULT_N_PROFILES}
     path = Path(source)
     if not path.exists():
         raise CLIError(f"PROFILES: no such file {source} (or give 'default')")
@@ -104,19 +109,10 @@ def read_profile_source(source: str) -> tuple[ProfileSet, dict[str, Any]]:
             raise CLIError(str(exc)) from exc
         return db.profiles, {"profiles": str(path), "format": "tomoscope-database"}
     try:
-        from tomoscope.atmosphere.io import read_profiles
-    except ImportError as exc:
-        raise CLIError(f"PROFILES: profile file readers are not available ({exc})") from exc
-    try:
         profiles, report = read_profiles(path)
     except (ValueError, OSError) as exc:  # ProfileFormatError is a ValueError naming row/column
         raise CLIError(str(exc)) from exc
-    desc: dict[str, Any] = {"profiles": str(path)}
-    if hasattr(report, "to_dict"):
-        desc["import_report"] = report.to_dict()
-    elif report is not None:
-        desc["import_report"] = str(report)
-    return profiles, desc
+    return profiles, {"profiles": str(path), "import_report": report.to_dict()}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -172,7 +168,11 @@ def run(args: argparse.Namespace) -> int:
         raise CLIError(str(exc)) from exc
     finally:
         executor.close()
-    save_database(db, out)
+    try:
+        save_database(db, out)
+    except OSError as exc:  # a full disk, a read-only mount, a folder removed meanwhile
+        raise CLIError(f"--out: cannot write {out}: {exc.strerror or exc} (the finished "
+                       f"chunks are kept in {workdir})") from None
     shutil.rmtree(workdir, ignore_errors=True)
     log(f"wrote {out}: {len(db)} profiles x {len(db.asterisms_arcmin)} asterisms, "
         f"{len(db.comparisons)} comparison profiles, {time.perf_counter() - t0:.1f} s "

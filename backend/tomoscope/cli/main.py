@@ -62,9 +62,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CLIError as exc:
         print(f"tomoscope {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        # A full disk, a read-only mount, a missing folder, a closed pipe: the user's to fix.
+        print(f"tomoscope {args.command}: error: {os_error_text(exc)}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"tomoscope {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def os_error_text(exc: OSError) -> str:
+    """``strerror: filename`` of an OSError, one line."""
+    what = exc.strerror or str(exc) or type(exc).__name__
+    name = exc.filename
+    return f"{what}: {name}" if name else what
 
 
 if __name__ == "__main__":  # pragma: no cover

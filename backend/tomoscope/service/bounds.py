@@ -51,7 +51,7 @@ BASE_BYTES = 8 * MIB
 PHASE_S = 200e-9  # per phase-table element (cos and sin of the outer product)
 MATMUL_S = 2e-9  # per profile × layer × table sample (the χ tables)
 TABLE_S = 120e-9  # per profile × table sample × level (a refined profile's table is gathered)
-SLOT_S = 80e-6  # per K² × slots of a level's plan (distinct samples found pair by pair)
+SLOT_S = 160e-6  # per K² × slots of a level's plan (distinct samples found pair by pair)
 PLAN_S = 100e-9  # per node × slot of a level's interpolation plan
 NODE_S = 150e-9  # per node and profile, beside the solve
 SOLVE_S_CENTRO = 8e-9  # per node × m³ of the real m × m Cholesky (m = K/2)
@@ -83,7 +83,7 @@ class Estimate:
     sensed_layers: int
     profiles: int
     driver: str
-    """'pitch', 'height', 'asterism', 'layers' or 'profiles'."""
+    """'pitch', 'height', 'asterism', 'layers', 'profiles' or 'guide_stars'."""
     driver_layer: int
     """Index of the layer with the highest stretched altitude (-1 if none is sensed)."""
     stretched_max_m: float
@@ -138,6 +138,7 @@ def estimate(heights_m: NDArray[np.float64], system: SystemConfig,
         "asterism": theta / 4.0,
         "layers": n_sensed / 100.0,
         "profiles": n_profiles / 100.0,
+        "guide_stars": k / 6.0,
     }
     driver = max(ratios, key=lambda name: ratios[name])
     return Estimate(int(min(mem, 1e30)), float(min(secs, 1e30)), int(t), n_sensed, n_profiles,
@@ -173,6 +174,8 @@ def blame(est: Estimate, heights_m: NDArray[np.float64], system: SystemConfig,
     if est.driver == "asterism":
         return (asterism_loc or (*system_loc, "asterism_diameter_arcmin")), (
             "the asterism is wide")
+    if est.driver == "guide_stars":
+        return (*system_loc, "n_lgs"), f"{system.n_lgs} guide stars"
     if est.driver == "profiles" and list_loc is not None:
         return list_loc, f"{est.profiles} profiles"
     return (*profile_loc, "heights_m"), f"{est.sensed_layers} sensed layers"

@@ -239,15 +239,19 @@ def _bound_scaling(entry: DatabaseEntry, targets: list[tuple[str, str, str]],
     n_rows = sum(1 for t in targets if t[2] == "profile")
     loc = ("query", "ids")
     seconds = 0.0
+    # the quadrature plans of the 17 diameters are made once and shared by the calls
+    plan = True
     if n_rows:
         seconds += work.study_check(db.profiles.heights_m, db.system, DEFAULT_DIAMETERS_ARCMIN,
                                     n_rows, limits, loc, "the profiles asked for").seconds
+        plan = False
     for i, _, kind in targets:
         if kind != "profile":
             c = comparisons[i]
             seconds += work.study_check(np.asarray(c.heights_m, dtype=float), db.system,
                                         DEFAULT_DIAMETERS_ARCMIN, 1, limits, loc,
-                                        f"comparison profile {i}").seconds
+                                        f"comparison profile {i}", plan=plan).seconds
+            plan = False
     _check_total(seconds, limits, loc)
 
 
