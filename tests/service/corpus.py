@@ -85,6 +85,8 @@ TOMOGRAPHY: list[tuple[str, Any, Loc]] = [
     ("profile a list", {"profile": [1, 2]}, ("profile",)),
     ("system null", {"profile": P3, "system": None}, None),
     ("lone surrogate in a value", with_system(n_lgs="\ud800"), ("system", "n_lgs")),
+    ("lone surrogate in a list", {"profile": {"heights_m": [0], "cn2dh": ["\udfff"]}},
+     ("profile", "cn2dh", 0)),
     ("lone surrogate in a key", {"profile": P3, "\ud800": 1}, ("\\ud800",)),
     ("unknown system field", with_system(pupil=3), ("system", "pupil")),
     # ranges and consistency

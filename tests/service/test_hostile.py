@@ -5,14 +5,16 @@ the API give the same decision, name the same field and answer the same numbers.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import math
 import os
 import subprocess
 import sys
 import time
+import traceback
 from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +22,7 @@ import httpx
 import pytest
 from tests.service.corpus import TOMOGRAPHY, encode
 
+from tomoscope.cli.main import main
 from tomoscope.service.errors import dotted
 from tomoscope.service.limits import DEFAULT_LIMITS
 
@@ -83,9 +86,25 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
     assert b"Traceback" not in err, err.decode()[-3000:]
 
 
-def cli(body: Any) -> subprocess.CompletedProcess[bytes]:
-    return subprocess.run([sys.executable, "-m", "tomoscope.cli.main", "tomo", "-"],
-                          input=encode(body), capture_output=True, timeout=600)
+class CliRun:
+    def __init__(self, returncode: int, stdout: str, stderr: bytes) -> None:
+        self.returncode, self.stdout, self.stderr = returncode, stdout, stderr
+
+
+def cli(body: Any, tmp: Path) -> CliRun:
+    """``tomoscope tomo FILE`` in this process (the corpus is long: a process per case would
+    take minutes on a loaded machine; tests/cli runs the command as a subprocess). An escaping
+    exception is a traceback the user would have seen: it is reported, not raised."""
+    req = tmp / "request.json"
+    req.write_bytes(encode(body))
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(["tomo", str(req)])
+        except BaseException:  # noqa: BLE001 - the test reports it
+            code = 1
+            err.write("Traceback " + traceback.format_exc())
+    return CliRun(code, out.getvalue(), err.getvalue().encode("utf-8", "backslashreplace"))
 
 
 def post(url: str, path: str, body: Any) -> tuple[httpx.Response, float]:
@@ -95,10 +114,9 @@ def post(url: str, path: str, body: Any) -> tuple[httpx.Response, float]:
     return r, time.monotonic() - t0
 
 
-def test_tomography_corpus_api_and_cli_agree(served: Served) -> None:
+def test_tomography_corpus_api_and_cli_agree(served: Served, tmp_path: Path) -> None:
     names = [c[0] for c in TOMOGRAPHY]
-    with ThreadPoolExecutor(2) as pool:
-        cli_runs = list(pool.map(cli, [c[1] for c in TOMOGRAPHY]))
+    cli_runs = [cli(c[1], tmp_path) for c in TOMOGRAPHY]
     problems: list[str] = []
     for (name, body, expected), run in zip(TOMOGRAPHY, cli_runs, strict=True):
         r, elapsed = post(served.url, "/tomography", body)

@@ -75,7 +75,7 @@ def read_system(path: str | None) -> SystemConfig:
     except OSError as exc:
         raise CLIError(f"--system: cannot read {path}: {exc.strerror or exc}") from None
     except InvalidRequest as exc:
-        raise CLIError(f"--system: {path}: {exc.problems[0].msg}") from None
+        raise CLIError(f"--system: {path}: not valid JSON: {exc.problems[0].msg}") from None
     if isinstance(data, dict) and isinstance(data.get("system"), dict) and len(data) == 1:
         data = data["system"]  # a file holding {"system": {...}} is accepted too
     if not isinstance(data, dict):
@@ -83,7 +83,8 @@ def read_system(path: str | None) -> SystemConfig:
     try:
         return build_system(SystemIn.model_validate(data), loc=())
     except ValidationError as exc:
-        raise CLIError(f"--system: {path}: {from_validation_error(exc)}") from None
+        raise CLIError(f"--system: {path}: {from_validation_error(exc, root=('system',))}"
+                       ) from None
     except InvalidRequest as exc:
         raise CLIError(f"--system: {path}: {exc}") from None
 

@@ -87,11 +87,43 @@ def _unique(problems: Iterable[Problem]) -> list[Problem]:
     return out
 
 
-def from_validation_error(exc: Any, prefix: Loc = ()) -> InvalidRequest:
+def _message(e: dict[str, Any], loc: Loc) -> str:
+    """A pydantic error in the words of the contract (the bound, not the input)."""
+    kind = e["type"]
+    ctx = e.get("ctx") or {}
+    bounds = {"greater_than_equal": (">=", "ge"), "less_than_equal": ("<=", "le"),
+              "greater_than": (">", "gt"), "less_than": ("<", "lt")}
+    if kind in bounds:
+        op, key = bounds[kind]
+        value = ctx.get(key)
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return f"must be {op} {value:g}"
+    if kind == "finite_number":
+        return "must be finite (NaN, infinity or a number beyond the float range given)"
+    if kind in ("float_type", "float_parsing"):
+        return "must be a number (not a string or a boolean)"
+    if kind in ("int_type", "int_parsing", "int_from_float"):
+        return "must be an integer (not a string, a boolean or a fraction)"
+    if kind == "bool_type":
+        return "must be true or false"
+    if kind == "extra_forbidden":
+        if len(loc) >= 2 and loc[-2] == "system":
+            from tomoscope.service.models import SystemIn
+
+            return ("unknown system parameter; known: "
+                    + ", ".join(sorted(SystemIn.model_fields)))
+        return "unknown field"
+    if kind == "missing":
+        return "missing"
+    return str(e["msg"])
+
+
+def from_validation_error(exc: Any, prefix: Loc = (), root: Loc = ()) -> InvalidRequest:
     """A pydantic ``ValidationError`` as problems: its locations and messages, never its input
-    (which may be NaN or a lone surrogate: neither can be written as JSON)."""
+    (which may be NaN or a lone surrogate: neither can be written as JSON). ``root`` is where
+    the validated object sits in the request (for messages only)."""
     problems = []
-    for e in exc.errors(include_url=False, include_input=False, include_context=False):
+    for e in exc.errors(include_url=False, include_input=False, include_context=True):
         loc = tuple(x for x in e["loc"] if not (isinstance(x, str) and x.startswith("function-")))
-        problems.append(Problem((*prefix, *loc), str(e["msg"]), str(e["type"])))
+        problems.append(Problem((*prefix, *loc), _message(e, (*root, *loc)), str(e["type"])))
     return InvalidRequest(problems)

@@ -57,8 +57,37 @@ def decode_json(data: bytes | str) -> Any:
         raise InvalidRequest.one(
             (), f"JSON nested deeper than {MAX_DEPTH} levels", "json_invalid")
     try:
-        return json.loads(raw.decode("utf-8"))
+        value = json.loads(raw.decode("utf-8"))
     except ValueError as exc:
         raise InvalidRequest.one((), f"invalid JSON: {exc}", "json_invalid") from None
     except RecursionError:  # pragma: no cover - the depth check comes first
         raise InvalidRequest.one((), "JSON nested too deeply", "json_invalid") from None
+    _check_strings(value, ())
+    return value
+
+
+def _bad_text(s: str) -> bool:
+    try:
+        s.encode("utf-8")
+    except UnicodeEncodeError:
+        return True
+    return False
+
+
+def _check_strings(value: Any, loc: tuple[str | int, ...]) -> None:
+    """Refuse a lone surrogate (``"\\ud800"``, valid JSON, not Unicode) where it occurs."""
+    if isinstance(value, str):
+        if _bad_text(value):
+            raise InvalidRequest.one(loc, "contains a lone surrogate: not valid Unicode text",
+                                     "string_unicode")
+    elif isinstance(value, dict):
+        for key, item in value.items():
+            if _bad_text(key):
+                raise InvalidRequest.one((*loc, key), (
+                    "this key contains a lone surrogate: not valid Unicode text"),
+                    "string_unicode")
+            _check_strings(item, (*loc, key))
+    elif isinstance(value, list):
+        for i, item in enumerate(value):
+            if isinstance(item, (str, dict, list)):
+                _check_strings(item, (*loc, i))

@@ -9,15 +9,16 @@ from __future__ import annotations
 import threading
 from collections import OrderedDict
 from collections.abc import Callable
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, TypeVar
 
 from fastapi import APIRouter, Query, Request
 from fastapi.concurrency import run_in_threadpool
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel
 
 from tomoscope.api import contract
 from tomoscope.api.deps import EntryDep, asterism_column, unprocessable
 from tomoscope.api.registry import DatabaseEntry
+from tomoscope.service import results as out_models
 from tomoscope.service import work
 from tomoscope.service.errors import InvalidRequest
 from tomoscope.service.models import SelectRequest
@@ -25,15 +26,7 @@ from tomoscope.service.models import SelectRequest
 router = APIRouter(prefix="/databases/{db}", tags=["analyses"])
 
 _CACHE_SIZE = 64
-
-
-class AnalysisResult(BaseModel):
-    """An analysis result: the database it ran on and the analysis' own fields."""
-
-    model_config = ConfigDict(extra="allow")
-
-    database: str
-    analysis: str
+R = TypeVar("R", bound=BaseModel)
 
 
 def _cached(entry: DatabaseEntry, key: tuple[Any, ...], fn: Callable[[], Any]) -> Any:
@@ -55,8 +48,8 @@ def _cached(entry: DatabaseEntry, key: tuple[Any, ...], fn: Callable[[], Any]) -
     return value
 
 
-def _result(entry: DatabaseEntry, name: str, payload: dict[str, Any]) -> AnalysisResult:
-    return AnalysisResult(database=entry.id, analysis=name, **payload)
+def _result(model: type[R], entry: DatabaseEntry, name: str, payload: dict[str, Any]) -> R:
+    return model.model_validate({"database": entry.id, "analysis": name, **payload})
 
 
 def _columns(entry: DatabaseEntry, asterism: float | None, loc: list[Any]) -> list[int]:
@@ -76,7 +69,7 @@ def distribution(
     asterism: AsterismQ = None,
     bins: Annotated[int, Query(ge=2, le=500)] = 40,
     kind: Literal["total", "tomography", "noise"] = "total",
-) -> AnalysisResult:
+) -> out_models.DistributionResult:
     """Histogram, quartiles with bootstrap intervals and log-normal fit per asterism."""
     from tomoscope.analysis.distribution import error_distribution
 
@@ -89,13 +82,14 @@ def distribution(
         out = error_distribution(arr, errs.asterisms_arcmin[cols], bins=bins, seed=0)
         return {"kind": kind, "distributions": [d.to_dict() for d in out]}
 
-    return _result(entry, "distribution", _cached(entry, ("dist", tuple(cols), bins, kind), run))
+    payload = _cached(entry, ("dist", tuple(cols), bins, kind), run)
+    return _result(out_models.DistributionResult, entry, "distribution", payload)
 
 
 @router.get("/comparison-table", operation_id="comparison_table")
 def comparison_table(
     entry: EntryDep, kind: Literal["total", "tomography", "noise"] = "total"
-) -> AnalysisResult:
+) -> out_models.ComparisonTableResult:
     """The database's quartiles and each comparison profile's error per asterism (Table 2 of
     Farley et al. 2019)."""
     from tomoscope.analysis.comparison import comparison_table as table
@@ -107,7 +101,8 @@ def comparison_table(
     def run() -> dict[str, Any]:
         return dict(table(arr, errs.asterisms_arcmin, entry.db.comparisons, kind=kind).to_dict())
 
-    return _result(entry, "comparison-table", _cached(entry, ("ctable", kind), run))
+    payload = _cached(entry, ("ctable", kind), run)
+    return _result(out_models.ComparisonTableResult, entry, "comparison-table", payload)
 
 
 Parameter = Literal["r0_m", "theta0_arcsec", "heff_m", "gl_fraction"]
@@ -120,7 +115,7 @@ def density(
     x: Parameter = "r0_m",
     bins: Annotated[int, Query(ge=4, le=300)] = 60,
     log_x: bool = False,
-) -> AnalysisResult:
+) -> out_models.DensityResult:
     """2-D density of error against a parameter with 25/50/75 % contours, and the correlation
     coefficients (Pearson, Spearman) of error with r0, θ0, h̄ and ground fraction."""
     from tomoscope.analysis.correlation import correlations, density_2d
@@ -136,7 +131,8 @@ def density(
                 "density": d.to_dict(),
                 "correlations": [c.to_dict() for c in correlations(errors, params)]}
 
-    return _result(entry, "density", _cached(entry, ("density", col, x, bins, log_x), run))
+    payload = _cached(entry, ("density", col, x, bins, log_x), run)
+    return _result(out_models.DensityResult, entry, "density", payload)
 
 
 @router.get("/percentiles", operation_id="percentile_shift")
@@ -145,7 +141,7 @@ def percentiles(
     a: Annotated[float, Query(description="first Θ in arcmin")],
     b: Annotated[float, Query(description="second Θ in arcmin")],
     n_named: Annotated[int, Query(ge=0, le=200)] = 10,
-) -> AnalysisResult:
+) -> out_models.PercentileShiftResult:
     """Percentile of every profile at asterism ``a`` against ``b``; the profiles that change rank
     most are named."""
     from tomoscope.analysis.percentiles import percentile_shift
@@ -159,7 +155,8 @@ def percentiles(
                                ids=entry.db.profiles.ids.tolist())
         return dict(res.to_dict())
 
-    return _result(entry, "percentiles", _cached(entry, ("pct", a, b, n_named), run))
+    payload = _cached(entry, ("pct", a, b, n_named), run)
+    return _result(out_models.PercentileShiftResult, entry, "percentiles", payload)
 
 
 @router.get("/pairs", operation_id="similar_pairs")
@@ -169,7 +166,7 @@ def pairs(
     r0_rtol: Annotated[float, Query(gt=0, le=0.5)] = 0.02,
     theta0_rtol: Annotated[float, Query(gt=0, le=0.5)] = 0.02,
     n_pairs: Annotated[int, Query(ge=1, le=200)] = 20,
-) -> AnalysisResult:
+) -> out_models.PairsResult:
     """Pairs of profiles with nearly equal r0 and θ0 but very different tomographic error."""
     from tomoscope.analysis.pairs import similar_pairs
 
@@ -183,14 +180,14 @@ def pairs(
         return dict(res.to_dict())
 
     key = ("pairs", col, r0_rtol, theta0_rtol, n_pairs)
-    return _result(entry, "pairs", _cached(entry, key, run))
+    return _result(out_models.PairsResult, entry, "pairs", _cached(entry, key, run))
 
 
 @router.post(
     "/select", operation_id="select_profiles",
     openapi_extra=contract.json_body(SelectRequest, "target percentiles, weights, how many"),
 )
-async def select(entry: EntryDep, request: Request) -> AnalysisResult:
+async def select(entry: EntryDep, request: Request) -> out_models.SelectResult:
     """Single profiles nearest to given percentiles of error, r0 and θ0 at once, ranked."""
     obj = await contract.body_json(request)
     try:
@@ -200,7 +197,7 @@ async def select(entry: EntryDep, request: Request) -> AnalysisResult:
     return await run_in_threadpool(_select, entry, req)
 
 
-def _select(entry: DatabaseEntry, req: SelectRequest) -> AnalysisResult:
+def _select(entry: DatabaseEntry, req: SelectRequest) -> out_models.SelectResult:
     from tomoscope.analysis.selection import select_profiles
 
     if req.asterisms_arcmin is None:
@@ -217,4 +214,5 @@ def _select(entry: DatabaseEntry, req: SelectRequest) -> AnalysisResult:
         weights={str(k): v for k, v in req.weights.items()} if req.weights else None,
         n=min(req.n, len(entry.db)), joint=req.joint, ids=entry.db.profiles.ids.tolist(),
     )
-    return _result(entry, "select", {"selections": [s.to_dict() for s in out]})
+    payload = {"selections": [s.to_dict() for s in out]}
+    return _result(out_models.SelectResult, entry, "select", payload)

@@ -416,7 +416,8 @@ async def compression(
                             f"must be in 0 … {settings.max_asterism_arcmin:g} arcmin")
     ns = _n_layers(n_layers, int(entry.db.profiles.heights_m.size))
     sample = min(sample, len(entry.db))
-    _bound_compression(entry, float(asterism), ns, sample, contract.limits(request))
+    _bound(lambda: _bound_compression(entry, float(asterism), ns, sample,
+                                      contract.limits(request)))
     key = ("compression", float(asterism), tuple(ns), sample, seed, method)
     return await _cached(pool, entry, key,  # type: ignore[no-any-return]
                          lambda: _compression(entry, float(asterism), ns, sample, seed, method))
