@@ -155,3 +155,70 @@ class Selection(_Out):
 class SelectResult(_Analysis):
     analysis: Literal["select"]
     selections: list[Selection]
+
+
+# -- studies (scaling, averaging, compression) ----------------------------------------------
+class ScalingFitOut(_Out):
+    """σ²(Θ) = α Θ^β + σ0² fitted to one profile's errors (nm², Θ in arcmin)."""
+
+    alpha: float | None = Field(description="α in nm² arcmin^-β")
+    beta: float | None
+    sigma0_nm2: float | None = Field(description="σ0², the Θ = 0 variance, in nm²")
+    model_nm: list[float | None] = Field(description="√(α Θ^β + σ0²) at every diameter, nm")
+    residual: list[float | None] = Field(description="(σ²_data − σ²_model) / σ²_data")
+    max_abs_residual: float | None
+    flagged: bool = Field(description="the model does not fit (max |residual| > threshold)")
+
+
+class ScalingItem(_Out):
+    id: str
+    name: str
+    kind: str = Field(description="'profile' or the comparison kind ('eso35', 'category', ...)")
+    total_nm: list[float | None]
+    fit: ScalingFitOut
+
+
+class ScalingResult(_Out):
+    database: str
+    asterisms_arcmin: list[float]
+    threshold: float = Field(description="largest |fractional residual| of a good fit")
+    items: list[ScalingItem]
+
+
+class AveragedStats(_Out):
+    """Integrated parameters and error of the cumulative averages, one value per N."""
+
+    total_nm: list[float | None]
+    r0_m: list[float | None]
+    theta0_arcsec: list[float | None]
+    gl_fraction: list[float | None]
+
+
+class AveragingResult(_Out):
+    database: str
+    asterism_arcmin: float
+    n: list[int]
+    ids: list[str] = Field(description="profiles averaged, nearest to the joint median first")
+    distance: list[float | None] = Field(description="percentile-rank distance to (50, 50, 50)")
+    mean: AveragedStats
+    median: AveragedStats
+    member_error_nm: list[float | None] = Field(description="each averaged profile's own error")
+    member_median_error_nm: list[float | None] = Field(
+        description="running median of the members' own errors")
+    reference_total_cn2dh: float = Field(description="Σ J the median profiles are scaled to")
+
+
+class CompressionResult(_Out):
+    database: str
+    asterism_arcmin: float
+    method: str
+    n_layers: list[int]
+    percentiles_nm: dict[str, list[float | None]] = Field(
+        description="10/50/90 % error over the sample, per N, keyed '10', '50', '90'")
+    ratio_percentiles: dict[str, list[float | None]] = Field(
+        description="percentiles of error(N) / error(uncompressed), per N")
+    full_nm: list[float | None] = Field(description="10/50/90 % of the uncompressed errors")
+    sample_size: int
+    n_database: int
+    seed: int
+    elapsed_s: float
