@@ -46,9 +46,10 @@ PLAN_BYTES = 96  # u (×3 while built), position, index, 4 Lagrange weights, con
 BASE_BYTES = 8 * MIB
 
 # Seconds per unit of work, measured on a shared 2-core EPYC (benchmarks/bounds.py prints the
-# measured against the estimated times; the estimates are upper bounds, up to ~30× above a warm
-# engine's time for lists, since they count every refinement level for every profile).
-PHASE_S = 200e-9  # per phase-table element (cos and sin of the outer product)
+# measured against the estimated times). The estimates are upper bounds on a moderately loaded
+# machine (up to ~30× above a warm engine for lists: every refinement level is counted for every
+# profile); on one loaded 6× over its cores a single request took up to 1.5× its estimate.
+PHASE_S = 400e-9  # per phase-table element (cos and sin of the outer product)
 MATMUL_S = 2e-9  # per profile × layer × table sample (the χ tables)
 TABLE_S = 120e-9  # per profile × table sample × level (a refined profile's table is gathered)
 SLOT_S = 160e-6  # per K² × slots of a level's plan (distinct samples found pair by pair)
