@@ -14,11 +14,22 @@ from collections.abc import Callable
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from fastapi import APIRouter, HTTPException, Query
-from pydantic import BaseModel, Field
+from fastapi import APIRouter, HTTPException, Query, Request
 
+from tomoscope.api import contract
 from tomoscope.api.deps import EnginePoolDep, EntryDep, SettingsDep, asterism_column, unprocessable
 from tomoscope.api.registry import DatabaseEntry, finite_list
+from tomoscope.service import work
+from tomoscope.service.errors import InvalidRequest
+from tomoscope.service.limits import Limits
+from tomoscope.service.results import (
+    AveragedStats,
+    AveragingResult,
+    CompressionResult,
+    ScalingFitOut,
+    ScalingItem,
+    ScalingResult,
+)
 
 router = APIRouter(prefix="/databases/{db}", tags=["studies"])
 
@@ -36,75 +47,6 @@ the sweep ~2.5× cheaper and moves its percentiles by < 0.5 % (measured on the d
 Θ = 2′), far less than the sampling scatter of percentiles over a few hundred profiles."""
 MAX_COMPRESSION_SAMPLE = 1000
 MAX_COMPRESSION_N = 12
-
-
-# --- response models ---------------------------------------------------------------------------
-
-
-class ScalingFitOut(BaseModel):
-    """σ²(Θ) = α Θ^β + σ0² fitted to one profile's errors (nm², Θ in arcmin)."""
-
-    alpha: float | None = Field(description="α in nm² arcmin^-β")
-    beta: float | None
-    sigma0_nm2: float | None = Field(description="σ0², the Θ = 0 variance, in nm²")
-    model_nm: list[float | None] = Field(description="√(α Θ^β + σ0²) at every diameter, nm")
-    residual: list[float | None] = Field(description="(σ²_data − σ²_model) / σ²_data")
-    max_abs_residual: float | None
-    flagged: bool = Field(description="the model does not fit (max |residual| > threshold)")
-
-
-class ScalingItem(BaseModel):
-    id: str
-    name: str
-    kind: str = Field(description="'profile' or the comparison kind ('eso35', 'category', ...)")
-    total_nm: list[float | None]
-    fit: ScalingFitOut
-
-
-class ScalingResult(BaseModel):
-    database: str
-    asterisms_arcmin: list[float]
-    threshold: float = Field(description="largest |fractional residual| of a good fit")
-    items: list[ScalingItem]
-
-
-class AveragedStats(BaseModel):
-    """Integrated parameters and error of the cumulative averages, one value per N."""
-
-    total_nm: list[float | None]
-    r0_m: list[float | None]
-    theta0_arcsec: list[float | None]
-    gl_fraction: list[float | None]
-
-
-class AveragingResult(BaseModel):
-    database: str
-    asterism_arcmin: float
-    n: list[int]
-    ids: list[str] = Field(description="profiles averaged, nearest to the joint median first")
-    distance: list[float | None] = Field(description="percentile-rank distance to (50, 50, 50)")
-    mean: AveragedStats
-    median: AveragedStats
-    member_error_nm: list[float | None] = Field(description="each averaged profile's own error")
-    member_median_error_nm: list[float | None] = Field(
-        description="running median of the members' own errors")
-    reference_total_cn2dh: float = Field(description="Σ J the median profiles are scaled to")
-
-
-class CompressionResult(BaseModel):
-    database: str
-    asterism_arcmin: float
-    method: str
-    n_layers: list[int]
-    percentiles_nm: dict[str, list[float | None]] = Field(
-        description="10/50/90 % error over the sample, per N, keyed '10', '50', '90'")
-    ratio_percentiles: dict[str, list[float | None]] = Field(
-        description="percentiles of error(N) / error(uncompressed), per N")
-    full_nm: list[float | None] = Field(description="10/50/90 % of the uncompressed errors")
-    sample_size: int
-    n_database: int
-    seed: int
-    elapsed_s: float
 
 
 # --- cache -------------------------------------------------------------------------------------
@@ -197,8 +139,41 @@ def _scaling(entry: DatabaseEntry, targets: list[tuple[str, str, str]]) -> Scali
                          threshold=RESIDUAL_THRESHOLD, items=items)
 
 
+def _bound_scaling(entry: DatabaseEntry, targets: list[tuple[str, str, str]],
+                   limits: Limits) -> None:
+    from tomoscope.analysis.scaling import DEFAULT_DIAMETERS_ARCMIN
+
+    db = entry.db
+    comparisons = {c.name: c for c in db.comparisons}
+    n_rows = sum(1 for t in targets if t[2] == "profile")
+    loc = ("query", "ids")
+    seconds = 0.0
+    # the quadrature plans of the 17 diameters are made once and shared by the calls
+    plan = True
+    if n_rows:
+        seconds += work.study_check(db.profiles.heights_m, db.system, DEFAULT_DIAMETERS_ARCMIN,
+                                    n_rows, limits, loc, "the profiles asked for").seconds
+        plan = False
+    for i, _, kind in targets:
+        if kind != "profile":
+            c = comparisons[i]
+            seconds += work.study_check(np.asarray(c.heights_m, dtype=float), db.system,
+                                        DEFAULT_DIAMETERS_ARCMIN, 1, limits, loc,
+                                        f"comparison profile {i}", plan=plan).seconds
+            plan = False
+    _check_total(seconds, limits, loc)
+
+
+def _check_total(seconds: float, limits: Limits, loc: tuple[str, ...]) -> None:
+    if seconds > limits.max_request_seconds:
+        raise unprocessable(list(loc), (
+            f"the study would take about {seconds:.3g} s, over the limit of "
+            f"{limits.max_request_seconds:g} s per request"), "work_limit")
+
+
 @router.get("/scaling", operation_id="asterism_scaling")
 async def scaling(
+    request: Request,
     entry: EntryDep,
     pool: EnginePoolDep,
     ids: Annotated[str | None, Query(
@@ -209,6 +184,7 @@ async def scaling(
     """Total error at Θ = 0 … 4 arcmin (17 diameters) of chosen profiles, and the fit of
     σ² = α Θ^β + σ0² to each (Farley et al. 2019, §4.1), for the database's system."""
     targets = _scaling_targets(entry, ids)
+    _bound(lambda: _bound_scaling(entry, targets, contract.limits(request)))
     key = ("scaling", tuple(t[0] for t in targets))
     return await _cached(pool, entry, key, lambda: _scaling(entry, targets))  # type: ignore[no-any-return]
 
@@ -242,6 +218,7 @@ def _averaging(entry: DatabaseEntry, col: int, n: int) -> AveragingResult:
 
 @router.get("/averaging", operation_id="averaging_study")
 async def averaging(
+    request: Request,
     entry: EntryDep,
     pool: EnginePoolDep,
     asterism: Annotated[float, Query(description="Θ in arcmin, one the database was built at")],
@@ -252,6 +229,9 @@ async def averaging(
     (Farley et al. 2019, §4.4)."""
     col = asterism_column(entry, asterism, ["query", "asterism"])
     n = min(n, len(entry.db))
+    _bound(lambda: work.study_check(
+        entry.db.profiles.heights_m, entry.db.system, asterism, 2 * n, contract.limits(request),
+        ("query", "n"), f"averaging {n} profiles"))
     return await _cached(pool, entry, ("averaging", col, n),  # type: ignore[no-any-return]
                          lambda: _averaging(entry, col, n))
 
@@ -297,8 +277,33 @@ def _compression(entry: DatabaseEntry, asterism: float, ns: list[int], sample: i
     )
 
 
+def _bound_compression(entry: DatabaseEntry, asterism: float, ns: list[int], sample: int,
+                       limits: Limits) -> None:
+    """The sample's uncompressed errors (one call) and each compressed profile alone (its
+    altitudes are its own): bounded with the database's top altitude for every layer."""
+    h = entry.db.profiles.heights_m
+    loc = ("query", "sample")
+    what = f"a sample of {sample} profiles at {asterism:g} arcmin"
+    seconds = work.study_check(h, entry.db.system, asterism, sample, limits, loc, what).seconds
+    top = float(h.max())
+    for n in ns:
+        hc = np.linspace(0.0, top, n) if n > 1 else np.array([top])
+        first = work.study_check(hc, entry.db.system, asterism, 1, limits, loc, what)
+        rest = work.study_check(hc, entry.db.system, asterism, 1, limits, loc, what, plan=False)
+        seconds += first.seconds + (sample - 1) * rest.seconds
+    _check_total(seconds, limits, loc)
+
+
+def _bound(check: Callable[[], Any]) -> None:
+    try:
+        check()
+    except InvalidRequest as exc:
+        raise contract.unprocessable(exc, ()) from None
+
+
 @router.get("/compression", operation_id="compression_sweep")
 async def compression(
+    request: Request,
     entry: EntryDep,
     pool: EnginePoolDep,
     settings: SettingsDep,
@@ -320,6 +325,8 @@ async def compression(
                             f"must be in 0 … {settings.max_asterism_arcmin:g} arcmin")
     ns = _n_layers(n_layers, int(entry.db.profiles.heights_m.size))
     sample = min(sample, len(entry.db))
+    _bound(lambda: _bound_compression(entry, float(asterism), ns, sample,
+                                      contract.limits(request)))
     key = ("compression", float(asterism), tuple(ns), sample, seed, method)
     return await _cached(pool, entry, key,  # type: ignore[no-any-return]
                          lambda: _compression(entry, float(asterism), ns, sample, seed, method))

@@ -1,0 +1,224 @@
+"""The answers of the analyses (DESIGN.md section 5), typed: the one definition of their JSON.
+
+Each analysis' ``to_dict()`` is validated against its model here (unknown fields are refused, so
+a change of an analysis shows up in the tests, not in a client). ``None`` stands for NaN.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+F = float | None
+
+
+class _Out(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class _Analysis(_Out):
+    database: str
+
+
+class Histogram(_Out):
+    edges: list[F]
+    counts: list[int]
+    density: list[F]
+    lognormal_density: list[F]
+
+
+class LognormalFit(_Out):
+    mu: F
+    sigma: F
+    median_nm: F
+    mean_nm: F
+    ks_statistic: F
+    ks_pvalue: F
+    n: int
+
+
+class DistributionSummary(_Out):
+    asterism_arcmin: F
+    n: int
+    mean_nm: F
+    std_nm: F
+    min_nm: F
+    max_nm: F
+    quartiles_nm: list[F]
+    quartile_ci_nm: list[list[F]]
+    ci_level: float
+    n_boot: int
+    lognormal: LognormalFit
+    histogram: Histogram
+
+
+class DistributionResult(_Analysis):
+    analysis: Literal["distribution"]
+    kind: Literal["total", "tomography", "noise"]
+    distributions: list[DistributionSummary]
+
+
+class ComparisonRow(_Out):
+    name: str
+    kind: str
+    n_profiles: int
+    q1_nm: list[F]
+    median_nm: list[F]
+    q3_nm: list[F]
+    percentile: list[F]
+
+
+class ComparisonTableResult(_Analysis):
+    analysis: Literal["comparison-table"]
+    asterisms_arcmin: list[float]
+    kind_of_error: str
+    rows: list[ComparisonRow]
+
+
+class Density2D(_Out):
+    x_name: str
+    x_edges: list[F]
+    y_edges_nm: list[F]
+    density: list[list[F]]
+    levels: dict[str, F]
+    enclosed: dict[str, F]
+    x_median: F
+    y_median_nm: F
+    x_bin_median_nm: list[F]
+    log_x: bool
+
+
+class Correlation(_Out):
+    parameter: str
+    pearson_r: F
+    pearson_p: F
+    spearman_rho: F
+    spearman_p: F
+    n: int
+
+
+class DensityResult(_Analysis):
+    analysis: Literal["density"]
+    asterism_arcmin: float
+    density: Density2D
+    correlations: list[Correlation]
+
+
+class Movers(_Out):
+    index: list[int]
+    id: list[str] | None
+    percentile_a: list[F]
+    percentile_b: list[F]
+    shift: list[F]
+
+
+class PercentileShiftResult(_Analysis):
+    analysis: Literal["percentiles"]
+    asterism_a_arcmin: float
+    asterism_b_arcmin: float
+    spearman_rho: F
+    movers: Movers
+    percentile_a: list[F] | None = None
+    percentile_b: list[F] | None = None
+
+
+class PairsResult(_Analysis):
+    analysis: Literal["pairs"]
+    r0_rtol: float
+    theta0_rtol: float
+    i: list[int]
+    j: list[int]
+    ids_i: list[str] | None
+    ids_j: list[str] | None
+    error_i_nm: list[F]
+    error_j_nm: list[F]
+    delta_nm: list[F]
+    r0_i_m: list[F]
+    r0_j_m: list[F]
+    theta0_i_arcsec: list[F]
+    theta0_j_arcsec: list[F]
+    n_similar: int
+
+
+class Selection(_Out):
+    asterisms_arcmin: list[float]
+    targets: dict[str, float]
+    weights: dict[str, float]
+    index: list[int]
+    ids: list[str] | None
+    distance: list[F]
+    percentiles: dict[str, list[F]] = Field(description="per quantity, each profile's percentile")
+    values: dict[str, list[F]]
+
+
+class SelectResult(_Analysis):
+    analysis: Literal["select"]
+    selections: list[Selection]
+
+
+# -- studies (scaling, averaging, compression) ----------------------------------------------
+class ScalingFitOut(_Out):
+    """σ²(Θ) = α Θ^β + σ0² fitted to one profile's errors (nm², Θ in arcmin)."""
+
+    alpha: float | None = Field(description="α in nm² arcmin^-β")
+    beta: float | None
+    sigma0_nm2: float | None = Field(description="σ0², the Θ = 0 variance, in nm²")
+    model_nm: list[float | None] = Field(description="√(α Θ^β + σ0²) at every diameter, nm")
+    residual: list[float | None] = Field(description="(σ²_data − σ²_model) / σ²_data")
+    max_abs_residual: float | None
+    flagged: bool = Field(description="the model does not fit (max |residual| > threshold)")
+
+
+class ScalingItem(_Out):
+    id: str
+    name: str
+    kind: str = Field(description="'profile' or the comparison kind ('eso35', 'category', ...)")
+    total_nm: list[float | None]
+    fit: ScalingFitOut
+
+
+class ScalingResult(_Out):
+    database: str
+    asterisms_arcmin: list[float]
+    threshold: float = Field(description="largest |fractional residual| of a good fit")
+    items: list[ScalingItem]
+
+
+class AveragedStats(_Out):
+    """Integrated parameters and error of the cumulative averages, one value per N."""
+
+    total_nm: list[float | None]
+    r0_m: list[float | None]
+    theta0_arcsec: list[float | None]
+    gl_fraction: list[float | None]
+
+
+class AveragingResult(_Out):
+    database: str
+    asterism_arcmin: float
+    n: list[int]
+    ids: list[str] = Field(description="profiles averaged, nearest to the joint median first")
+    distance: list[float | None] = Field(description="percentile-rank distance to (50, 50, 50)")
+    mean: AveragedStats
+    median: AveragedStats
+    member_error_nm: list[float | None] = Field(description="each averaged profile's own error")
+    member_median_error_nm: list[float | None] = Field(
+        description="running median of the members' own errors")
+    reference_total_cn2dh: float = Field(description="Σ J the median profiles are scaled to")
+
+
+class CompressionResult(_Out):
+    database: str
+    asterism_arcmin: float
+    method: str
+    n_layers: list[int]
+    percentiles_nm: dict[str, list[float | None]] = Field(
+        description="10/50/90 % error over the sample, per N, keyed '10', '50', '90'")
+    ratio_percentiles: dict[str, list[float | None]] = Field(
+        description="percentiles of error(N) / error(uncompressed), per N")
+    full_nm: list[float | None] = Field(description="10/50/90 % of the uncompressed errors")
+    sample_size: int
+    n_database: int
+    seed: int
+    elapsed_s: float
