@@ -178,7 +178,8 @@ OTHERS: list[tuple[str, str, Any, tuple[Any, ...]]] = [
      {"weights": {"\ud800": 1}}, ("body", "weights", "\\ud800")),
     ("select unbuilt asterism", "/databases/default/select", {"asterisms_arcmin": [3.3]},
      ("body", "asterisms_arcmin", 0)),
-    ("select nested", "/databases/default/select", b"[" * 60_000, ("body",)),  # under the 64 KiB cap
+    # the nested body stays under the 64 KiB JSON cap, so it reaches the depth check
+    ("select nested", "/databases/default/select", b"[" * 60_000, ("body",)),
     ("job outer scale 1e300", "/jobs", {"system": {"outer_scale_m": 1e300}},
      ("body", "system", "outer_scale_m")),
     ("job wavelength 1e-300", "/jobs", {"system": {"wavelength_m": 1e-300}},
