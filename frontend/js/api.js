@@ -138,7 +138,7 @@ function comparisonErrors(errors, asterisms) {
 /**
  * Comparison profiles (ESO 35-layer, category means, cluster means and medoids).
  * @returns {{name: string, kind: string, heights_m: number[], cn2dh: number[], total: number[],
- *   r0_m: number, theta0_arcsec: number}[]}
+ *   r0_m: number, theta0_arcsec: number, heff_m: number, gl_fraction: number}[]}
  */
 export function adaptComparisons(raw, asterisms) {
   const list = Array.isArray(raw) ? raw : raw.items ?? raw.comparisons ?? [];
@@ -154,6 +154,8 @@ export function adaptComparisons(raw, asterisms) {
       total: comparisonErrors(c.errors ?? c, asterisms),
       r0_m: numeric(p.r0_m ?? c.r0_m ?? r0FromCn2dh(cn2dh)),
       theta0_arcsec: numeric(p.theta0_arcsec ?? c.theta0_arcsec ?? theta0FromCn2dh(heights, cn2dh)),
+      heff_m: numeric(p.heff_m ?? c.heff_m ?? NaN),
+      gl_fraction: numeric(p.gl_fraction ?? c.gl_fraction ?? NaN),
     };
   });
 }

@@ -1,13 +1,18 @@
-// The tomoscope dashboard: every distribution is drawn from one request (the database's columnar
-// table); the selected profile, the asterisms shown and the system live in location.hash.
+// The tomoscope dashboard. One render path: the state lives in location.hash (state.js), every
+// change goes through commit() (the only writer of the hash) or a pasted link (hashchange), and
+// render() brings the screen to the state, redrawing only the parts whose inputs changed.
+// Distributions are drawn from the database's columnar table; densities, percentile shifts, the
+// representative-profile search, fits and tables come from the API's analyses.
 
 import { ApiError, adaptComparisons, adaptTable, request } from "./api.js";
 import { runJob } from "./jobs.js";
 import { setMarker } from "./marker.js";
-import { COLOURS, densityFigure, fmt, histogramFigure, percentileFigure, profileFigure } from "./plots.js";
+import {
+  COLOURS, DENSITY_PARAMS, densityFigure, exportFigure, fmt, histogramFigure, percentileFigure, profileFigure,
+} from "./plots.js";
 import { formatHash, parseHash } from "./state.js";
-import { nearestToPercentiles, percentileRanks } from "./stats.js";
-import { initViews, showView } from "./views.js";
+import { BANDS, inUnits, percentileRanks } from "./stats.js";
+import { drawExplain, drawStudy, STUDY_VIEWS } from "./views.js";
 
 const $ = (sel) => document.querySelector(sel);
 
@@ -15,21 +20,21 @@ const app = {
   state: parseHash(location.hash),
   databases: [],
   baseDb: null, // the database whose profiles are shown (its own system = "as built")
-  current: null, // the bundle drawn now: {key, dbId, summary, table, comparisons, pct, ...}
+  current: null, // the bundle drawn now: {key, dbId, summary, table, comparisons, ...}
   bundles: new Map(), // system key -> bundle: going back to a system is instant
-  profiles: new Map(), // "db/id" -> profile detail
-  median: new Map(), // db -> median profile
-  gl: webglAvailable(),
+  profiles: new Map(), // "db/id" -> profile detail (promise)
+  median: new Map(), // db -> median profile (promise)
+  analyses: new Map(), // API path -> answer (promise); databases never change
+  drawn: new Map(), // plot div id -> key of what it shows
   firstPaintDone: false,
-  selectSeq: 0,
+  bundleListeners: [],
+  gl: webglAvailable(),
 };
-
-// -- small UI helpers ----------------------------------------------------------------------------
 
 /**
  * Whether plotly's WebGL traces can run here. They need WebGL and, since regl compiles its shaders
- * with `new Function`, a Content-Security-Policy that allows eval; a strict `script-src 'self'`
- * forbids it, and then the SVG traces are used (slower to draw, same pictures).
+ * with `new Function`, a Content-Security-Policy that allows eval; otherwise the 10 000 points are
+ * SVG (the same picture, several times slower to draw).
  */
 function webglAvailable() {
   try {
@@ -39,12 +44,13 @@ function webglAvailable() {
     return false;
   }
   try {
-    const c = document.createElement("canvas");
-    return Boolean(c.getContext("webgl"));
+    return Boolean(document.createElement("canvas").getContext("webgl"));
   } catch {
     return false;
   }
 }
+
+// -- small UI helpers ----------------------------------------------------------------------------
 
 function setStatus(text, busy = false) {
   const el = $("#status");
@@ -69,6 +75,7 @@ export function showError(context, err) {
   box.append(item);
 }
 
+/** The only writer of location.hash: replaces it (no history entry, no hashchange event). */
 function writeHash() {
   const h = formatHash(app.state);
   if (h !== location.hash && !(h === "#" && location.hash === "")) {
@@ -76,26 +83,44 @@ function writeHash() {
   }
 }
 
+/** Change the state, write the address, bring the screen to it. */
+export function commit(patch) {
+  Object.assign(app.state, patch);
+  writeHash();
+  return scheduleRender();
+}
+
 const nextFrame = () => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)));
 
-function plotConfig(name) {
+function plotConfig() {
   return {
     responsive: true,
     displaylogo: false,
-    modeBarButtonsToRemove: ["lasso2d", "select2d"],
-    toImageButtonOptions: { format: "png", filename: `tomoscope-${name}`, scale: 2 },
+    // the card's PNG button exports the figure with its title, key and selection
+    modeBarButtonsToRemove: ["lasso2d", "select2d", "toImage"],
   };
 }
 
-async function draw(div, fig, name) {
-  await Plotly.react(div, fig.data, fig.layout, plotConfig(name));
+async function draw(div, fig) {
+  div.classList.toggle("gl-under", Boolean(fig.meta?.gl));
+  await Plotly.react(div, fig.data, fig.layout, plotConfig());
+  div._meta = fig.meta;
   div.dataset.drawn = "true";
   div.closest(".card")?.classList.remove("loading");
 }
 
+/** An analysis answer of the API, fetched once per path. */
+export function analysis(path) {
+  if (!app.analyses.has(path)) {
+    const p = request(path);
+    app.analyses.set(path, p);
+    p.catch(() => app.analyses.delete(path));
+  }
+  return app.analyses.get(path);
+}
+
 // -- plotly.js, served by the API from the plotly wheel under a versioned URL --------------------
 
-/** Wait for a script element to load; false if it failed. */
 function scriptLoaded(el) {
   return new Promise((resolve) => {
     el.addEventListener("load", () => resolve(true), { once: true });
@@ -125,29 +150,45 @@ async function loadPlotly() {
 
 // -- databases and systems -----------------------------------------------------------------------
 
-function describeSystem(sys) {
+export function describeSystem(sys) {
   if (!sys) return "system unknown";
   const gs = sys.lgs_altitude_m === null || sys.lgs_altitude_m === undefined
     ? `${sys.n_lgs} NGS`
     : `${sys.n_lgs} LGS at ${fmt(sys.lgs_altitude_m / 1000)} km`;
-  return `${gs} · noise ${fmt(sys.noise_rad2)} rad² · D ${fmt(sys.telescope_diameter_m)} m`;
+  const extra = [];
+  if (sys.zenith_deg) extra.push(`zenith ${fmt(sys.zenith_deg)}°`);
+  if (sys.outer_scale_m !== undefined && sys.outer_scale_m !== 25) extra.push(`L0 ${fmt(sys.outer_scale_m)} m`);
+  return [`${gs}`, `noise ${fmt(sys.noise_rad2)} rad²`, `D ${fmt(sys.telescope_diameter_m)} m`, ...extra].join(" · ");
+}
+
+/** A database's name in the list: job results carry their system and id, so two never read alike. */
+function databaseLabel(d) {
+  const ast = (d.asterisms_arcmin ?? []).map(fmt).join(", ");
+  if (d.source === "default" || d.is_default || !d.system) return `${d.name} (${d.n_profiles} profiles)`;
+  const base = String(d.name).split(" / ")[0];
+  return `${base} · Θ ${ast}′ · ${describeSystem(d.system)} (${d.n_profiles} profiles, ${d.id.slice(0, 8)})`;
 }
 
 function systemKey(baseDb, sys) {
   return JSON.stringify([baseDb, sys ?? null]);
 }
 
-/** Define `obj[name]` as `compute()`, evaluated once on first read. */
-function lazy(obj, name, compute) {
-  Object.defineProperty(obj, name, {
-    configurable: true,
-    enumerable: true,
-    get() {
-      const value = compute();
-      Object.defineProperty(obj, name, { value, enumerable: true });
-      return value;
-    },
-  });
+async function refreshDatabases() {
+  try {
+    app.databases = await request("/databases");
+  } catch (err) {
+    showError("list of databases", err);
+  }
+  const sel = $("#db-select");
+  const shown = app.databases.filter((d) => d.has_errors !== false);
+  sel.replaceChildren(...shown.map((d) => {
+    const o = document.createElement("option");
+    o.value = d.id;
+    o.textContent = databaseLabel(d);
+    o.selected = d.id === app.baseDb;
+    return o;
+  }));
+  return app.databases;
 }
 
 /** Load (or take from the cache) the table and comparisons of one database. */
@@ -166,63 +207,53 @@ async function loadBundle(key, dbId, summary) {
   const table = adaptTable(rawTable);
   if (table.asterisms.length === 0) throw new ApiError(`database ${dbId} has no error table yet`);
   const comparisons = adaptComparisons(rawComparisons, table.asterisms);
-  const bundle = {
-    key,
-    dbId,
-    summary,
-    table,
-    comparisons,
-    tag: describeSystem(summary?.system),
-  };
-  // Percentile ranks (a sort per column) are computed on first use: the histograms of the
-  // first paint do not need them.
+  const bundle = { key, dbId, summary, table, comparisons, tag: describeSystem(summary?.system) };
+  // Percentile ranks (the API's mid-rank definition) on first use: the first paint needs none.
   lazy(bundle, "pct", () => table.total.map((col) => percentileRanks(col)));
   lazy(bundle, "pctR0", () => percentileRanks(table.r0_m));
   lazy(bundle, "pctTheta0", () => percentileRanks(table.theta0_arcsec));
-  app.bundles.set(key, bundle);
+  lazy(bundle, "pctHeff", () => percentileRanks(table.heff_m));
+  lazy(bundle, "pctGl", () => percentileRanks(table.gl_fraction));
   performance.mark("tomoscope:table-ready");
+  app.bundles.set(key, bundle);
   return bundle;
 }
 
-async function refreshDatabases() {
-  app.databases = await request("/databases");
-  return app.databases;
+function lazy(obj, name, compute) {
+  Object.defineProperty(obj, name, {
+    configurable: true,
+    enumerable: true,
+    get() {
+      const value = compute();
+      Object.defineProperty(obj, name, { value, enumerable: true });
+      return value;
+    },
+  });
 }
 
-/** Show the base database as built (system null) or recomputed for another system. */
-async function showSystem(system) {
-  const base = app.databases.find((d) => d.id === app.baseDb);
-  const key = systemKey(app.baseDb, system);
-  let bundle = app.bundles.get(key);
-  if (!bundle) {
-    let dbId = app.baseDb;
-    let summary = base;
-    if (system) {
-      const overrides = {};
-      if (system.n_lgs !== null && system.n_lgs !== undefined) overrides.n_lgs = system.n_lgs;
-      if (system.noise_rad2 !== null && system.noise_rad2 !== undefined) overrides.noise_rad2 = system.noise_rad2;
-      if (system.lgs_altitude_m !== undefined) overrides.lgs_altitude_m = system.lgs_altitude_m;
-      const body = { database: app.baseDb, system: overrides };
-      if (system.asterisms_arcmin?.length) body.asterisms_arcmin = system.asterisms_arcmin;
-      setStatus("computing the errors of every profile for the new system…", true);
-      showProgress(0, "queued");
-      try {
-        dbId = await runJob(body, showProgress);
-      } finally {
-        hideProgress();
-      }
-      summary = (await refreshDatabases()).find((d) => d.id === dbId) ?? { id: dbId, name: dbId };
+/** The bundle of (database, system): a job computes it if the system is not the one built. */
+async function ensureBundle(base, system) {
+  const key = systemKey(base.id, system);
+  if (app.bundles.has(key)) return app.bundles.get(key);
+  let dbId = base.id;
+  let summary = base;
+  if (system) {
+    const overrides = {};
+    if (system.n_lgs !== null && system.n_lgs !== undefined) overrides.n_lgs = system.n_lgs;
+    if (system.noise_rad2 !== null && system.noise_rad2 !== undefined) overrides.noise_rad2 = system.noise_rad2;
+    if (system.lgs_altitude_m !== undefined) overrides.lgs_altitude_m = system.lgs_altitude_m;
+    const body = { database: base.id, system: overrides };
+    if (system.asterisms_arcmin?.length) body.asterisms_arcmin = system.asterisms_arcmin;
+    setStatus("computing the errors of every profile for the new system…", true);
+    showProgress(0, "queued");
+    try {
+      dbId = await runJob(body, showProgress);
+    } finally {
+      hideProgress();
     }
-    bundle = await loadBundle(key, dbId, summary);
+    summary = (await refreshDatabases()).find((d) => d.id === dbId) ?? { id: dbId, name: dbId };
   }
-  app.current = bundle;
-  app.state.system = system;
-  document.body.dataset.systemKey = key;
-  document.body.dataset.database = bundle.dbId;
-  await drawAll();
-  renderHistory();
-  fillSystemForm(bundle);
-  setStatus(`${bundle.table.n} profiles · ${bundle.tag} · Θ = ${bundle.table.asterisms.map(fmt).join(", ")}′`);
+  return loadBundle(key, dbId, summary);
 }
 
 function showProgress(fraction, status) {
@@ -237,9 +268,33 @@ function hideProgress() {
   $("#job-progress").hidden = true;
 }
 
-// -- drawing ---------------------------------------------------------------------------------------
+// -- the render path -----------------------------------------------------------------------------
 
-function asterismIndex(t, value, fallback) {
+let rendering = null;
+let renderAgain = false;
+
+/** Run render() now, or once more after the one running (state changes are never lost). */
+function scheduleRender() {
+  if (rendering) {
+    renderAgain = true;
+    return rendering;
+  }
+  rendering = (async () => {
+    do {
+      renderAgain = false;
+      try {
+        await render();
+      } catch (err) {
+        showError("drawing the dashboard", err);
+        setStatus("could not draw the data: see the message above");
+      }
+    } while (renderAgain);
+    rendering = null;
+  })();
+  return rendering;
+}
+
+export function asterismIndex(t, value, fallback) {
   if (value !== null && value !== undefined) {
     const i = t.asterisms.findIndex((a) => Math.abs(a - value) < 1e-9);
     if (i >= 0) return i;
@@ -247,24 +302,140 @@ function asterismIndex(t, value, fallback) {
   return fallback;
 }
 
-function fillAsterismSelect(sel, t, k) {
-  sel.replaceChildren(...t.asterisms.map((a, i) => {
-    const o = document.createElement("option");
-    o.value = String(a);
-    o.textContent = `${fmt(a)}′`;
-    o.selected = i === k;
-    return o;
-  }));
+function fillSelect(sel, options, value) {
+  const want = options.map(([v, label]) => `${v}\u0000${label}`).join("\u0001");
+  if (sel.dataset.options !== want) {
+    sel.replaceChildren(...options.map(([v, label]) => {
+      const o = document.createElement("option");
+      o.value = String(v);
+      o.textContent = label;
+      return o;
+    }));
+    sel.dataset.options = want;
+  }
+  sel.value = String(value);
+}
+
+async function render() {
+  const s = app.state;
+  // 1. the database and the system
+  const dbs = app.databases;
+  let base = s.db ? dbs.find((d) => d.id === s.db) : null;
+  if (s.db && !base) {
+    showError("database", new ApiError(`no database ${s.db}; showing the default one`));
+    s.db = null;
+  }
+  base = base || dbs.find((d) => d.is_default) || dbs[0];
+  if (!base) throw new ApiError("the server has no database");
+  if (app.baseDb !== base.id) {
+    app.baseDb = base.id;
+    $("#db-select").value = base.id;
+  }
+  // The database as built first, so that "as built" is one click away even when the link asks
+  // for another system.
+  await ensureBundle(base, null);
+  let bundle;
+  try {
+    bundle = await ensureBundle(base, s.system);
+  } catch (err) {
+    showError("another system", err);
+    setStatus("the new system could not be computed; the plots show the database as built");
+    s.system = null;
+    bundle = await ensureBundle(base, null);
+  }
+  const changed = app.current !== bundle;
+  app.current = bundle;
+  const t = bundle.table;
+  document.body.dataset.systemKey = bundle.key;
+  document.body.dataset.database = bundle.dbId;
+  // 2. the asterisms shown, normalised to built ones
+  const mid = Math.floor((t.asterisms.length - 1) / 2);
+  s.a = t.asterisms[asterismIndex(t, s.a, mid)];
+  s.pa = t.asterisms[asterismIndex(t, s.pa, 0)];
+  s.pb = t.asterisms[asterismIndex(t, s.pb, t.asterisms.length - 1)];
+  if (s.profile && !t.index.has(s.profile)) {
+    showError("selection", new ApiError(`profile ${s.profile} is not in database ${bundle.dbId}`));
+    s.profile = null;
+  }
+  writeHash();
+  if (changed) {
+    fillSystemForm(bundle);
+    renderHistory();
+    fillOverlaySelect();
+    for (const fn of app.bundleListeners) fn(bundle);
+  }
+  const astOptions = t.asterisms.map((a) => [a, `${fmt(a)}′`]);
+  for (const [sel, v] of [["#density-asterism", s.a], ["#pick-asterism", s.a], ["#pct-a", s.pa], ["#pct-b", s.pb], ["#study-asterism", s.a]]) fillSelect($(sel), astOptions, v);
+  $("#density-x").value = s.x;
+  $("#units").value = s.units;
+  $("#overlay-median").checked = s.median;
+  fillOverlayValue();
+  for (const el of document.querySelectorAll(".system-tag")) el.textContent = systemTagText(bundle);
+  showTabs(s.view);
+
+  // 3. the parts of the view shown, each redrawn only when what it shows changed
+  if (s.view === "distributions") {
+    await renderHistograms();
+    if (!app.firstPaintDone) {
+      // First meaningful paint: the error distribution of every asterism is on the screen.
+      await nextFrame();
+      app.firstPaintDone = true;
+      performance.mark("tomoscope:first-meaningful-paint");
+    }
+    await renderDensity();
+    await renderPercentiles();
+    await renderProfile();
+    placeMarkers();
+    renderExplain();
+  } else {
+    await renderProfileOnly();
+    await drawStudy(s.view, studyContext());
+  }
+  renderSelectionInfo();
+  renderPicker();
+  bindPlotClicks();
+  setStatus(`${t.n} profiles · ${bundle.tag} · Θ = ${t.asterisms.map(fmt).join(", ")}′`);
+  performance.mark("tomoscope:all-plots-drawn");
+  document.body.dataset.ready = "true";
+  document.body.dataset.view = s.view;
+  if (s.profile) document.body.dataset.selected = s.profile;
+  else delete document.body.dataset.selected;
+}
+
+function studyContext() {
+  return { app, analysis, commit, showError, selectProfile, draw, systemTagText, selectedSpec };
 }
 
 function systemTagText(b) {
   return `${b.tag} · database ${b.summary?.name ?? b.dbId}`;
 }
 
-async function drawAll() {
+function showTabs(view) {
+  for (const sec of document.querySelectorAll("main > .view")) sec.hidden = sec.id !== `view-${view}`;
+  for (const tab of document.querySelectorAll(".tabs a[data-view]")) {
+    if (tab.dataset.view === view) tab.setAttribute("aria-current", "page");
+    else tab.removeAttribute("aria-current");
+  }
+}
+
+/** Redraw a plot when `key` differs from what it shows. */
+async function part(div, key, build) {
+  if (app.drawn.get(div.id) === key && div.dataset.drawn) return false;
+  const fig = await build();
+  if (!fig) return false;
+  await draw(div, fig);
+  app.drawn.set(div.id, key);
+  return true;
+}
+
+function size(div) {
+  // Sizes rounded to 20 px: a redraw (labels placed anew) only when the plot really changed.
+  return [Math.round((div.clientWidth || 400) / 20) * 20, Math.round((div.clientHeight || 300) / 20) * 20];
+}
+
+async function renderHistograms() {
   const b = app.current;
   const t = b.table;
-  // Histograms, one card per asterism.
   const holder = $("#histograms");
   const cards = [];
   t.asterisms.forEach((a, k) => {
@@ -274,278 +445,295 @@ async function drawAll() {
       holder.append(card);
     }
     card.dataset.asterism = String(a);
-    card.querySelector("h2").textContent = `Error distribution, Θ = ${fmt(a)}′`;
+    card.querySelector("h2").textContent = `Error at Θ = ${fmt(a)}′`;
     card.querySelector(".system-tag").textContent = systemTagText(b);
+    const div = card.querySelector(".plot");
+    div.id = `plot-hist-${k}`;
+    div.dataset.kind = "histogram";
+    div.dataset.asterismIndex = String(k);
     cards.push(card);
   });
   while (holder.children.length > t.asterisms.length) holder.lastElementChild.remove();
-  const mid = Math.floor((t.asterisms.length - 1) / 2);
-  const kd = asterismIndex(t, app.state.a, mid);
-  const ka = asterismIndex(t, app.state.pa, 0);
-  const kb = asterismIndex(t, app.state.pb, t.asterisms.length - 1);
-  app.state.a = t.asterisms[kd];
-  app.state.pa = t.asterisms[ka];
-  app.state.pb = t.asterisms[kb];
-  fillAsterismSelect($("#density-asterism"), t, kd);
-  fillAsterismSelect($("#pick-asterism"), t, kd);
-  fillAsterismSelect($("#pct-a"), t, ka);
-  fillAsterismSelect($("#pct-b"), t, kb);
-  for (const el of document.querySelectorAll(".card .system-tag")) el.textContent = systemTagText(b);
-
+  // The log-normal fits come after the first paint; the bars do not wait for them.
+  const fits = app.firstPaintDone ? await distributions(b).catch(() => null) : null;
   await Promise.all(cards.map((card, k) => {
     const div = card.querySelector(".plot");
-    div.dataset.kind = "histogram";
-    div.dataset.asterismIndex = String(k);
-    return draw(div, histogramFigure(t, k, b.comparisons, b.tag, div.clientWidth || 400), `histogram-${fmt(t.asterisms[k])}arcmin`);
+    const [w, h] = size(div);
+    const fit = fits?.[k]?.lognormal ?? null;
+    const key = JSON.stringify([b.key, k, app.state.units, w, h, Boolean(fit)]);
+    return part(div, key, () => histogramFigure(t, k, b.comparisons, { units: app.state.units, width: w, height: h, fit }));
   }));
   performance.mark("tomoscope:histograms-drawn");
-  writeHash();
-  if (!app.firstPaintDone) {
-    // First meaningful paint: the error distribution of every asterism is on the screen.
-    await nextFrame();
-    app.firstPaintDone = true;
-    performance.mark("tomoscope:first-meaningful-paint");
+  if (!fits && app.firstPaintDone === false) {
+    // draw the fits in as soon as they are known
+    distributions(b).then(() => app.current === b && scheduleRender()).catch((err) => showError("log-normal fits", err));
   }
-  updatePicker();
-  // The two 10 000-point plots take longest; draw them after the histograms have been painted.
-  await drawDensity();
-  await drawPercentiles();
-  bindPlotClicks();
-  if (app.state.profile) await selectProfile(app.state.profile, { quiet: true });
-  else placeMarkers(null);
-  performance.mark("tomoscope:all-plots-drawn");
-  document.body.dataset.ready = "true";
 }
 
-function drawDensity() {
+/** /distribution of every asterism (histogram, quartiles with intervals, log-normal fit). */
+export function distributions(b) {
+  return analysis(`/databases/${encodeURIComponent(b.dbId)}/distribution`).then((r) => {
+    // in the order of the table's asterisms
+    return b.table.asterisms.map((a) => r.distributions.find((d) => Math.abs(d.asterism_arcmin - a) < 1e-9) ?? null);
+  });
+}
+
+async function renderDensity() {
   const b = app.current;
-  const k = asterismIndex(b.table, app.state.a, 0);
+  const t = b.table;
+  const s = app.state;
+  const k = asterismIndex(t, s.a, 0);
   const div = $("#plot-density");
   div.dataset.kind = "density";
-  return draw(div, densityFigure(b.table, k, b.comparisons, b.tag, app.gl), `error-vs-r0-${fmt(b.table.asterisms[k])}arcmin`);
+  const par = DENSITY_PARAMS[s.x];
+  $("#density-title").textContent = `Error vs ${{ r0: "r0", theta0: "θ0", heff: "h̄", gl: "ground fraction" }[s.x]}`;
+  const [w, h] = size(div);
+  const key = JSON.stringify([b.key, k, s.x, s.units, w, h]);
+  await part(div, key, async () => {
+    const card = div.closest(".card");
+    card.classList.add("loading");
+    const r = await analysis(`/databases/${encodeURIComponent(b.dbId)}/density?asterism=${t.asterisms[k]}&x=${par.api}&bins=64`);
+    if (app.current !== b) return null;
+    renderCorrelations(r.correlations);
+    return densityFigure(t, k, b.comparisons, r.density, { units: s.units, x: s.x, width: w, height: h, gl: app.gl });
+  });
 }
 
-function drawPercentiles() {
+function renderCorrelations(list) {
+  const names = { r0_m: "r0", theta0_arcsec: "θ0", heff_m: "h̄", gl_fraction: "ground fraction" };
+  $("#density-correlations").textContent = "Spearman ρ of the error with " + (list ?? [])
+    .map((c) => `${names[c.parameter] ?? c.parameter} ${c.spearman_rho.toFixed(2)}`).join(", ");
+}
+
+async function renderPercentiles() {
   const b = app.current;
-  const ka = asterismIndex(b.table, app.state.pa, 0);
-  const kb = asterismIndex(b.table, app.state.pb, b.table.asterisms.length - 1);
+  const s = app.state;
   const div = $("#plot-percentiles");
   div.dataset.kind = "percentiles";
-  return draw(div, percentileFigure(b.table, b.pct, ka, kb, b.tag, app.gl), "percentile-vs-percentile");
+  const [w, h] = size(div);
+  const key = JSON.stringify([b.key, s.pa, s.pb, w, h]);
+  await part(div, key, async () => {
+    const r = await percentileShift(b, s.pa, s.pb);
+    if (app.current !== b) return null;
+    div._shift = r;
+    return percentileFigure(b.table, r, { width: w, height: h, nAsterisms: b.table.asterisms.length, gl: app.gl });
+  });
 }
 
-// Plotly keeps handlers across Plotly.react, so bind each plot once.
-function bindPlotClicks() {
-  for (const div of document.querySelectorAll(".plot[data-drawn]")) {
-    if (div.dataset.clickBound) continue;
-    div.dataset.clickBound = "true";
-    div.on("plotly_click", (ev) => onPlotClick(div, ev));
-  }
+export function percentileShift(b, pa, pb) {
+  return analysis(`/databases/${encodeURIComponent(b.dbId)}/percentiles?a=${pa}&b=${pb}&n_named=5`);
 }
 
-function onPlotClick(div, ev) {
-  const pt = ev?.points?.[0];
-  if (!pt || !app.current) return;
-  const t = app.current.table;
-  const kind = div.dataset.kind;
-  let row = null;
-  if (kind === "histogram" && pt.curveNumber === 0) row = pt.customdata;
-  else if ((kind === "density" || kind === "percentiles") && pt.curveNumber === 0) row = pt.pointNumber;
-  else if (kind === "percentiles" && pt.customdata !== undefined) row = pt.customdata;
-  else if (kind === "density" && pt.curveNumber >= 3 && pt.text) {
-    // a comparison profile: overlay it on the profile plot rather than select it
-    app.state.overlay = pt.text;
-    $("#overlay-select").value = pt.text;
-    writeHash();
-    drawProfile();
-    return;
-  }
-  if (row === null || row === undefined || row < 0 || row >= t.n) return;
-  selectProfile(t.ids[row]);
-}
-
-// -- selection --------------------------------------------------------------------------------------
+// -- selection -----------------------------------------------------------------------------------
 
 /** Select a profile everywhere: rings and lines on every plot, the profile plot, the URL. */
-export async function selectProfile(id, { quiet = false } = {}) {
-  const seq = ++app.selectSeq;
+export async function selectProfile(id) {
   performance.mark("tomoscope:select-start");
-  const b = app.current;
-  const row = b.table.index.get(String(id));
+  const row = app.current?.table.index.get(String(id));
   if (row === undefined) {
-    if (!quiet || app.state.profile === id) {
-      showError("selection", new ApiError(`profile ${id} is not in database ${b.dbId}`));
-    }
-    app.state.profile = null;
-    writeHash();
+    showError("selection", new ApiError(`profile ${id} is not in database ${app.current?.dbId}`));
     return;
   }
-  app.state.profile = String(id);
-  writeHash();
-  placeMarkers(row);
-  const updates = [];
-  renderSelectionInfo(row);
-  updates.push(drawProfile());
-  await Promise.all(updates);
-  if (seq !== app.selectSeq) return; // a newer selection took over
+  await commit({ profile: String(id) });
   await nextFrame();
   performance.mark("tomoscope:select-end");
   performance.measure("tomoscope:selection", "tomoscope:select-start", "tomoscope:select-end");
-  document.body.dataset.selected = String(id);
-  for (const li of document.querySelectorAll("#pick-results li")) li.classList.toggle("current", li.dataset.id === String(id));
 }
 
-/** The selection marker on every distribution plot, for table row `row` (null: none). */
-function placeMarkers(row) {
+/** Where the selected profile sits on a plot (data coordinates), or null. */
+function selectedSpec(div) {
   const b = app.current;
+  const id = app.state.profile;
+  const row = id ? b.table.index.get(id) : undefined;
+  if (row === undefined || !div?.dataset.drawn) return null;
   const t = b.table;
-  const id = row === null ? "" : t.ids[row];
-  for (const div of document.querySelectorAll("#histograms .plot[data-drawn]")) {
-    const k = Number(div.dataset.asterismIndex);
-    setMarker(div, row === null ? null : { kind: "line", x: t.total[k][row], label: id });
+  const kind = div.dataset.kind;
+  if (kind === "histogram") return { kind: "line", x: inUnits(t.total[Number(div.dataset.asterismIndex)][row], app.state.units), label: id };
+  if (kind === "density") {
+    const par = DENSITY_PARAMS[app.state.x];
+    const k = asterismIndex(t, app.state.a, 0);
+    return { kind: "ring", x: t[par.column][row] * par.scale, y: inUnits(t.total[k][row], app.state.units), label: id };
   }
-  const density = $("#plot-density");
-  if (density.dataset.drawn) {
-    const kd = asterismIndex(t, app.state.a, 0);
-    setMarker(density, row === null ? null : { kind: "ring", x: t.r0_m[row] * 100, y: t.total[kd][row], label: id });
+  if (kind === "percentiles" && div._shift) return { kind: "ring", x: div._shift.percentile_a[row], y: div._shift.percentile_b[row], label: id };
+  if (kind === "cumulative") {
+    const k = asterismIndex(t, app.state.a, 0);
+    return { kind: "ring", x: inUnits(t.total[k][row], app.state.units), y: app.state.units === "nm" ? b.pct[k][row] : 100 - b.pct[k][row], label: `${id} (Θ = ${fmt(t.asterisms[k])}′)` };
   }
-  const pp = $("#plot-percentiles");
-  if (pp.dataset.drawn) {
-    const ka = asterismIndex(t, app.state.pa, 0);
-    const kb = asterismIndex(t, app.state.pb, t.asterisms.length - 1);
-    setMarker(pp, row === null ? null : { kind: "ring", x: b.pct[ka][row], y: b.pct[kb][row], label: id });
+  return null;
+}
+
+/** The selection marker on every distribution plot (HTML over the plot: no redraw). */
+function placeMarkers() {
+  for (const div of document.querySelectorAll("#view-distributions .plot[data-drawn], #plot-cumulative[data-drawn]")) {
+    if (div.dataset.kind === "profile" || div.dataset.kind === "explain") continue;
+    setMarker(div, selectedSpec(div));
   }
 }
 
 async function profileDetail(dbId, id) {
   const key = `${dbId}/${id}`;
   if (!app.profiles.has(key)) {
-    app.profiles.set(key, request(`/databases/${encodeURIComponent(dbId)}/profiles/${encodeURIComponent(id)}`));
+    const p = request(`/databases/${encodeURIComponent(dbId)}/profiles/${encodeURIComponent(id)}`);
+    app.profiles.set(key, p);
+    p.catch(() => app.profiles.delete(key));
   }
-  try {
-    return await app.profiles.get(key);
-  } catch (err) {
-    app.profiles.delete(key);
-    throw err;
-  }
+  return app.profiles.get(key);
 }
 
-async function medianProfile(dbId) {
-  if (!app.median.has(dbId)) app.median.set(dbId, request(`/databases/${encodeURIComponent(dbId)}/median-profile`));
-  try {
-    return await app.median.get(dbId);
-  } catch (err) {
-    app.median.delete(dbId);
-    throw err;
+function medianProfile(dbId) {
+  if (!app.median.has(dbId)) {
+    const p = request(`/databases/${encodeURIComponent(dbId)}/median-profile`);
+    app.median.set(dbId, p);
+    p.catch(() => app.median.delete(dbId));
   }
+  return app.median.get(dbId);
 }
 
-async function drawProfile() {
+async function renderProfile() {
   const b = app.current;
-  const id = app.state.profile;
+  const s = app.state;
   const div = $("#plot-profile");
   div.dataset.kind = "profile";
+  const key = JSON.stringify([b.key, s.profile, s.overlay, s.median]);
+  if (app.drawn.get(div.id) === key && div.dataset.drawn) return;
+  const card = div.closest(".card");
+  card.classList.add("loading");
+  const waiting = [];
+  if (s.median && !app.median.has(b.dbId)) waiting.push("the database median profile");
+  if (s.profile && !app.profiles.has(`${b.dbId}/${s.profile}`)) waiting.push(`profile ${s.profile}`);
+  card.dataset.loadingText = waiting.length ? `loading ${waiting.join(" and ")}…` : "drawing…";
+  if (waiting.length) setStatus(`loading ${waiting.join(" and ")}…`, true);
   const traces = [];
-  let title = "Select a profile in any plot";
-  if (id) {
-    try {
-      const p = await profileDetail(b.dbId, id);
-      if (app.state.profile !== id) return; // superseded while loading
-      traces.push({ label: `profile ${id}`, heights_m: p.heights_m, cn2dh: p.cn2dh, colour: COLOURS.selected, width: 2.5 });
-      title = `Profile ${id}${p.time ? " · " + p.time : ""}`;
-    } catch (err) {
-      showError(`profile ${id}`, err);
-    }
+  let title = "no profile selected: click a point or a bar, or use the picker";
+  const jobs = [];
+  if (s.profile) {
+    jobs.push(profileDetail(b.dbId, s.profile).then((p) => {
+      traces.push({ order: 0, label: `profile ${s.profile}`, heights_m: p.heights_m, cn2dh: p.cn2dh, colour: COLOURS.selected, width: 2.5 });
+      title = `Profile ${s.profile}${p.time ? " · " + p.time : ""}`;
+    }).catch((err) => showError(`profile ${s.profile}`, err)));
   }
-  const overlay = b.comparisons.find((c) => c.name === app.state.overlay);
-  if (overlay) traces.push({ label: overlay.name, heights_m: overlay.heights_m, cn2dh: overlay.cn2dh, colour: COLOURS[overlay.kind] ?? COLOURS.other, dash: "dot", markerSize: 6 });
-  if (app.state.median) {
-    try {
-      const m = await medianProfile(b.dbId);
-      traces.push({ label: "database median profile", heights_m: m.heights_m, cn2dh: m.cn2dh, colour: COLOURS.median, dash: "dash", width: 1.5 });
-    } catch (err) {
-      showError("median profile", err);
-    }
+  if (s.overlay.startsWith("profile:")) {
+    const other = s.overlay.slice("profile:".length);
+    jobs.push(profileDetail(b.dbId, other).then((p) => {
+      traces.push({ order: 1, label: `profile ${other}`, heights_m: p.heights_m, cn2dh: p.cn2dh, colour: COLOURS.other, dash: "dot", markerSize: 5 });
+    }).catch((err) => showError(`profile ${other}`, err)));
+  } else {
+    const overlay = b.comparisons.find((c) => c.name === s.overlay);
+    if (overlay) traces.push({ order: 1, label: overlay.name, heights_m: overlay.heights_m, cn2dh: overlay.cn2dh, colour: COLOURS[overlay.kind] ?? COLOURS.other, dash: "dot", markerSize: 6 });
   }
-  await draw(div, profileFigure(traces, title), id ? `profile-${id}` : "profile");
+  if (s.median) {
+    jobs.push(medianProfile(b.dbId).then((m) => {
+      traces.push({ order: 2, label: "database median profile", heights_m: m.heights_m, cn2dh: m.cn2dh, colour: COLOURS.median, dash: "dash", width: 1.5 });
+    }).catch((err) => showError("median profile", err)));
+  }
+  await Promise.all(jobs);
+  if (JSON.stringify([app.current.key, app.state.profile, app.state.overlay, app.state.median]) !== key) return; // superseded
+  traces.sort((p, q) => p.order - q.order);
+  $("#profile-title").textContent = title;
+  await draw(div, profileFigure(traces));
+  app.drawn.set(div.id, key);
 }
 
-function renderSelectionInfo(row) {
+/** The profile plot is on the first tab only; other tabs need only the selection's numbers. */
+async function renderProfileOnly() {}
+
+function renderExplain() {
+  const card = $("#card-explain");
+  const id = app.state.profile;
+  card.hidden = false;
+  drawExplain(studyContext(), id).catch((err) => showError(`explaining profile ${id}`, err));
+}
+
+function renderSelectionInfo() {
   const b = app.current;
   const t = b.table;
-  const id = t.ids[row];
-  $("#selection-empty").hidden = true;
-  $("#selection-body").hidden = false;
+  const id = app.state.profile;
+  const row = id ? t.index.get(id) : undefined;
+  $("#selection-empty").hidden = row !== undefined;
+  $("#selection-body").hidden = row === undefined;
+  if (row === undefined) return;
   $("#sel-id").textContent = id;
   $("#sel-when").textContent = [t.night[row] && `night ${t.night[row]}`, t.time[row]].filter(Boolean).join(" · ");
   const params = [
     ["r0 (500 nm)", `${(t.r0_m[row] * 100).toFixed(1)} cm`, b.pctR0[row]],
     ["θ0", `${t.theta0_arcsec[row].toFixed(2)}″`, b.pctTheta0[row]],
-    ["h̄", `${(t.heff_m[row] / 1000).toFixed(2)} km`, null],
-    ["ground fraction (<1 km)", `${(100 * t.gl_fraction[row]).toFixed(0)} %`, null],
+    ["h̄", `${(t.heff_m[row] / 1000).toFixed(2)} km`, b.pctHeff[row]],
+    ["ground fraction (<1 km)", `${(100 * t.gl_fraction[row]).toFixed(0)} %`, b.pctGl[row]],
   ];
-  const tbody = $("#sel-params");
-  tbody.replaceChildren(...params.map(([name, value, pct]) => row3(name, value, pct === null ? "" : `${pct.toFixed(0)} %`)));
-  const errs = $("#sel-errors");
-  errs.replaceChildren(...t.asterisms.map((a, k) => {
-    const tr = document.createElement("tr");
-    const cells = [
-      `${fmt(a)}′`,
-      `${t.total[k][row].toFixed(0)}`,
-      t.tomography ? `${t.tomography[k][row].toFixed(0)}` : "",
-      t.noise ? `${t.noise[k][row].toFixed(0)}` : "",
-      `${b.pct[k][row].toFixed(1)} %`,
-    ];
-    for (const c of cells) {
-      const td = document.createElement("td");
-      td.textContent = c;
-      tr.append(td);
-    }
-    return tr;
-  }));
+  $("#sel-params").replaceChildren(...params.map(([name, value, pct]) => rowOf([name, value, `${pct.toFixed(0)} %`])));
+  const band = app.state.units in BANDS ? app.state.units : null;
+  $("#sel-errors-head").replaceChildren(rowOf(["Θ", "total nm", "tomo nm", "noise nm", "pct", ...(band ? [`Strehl ${band}`] : [])], "th"));
+  $("#sel-errors").replaceChildren(...t.asterisms.map((a, k) => rowOf([
+    `${fmt(a)}′`,
+    `${t.total[k][row].toFixed(0)}`,
+    t.tomography ? `${t.tomography[k][row].toFixed(0)}` : "",
+    t.noise ? `${t.noise[k][row].toFixed(0)}` : "",
+    `${b.pct[k][row].toFixed(1)} %`,
+    ...(band ? [inUnits(t.total[k][row], band).toFixed(3)] : []),
+  ])));
   for (const a of document.querySelectorAll("#sel-downloads a")) {
     a.href = `/api/v1/databases/${encodeURIComponent(b.dbId)}/profiles/${encodeURIComponent(id)}/download?format=${a.dataset.format}`;
   }
 }
 
-function row3(a, b, c) {
+export function rowOf(cells, tag = "td") {
   const tr = document.createElement("tr");
-  for (const v of [a, b, c]) {
-    const td = document.createElement("td");
-    td.textContent = v;
+  for (const v of cells) {
+    const td = document.createElement(tag);
+    if (v instanceof Node) td.append(v);
+    else td.textContent = v ?? "";
     tr.append(td);
   }
   return tr;
 }
 
-// -- representative-profile picker ----------------------------------------------------------------
+// -- representative-profile picker (POST /select) --------------------------------------------------
 
-function updatePicker() {
+let pickTimer = null;
+let pickSeq = 0;
+
+function renderPicker() {
   const b = app.current;
-  if (!b) return;
-  const t = b.table;
-  const k = asterismIndex(t, Number($("#pick-asterism").value), 0);
-  const targets = ["#pick-error", "#pick-r0", "#pick-theta0"].map((s) => Number($(s).value));
-  for (const s of ["error", "r0", "theta0"]) $(`#pick-${s}-value`).textContent = `${$(`#pick-${s}`).value} %`;
-  const best = nearestToPercentiles([b.pct[k], b.pctR0, b.pctTheta0], targets, undefined, 5);
+  const k = asterismIndex(b.table, Number($("#pick-asterism").value), 0);
+  const targets = ["error", "r0", "theta0"].map((s) => Number($(`#pick-${s}`).value));
+  const key = JSON.stringify([b.key, b.table.asterisms[k], targets]);
   const list = $("#pick-results");
-  list.replaceChildren(...best.map(({ row, distance }) => {
-    const li = document.createElement("li");
-    li.dataset.id = t.ids[row];
-    li.classList.toggle("current", t.ids[row] === app.state.profile);
-    const btn = document.createElement("button");
-    btn.type = "button";
-    btn.textContent = t.ids[row];
-    btn.addEventListener("click", () => selectProfile(t.ids[row]));
-    const info = document.createElement("span");
-    info.textContent = ` error ${b.pct[k][row].toFixed(0)} %, r0 ${b.pctR0[row].toFixed(0)} %, θ0 ${b.pctTheta0[row].toFixed(0)} % (off by ${distance.toFixed(1)})`;
-    li.append(btn, info);
-    return li;
-  }));
-  list.dataset.asterism = String(t.asterisms[k]);
+  for (const li of list.querySelectorAll("li")) li.classList.toggle("current", li.dataset.id === app.state.profile);
+  if (list.dataset.key === key) return;
+  list.dataset.key = key;
+  for (const s of ["error", "r0", "theta0"]) $(`#pick-${s}-value`).textContent = `${$(`#pick-${s}`).value} %`;
+  clearTimeout(pickTimer);
+  const seq = ++pickSeq;
+  pickTimer = setTimeout(async () => {
+    try {
+      const r = await request(`/databases/${encodeURIComponent(b.dbId)}/select`, {
+        json: { asterisms_arcmin: [b.table.asterisms[k]], error_pct: targets[0], r0_pct: targets[1], theta0_pct: targets[2], n: 5 },
+      });
+      if (seq !== pickSeq) return;
+      const sel = r.selections[0];
+      list.replaceChildren(...sel.ids.map((id, i) => {
+        const li = document.createElement("li");
+        li.dataset.id = id;
+        li.classList.toggle("current", id === app.state.profile);
+        const btn = document.createElement("button");
+        btn.type = "button";
+        btn.textContent = id;
+        btn.addEventListener("click", () => selectProfile(id));
+        const info = document.createElement("span");
+        const p = sel.percentiles;
+        info.textContent = ` error ${p.error[i].toFixed(0)} %, r0 ${p.r0[i].toFixed(0)} %, θ0 ${p.theta0[i].toFixed(0)} % (off by ${sel.distance[i].toFixed(1)})`;
+        li.append(btn, info);
+        return li;
+      }));
+      list.dataset.asterism = String(b.table.asterisms[k]);
+      list.dataset.ready = key;
+    } catch (err) {
+      if (seq === pickSeq) showError("representative profile", err);
+    }
+  }, 120);
 }
 
-// -- the "another system" form ----------------------------------------------------------------------
+// -- the "another system" form (the what-if panel plugs in through window.tomoscopeDashboard) ------
 
 function fillSystemForm(bundle) {
   const sys = bundle.summary?.system;
@@ -588,6 +776,17 @@ function sameAsBuilt(sys) {
     && sys.asterisms_arcmin.length === ast.length && sys.asterisms_arcmin.every((a, i) => Math.abs(a - ast[i]) < 1e-9);
 }
 
+/** Show the errors of another system (null: the database as built); a job computes them. */
+export async function requestSystem(sys) {
+  const system = sys && sameAsBuilt(sys) ? null : sys;
+  $("#sys-submit").disabled = true;
+  try {
+    await commit({ system });
+  } finally {
+    $("#sys-submit").disabled = false;
+  }
+}
+
 async function onSystemSubmit(ev) {
   ev.preventDefault();
   let sys;
@@ -597,107 +796,79 @@ async function onSystemSubmit(ev) {
     showError("another system", err);
     return;
   }
-  await switchSystem(sameAsBuilt(sys) ? null : sys);
-}
-
-async function switchSystem(sys) {
-  $("#sys-submit").disabled = true;
-  try {
-    await showSystem(sys);
-  } catch (err) {
-    showError("another system", err);
-    setStatus("the new system could not be computed; the plots still show the previous one");
-  } finally {
-    $("#sys-submit").disabled = false;
-  }
+  await requestSystem(sys);
 }
 
 function renderHistory() {
   const list = $("#sys-history");
-  list.replaceChildren(...[...app.bundles.values()].filter((b) => b.key.startsWith(JSON.stringify([app.baseDb]).slice(0, -1))).map((b) => {
+  const prefix = JSON.stringify([app.baseDb]).slice(0, -1);
+  list.replaceChildren(...[...app.bundles.values()].filter((b) => b.key.startsWith(prefix)).map((b) => {
     const li = document.createElement("li");
-    const btn = document.createElement("button");
-    btn.type = "button";
     const [, sys] = JSON.parse(b.key);
-    btn.textContent = `${sys ? "" : "as built: "}Θ = ${b.table.asterisms.map(fmt).join(", ")}′ · ${b.tag}`;
-    btn.disabled = b === app.current;
-    btn.addEventListener("click", () => switchSystem(sys));
-    li.append(btn);
+    const text = `${sys ? "" : "as built: "}Θ = ${b.table.asterisms.map(fmt).join(", ")}′ · ${b.tag}`;
+    if (b === app.current) {
+      // the system on the screen: a label, not a button that does nothing
+      li.className = "current";
+      const strong = document.createElement("strong");
+      strong.textContent = "shown now";
+      li.append(strong, document.createTextNode(` ${text}`));
+    } else {
+      const btn = document.createElement("button");
+      btn.type = "button";
+      btn.textContent = text;
+      btn.title = "show this system again (computed already: nothing is recomputed)";
+      btn.addEventListener("click", () => requestSystem(sys));
+      li.append(btn);
+    }
     return li;
   }));
 }
 
+// -- plot clicks and the PNG export ----------------------------------------------------------------
+
+// Plotly keeps handlers across Plotly.react, so bind each plot once.
+function bindPlotClicks() {
+  for (const div of document.querySelectorAll(".plot[data-drawn]")) {
+    if (div.dataset.clickBound) continue;
+    div.dataset.clickBound = "true";
+    div.on("plotly_click", (ev) => onPlotClick(div, ev));
+  }
+}
+
+function onPlotClick(div, ev) {
+  const pt = ev?.points?.[0];
+  if (!pt || !app.current) return;
+  const t = app.current.table;
+  const kind = div.dataset.kind;
+  let row = null;
+  const trace = pt.data ?? {};
+  if (kind === "histogram" && pt.curveNumber === 0) row = pt.customdata;
+  else if ((kind === "density" || kind === "percentiles") && pt.curveNumber === 0) row = pt.pointNumber;
+  else if (kind === "percentiles" && trace.name === "moved most") row = pt.customdata;
+  else if (kind === "density" && typeof pt.customdata === "string") {
+    // a comparison profile: overlay it on the profile plot rather than select it
+    commit({ overlay: pt.customdata });
+    return;
+  } else if (typeof pt.customdata === "string" && t.index.has(pt.customdata)) row = t.index.get(pt.customdata);
+  if (row === null || row === undefined || row < 0 || row >= t.n) return;
+  selectProfile(t.ids[row]);
+}
+
+/** The figure of a card as a PNG: title, system, key and the selected profile in the image. */
+export function exportPng(div, name) {
+  const card = div.closest(".card");
+  const title = card.querySelector("h2")?.textContent ?? name;
+  const fig = exportFigure(div, { title, subtitle: systemTagText(app.current), selected: selectedSpec(div) });
+  return Plotly.downloadImage(fig, { format: "png", filename: `tomoscope-${name}`, width: 1100, height: 720, scale: 2 });
+}
+
+/** The export figure of a plot, for tests and other formats. */
+export function exportFigureOf(div) {
+  const card = div.closest(".card");
+  return exportFigure(div, { title: card.querySelector("h2")?.textContent ?? "", subtitle: systemTagText(app.current), selected: selectedSpec(div) });
+}
+
 // -- wiring -----------------------------------------------------------------------------------------
-
-function bindUI() {
-  $("#density-asterism").addEventListener("change", async (ev) => {
-    app.state.a = Number(ev.target.value);
-    $("#pick-asterism").value = ev.target.value;
-    writeHash();
-    await drawDensity();
-    updatePicker();
-    if (app.state.profile) selectProfile(app.state.profile, { quiet: true });
-  });
-  for (const which of ["a", "b"]) {
-    $(`#pct-${which}`).addEventListener("change", async (ev) => {
-      app.state[`p${which}`] = Number(ev.target.value);
-      writeHash();
-      await drawPercentiles();
-      if (app.state.profile) selectProfile(app.state.profile, { quiet: true });
-    });
-  }
-  for (const s of ["#pick-asterism", "#pick-error", "#pick-r0", "#pick-theta0"]) $(s).addEventListener("input", updatePicker);
-  $("#pick-best").addEventListener("click", () => {
-    const first = $("#pick-results li");
-    if (first) selectProfile(first.dataset.id);
-  });
-  $("#overlay-select").addEventListener("change", (ev) => {
-    app.state.overlay = ev.target.value;
-    writeHash();
-    drawProfile();
-  });
-  $("#overlay-median").addEventListener("change", (ev) => {
-    app.state.median = ev.target.checked;
-    writeHash();
-    drawProfile();
-  });
-  $("#system-form").addEventListener("submit", onSystemSubmit);
-  $("#sys-ngs").addEventListener("change", (ev) => { $("#sys-hlgs").disabled = ev.target.checked; });
-  $("#sys-reset").addEventListener("click", () => switchSystem(null));
-  $("#db-select").addEventListener("change", async (ev) => {
-    app.baseDb = ev.target.value;
-    app.state.db = ev.target.value;
-    app.state.profile = null;
-    await switchSystem(null);
-  });
-  for (const btn of document.querySelectorAll("[data-png]")) {
-    btn.addEventListener("click", () => {
-      const div = btn.closest(".card").querySelector(".plot");
-      if (div?.dataset.drawn) Plotly.downloadImage(div, { format: "png", filename: `tomoscope-${btn.dataset.png}`, scale: 2 });
-    });
-  }
-  document.body.addEventListener("click", (ev) => {
-    const btn = ev.target.closest("#histograms [data-png-hist]");
-    if (!btn) return;
-    const card = btn.closest(".card");
-    Plotly.downloadImage(card.querySelector(".plot"), { format: "png", filename: `tomoscope-histogram-${card.dataset.asterism}arcmin`, scale: 2 });
-  });
-  window.addEventListener("hashchange", onHashChange);
-}
-
-/** A pasted or edited link: apply what changed. */
-async function onHashChange() {
-  const next = parseHash(location.hash);
-  const sysChanged = JSON.stringify(next.system) !== JSON.stringify(app.state.system);
-  const viewChanged = next.view !== app.state.view;
-  Object.assign(app.state, next);
-  if (viewChanged) showView(app.state.view);
-  if (sysChanged) await switchSystem(next.system);
-  else {
-    await Promise.all([drawDensity(), drawPercentiles()]);
-    if (next.profile) await selectProfile(next.profile);
-  }
-}
 
 function fillOverlaySelect() {
   const sel = $("#overlay-select");
@@ -710,8 +881,68 @@ function fillOverlaySelect() {
     o.textContent = `${c.name} (${c.kind})`;
     return o;
   }));
-  sel.value = app.state.overlay;
-  $("#overlay-median").checked = app.state.median;
+}
+
+function fillOverlayValue() {
+  const sel = $("#overlay-select");
+  const v = app.state.overlay;
+  if (v && ![...sel.options].some((o) => o.value === v)) {
+    const o = document.createElement("option");
+    o.value = v;
+    o.textContent = v.replace(/^profile:/, "profile ");
+    sel.append(o);
+  }
+  sel.value = v;
+}
+
+function bindUI() {
+  $("#density-asterism").addEventListener("change", (ev) => commit({ a: Number(ev.target.value) }));
+  $("#study-asterism").addEventListener("change", (ev) => commit({ a: Number(ev.target.value) }));
+  $("#density-x").addEventListener("change", (ev) => commit({ x: ev.target.value }));
+  $("#units").addEventListener("change", (ev) => commit({ units: ev.target.value }));
+  $("#pct-a").addEventListener("change", (ev) => commit({ pa: Number(ev.target.value) }));
+  $("#pct-b").addEventListener("change", (ev) => commit({ pb: Number(ev.target.value) }));
+  $("#pick-asterism").addEventListener("change", (ev) => commit({ a: Number(ev.target.value) }));
+  for (const s of ["#pick-error", "#pick-r0", "#pick-theta0"]) $(s).addEventListener("input", () => renderPicker());
+  $("#pick-best").addEventListener("click", () => {
+    const first = $("#pick-results li");
+    if (first) selectProfile(first.dataset.id);
+  });
+  $("#overlay-select").addEventListener("change", (ev) => commit({ overlay: ev.target.value }));
+  $("#overlay-median").addEventListener("change", (ev) => commit({ median: ev.target.checked }));
+  $("#system-form").addEventListener("submit", onSystemSubmit);
+  $("#sys-ngs").addEventListener("change", (ev) => { $("#sys-hlgs").disabled = ev.target.checked; });
+  $("#sys-reset").addEventListener("click", () => requestSystem(null));
+  $("#db-select").addEventListener("change", (ev) => {
+    const d = app.databases.find((x) => x.id === ev.target.value);
+    commit({ db: d?.is_default ? null : ev.target.value, profile: null, system: null, overlay: "" });
+  });
+  for (const a of document.querySelectorAll(".tabs a[data-view]")) {
+    a.addEventListener("click", (ev) => {
+      ev.preventDefault();
+      commit({ view: a.dataset.view });
+    });
+  }
+  document.body.addEventListener("click", (ev) => {
+    const btn = ev.target.closest("[data-png]");
+    if (!btn) return;
+    const card = btn.closest(".card");
+    const div = card.querySelector(".plot");
+    if (!div?.dataset.drawn) return;
+    const name = btn.dataset.png === "histogram" ? `histogram-${card.dataset.asterism}arcmin` : btn.dataset.png;
+    exportPng(div, name);
+  });
+  // A pasted or edited link: the whole state is read from it (profile, database, system, view...).
+  window.addEventListener("hashchange", () => {
+    app.state = parseHash(location.hash);
+    scheduleRender();
+  });
+  let resizeTimer = null;
+  const ro = new ResizeObserver(() => {
+    clearTimeout(resizeTimer);
+    resizeTimer = setTimeout(() => app.current && scheduleRender(), 150);
+  });
+  for (const sel of ["#histograms", "#plot-density", "#plot-percentiles"]) ro.observe($(sel));
 }
 
 async function main() {
@@ -722,34 +953,26 @@ async function main() {
     const plotly = loadPlotly().then(() => performance.mark("tomoscope:plotly-loaded"));
     const dbs = await refreshDatabases();
     if (!dbs.length) throw new ApiError("the server has no database");
-    const wanted = app.state.db && dbs.find((d) => d.id === app.state.db);
-    if (app.state.db && !wanted) showError("database", new ApiError(`no database ${app.state.db}; showing the default one`));
-    const base = wanted || dbs.find((d) => d.is_default) || dbs[0];
-    app.baseDb = base.id;
-    app.state.db = base.is_default ? null : base.id;
-    $("#db-select").replaceChildren(...dbs.filter((d) => d.has_errors !== false).map((d) => {
-      const o = document.createElement("option");
-      o.value = d.id;
-      o.textContent = `${d.name} (${d.n_profiles} profiles)`;
-      o.selected = d.id === base.id;
-      return o;
-    }));
-    await Promise.all([plotly, loadBundle(systemKey(base.id, null), base.id, base)]);
-    initViews(app, { showError, selectProfile });
-    showView(app.state.view);
-    // The database as built first, so that "as built" is one click away even when the link asks
-    // for another system.
-    const system = app.state.system;
-    app.current = app.bundles.get(systemKey(base.id, null));
-    fillOverlaySelect();
-    await showSystem(null);
-    if (system) await switchSystem(system);
-    if (!app.state.profile) await drawProfile();
+    const wanted = (app.state.db && dbs.find((d) => d.id === app.state.db)) || dbs.find((d) => d.is_default) || dbs[0];
+    await Promise.all([plotly, loadBundle(systemKey(wanted.id, null), wanted.id, wanted)]);
+    await scheduleRender();
   } catch (err) {
     showError("loading the dashboard", err);
     setStatus("could not load the data: see the message above");
   }
 }
 
-window.tomoscopeDashboard = { app, selectProfile };
+/** The hooks another panel (the what-if sliders) uses: state, system requests, bundle events. */
+window.tomoscopeDashboard = {
+  app,
+  commit,
+  selectProfile,
+  requestSystem,
+  exportFigureOf,
+  /** fn(bundle) each time another (database, system) is shown */
+  onBundle(fn) {
+    app.bundleListeners.push(fn);
+    if (app.current) fn(app.current);
+  },
+};
 main();

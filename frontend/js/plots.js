@@ -1,7 +1,11 @@
-// Plotly figure builders. Each returns {data, layout}. The selected profile is not part of the
-// figures: marker.js draws it over them, so a re-selection never redraws 10 000 points.
+// Plotly figure builders. Each returns {data, layout}. On screen the card's header carries the
+// title and the system; exportFigure() adds both, a key and the selected profile for a PNG.
+// Layering: the 10 000 points are the first trace and SVG, so that every later trace (contour
+// lines, medians, comparison markers) is drawn above them; labels are annotations, placed by
+// layout.js so that none overlaps another.
 
-import { densityMass, histogram, binCount, quantile, quantileSorted, sortedFinite } from "./stats.js";
+import { isoLines, laneLabels, placeLabels, textBox } from "./layout.js";
+import { BANDS, binCount, histogram, inUnits, quantileSorted, sortedFinite } from "./stats.js";
 
 export const COLOURS = {
   points: "#3b6ea8",
@@ -10,11 +14,12 @@ export const COLOURS = {
   eso35: "#7b3294",
   category: "#1b9e77",
   "cluster-mean": "#8c8c8c",
-  "cluster-medoid": "#c2a5cf",
+  "cluster-medoid": "#b08fc7",
   other: "#a6761d",
+  fit: "#d95f02",
 };
 
-const KIND_LABEL = {
+export const KIND_LABEL = {
   eso35: "ESO 35-layer",
   category: "category means",
   "cluster-mean": "cluster means",
@@ -22,127 +27,51 @@ const KIND_LABEL = {
   other: "other",
 };
 
-/** Comparison kinds whose lines carry a text label; the 36 cluster lines would only be clutter. */
-const LABELLED = new Set(["eso35", "category"]);
+/** Comparison kinds whose lines and markers carry a text label; 36 cluster labels would be clutter. */
+export const LABELLED = new Set(["eso35", "category"]);
 
 const FONT = { family: "system-ui, -apple-system, Segoe UI, Roboto, sans-serif", size: 12 };
+const LABEL_SIZE = 10;
+const LANE_PX = 13;
 
-/** Title on two lines: what is plotted, then (smaller) the system it is for. */
-export function baseLayout(title, systemTag = "") {
-  const text = systemTag ? `${title}<br><sup>${systemTag}</sup>` : title;
+/** Short label of a comparison profile ("eso35-q1" → "ESO Q1", "category-good" → "good"). */
+export function shortName(name) {
+  return String(name)
+    .replace(/^eso35[-_ ]?median$/i, "ESO median")
+    .replace(/^eso35[-_ ]?/i, "ESO ")
+    .replace(/^category[-_ ]?/i, "")
+    .replace(/\bq(\d)\b/i, "Q$1");
+}
+
+/** Axis title of an error axis in the units shown. */
+export function errorAxisTitle(units, what = "total tomographic error") {
+  return units in BANDS ? `Strehl ratio in ${units} (${BANDS[units] / 1000} µm, Maréchal)` : `${what} (nm)`;
+}
+
+/**
+ * Layout of a plot whose points are WebGL (scattergl) drawn *under* its SVG layers: plotly puts
+ * its WebGL canvas above the SVG, so the page's style sheet stacks the canvas below (the graph
+ * div has the class "gl-under") and the SVG backgrounds are transparent, letting the points show
+ * through under the grid, contour lines, markers and labels.
+ */
+function glUnder(layout, gl) {
+  if (!gl) return layout;
+  return { ...layout, paper_bgcolor: "rgba(0,0,0,0)", plot_bgcolor: "rgba(0,0,0,0)" };
+}
+
+export function baseLayout() {
   return {
-    title: { text, font: { size: 14 }, x: 0.01, xanchor: "left", y: 0.97, yanchor: "top" },
     font: FONT,
-    margin: { l: 60, r: 20, t: 58, b: 100 },
+    margin: { l: 58, r: 14, t: 10, b: 46 },
     hovermode: "closest",
-    showlegend: true,
-    legend: { orientation: "h", yanchor: "top", y: -0.2, font: { size: 11 } },
+    showlegend: false,
+    legend: { orientation: "h", yanchor: "top", y: -0.18, x: 0, font: { size: 11 } },
     paper_bgcolor: "#fff",
     plot_bgcolor: "#fbfbfd",
     uirevision: "keep", // zoom survives re-selection and redraws of the same view
     shapes: [],
     annotations: [],
   };
-}
-
-/** Vertical lines at x = values, as one scatter trace (x, x, null, ...) from 0 to `top`. */
-function verticalLines(values, names, top, style) {
-  const x = [];
-  const y = [];
-  const text = [];
-  values.forEach((v, i) => {
-    if (!Number.isFinite(v)) return;
-    x.push(v, v, null);
-    y.push(0, top, null);
-    text.push(names[i], names[i], null);
-  });
-  return { type: "scatter", mode: "lines", x, y, text, hovertemplate: "%{text}: %{x:.1f} nm<extra></extra>", ...style };
-}
-
-/**
- * Histogram of total tomographic error at one asterism, with the comparison profiles and the
- * database median as vertical lines.
- * @param {object} t  adapted table
- * @param {number} k  asterism index
- * @param {object[]} comparisons  adapted comparison profiles
- * @param {string} systemTag  which system the numbers are for
- */
-export function histogramFigure(t, k, comparisons, systemTag, widthPx = 400) {
-  const values = t.total[k];
-  const sorted = sortedFinite(values); // one sort for the bin count and the median
-  const h = histogram(values, binCount(sorted, true));
-  // A click on a bar selects the member whose error is nearest the bar's centre.
-  const representative = h.members.map((rows, b) => {
-    let best = -1;
-    let dist = Infinity;
-    for (const r of rows) {
-      const d = Math.abs(values[r] - h.centres[b]);
-      if (d < dist) {
-        dist = d;
-        best = r;
-      }
-    }
-    return best;
-  });
-  const top = Math.max(1, ...h.counts) * 1.08;
-  const width = h.edges.length > 1 ? h.edges[1] - h.edges[0] : 1;
-  const data = [
-    {
-      type: "bar",
-      name: `${t.n} profiles`,
-      x: Array.from(h.centres),
-      y: Array.from(h.counts),
-      width: width * 0.98,
-      customdata: representative,
-      marker: { color: COLOURS.points, opacity: 0.75 },
-      hovertemplate: "%{x:.0f} nm: %{y} profiles<br>click to select one<extra></extra>",
-    },
-  ];
-  const med = quantileSorted(sorted, 0.5);
-  data.push(
-    verticalLines([med], [`database median ${med.toFixed(0)} nm`], top, {
-      name: `database median (${med.toFixed(0)} nm)`,
-      line: { color: COLOURS.median, width: 2, dash: "dash" },
-    }),
-  );
-  const layout = baseLayout(`Tomographic error, Θ = ${fmt(t.asterisms[k])}′`, systemTag);
-  // Narrow cards: the key is one line of HTML above the histograms instead of a legend each.
-  layout.showlegend = false;
-  layout.margin = { ...layout.margin, b: 48 };
-  layout.xaxis = { title: { text: "total tomographic error (nm)" }, zeroline: false };
-  layout.yaxis = { title: { text: "profiles" }, range: [0, top * 1.25], fixedrange: true };
-  layout.bargap = 0;
-  const labels = [];
-  for (const [kind, list] of groupByKind(comparisons)) {
-    const xs = list.map((c) => c.total[k]);
-    data.push(
-      verticalLines(xs, list.map((c) => c.name), top, {
-        name: KIND_LABEL[kind] ?? kind,
-        legendgroup: kind,
-        line: { color: COLOURS[kind] ?? COLOURS.other, width: LABELLED.has(kind) ? 1.8 : 1, dash: LABELLED.has(kind) ? "solid" : "dot" },
-      }),
-    );
-    if (LABELLED.has(kind)) list.forEach((c, i) => Number.isFinite(xs[i]) && labels.push({ x: xs[i], name: c.name, kind }));
-  }
-  // Rotated labels 12 px apart at least, pushed right where lines crowd (a pixel estimate from
-  // the plot width; Plotly places annotations but does not keep them apart).
-  const lo = h.edges[0];
-  const hi = h.edges[h.edges.length - 1];
-  const xmin = Math.min(lo, ...labels.map((l) => l.x));
-  const xmax = Math.max(hi, ...labels.map((l) => l.x));
-  const pxPerNm = Math.max(1, widthPx - 80) / Math.max(1e-9, xmax - xmin);
-  labels.sort((a, b) => a.x - b.x);
-  let last = -Infinity;
-  for (const l of labels) {
-    const px = Math.max((l.x - xmin) * pxPerNm, last + 12);
-    layout.annotations.push({
-      x: l.x, y: top, yref: "y", text: l.name, textangle: -90, showarrow: false,
-      xanchor: "left", yanchor: "bottom", font: { size: 10, color: COLOURS[l.kind] },
-      yshift: 2, xshift: px - (l.x - xmin) * pxPerNm - 5,
-    });
-    last = px;
-  }
-  return { data, layout };
 }
 
 function groupByKind(comparisons) {
@@ -159,117 +88,308 @@ function groupByKind(comparisons) {
   });
 }
 
-/**
- * Error against r0 at one asterism: every profile (WebGL points), the 25/50/75 % highest-density
- * contours, the database median and the comparison profiles.
- */
-export function densityFigure(t, k, comparisons, systemTag, gl) {
-  const x = Array.from(t.r0_m, (v) => v * 100); // cm
-  const y = Array.from(t.total[k]);
-  const d = densityMass(x, y, 64);
-  const data = [
-    {
-      type: gl ? "scattergl" : "scatter",
-      mode: "markers",
-      name: `${t.n} profiles`,
-      x,
-      y,
-      hovertext: t.ids,
-      marker: { size: 3.5, color: COLOURS.points, opacity: 0.35 },
-      hovertemplate: "%{hovertext}<br>r0 %{x:.1f} cm<br>%{y:.0f} nm<extra></extra>",
-    },
-    {
-      type: "contour",
-      name: "25 / 50 / 75 % of profiles",
-      x: Array.from(d.x),
-      y: Array.from(d.y),
-      z: d.mass,
-      autocontour: false,
-      contours: { start: 0.25, end: 0.75, size: 0.25, coloring: "lines", showlabels: true, labelformat: ".0%", labelfont: { size: 10, color: "#333" } },
-      line: { width: 1.6, color: "#333", smoothing: 1 },
-      colorscale: [[0, "#333"], [1, "#333"]],
-      showscale: false,
-      showlegend: true,
-      hoverinfo: "skip",
-    },
-  ];
-  const mx = quantile(x, 0.5);
-  const my = quantile(y, 0.5);
-  data.push({
-    type: "scatter", mode: "markers", name: "database medians", x: [mx], y: [my],
-    marker: { symbol: "x-thin", size: 14, line: { width: 2.5, color: COLOURS.median } },
-    hovertemplate: "median r0 %{x:.1f} cm, median error %{y:.0f} nm<extra></extra>",
+/** Vertical lines at x = values, as one scatter trace (x, x, null, ...) from 0 to `top`. */
+function verticalLines(values, names, top, style, unitText) {
+  const x = [];
+  const y = [];
+  const text = [];
+  values.forEach((v, i) => {
+    if (!Number.isFinite(v)) return;
+    x.push(v, v, null);
+    y.push(0, top, null);
+    text.push(names[i], names[i], null);
   });
-  for (const [kind, list] of groupByKind(comparisons)) {
-    data.push({
-      type: "scatter",
-      mode: LABELLED.has(kind) ? "markers+text" : "markers",
-      name: KIND_LABEL[kind] ?? kind,
-      x: list.map((c) => c.r0_m * 100),
-      y: list.map((c) => c.total[k]),
-      text: list.map((c) => c.name),
-      textposition: "top center",
-      textfont: { size: 10, color: COLOURS[kind] },
-      marker: { size: LABELLED.has(kind) ? 9 : 6, color: COLOURS[kind] ?? COLOURS.other, symbol: kind === "eso35" ? "diamond" : kind === "category" ? "square" : "circle", line: { width: 1, color: "#fff" } },
-      hovertemplate: "%{text}<br>r0 %{x:.1f} cm<br>%{y:.0f} nm<extra></extra>",
-    });
-  }
-  const layout = baseLayout(`Error against r0, Θ = ${fmt(t.asterisms[k])}′`, systemTag);
-  layout.xaxis = { title: { text: "r0 at 500 nm (cm)" }, zeroline: false };
-  layout.yaxis = { title: { text: "total tomographic error (nm)" }, zeroline: false };
-  return { data, layout };
+  return { type: "scatter", mode: "lines", x, y, text, hovertemplate: `%{text}: %{x:${unitText}}<extra></extra>`, ...style };
 }
 
-/** Percentile of each profile at asterism a against asterism b, naming the profiles that move most. */
-export function percentileFigure(t, pct, ka, kb, systemTag, gl) {
-  const x = Array.from(pct[ka]);
-  const y = Array.from(pct[kb]);
-  const moved = x.map((v, i) => [Math.abs(v - y[i]), i]).filter((p) => Number.isFinite(p[0]));
-  moved.sort((p, q) => q[0] - p[0]);
-  // Profiles that moved by less than half a percentile point are not named: with the same
-  // asterism on both axes nothing moves.
-  const named = moved.filter((p) => p[0] >= 0.5).slice(0, 5).map((p) => p[1]);
+const padRange = (lo, hi, f = 0.04) => {
+  const d = (hi - lo || Math.abs(hi) || 1) * f;
+  return [lo - d, hi + d];
+};
+
+function minMax(values) {
+  let lo = Infinity;
+  let hi = -Infinity;
+  for (const v of values) {
+    if (Number.isFinite(v)) {
+      if (v < lo) lo = v;
+      if (v > hi) hi = v;
+    }
+  }
+  return [lo, hi];
+}
+
+/**
+ * Histogram of total tomographic error (or Strehl) at one asterism, with the database median,
+ * the comparison profiles as vertical lines labelled in lanes above the plot, and the log-normal
+ * fit of /distribution when it is known.
+ * @param {object} t  adapted table
+ * @param {number} k  asterism index
+ * @param {object[]} comparisons  adapted comparison profiles
+ * @param {{units: string, width: number, height: number, fit?: {mu: number, sigma: number}}} opt
+ */
+export function histogramFigure(t, k, comparisons, opt) {
+  const units = opt.units ?? "nm";
+  const values = units === "nm" ? t.total[k] : Float64Array.from(t.total[k], (v) => inUnits(v, units));
+  const sorted = sortedFinite(values); // one sort for the bin count and the median
+  const h = histogram(values, binCount(sorted, true));
+  const fmtv = units === "nm" ? ".0f" : ".3f";
+  // A click on a bar selects the member whose error is nearest the bar's centre.
+  const representative = h.members.map((rows, b) => {
+    let best = -1;
+    let dist = Infinity;
+    for (const r of rows) {
+      const d = Math.abs(values[r] - h.centres[b]);
+      if (d < dist) {
+        dist = d;
+        best = r;
+      }
+    }
+    return best;
+  });
+  const top = Math.max(1, ...h.counts) * 1.1;
+  const width = h.edges.length > 1 ? h.edges[1] - h.edges[0] : 1;
+  const data = [{
+    type: "bar",
+    name: `${t.n} profiles`,
+    x: Array.from(h.centres),
+    y: Array.from(h.counts),
+    width: width * 0.98,
+    customdata: representative,
+    marker: { color: COLOURS.points, opacity: 0.75 },
+    hovertemplate: `%{x:${fmtv}}: %{y} profiles<br>click to select one<extra></extra>`,
+  }];
+  if (opt.fit && units === "nm" && Number.isFinite(opt.fit.mu)) {
+    // expected counts per bin of the fitted log-normal: n · width · pdf(x)
+    const { mu, sigma } = opt.fit;
+    const xs = Array.from({ length: 120 }, (_, i) => h.edges[0] + ((h.edges[h.edges.length - 1] - h.edges[0]) * i) / 119);
+    const n = sorted.length;
+    data.push({
+      type: "scatter", mode: "lines", name: `log-normal fit (median ${Math.exp(mu).toFixed(0)} nm, σ_ln ${sigma.toFixed(2)})`,
+      x: xs, y: xs.map((x) => (x > 0 ? (n * width * Math.exp(-((Math.log(x) - mu) ** 2) / (2 * sigma * sigma))) / (x * sigma * Math.sqrt(2 * Math.PI)) : 0)),
+      line: { color: COLOURS.fit, width: 1.6 }, hoverinfo: "skip",
+    });
+  }
+  const med = quantileSorted(sorted, 0.5);
+  data.push(verticalLines([med], [`database median ${med.toFixed(units === "nm" ? 0 : 3)}`], top, {
+    name: `database median (${med.toFixed(units === "nm" ? 0 : 3)}${units === "nm" ? " nm" : ""})`,
+    line: { color: COLOURS.median, width: 2, dash: "dash" },
+  }, fmtv));
+  const labels = [];
+  for (const [kind, list] of groupByKind(comparisons)) {
+    const xs = list.map((c) => inUnits(c.total[k], units));
+    data.push(verticalLines(xs, list.map((c) => c.name), top, {
+      name: KIND_LABEL[kind] ?? kind,
+      legendgroup: kind,
+      line: { color: COLOURS[kind] ?? COLOURS.other, width: LABELLED.has(kind) ? 1.6 : 1, dash: LABELLED.has(kind) ? "solid" : "dot" },
+    }, fmtv));
+    if (LABELLED.has(kind)) list.forEach((c, i) => Number.isFinite(xs[i]) && labels.push({ x: xs[i], text: shortName(c.name), kind }));
+  }
+  const layout = baseLayout();
+  const [lo, hi] = minMax([h.edges[0], h.edges[h.edges.length - 1], ...labels.map((l) => l.x)]);
+  const range = padRange(lo, hi, 0.03);
+  const m = layout.margin;
+  const plotW = Math.max(50, (opt.width || 400) - m.l - m.r);
+  // Each label starts at its line, in the lowest lane above the plot where it overlaps none.
+  const items = labels.map((l) => ({ px: ((l.x - range[0]) / (range[1] - range[0])) * plotW, text: l.text }));
+  const lanes = laneLabels(items, LABEL_SIZE);
+  const nLanes = labels.length ? Math.max(...lanes) + 1 : 0;
+  layout.margin = { ...m, t: 8 + nLanes * LANE_PX };
+  const plotH = Math.max(40, (opt.height || 300) - layout.margin.t - layout.margin.b);
+  labels.forEach((l, i) => {
+    const lift = lanes[i] * LANE_PX;
+    layout.annotations.push({
+      x: l.x, xref: "x", y: 1, yref: "paper", yanchor: "bottom", xanchor: "left", xshift: -1, yshift: lift,
+      text: l.text, showarrow: false, font: { size: LABEL_SIZE, color: COLOURS[l.kind] },
+      captureevents: false, name: `label:${l.text}`,
+    });
+    if (lift > 0) {
+      // the line carried up to its label
+      layout.shapes.push({ type: "line", xref: "x", yref: "paper", x0: l.x, x1: l.x, y0: 1, y1: 1 + (lift + 2) / plotH, line: { color: COLOURS[l.kind], width: 1 }, layer: "above" });
+    }
+  });
+  layout.xaxis = { title: { text: errorAxisTitle(units), standoff: 4 }, zeroline: false, range };
+  layout.yaxis = { title: { text: "profiles" }, range: [0, top], fixedrange: true };
+  layout.bargap = 0;
+  return { data, layout, meta: { kind: "histogram", k, values } };
+}
+
+export const DENSITY_PARAMS = {
+  r0: { column: "r0_m", api: "r0_m", scale: 100, title: "r0 at 500 nm (cm)", fmt: ".1f", unit: "cm" },
+  theta0: { column: "theta0_arcsec", api: "theta0_arcsec", scale: 1, title: "θ0 at 500 nm (″)", fmt: ".2f", unit: "″" },
+  heff: { column: "heff_m", api: "heff_m", scale: 1 / 1000, title: "mean turbulence height h̄ (km)", fmt: ".2f", unit: "km" },
+  gl: { column: "gl_fraction", api: "gl_fraction", scale: 100, title: "ground fraction below 1 km (%)", fmt: ".0f", unit: "%" },
+};
+
+/** Pixel mapping of a plot with fixed ranges (plot area w × h, y down). */
+function mapper(xr, yr, w, h) {
+  return {
+    px: (x) => ((x - xr[0]) / (xr[1] - xr[0])) * w,
+    py: (y) => (1 - (y - yr[0]) / (yr[1] - yr[0])) * h,
+  };
+}
+
+/** Annotations with leader lines for labelled markers, placed by layout.placeLabels. */
+function labelAnnotations(anchors, w, h, avoid = []) {
+  const placed = placeLabels(anchors, { w, h, avoid });
+  return anchors.map((a, i) => ({
+    x: a.x, y: a.y, xref: "x", yref: "y", text: a.text, showarrow: true, arrowhead: 0, arrowwidth: 0.8,
+    arrowcolor: a.colour, ax: placed[i].dx, ay: placed[i].dy, standoff: 5,
+    font: { size: a.size ?? LABEL_SIZE, color: a.colour }, bgcolor: "rgba(255,255,255,0.85)", borderpad: 1,
+    name: `label:${a.text}`, captureevents: false,
+  }));
+}
+
+/**
+ * Error against one integrated parameter at one asterism: every profile (SVG points, drawn
+ * first), the 25/50/75 % highest-density contours and the medians of the API's /density, the
+ * comparison profiles with labels that overlap nothing.
+ * @param {object} dens  the `density` object of GET /density
+ */
+export function densityFigure(t, k, comparisons, dens, opt) {
+  const units = opt.units ?? "nm";
+  const par = DENSITY_PARAMS[opt.x] ?? DENSITY_PARAMS.r0;
+  const x = Array.from(t[par.column], (v) => v * par.scale);
+  const y = Array.from(t.total[k], (v) => inUnits(v, units));
+  const fy = units === "nm" ? ".0f" : ".3f";
+  const data = [{
+    type: opt.gl ? "scattergl" : "scatter",
+    mode: "markers",
+    name: `${t.n} profiles`,
+    x,
+    y,
+    hovertext: t.ids,
+    marker: { size: 3.5, color: COLOURS.points, opacity: 0.35 },
+    hovertemplate: `%{hovertext}<br>${par.title.split(" (")[0]} %{x:${par.fmt}} ${par.unit}<br>%{y:${fy}}<extra></extra>`,
+  }];
+  const layout = baseLayout();
+  layout.margin = { ...layout.margin, t: 12 };
+  const comps = comparisons.map((c) => ({ c, x: c[par.column] * par.scale, y: inUnits(c.total[k], units) }))
+    .filter((p) => Number.isFinite(p.x) && Number.isFinite(p.y));
+  const [xlo, xhi] = minMax([...x, ...comps.map((p) => p.x)]);
+  const [ylo, yhi] = minMax([...y, ...comps.map((p) => p.y)]);
+  const xr = padRange(xlo, xhi);
+  const yr = padRange(ylo, yhi, 0.06);
+  const m = layout.margin;
+  const w = Math.max(60, (opt.width || 600) - m.l - m.r);
+  const h = Math.max(60, (opt.height || 400) - m.t - m.b);
+  const map = mapper(xr, yr, w, h);
+  const avoid = [];
+  const contourLabels = [];
+  if (dens) {
+    // Grid nodes at the bin centres of the API's smoothed histogram; the contour at fraction f
+    // bounds the region {density ≥ levels[f]}, which holds the fraction f of the profiles.
+    const cx = dens.x_edges.slice(1).map((e, i) => ((e + dens.x_edges[i]) / 2) * par.scale);
+    const cyNm = dens.y_edges_nm.slice(1).map((e, i) => (e + dens.y_edges_nm[i]) / 2);
+    const styles = { 0.25: [2, "solid"], 0.5: [1.6, "dash"], 0.75: [1.3, "dot"] };
+    for (const [f, level] of Object.entries(dens.levels).sort((a, b) => Number(a[0]) - Number(b[0]))) {
+      const line = isoLines(cx, cyNm, dens.density, level);
+      const ly = line.y.map((v) => (v === null ? null : inUnits(v, units)));
+      const pct = Math.round(Number(f) * 100);
+      const [wdt, dash] = styles[f] ?? [1.3, "solid"];
+      data.push({
+        type: "scatter", mode: "lines", name: `${pct} % of profiles (highest density)`, legendgroup: "contours",
+        x: line.x, y: ly, line: { color: "#222", width: wdt, dash }, hoverinfo: "skip",
+      });
+      // label at the line's rightmost point
+      let best = -1;
+      line.x.forEach((v, i) => { if (v !== null && (best < 0 || v > line.x[best])) best = i; });
+      if (best >= 0) contourLabels.push({ x: line.x[best], y: ly[best], text: `${pct} %` });
+    }
+    data.push({
+      type: "scatter", mode: "markers", name: "database medians", x: [dens.x_median * par.scale], y: [inUnits(dens.y_median_nm, units)],
+      marker: { symbol: "x-thin", size: 14, line: { width: 2.5, color: COLOURS.median } },
+      hovertemplate: `median ${par.title.split(" (")[0]} %{x:${par.fmt}} ${par.unit}, median error %{y:${fy}}<extra></extra>`,
+    });
+    avoid.push(...contourLabels.map((l) => {
+      const { w: bw, h: bh } = textBox(l.text);
+      const px = map.px(l.x) + 4;
+      const py = map.py(l.y);
+      return { x0: px, y0: py - bh / 2, x1: px + bw, y1: py + bh / 2 };
+    }));
+    const mx = map.px(dens.x_median * par.scale);
+    const my = map.py(inUnits(dens.y_median_nm, units));
+    avoid.push({ x0: mx - 8, y0: my - 8, x1: mx + 8, y1: my + 8 });
+  }
+  contourLabels.forEach((l) => layout.annotations.push({
+    x: l.x, y: l.y, xref: "x", yref: "y", text: l.text, showarrow: false, xanchor: "left", xshift: 4,
+    font: { size: LABEL_SIZE, color: "#222" }, bgcolor: "rgba(255,255,255,0.85)", borderpad: 1, name: `label:${l.text}`,
+    captureevents: false,
+  }));
+  const anchors = [];
+  for (const [kind, list] of groupByKind(comps.map((p) => p.c))) {
+    const pts = comps.filter((p) => p.c.kind === kind);
+    data.push({
+      type: "scatter",
+      mode: "markers",
+      name: KIND_LABEL[kind] ?? kind,
+      x: pts.map((p) => p.x),
+      y: pts.map((p) => p.y),
+      text: list.map((c) => c.name),
+      customdata: list.map((c) => c.name),
+      marker: { size: LABELLED.has(kind) ? 10 : 7, color: COLOURS[kind] ?? COLOURS.other, symbol: kind === "eso35" ? "diamond" : kind === "category" ? "square" : kind === "cluster-medoid" ? "triangle-up" : "circle", line: { width: 1, color: "#fff" } },
+      hovertemplate: `%{text}<br>%{x:${par.fmt}} ${par.unit}<br>%{y:${fy}}<br>click to overlay on the profile plot<extra></extra>`,
+    });
+    if (LABELLED.has(kind)) {
+      for (const p of pts) anchors.push({ x: p.x, y: p.y, px: map.px(p.x), py: map.py(p.y), text: shortName(p.c.name), colour: COLOURS[kind] });
+    }
+  }
+  layout.annotations.push(...labelAnnotations(anchors, w, h, avoid));
+  layout.xaxis = { title: { text: par.title, standoff: 4 }, zeroline: false, range: xr };
+  layout.yaxis = { title: { text: errorAxisTitle(units) }, zeroline: false, range: yr };
+  return { data, layout: glUnder(layout, opt.gl), meta: { kind: "density", k, x: par, gl: Boolean(opt.gl) } };
+}
+
+/**
+ * Percentile of each profile at asterism a against b (the API's /percentiles), with the diagonal
+ * and the profiles that move most (the API's movers) named by labels that overlap nothing.
+ */
+export function percentileFigure(t, shift, opt) {
+  const x = shift.percentile_a;
+  const y = shift.percentile_b;
+  const a = shift.asterism_a_arcmin;
+  const b = shift.asterism_b_arcmin;
   const data = [
     {
-      type: gl ? "scattergl" : "scatter",
-      mode: "markers",
-      name: `${t.n} profiles`,
-      x,
-      y,
-      hovertext: t.ids,
+      type: opt.gl ? "scattergl" : "scatter", mode: "markers", name: `${t.n} profiles`, x, y, hovertext: t.ids,
       marker: { size: 3.5, color: COLOURS.points, opacity: 0.4 },
-      hovertemplate: "%{hovertext}<br>%{x:.1f} % at " + fmt(t.asterisms[ka]) + "′<br>%{y:.1f} % at " + fmt(t.asterisms[kb]) + "′<extra></extra>",
+      hovertemplate: `%{hovertext}<br>%{x:.1f} % at ${fmt(a)}′<br>%{y:.1f} % at ${fmt(b)}′<extra></extra>`,
     },
-    { type: "scatter", mode: "lines", name: "same percentile", x: [0, 100], y: [0, 100], line: { color: "#999", dash: "dash", width: 1 }, hoverinfo: "skip" },
-    {
-      type: "scatter",
-      mode: "markers+text",
-      name: "moved most",
-      x: named.map((i) => x[i]),
-      y: named.map((i) => y[i]),
-      text: named.map((i) => t.ids[i]),
-      customdata: named,
-      textposition: "middle right",
-      textfont: { size: 10 },
-      marker: { size: 7, color: "#a6761d" },
-      hovertemplate: "%{text}: %{x:.1f} % → %{y:.1f} %<extra></extra>",
-    },
+    { type: "scatter", mode: "lines", name: "same percentile", x: [0, 100], y: [0, 100], line: { color: "#777", dash: "dash", width: 1 }, hoverinfo: "skip" },
   ];
-  const layout = baseLayout(`Percentile at ${fmt(t.asterisms[ka])}′ against ${fmt(t.asterisms[kb])}′`, systemTag);
-  layout.xaxis = { title: { text: `percentile of error at Θ = ${fmt(t.asterisms[ka])}′` }, range: [-2, 102] };
-  layout.yaxis = { title: { text: `percentile of error at Θ = ${fmt(t.asterisms[kb])}′` }, range: [-2, 102], scaleanchor: "x" };
-  if (ka === kb) {
-    const why = t.asterisms.length > 1 ? "choose two different asterisms to compare" : "this system has one asterism: nothing to compare";
-    layout.annotations.push({ text: `Same asterism on both axes: ${why}`, x: 50, y: 12, showarrow: false, font: { size: 12, color: "#555" } });
+  const mv = shift.movers ?? { index: [], id: [] };
+  // Profiles that moved by less than half a percentile point are not named: with the same
+  // asterism on both axes nothing moves.
+  const named = mv.index.map((row, i) => ({ row, id: mv.id?.[i] ?? t.ids[row], pa: mv.percentile_a[i], pb: mv.percentile_b[i] }))
+    .filter((p) => Math.abs(p.pb - p.pa) >= 0.5);
+  data.push({
+    type: "scatter", mode: "markers", name: "moved most", x: named.map((p) => p.pa), y: named.map((p) => p.pb),
+    text: named.map((p) => p.id), customdata: named.map((p) => p.row),
+    marker: { size: 8, color: COLOURS.other, line: { width: 1, color: "#fff" } },
+    hovertemplate: "%{text}: %{x:.1f} % → %{y:.1f} %<extra></extra>",
+  });
+  const layout = baseLayout();
+  const m = layout.margin;
+  const side = Math.max(60, Math.min((opt.width || 500) - m.l - m.r, (opt.height || 400) - m.t - m.b));
+  const map = mapper([-2, 102], [-2, 102], side, side);
+  const anchors = named.map((p) => ({ x: p.pa, y: p.pb, px: map.px(p.pa), py: map.py(p.pb), text: p.id, colour: "#6b4a12" }));
+  layout.annotations.push(...labelAnnotations(anchors, side, side));
+  layout.xaxis = { title: { text: `percentile of error at Θ = ${fmt(a)}′`, standoff: 4 }, range: [-2, 102], constrain: "domain", zeroline: false };
+  layout.yaxis = { title: { text: `percentile of error at Θ = ${fmt(b)}′` }, range: [-2, 102], scaleanchor: "x", scaleratio: 1, constrain: "domain", zeroline: false };
+  if (Math.abs(a - b) < 1e-9) {
+    const why = opt.nAsterisms > 1 ? "choose two different asterisms to compare" : "this system has one asterism: nothing to compare";
+    layout.annotations.push({ text: `Same asterism on both axes: ${why}`, x: 50, y: 8, showarrow: false, font: { size: 12, color: "#555" }, bgcolor: "rgba(255,255,255,0.9)", name: "note" });
+  } else if (!named.length) {
+    layout.annotations.push({ text: "no profile moves by half a percentile point or more", x: 50, y: 8, showarrow: false, font: { size: 12, color: "#555" }, name: "note" });
   }
-  return { data, layout };
+  return { data, layout: glUnder(layout, opt.gl), meta: { kind: "percentiles", gl: Boolean(opt.gl) } };
 }
 
 /**
  * Cn²dh against altitude (log x) of the selected profile, with optional overlays.
  * @param {{label: string, heights_m: number[], cn2dh: number[], colour: string, dash?: string}[]} profiles
  */
-export function profileFigure(profiles, title) {
+export function profileFigure(profiles) {
   const data = profiles.map((p) => ({
     type: "scatter",
     mode: "lines+markers",
@@ -280,18 +400,114 @@ export function profileFigure(profiles, title) {
     line: { color: p.colour, width: p.width ?? 2, dash: p.dash ?? "solid", shape: "linear" },
     marker: { size: p.markerSize ?? 4, color: p.colour },
     connectgaps: false,
-    hovertemplate: "%{y:.2f} km: %{x:.2e} m^1/3<extra>" + p.label + "</extra>",
+    hovertemplate: "%{y:2f} km: %{x:.2e} m^1/3<extra>" + p.label + "</extra>",
   }));
-  const layout = baseLayout(title);
-  // Five decades below the strongest layer: the weak background further down carries nothing
-  // that matters for the error and would squash the layers that do.
-  const peak = Math.max(0, ...profiles.flatMap((p) => p.cn2dh.filter((v) => v > 0)));
+  const layout = baseLayout();
+  layout.showlegend = true;
+  layout.legend = { orientation: "h", yanchor: "top", y: -0.14, x: 0, font: { size: 11 } };
+  layout.margin = { ...layout.margin, b: 70 };
+  // Every layer of the shown profiles on the axis, down to nine decades below the strongest
+  // (weaker bins carry nothing that matters for the error).
+  const positive = profiles.flatMap((p) => p.cn2dh.filter((v) => v > 0));
+  const peak = Math.max(0, ...positive);
+  const floor = positive.length ? Math.max(Math.min(...positive), peak * 1e-9) : 0;
   // With nothing to draw yet, the span of a typical measured profile rather than plotly's
   // default of seven empty decades.
-  const range = peak > 0 ? [Math.log10(peak) - 5, Math.log10(peak) + 0.3] : [-17, -12];
-  layout.xaxis = { type: "log", title: { text: "Cn²dh (m^1/3)" }, exponentformat: "power", range };
+  const range = peak > 0 ? [Math.log10(floor) - 0.3, Math.log10(peak) + 0.3] : [-17, -12];
+  layout.xaxis = { type: "log", title: { text: "Cn²dh (m^1/3)", standoff: 4 }, exponentformat: "power", range };
   layout.yaxis = { title: { text: "altitude above the telescope (km)" }, rangemode: "tozero", range: peak > 0 ? undefined : [0, 25] };
   layout.uirevision = undefined;
+  return { data, layout, meta: { kind: "profile" } };
+}
+
+// Abramowitz & Stegun 7.1.26 (|error| < 1.5e-7): the normal CDF of the log-normal fit.
+function erf(x) {
+  const s = Math.sign(x);
+  const a = Math.abs(x);
+  const t = 1 / (1 + 0.3275911 * a);
+  const y = 1 - ((((1.061405429 * t - 1.453152027) * t + 1.421413741) * t - 0.284496736) * t + 0.254829592) * t * Math.exp(-a * a);
+  return s * y;
+}
+
+const DASHES = ["solid", "dash", "dot", "dashdot"];
+const AST_COLOURS = ["#3b6ea8", "#1b9e77", "#7b3294", "#a6761d", "#666666"];
+
+/**
+ * Cumulative distribution of the error at every asterism (the share of profiles at or below a
+ * value), the log-normal fits of /distribution dashed, the ESO and category profiles marked.
+ */
+export function cumulativeFigure(t, comparisons, fits, opt) {
+  const units = opt.units ?? "nm";
+  const data = [];
+  t.asterisms.forEach((a, k) => {
+    const v = sortedFinite(units === "nm" ? t.total[k] : Float64Array.from(t.total[k], (e) => inUnits(e, units)));
+    const n = v.length;
+    const colour = AST_COLOURS[k % AST_COLOURS.length];
+    data.push({
+      type: "scatter", mode: "lines", name: `Θ = ${fmt(a)}′ (${n} profiles)`, legendgroup: `a${k}`,
+      x: Array.from(v), y: Array.from(v, (_, i) => (100 * (i + 0.5)) / n), line: { color: colour, width: 2, shape: "hv" },
+      hovertemplate: `Θ = ${fmt(a)}′: %{y:.1f} % at or below %{x:${units === "nm" ? ".0f" : ".3f"}}<extra></extra>`,
+    });
+    const f = fits?.[k];
+    if (f && units === "nm" && Number.isFinite(f.mu)) {
+      const xs = Array.from({ length: 100 }, (_, i) => v[0] + ((v[n - 1] - v[0]) * i) / 99);
+      data.push({
+        type: "scatter", mode: "lines", name: `log-normal fit, Θ = ${fmt(a)}′`, legendgroup: `a${k}`, showlegend: k === 0,
+        x: xs, y: xs.map((x) => 50 * (1 + erf((Math.log(x) - f.mu) / (f.sigma * Math.SQRT2)))),
+        line: { color: colour, width: 1.2, dash: "dash" }, hoverinfo: "skip",
+      });
+    }
+    for (const [kind, list] of groupByKind(comparisons.filter((c) => LABELLED.has(c.kind)))) {
+      const xs = list.map((c) => inUnits(c.total[k], units));
+      const ys = xs.map((x) => {
+        let lo = 0;
+        let hi = n;
+        while (lo < hi) { const mid = (lo + hi) >> 1; if (v[mid] <= x) lo = mid + 1; else hi = mid; }
+        return (100 * lo) / n;
+      });
+      data.push({
+        type: "scatter", mode: "markers", name: KIND_LABEL[kind], legendgroup: kind, showlegend: k === 0,
+        x: xs, y: ys, text: list.map((c) => c.name),
+        marker: { size: 8, color: COLOURS[kind], symbol: kind === "eso35" ? "diamond" : "square", line: { width: 1, color: "#fff" } },
+        hovertemplate: `%{text} at Θ = ${fmt(a)}′: %{x:${units === "nm" ? ".0f" : ".3f"}}, %{y:.0f} % of profiles below<extra></extra>`,
+      });
+    }
+  });
+  const layout = baseLayout();
+  layout.showlegend = true;
+  layout.margin = { ...layout.margin, b: 96 };
+  layout.legend = { orientation: "h", yanchor: "top", y: -0.16, x: 0, font: { size: 11 } };
+  layout.xaxis = { title: { text: errorAxisTitle(units), standoff: 4 }, zeroline: false };
+  layout.yaxis = { title: { text: "profiles at or below (%)" }, range: [0, 100] };
+  return { data, layout, meta: { kind: "cumulative" } };
+}
+
+/**
+ * The figure of a drawn plot as a PNG wants it: the card's title and system line as a title with
+ * room above it, a key, and the selected profile as a trace (on screen it is an HTML marker).
+ * @param {HTMLElement} div  a drawn graph div
+ * @param {{title: string, subtitle: string, selected?: {kind: string, x: number, y?: number, label: string}}} what
+ */
+export function exportFigure(div, what) {
+  const data = div.data.map((tr) => ({ ...tr }));
+  const layout = JSON.parse(JSON.stringify(div.layout));
+  const s = what.selected;
+  if (s && Number.isFinite(s.x)) {
+    if (s.kind === "line") {
+      const top = layout.yaxis?.range?.[1] ?? Math.max(...(data[0].y ?? [1]));
+      data.push({ type: "scatter", mode: "lines", name: `selected: ${s.label}`, x: [s.x, s.x], y: [0, top], line: { color: COLOURS.selected, width: 2.5 } });
+    } else {
+      data.push({ type: "scatter", mode: "markers", name: `selected: ${s.label}`, x: [s.x], y: [s.y], marker: { symbol: "circle-open", size: 16, color: COLOURS.selected, line: { width: 3, color: COLOURS.selected } } });
+    }
+  }
+  layout.paper_bgcolor = "#fff";
+  layout.plot_bgcolor = "#fbfbfd";
+  const extraTop = 54;
+  layout.title = { text: `${what.title}<br><sup>${what.subtitle}</sup>`, x: 0.01, xanchor: "left", y: 1, yanchor: "top", yref: "container", pad: { t: 10 }, font: { size: 15 } };
+  layout.margin = { ...(layout.margin ?? {}), t: (layout.margin?.t ?? 10) + extraTop, b: Math.max(layout.margin?.b ?? 46, 46) + 80 };
+  layout.showlegend = true;
+  layout.legend = { orientation: "h", yanchor: "top", y: -0.16, yref: "paper", x: 0, font: { size: 11 } };
+  // Vertical-line groups: the first segment of each group carries its key entry.
   return { data, layout };
 }
 

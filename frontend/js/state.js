@@ -1,14 +1,20 @@
 // The page's state lives in location.hash, so a view is a link that can be shared:
-//   #profile=<id>&db=<database>&a=<Θ for density and picker>&pa=<Θ>&pb=<Θ>&view=<tab>
+//   #profile=<id>&db=<database>&view=<tab>&a=<Θ for density, picker, studies>&pa=<Θ>&pb=<Θ>
+//    &x=r0|theta0|heff|gl (density against)&units=nm|J|H|K (errors as nm or Strehl)
 //    &ast=1,2,4&nlgs=6&noise=1&hlgs=90000   (another system; hlgs=ngs for natural guide stars)
-//    &overlay=<comparison name>&median=1
+//    &overlay=<comparison name or profile:<id>>&median=1
+// parseHash and formatHash are inverse: app.js is the only writer of the hash.
 
 const SYSTEM_KEYS = ["ast", "nlgs", "noise", "hlgs"];
+
+export const VIEWS = ["distributions", "cumulative", "table", "pairs", "scaling", "averaging", "compression"];
+export const DENSITY_X = ["r0", "theta0", "heff", "gl"];
+export const UNITS = ["nm", "J", "H", "K"];
 
 /**
  * Parse a hash string into the state object.
  * @returns {{profile: string|null, db: string|null, a: number|null, pa: number|null,
- *   pb: number|null, view: string, overlay: string, median: boolean,
+ *   pb: number|null, view: string, x: string, units: string, overlay: string, median: boolean,
  *   system: null | {asterisms_arcmin: number[], n_lgs: number|null, noise_rad2: number|null,
  *   lgs_altitude_m: number|null|undefined}}}
  */
@@ -36,28 +42,35 @@ export function parseHash(hash) {
       lgs_altitude_m: hlgs === null ? undefined : hlgs === "ngs" ? null : num("hlgs"),
     };
   }
+  const view = p.get("view");
+  const x = p.get("x");
+  const units = p.get("units");
   return {
-    profile: p.get("profile"),
-    db: p.get("db"),
+    profile: p.get("profile") || null,
+    db: p.get("db") || null,
     a: num("a"),
     pa: num("pa"),
     pb: num("pb"),
-    view: p.get("view") ?? "distributions",
+    view: VIEWS.includes(view) ? view : "distributions",
+    x: DENSITY_X.includes(x) ? x : "r0",
+    units: UNITS.includes(units) ? units : "nm",
     overlay: p.get("overlay") ?? "",
     median: p.get("median") === "1",
     system,
   };
 }
 
-/** The hash string of a state object (keys with no value are left out). */
+/** The hash string of a state object (keys with their default value are left out). */
 export function formatHash(state) {
   const p = new URLSearchParams();
   if (state.profile) p.set("profile", state.profile);
   if (state.db) p.set("db", state.db);
+  if (state.view && state.view !== "distributions") p.set("view", state.view);
   if (state.a !== null && state.a !== undefined) p.set("a", String(state.a));
   if (state.pa !== null && state.pa !== undefined) p.set("pa", String(state.pa));
   if (state.pb !== null && state.pb !== undefined) p.set("pb", String(state.pb));
-  if (state.view && state.view !== "distributions") p.set("view", state.view);
+  if (state.x && state.x !== "r0") p.set("x", state.x);
+  if (state.units && state.units !== "nm") p.set("units", state.units);
   if (state.overlay) p.set("overlay", state.overlay);
   if (state.median) p.set("median", "1");
   const s = state.system;
@@ -68,6 +81,6 @@ export function formatHash(state) {
     if (s.lgs_altitude_m === null) p.set("hlgs", "ngs");
     else if (s.lgs_altitude_m !== undefined) p.set("hlgs", String(s.lgs_altitude_m));
   }
-  // URLSearchParams escapes "," as %2C; keep lists readable in the address bar.
-  return "#" + p.toString().replace(/%2C/g, ",");
+  // URLSearchParams escapes "," and ":" ; keep lists and "profile:<id>" readable.
+  return "#" + p.toString().replace(/%2C/g, ",").replace(/%3A/g, ":");
 }

@@ -1,5 +1,7 @@
-// Statistics computed in the browser from the columnar table: percentiles, histograms, densities.
-// Everything is O(n log n) or better so a 10 691-profile database stays interactive.
+// What the browser computes itself from the columnar table, for speed: percentile ranks, the
+// histograms' bins and the quantiles drawn with them. The densities, the percentile comparison,
+// the representative-profile search and the log-normal fits come from the API (/density,
+// /percentiles, /select, /distribution); the browser tests check these against the API's numbers.
 
 /**
  * The finite values of a column, sorted ascending, as a Float64Array. Typed-array sort is native
@@ -110,128 +112,19 @@ export function binCount(values, isSorted = false) {
   return Math.max(10, Math.min(80, Math.round(range / width)));
 }
 
-/**
- * Highest-density regions of a 2-D point cloud: a smoothed density on a grid and, for each grid
- * node, the fraction of the points lying where the density is at least as high. The contour of that
- * field at level q encloses the densest region holding a fraction q of the points, which is how the
- * 25/50/75 % contours are defined (the points' own densities are used, so the levels count points,
- * not area).
- * @param {ArrayLike<number>} x
- * @param {ArrayLike<number>} y
- * @param {number} [n=60] grid nodes per axis
- * @returns {{x: Float64Array, y: Float64Array, mass: number[][]}} mass[j][i] at (x[i], y[j])
- */
-export function densityMass(x, y, n = 60) {
-  const pts = [];
-  for (let i = 0; i < x.length; i += 1) {
-    if (Number.isFinite(x[i]) && Number.isFinite(y[i])) pts.push([x[i], y[i]]);
-  }
-  const m = pts.length;
-  const xs = pts.map((p) => p[0]);
-  const ys = pts.map((p) => p[1]);
-  const pad = (v) => {
-    const lo = Math.min(...v);
-    const hi = Math.max(...v);
-    const d = (hi - lo || 1) * 0.08;
-    return [lo - d, hi + d];
-  };
-  const [x0, x1] = pad(xs);
-  const [y0, y1] = pad(ys);
-  const dx = (x1 - x0) / (n - 1);
-  const dy = (y1 - y0) / (n - 1);
-  // Bin on the grid (cloud-in-cell would be smoother, nearest node is enough before the blur).
-  const grid = Array.from({ length: n }, () => new Float64Array(n));
-  for (const [px, py] of pts) {
-    const i = Math.round((px - x0) / dx);
-    const j = Math.round((py - y0) / dy);
-    grid[j][i] += 1;
-  }
-  // Gaussian blur with Scott's bandwidth per axis, h = σ m^(-1/6), in grid steps.
-  const sd = (v) => {
-    const mu = v.reduce((a, b) => a + b, 0) / v.length;
-    return Math.sqrt(v.reduce((a, b) => a + (b - mu) ** 2, 0) / Math.max(1, v.length - 1));
-  };
-  const scott = Math.max(m, 2) ** (-1 / 6);
-  const hx = Math.max(0.7, (sd(xs) * scott) / dx);
-  const hy = Math.max(0.7, (sd(ys) * scott) / dy);
-  const kernel = (h) => {
-    const r = Math.ceil(3 * h);
-    const k = Array.from({ length: 2 * r + 1 }, (_, i) => Math.exp(-0.5 * ((i - r) / h) ** 2));
-    const s = k.reduce((a, b) => a + b, 0);
-    return { r, k: k.map((v) => v / s) };
-  };
-  const blur1 = (get, set, h) => {
-    const { r, k } = kernel(h);
-    for (let line = 0; line < n; line += 1) {
-      const row = Float64Array.from({ length: n }, (_, i) => get(line, i));
-      for (let i = 0; i < n; i += 1) {
-        let acc = 0;
-        for (let t = -r; t <= r; t += 1) {
-          const q = i + t;
-          if (q >= 0 && q < n) acc += k[t + r] * row[q];
-        }
-        set(line, i, acc);
-      }
-    }
-  };
-  blur1((j, i) => grid[j][i], (j, i, v) => { grid[j][i] = v; }, hx);
-  blur1((i, j) => grid[j][i], (i, j, v) => { grid[j][i] = v; }, hy);
-  // Density at each point (bilinear), sorted: mass(d) = share of points with density >= d.
-  const at = (px, py) => {
-    const fi = (px - x0) / dx;
-    const fj = (py - y0) / dy;
-    const i = Math.min(n - 2, Math.max(0, Math.floor(fi)));
-    const j = Math.min(n - 2, Math.max(0, Math.floor(fj)));
-    const u = fi - i;
-    const v = fj - j;
-    return (1 - u) * (1 - v) * grid[j][i] + u * (1 - v) * grid[j][i + 1]
-      + (1 - u) * v * grid[j + 1][i] + u * v * grid[j + 1][i + 1];
-  };
-  const dens = Float64Array.from(pts, ([px, py]) => at(px, py)).sort(); // ascending
-  const massAbove = (d) => {
-    // number of point densities >= d, by binary search in the ascending array
-    let lo = 0;
-    let hi = dens.length;
-    while (lo < hi) {
-      const mid = (lo + hi) >> 1;
-      if (dens[mid] < d) lo = mid + 1;
-      else hi = mid;
-    }
-    return (dens.length - lo) / Math.max(1, dens.length);
-  };
-  const mass = grid.map((row) => Array.from(row, (d) => massAbove(d)));
-  return {
-    x: Float64Array.from({ length: n }, (_, i) => x0 + i * dx),
-    y: Float64Array.from({ length: n }, (_, j) => y0 + j * dy),
-    mass,
-  };
-}
+/** Science bands for Strehl ratios (central wavelengths in nm). */
+export const BANDS = { J: 1250, H: 1650, K: 2200 };
 
 /**
- * Rows nearest to target percentiles of several columns at once, ranked.
- * Distance: root-mean-square over the columns of (percentile - target) in percentage points, with
- * optional weights; the same metric the representative-profile selection uses (DESIGN.md 5.6).
- * @param {Float64Array[]} pctColumns  percentile ranks per column (0-100)
- * @param {number[]} targets  wanted percentiles (0-100), one per column
- * @param {number[]} [weights]
- * @param {number} [k=5]
- * @returns {{row: number, distance: number}[]}
+ * Strehl ratio of a residual wavefront error (Maréchal approximation, S = exp(-(2π σ/λ)²)),
+ * σ in nm at any wavelength (the wavefront error is achromatic), λ the science band.
  */
-export function nearestToPercentiles(pctColumns, targets, weights, k = 5) {
-  const w = weights ?? targets.map(() => 1);
-  const wsum = w.reduce((a, b) => a + b, 0) || 1;
-  const n = pctColumns[0].length;
-  const best = [];
-  for (let i = 0; i < n; i += 1) {
-    let acc = 0;
-    for (let c = 0; c < pctColumns.length; c += 1) acc += w[c] * (pctColumns[c][i] - targets[c]) ** 2;
-    const d = Math.sqrt(acc / wsum);
-    if (!Number.isFinite(d)) continue;
-    if (best.length < k || d < best[best.length - 1].distance) {
-      best.push({ row: i, distance: d });
-      best.sort((a, b) => a.distance - b.distance);
-      if (best.length > k) best.pop();
-    }
-  }
-  return best;
+export function strehl(errorNm, band) {
+  const lam = BANDS[band];
+  return Math.exp(-(((2 * Math.PI * errorNm) / lam) ** 2));
+}
+
+/** The value shown for an error in nm: nm itself, or the Strehl ratio in band `units`. */
+export function inUnits(errorNm, units) {
+  return units in BANDS ? strehl(errorNm, units) : errorNm;
 }

@@ -176,7 +176,8 @@ def test_downloads_round_trip(session_client, api_db):
     weights = np.array(eval(atm["Cn2Weights"]))  # a Python list literal, as P3 reads it
     assert weights.sum() == pytest.approx(1.0)
     np.testing.assert_allclose(weights, j / j.sum())
-    seeing = 0.98 * 500e-9 / r0_closed_form(j) * 180 * 3600 / math.pi
+    # TipTop/P3's convention, r0 = 0.976 λ / seeing, so that it reads this profile's r0 back
+    seeing = 0.976 * 500e-9 / r0_closed_form(j) * 180 * 3600 / math.pi
     assert float(atm["Seeing"]) == pytest.approx(seeing)
 
     r = session_client.get(base, params={"format": "json"})

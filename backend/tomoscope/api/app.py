@@ -25,6 +25,7 @@ from tomoscope.api.registry import DEFAULT_ID, DatabaseRegistry
 from tomoscope.api.routers import (
     databases,
     health,
+    insight,
     jobs,
     profiles,
     studies,
@@ -236,7 +237,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.engine_pool = engine_pool
 
     for r in (health.router, databases.router, profiles.router, tomography.router,
-              jobs.router, uploads.router, studies.router):
+              jobs.router, uploads.router, studies.router, insight.router):
         app.include_router(r, prefix=API_PREFIX)
     _add_analyses(app)
 

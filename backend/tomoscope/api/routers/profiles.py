@@ -137,7 +137,8 @@ def download_profile(
     profile_id: ProfileIdPath,
     format: Literal["json", "csv", "fits", "ini"] = "json",
 ) -> Response:
-    """One profile as a file: JSON, CSV (wide), FITS table or TipTop/P3 ``[atmosphere]`` ini."""
+    """One profile as a file: JSON, CSV (wide), FITS table (system in the header) or a TipTop
+    parameter file of the profile and the system."""
     i = _row(entry, profile_id)
     d = _detail(entry, i)
     meta = {"id": d.id, "time": d.time, "night": d.night}
@@ -147,11 +148,13 @@ def download_profile(
     elif format == "csv":
         body = downloads.profile_csv(meta, h, j)
     elif format == "fits":
-        body = downloads.profile_fits(meta, h, j, [e.model_dump() for e in d.errors])
+        body = downloads.profile_fits(meta, h, j, [e.model_dump() for e in d.errors],
+                                      entry.db.system)
     else:
         wind = entry.db.profiles.wind_speed_m_s
         body = downloads.profile_ini(
-            meta, h, j, entry.db.system.outer_scale_m, None if wind is None else wind[i]
+            meta, h, j, entry.db.system, None if wind is None else wind[i],
+            [e.asterism_arcmin for e in d.errors],
         )
     # The file name is built from the id with everything but safe characters replaced.
     safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in d.id)[:80] or "profile"

@@ -1,0 +1,86 @@
+"""Read-only analyses of single profiles for the dashboard: which altitudes cost a profile its
+error (``/profiles/{id}/explain``) and the paper's scaling fit (``/scaling-fit``).
+
+Both call the engine (a handful of evaluations each), so they run on the engine pool like the
+studies (503 + Retry-After when it is full) and their answers are kept per database.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+import numpy as np
+from fastapi import APIRouter, HTTPException, Path, Query
+
+from tomoscope.api.deps import EnginePoolDep, EntryDep, unprocessable
+from tomoscope.api.registry import DatabaseEntry
+from tomoscope.api.routers import studies
+
+router = APIRouter(prefix="/databases/{db}", tags=["analyses"])
+
+
+def _explain(entry: DatabaseEntry, row: int) -> dict[str, Any]:
+    from tomoscope.analysis._engine import engine_evaluator
+    from tomoscope.analysis.contribution import layer_group_costs
+
+    db = entry.db
+    res = layer_group_costs(db.profiles.heights_m, db.profiles.cn2dh[row],
+                            db.errors.asterisms_arcmin, engine_evaluator(db.system))
+    return {"database": entry.id, "id": str(db.profiles.ids[row]), **res.to_dict()}
+
+
+@router.get("/profiles/{profile_id}/explain", operation_id="explain_profile")
+async def explain_profile(
+    entry: EntryDep,
+    pool: EnginePoolDep,
+    profile_id: Annotated[str, Path(max_length=200, description="Profile id")],
+) -> dict[str, Any]:
+    """Total error of one profile at every built asterism with each altitude group (0–1, 1–4,
+    4–8, 8–14, ≥ 14 km) removed and alone; ``cost_nm2`` = σ²(full) − σ²(without the group)."""
+    if not entry.has_errors:
+        raise unprocessable(["path", "db"], f"database {entry.id!r} has no error table yet")
+    try:
+        row = entry.db.index_of(profile_id)
+    except KeyError:
+        raise HTTPException(
+            404, f"unknown profile id {profile_id!r} in database {entry.id!r}") from None
+    return await studies._cached(pool, entry, ("explain", row),  # type: ignore[no-any-return]
+                                 lambda: _explain(entry, row))
+
+
+@router.get("/scaling-fit", operation_id="scaling_fit")
+async def scaling_fit(
+    entry: EntryDep,
+    pool: EnginePoolDep,
+    ids: Annotated[str | None, Query(
+        max_length=2000, description="comma-separated profile ids or comparison-profile names "
+        f"(at most {studies.MAX_SCALING_IDS}; default: the comparison profiles)")] = None,
+    lo: Annotated[float, Query(ge=0, le=10, description="fitted range from (arcmin)")] = 0.0,
+    hi: Annotated[float, Query(gt=0, le=10, description="fitted range to (arcmin)")] = 4.0,
+) -> dict[str, Any]:
+    """The errors of ``/scaling`` (Θ = 0 … 4′) fitted the paper's way: σ0² = σ²(Θ = 0), α and β
+    by least squares in nm² over [lo, hi]; ``fails`` where the largest misfit over that range
+    exceeds ``tolerance`` × σ² at its widest Θ."""
+    from tomoscope.analysis.contribution import paper_scaling_fit
+
+    if hi <= lo:
+        raise unprocessable(["query", "hi"], "must be larger than lo")
+    targets = studies._scaling_targets(entry, ids)
+    key = ("scaling", tuple(t[0] for t in targets))
+    raw = await studies._cached(pool, entry, key, lambda: studies._scaling(entry, targets))
+    theta = np.asarray(raw.asterisms_arcmin, dtype=float)
+    errors = np.array([[np.nan if v is None else v for v in it.total_nm] for it in raw.items])
+    try:
+        fit = paper_scaling_fit(theta, errors, (lo, hi))
+    except ValueError as exc:
+        raise unprocessable(["query", "lo"], str(exc)) from None
+    d = fit.to_dict()
+    items = []
+    for k, it in enumerate(raw.items):
+        items.append({
+            "id": it.id, "name": it.name, "kind": it.kind, "total_nm": it.total_nm,
+            "alpha": d["alpha"][k], "beta": d["beta"][k], "sigma0_nm2": d["sigma0_nm2"][k],
+            "misfit": d["misfit"][k], "fails": d["fails"][k], "model_nm": d["model_nm"][k],
+        })
+    return {"database": entry.id, "asterisms_arcmin": theta.tolist(),
+            "fit_range_arcmin": [lo, hi], "tolerance": d["tolerance"], "items": items}
