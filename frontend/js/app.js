@@ -395,7 +395,7 @@ async function render() {
   renderPicker();
   bindPlotClicks();
   setStatus(`${t.n} profiles · ${bundle.tag} · Θ = ${t.asterisms.map(fmt).join(", ")}′`);
-  performance.mark("tomoscope:all-plots-drawn");
+  if (!document.body.dataset.ready) performance.mark("tomoscope:all-plots-drawn");
   document.body.dataset.ready = "true";
   document.body.dataset.view = s.view;
   if (s.profile) document.body.dataset.selected = s.profile;
@@ -463,7 +463,7 @@ async function renderHistograms() {
     const key = JSON.stringify([b.key, k, app.state.units, w, h, Boolean(fit)]);
     return part(div, key, () => histogramFigure(t, k, b.comparisons, { units: app.state.units, width: w, height: h, fit }));
   }));
-  performance.mark("tomoscope:histograms-drawn");
+  if (!app.firstPaintDone) performance.mark("tomoscope:histograms-drawn");
   if (!fits && app.firstPaintDone === false) {
     // draw the fits in as soon as they are known
     distributions(b).then(() => app.current === b && scheduleRender()).catch((err) => showError("log-normal fits", err));

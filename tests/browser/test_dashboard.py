@@ -63,11 +63,12 @@ def test_page_loads_without_console_errors_and_every_plot_draws(page, table) -> 
         drawn = (page.locator(f"{sel} canvas").count()
                  + page.locator(f"{sel} .scatterlayer .point").count())
         assert drawn > 0
-    # the 25/50/75 % contours are there
-    levels = page.locator("#plot-density").evaluate(
-        "d => { const c = d.data.find(t => t.type === 'contour').contours;"
-        " return [c.start, c.end, c.size]; }")
-    assert levels == [0.25, 0.75, 0.25]
+    # the 25/50/75 % contours are there, as line traces drawn after the points
+    contours = page.locator("#plot-density").evaluate(
+        "d => d.data.map((t, i) => [i, t.legendgroup || '', t.name || '',"
+        " (t.x || []).filter(v => v !== null).length]).filter(t => t[1] === 'contours')")
+    assert [c[2].split(" ")[0] for c in contours] == ["25", "50", "75"]
+    assert all(c[0] > 0 and c[3] > 2 for c in contours)
     # comparison profiles: each named ESO 35-layer line sits at its error from the API
     comparisons = get_json(page.base + "/api/v1/databases/default/comparisons")
     eso = [c for c in comparisons if c["kind"] == "eso35"]
@@ -180,6 +181,10 @@ def test_percentile_picker_returns_the_best_single_profile(page, table) -> None:
     targets = {"#pick-error": 80, "#pick-r0": 30, "#pick-theta0": 60}
     for sel, v in targets.items():
         page.locator(sel).fill(str(v))
+    # the answer of POST /select for these targets is on the screen
+    page.wait_for_function("(() => { const l = document.querySelector('#pick-results');"
+                           " return l.dataset.ready && l.dataset.ready === l.dataset.key"
+                           " && l.dataset.key.includes('[80,30,60]'); })()")
     a = float(page.locator("#pick-asterism").input_value())
     # independent reference: mid-rank percentiles (scipy) and the RMS distance in percentage points
     cols = [np.array(table["total_nm"][f"{a:g}"]), np.array(table["r0_m"]),
@@ -219,7 +224,7 @@ def test_changing_the_asterism_diameter_recomputes_for_the_new_system(page, tabl
     med = cards.first.locator(".plot").evaluate(
         "d => d.data.find(t => (t.name || '').startsWith('database median')).x[0]")
     assert med == pytest.approx(float(np.median(new_table["total_nm"]["3"])), rel=1e-9)
-    title = cards.first.locator(".plot").evaluate("d => d.layout.title.text")
+    title = cards.first.locator("h2").inner_text()
     assert "Θ = 3′" in title
     summary = next(d for d in get_json(page.base + "/api/v1/databases") if d["id"] == new_db)
     assert summary["name"] in cards.first.locator(".system-tag").inner_text()
@@ -289,7 +294,10 @@ def test_the_study_views_draw(page, table, view) -> None:  # noqa: ANN001
     traces = plot.evaluate("d => d.data.map(t => ({n: (t.y || []).length, name: t.name || ''}))")
     assert traces and all(t["n"] > 0 for t in traces), traces
     assert plot.locator(".scatterlayer .trace").count() > 0  # drawn, not just data
-    assert plot.evaluate("d => d.layout.title.text")  # titled, with the system it shows
+    # titled once (the card's header), with the system it shows on the line below
+    card = page.locator(f"#view-{view} .card")
+    assert card.locator("h2").inner_text() and card.locator(".system-tag").inner_text()
+    assert not plot.evaluate("d => d.layout.title && d.layout.title.text")
     assert f"view={view}" in page.evaluate("location.hash")
     assert page.locator("#errors .error").count() == 0
     assert page.console.errors == [], page.console.errors
@@ -317,9 +325,10 @@ def test_the_selected_profile_and_a_plot_are_exported(page, table) -> None:  # n
     assert len(body["cn2dh"]) == len(body["heights_m"]) > 1
     assert pid in got["csv"].decode()
     assert got["fits"].startswith(b"SIMPLE  =")
-    assert b"[atmosphere]" in got["ini"]
+    for section in (b"[telescope]", b"[atmosphere]", b"[sources_HO]", b"[sensor_HO]", b"[DM]"):
+        assert section in got["ini"]
     # an SVG plot and a WebGL one
-    for card, name in (("#card-profile", "profile"), ("#card-density", "error-vs-r0")):
+    for card, name in (("#card-profile", "profile"), ("#card-density", "density")):
         page.wait_for_selector(f"{card} .plot[data-drawn]", state="attached")
         with page.expect_download() as info:
             page.locator(f"{card} [data-png='{name}']").click()
