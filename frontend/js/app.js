@@ -604,12 +604,14 @@ async function renderProfile() {
   card.dataset.loadingText = waiting.length ? `loading ${waiting.join(" and ")}…` : "drawing…";
   if (waiting.length) setStatus(`loading ${waiting.join(" and ")}…`, true);
   const traces = [];
-  let title = "no profile selected: click a point or a bar, or use the picker";
+  let title = "Profile";
+  let when = "none selected: click a point or a bar, or use the picker";
   const jobs = [];
   if (s.profile) {
     jobs.push(profileDetail(b.dbId, s.profile).then((p) => {
       traces.push({ order: 0, label: `profile ${s.profile}`, heights_m: p.heights_m, cn2dh: p.cn2dh, colour: COLOURS.selected, width: 2.5 });
-      title = `Profile ${s.profile}${p.time ? " · " + p.time : ""}`;
+      title = `Profile ${s.profile}`;
+      when = [p.night && `night ${p.night}`, p.time].filter(Boolean).join(" · ");
     }).catch((err) => showError(`profile ${s.profile}`, err)));
   }
   if (s.overlay.startsWith("profile:")) {
@@ -630,6 +632,7 @@ async function renderProfile() {
   if (JSON.stringify([app.current.key, app.state.profile, app.state.overlay, app.state.median]) !== key) return; // superseded
   traces.sort((p, q) => p.order - q.order);
   $("#profile-title").textContent = title;
+  $("#profile-when").textContent = when;
   await draw(div, profileFigure(traces));
   app.drawn.set(div.id, key);
 }

@@ -96,7 +96,7 @@ function chain(segs) {
 
 /** Estimated size in px of a one-line label (plotly draws no text before it is placed). */
 export function textBox(text, size = 10) {
-  return { w: Math.ceil(text.length * size * 0.58) + 6, h: Math.ceil(size * 1.3) + 2 };
+  return { w: Math.ceil(text.length * size * 0.58) + 6, h: Math.ceil(size * 1.4) + 2 };
 }
 
 const intersects = (a, b) => a.x0 < b.x1 && b.x0 < a.x1 && a.y0 < b.y1 && b.y0 < a.y1;

@@ -65,4 +65,38 @@ function place(div) {
   el.style.top = `${div.offsetTop + py}px`;
   el.style.height = "";
   el.hidden = !(inX && inY);
+  if (!el.hidden) placeLabel(div, el);
+}
+
+/** The ring's label in the first of eight places around it that overlaps no plot label. */
+function placeLabel(div, el) {
+  const span = el.querySelector("span");
+  const taken = [...div.querySelectorAll(".annotation-text-g")].map((g) => g.getBoundingClientRect());
+  const plot = div.getBoundingClientRect();
+  const places = [[12, -20], [12, 6], [-12, -20], [-12, 6], [0, -30], [0, 16], [24, -7], [-24, -7]];
+  const ring = el.getBoundingClientRect();
+  const cx = ring.left + ring.width / 2;
+  const cy = ring.top + ring.height / 2;
+  let fallback = null;
+  for (const [dx, dy] of places) {
+    span.style.left = "0px";
+    span.style.top = "0px";
+    const w = span.offsetWidth;
+    const h = span.offsetHeight;
+    const x0 = dx >= 0 ? cx + dx : cx + dx - w;
+    const box = { left: dx === 0 ? cx - w / 2 : x0, top: cy + dy, width: w, height: h };
+    box.right = box.left + w;
+    box.bottom = box.top + h;
+    const clash = taken.some((t) => box.left < t.right && t.left < box.right && box.top < t.bottom && t.top < box.bottom);
+    const inside = box.left >= plot.left && box.right <= plot.right && box.top >= plot.top && box.bottom <= plot.bottom;
+    if (inside && !clash) {
+      span.style.left = `${box.left - ring.left}px`;
+      span.style.top = `${box.top - ring.top}px`;
+      return;
+    }
+    if (inside && !fallback) fallback = box;
+  }
+  // crowded: inside the plot at least
+  span.style.left = fallback ? `${fallback.left - ring.left}px` : "16px";
+  span.style.top = fallback ? `${fallback.top - ring.top}px` : "-16px";
 }

@@ -4,7 +4,7 @@
 // lines, medians, comparison markers) is drawn above them; labels are annotations, placed by
 // layout.js so that none overlaps another.
 
-import { isoLines, laneLabels, placeLabels, textBox } from "./layout.js";
+import { isoLines, laneLabels, placeLabels } from "./layout.js";
 import { BANDS, binCount, histogram, inUnits, quantileSorted, sortedFinite } from "./stats.js";
 
 export const COLOURS = {
@@ -32,7 +32,7 @@ export const LABELLED = new Set(["eso35", "category"]);
 
 const FONT = { family: "system-ui, -apple-system, Segoe UI, Roboto, sans-serif", size: 12 };
 const LABEL_SIZE = 10;
-const LANE_PX = 13;
+const LANE_PX = 15; // a label box is 14 px high (10 px text and its padding)
 
 /** Short label of a comparison profile ("eso35-q1" → "ESO Q1", "category-good" → "good"). */
 export function shortName(name) {
@@ -281,7 +281,9 @@ export function densityFigure(t, k, comparisons, dens, opt) {
     // bounds the region {density ≥ levels[f]}, which holds the fraction f of the profiles.
     const cx = dens.x_edges.slice(1).map((e, i) => ((e + dens.x_edges[i]) / 2) * par.scale);
     const cyNm = dens.y_edges_nm.slice(1).map((e, i) => (e + dens.y_edges_nm[i]) / 2);
-    const styles = { 0.25: [2, "solid"], 0.5: [1.6, "dash"], 0.75: [1.3, "dot"] };
+    // solid lines (a dash pattern would break them up where the points are dense), told apart
+    // by their labels and widths
+    const styles = { 0.25: [2.2, "solid"], 0.5: [1.7, "solid"], 0.75: [1.3, "solid"] };
     for (const [f, level] of Object.entries(dens.levels).sort((a, b) => Number(a[0]) - Number(b[0]))) {
       const line = isoLines(cx, cyNm, dens.density, level);
       const ly = line.y.map((v) => (v === null ? null : inUnits(v, units)));
@@ -301,21 +303,10 @@ export function densityFigure(t, k, comparisons, dens, opt) {
       marker: { symbol: "x-thin", size: 14, line: { width: 2.5, color: COLOURS.median } },
       hovertemplate: `median ${par.title.split(" (")[0]} %{x:${par.fmt}} ${par.unit}, median error %{y:${fy}}<extra></extra>`,
     });
-    avoid.push(...contourLabels.map((l) => {
-      const { w: bw, h: bh } = textBox(l.text);
-      const px = map.px(l.x) + 4;
-      const py = map.py(l.y);
-      return { x0: px, y0: py - bh / 2, x1: px + bw, y1: py + bh / 2 };
-    }));
     const mx = map.px(dens.x_median * par.scale);
     const my = map.py(inUnits(dens.y_median_nm, units));
     avoid.push({ x0: mx - 8, y0: my - 8, x1: mx + 8, y1: my + 8 });
   }
-  contourLabels.forEach((l) => layout.annotations.push({
-    x: l.x, y: l.y, xref: "x", yref: "y", text: l.text, showarrow: false, xanchor: "left", xshift: 4,
-    font: { size: LABEL_SIZE, color: "#222" }, bgcolor: "rgba(255,255,255,0.85)", borderpad: 1, name: `label:${l.text}`,
-    captureevents: false,
-  }));
   const anchors = [];
   for (const [kind, list] of groupByKind(comps.map((p) => p.c))) {
     const pts = comps.filter((p) => p.c.kind === kind);
@@ -332,9 +323,14 @@ export function densityFigure(t, k, comparisons, dens, opt) {
     });
     if (LABELLED.has(kind)) {
       for (const p of pts) anchors.push({ x: p.x, y: p.y, px: map.px(p.x), py: map.py(p.y), text: shortName(p.c.name), colour: COLOURS[kind] });
+    } else {
+      // no label covers an unlabelled marker either
+      for (const p of pts) avoid.push({ x0: map.px(p.x) - 5, y0: map.py(p.y) - 5, x1: map.px(p.x) + 5, y1: map.py(p.y) + 5 });
     }
   }
-  layout.annotations.push(...labelAnnotations(anchors, w, h, avoid));
+  // the contour labels first: nearest their line's right end
+  const contourAnchors = contourLabels.map((l) => ({ ...l, px: map.px(l.x), py: map.py(l.y), colour: "#222" }));
+  layout.annotations.push(...labelAnnotations([...contourAnchors, ...anchors], w, h, avoid));
   layout.xaxis = { title: { text: par.title, standoff: 4 }, zeroline: false, range: xr };
   layout.yaxis = { title: { text: errorAxisTitle(units) }, zeroline: false, range: yr };
   return { data, layout: glUnder(layout, opt.gl), meta: { kind: "density", k, x: par, gl: Boolean(opt.gl) } };
