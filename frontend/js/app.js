@@ -492,7 +492,10 @@ async function renderDensity() {
   await part(div, key, async () => {
     const card = div.closest(".card");
     card.classList.add("loading");
-    const r = await analysis(`/databases/${encodeURIComponent(b.dbId)}/density?asterism=${t.asterisms[k]}&x=${par.api}&bins=64`);
+    // 64 × 64 for the full database; coarser for small ones, so that the smoothed histogram
+    // (one bin of blur) still gives closed contours
+    const bins = Math.max(12, Math.min(64, Math.round(Math.sqrt(t.n) / 1.6)));
+    const r = await analysis(`/databases/${encodeURIComponent(b.dbId)}/density?asterism=${t.asterisms[k]}&x=${par.api}&bins=${bins}`);
     if (app.current !== b) return null;
     renderCorrelations(r.correlations);
     return densityFigure(t, k, b.comparisons, r.density, { units: s.units, x: s.x, width: w, height: h, gl: app.gl });

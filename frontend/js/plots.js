@@ -426,7 +426,8 @@ function erf(x) {
 }
 
 const DASHES = ["solid", "dash", "dot", "dashdot"];
-const AST_COLOURS = ["#3b6ea8", "#1b9e77", "#7b3294", "#a6761d", "#666666"];
+// asterism colours clear of the ESO (purple) and category (green) markers
+const AST_COLOURS = ["#3b6ea8", "#d95f02", "#444444", "#a6761d", "#66a61e"];
 
 /**
  * Cumulative distribution of the error at every asterism (the share of profiles at or below a
@@ -498,8 +499,9 @@ export function exportFigure(div, what) {
   }
   layout.paper_bgcolor = "#fff";
   layout.plot_bgcolor = "#fbfbfd";
-  const extraTop = 54;
-  layout.title = { text: `${what.title}<br><sup>${what.subtitle}</sup>`, x: 0.01, xanchor: "left", y: 1, yanchor: "top", yref: "container", pad: { t: 10 }, font: { size: 15 } };
+  const extraTop = 66;
+  // the title's top 14 px below the image's edge (two lines: plotly anchors the first baseline)
+  layout.title = { text: `${what.title}<br><sup>${what.subtitle}</sup>`, x: 0.01, xanchor: "left", y: 1, yanchor: "top", yref: "container", pad: { t: 32 }, font: { size: 15 } };
   layout.margin = { ...(layout.margin ?? {}), t: (layout.margin?.t ?? 10) + extraTop, b: Math.max(layout.margin?.b ?? 46, 46) + 80 };
   layout.showlegend = true;
   layout.legend = { orientation: "h", yanchor: "top", y: -0.16, yref: "paper", x: 0, font: { size: 11 } };

@@ -177,7 +177,7 @@ async function drawPairs(ctx) {
   layout.margin = { ...layout.margin, b: 80 };
   layout.legend = { orientation: "h", y: -0.2, x: 0 };
   layout.xaxis = { title: { text: "r0 at 500 nm (cm)", standoff: 4 } };
-  layout.yaxis = { title: { text: `total tomographic error at Θ = ${fmt(a)}′ (nm)` } };
+  layout.yaxis = { title: { text: `error at Θ = ${fmt(a)}′ (nm)` } };
   await ctx.draw(div, { data, layout, meta: { kind: "pairs" } });
 }
 

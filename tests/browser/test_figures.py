@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import base64
 import json
+import time
 import urllib.request
 from pathlib import Path
 
@@ -307,11 +308,12 @@ def test_a_pasted_link_sets_every_part_of_the_state(browser, server, table):  # 
                              "asterisms_arcmin": [1.0, 2.0]}).encode())
         with urllib.request.urlopen(req, timeout=30) as r:
             job = json.loads(r.read())
-        pg.wait_for_function(f"fetch('/api/v1/jobs/{job['id']}').then(r => r.json())"
-                             ".then(j => j.status === 'done')", polling=500)
-        result = get_json(server + f"/api/v1/jobs/{job['id']}")
-        db = (result.get("result_database") or result.get("result_database_id")
-              or result["database_id"])
+        deadline = time.monotonic() + 240
+        while (result := get_json(server + f"/api/v1/jobs/{job['id']}"))["status"] != "done":
+            assert result["status"] in ("queued", "running"), result
+            assert time.monotonic() < deadline, result
+            time.sleep(0.5)
+        db = result["result_database"]
         pg.evaluate("(db) => { location.hash = '#db=' + db + '&view=table&units=K'; }", db)
         pg.wait_for_function(f"document.body.dataset.database === '{db}'"
                              " && document.body.dataset.view === 'table'")
