@@ -319,7 +319,9 @@ function fillSelect(sel, options, value) {
 async function render() {
   const s = app.state;
   // 1. the database and the system
-  const dbs = app.databases;
+  let dbs = app.databases;
+  // a link to a database made since the list was fetched (a job's result): ask again once
+  if (s.db && !dbs.some((d) => d.id === s.db)) dbs = await refreshDatabases();
   let base = s.db ? dbs.find((d) => d.id === s.db) : null;
   if (s.db && !base) {
     showError("database", new ApiError(`no database ${s.db}; showing the default one`));

@@ -148,6 +148,19 @@ def _decode_png(pg, png: bytes) -> np.ndarray:  # noqa: ANN001
     return np.array(flat["rgb"], dtype=float).reshape(flat["h"], flat["w"], 3)
 
 
+def _count_colour(pg, png: bytes, rgb: np.ndarray, tol: float) -> int:  # noqa: ANN001
+    """Pixels of a PNG within ``tol`` of colour ``rgb``, counted by the browser."""
+    url = "data:image/png;base64," + base64.b64encode(png).decode()
+    return int(pg.evaluate("""async ([url, c, tol]) => {
+      const img = new Image(); img.src = url; await img.decode();
+      const cv = document.createElement('canvas'); cv.width = img.width; cv.height = img.height;
+      const g = cv.getContext('2d'); g.drawImage(img, 0, 0);
+      const d = g.getImageData(0, 0, cv.width, cv.height).data; let n = 0;
+      for (let i = 0; i < d.length; i += 4) {
+        if (Math.hypot(d[i] - c[0], d[i + 1] - c[1], d[i + 2] - c[2]) < tol) n += 1; }
+      return n; }""", [url, rgb.tolist(), tol]))
+
+
 @pytest.mark.parametrize("width", list(WIDTHS))
 def test_density_contours_and_markers_are_drawn_above_the_points(browser, server, width):  # noqa: ANN001
     ctx, pg, errors = _open(browser, server, WIDTHS[width])
@@ -250,15 +263,15 @@ def test_exported_pngs_hold_the_selection_and_a_key(browser, server, table, tmp_
               return {legend, titleTop: t.top - r.top, titleBottom: t.bottom - r.top,
                       title: f.layout.title.text}; }""")
             assert any(pid in x for x in svg["legend"]), (name, svg["legend"])
-            assert len(svg["legend"]) >= 2
+            # a key of every trace shown (the profile plot shows the one profile, no overlay)
+            assert len(svg["legend"]) >= (1 if name == "profile" else 3), svg["legend"]
             assert 0 <= svg["titleTop"] and svg["titleBottom"] < 100, svg
             # the PNG the button gives: the selected profile's colour is in it
             with pg.expect_download() as dl:
                 pg.locator(f"{card} [data-png]").first.click()
             png = Path(dl.value.path()).read_bytes()
             assert png.startswith(b"\x89PNG")
-            px = _decode_png(pg, png)
-            hits = np.count_nonzero(np.linalg.norm(px - selected, axis=2) < 40)
+            hits = _count_colour(pg, png, selected, 40)
             assert hits > 50, (name, hits)
         assert errors == []
     finally:
