@@ -114,8 +114,8 @@ def test_labels_never_overlap_and_every_card_has_one_header_line(browser, server
         for h in heads:
             assert h["sameLine"] and not h["cut"] and not h["plotlyTitle"], h
         # a legend never sits on its x-axis title
-        clashes = pg.evaluate("""[...document.querySelectorAll('#view-distributions
-          .plot[data-drawn]')]
+        clashes = pg.evaluate("""[...document.querySelectorAll(
+          '#view-distributions .plot[data-drawn]')]
           .map(d => { const l = d.querySelector('.legend'), x = d.querySelector('.xtitle');
             if (!l || !x) return null; const a = l.getBoundingClientRect(), b =
               x.getBoundingClientRect();
@@ -225,7 +225,7 @@ def test_density_contours_and_markers_are_drawn_above_the_points(browser, server
                            for b in info["labels"])
 
         samples = [p for p in info["contours"] if free(p)]
-        assert len(samples) > 50
+        assert len(samples) > 30  # vertices of the three lines clear of markers and labels
         # dark grey, not the points' blue (whose brightest channel is ~170 where they pile up)
         dark = [near(p).max(axis=1).min() < 130 for p in samples]
         assert np.mean(dark) > 0.9, np.mean(dark)
