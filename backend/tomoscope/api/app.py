@@ -33,6 +33,7 @@ from tomoscope.api.registry import DEFAULT_ID, DatabaseRegistry
 from tomoscope.api.routers import (
     databases,
     health,
+    insight,
     jobs,
     profiles,
     studies,
@@ -94,6 +95,7 @@ TOKEN_OPERATIONS = frozenset({
     # engine work started by a request
     "tomography", "create_job", "upload_profiles",
     "asterism_scaling", "averaging_study", "compression_sweep", "get_median_profile",
+    "scaling_fit", "explain_profile",
     # and the one that stops it
     "cancel_job",
 })
@@ -103,6 +105,7 @@ LARGE_BODY_OPERATIONS = frozenset({"tomography", "upload_profiles"})
 ``max_json_body_bytes``."""
 ENGINE_GET_OPERATIONS = frozenset({
     "asterism_scaling", "averaging_study", "compression_sweep", "get_median_profile",
+    "scaling_fit", "explain_profile",
 })
 """GETs that run the engine: refused when a browser says they come from another site."""
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
@@ -562,7 +565,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.cache = cache
 
     routers = [health.router, databases.router, profiles.router, tomography.router,
-               jobs.router, uploads.router, studies.router]
+               jobs.router, uploads.router, studies.router, insight.router]
     for r in routers:
         app.include_router(r, prefix=API_PREFIX)
     analyses_router = _add_analyses(app)
