@@ -68,6 +68,8 @@ def _engine_requests(api_db) -> dict[str, dict[str, object]]:  # type: ignore[no
         "compression_sweep": {"method": "GET", "url": f"{db}/compression",
                               "params": {"asterism": 1.0, "sample": 3, "n_layers": "2"}},
         "get_median_profile": {"method": "GET", "url": f"{db}/median-profile"},
+        "scaling_fit": {"method": "GET", "url": f"{db}/scaling-fit", "params": {"ids": pid}},
+        "explain_profile": {"method": "GET", "url": f"{db}/profiles/{pid}/explain"},
     }
 
 
