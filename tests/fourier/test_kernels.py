@@ -12,28 +12,36 @@ from tomoscope.fourier.reference import residual_psd
 
 @pytest.mark.parametrize("system", [SystemConfig(), SystemConfig(n_lgs=4, lgs_altitude_m=None),
                                     SystemConfig(noise_rad2=0.0)])
-def test_real_symmetric_kernel_equals_complex_kernel(system):
+@pytest.mark.parametrize("n_profiles", [1, 12])
+def test_real_symmetric_kernel_equals_complex_kernel(system, n_profiles):
     p = reference_profile("eso35-q4")
-    a = tomographic_error(p.heights_m, p.cn2dh, system, [1.0, 4.0])
-    b = tomographic_error(p.heights_m, p.cn2dh, system, [1.0, 4.0], kernel="general")
+    j = np.tile(p.cn2dh, (n_profiles, 1)) * np.linspace(0.5, 2.0, n_profiles)[:, None]
+    a = tomographic_error(p.heights_m, j, system, [1.0, 4.0])
+    b = tomographic_error(p.heights_m, j, system, [1.0, 4.0], kernel="general")
     assert np.array_equal(a.level, b.level)
     assert np.allclose(a.total_nm, b.total_nm, rtol=1e-9)
     assert np.allclose(a.noise_nm, b.noise_nm, rtol=1e-9)
 
 
-@pytest.mark.parametrize("n_profiles", [1, 3, 8, 13, 40, 150])
-def test_lane_kernel_equals_the_one_profile_kernel(n_profiles):
-    """Many profiles go through the kernel that runs lanes of profiles at once (8 to 64 lanes,
+@pytest.mark.parametrize("n_profiles, system", [
+    *((n, SystemConfig()) for n in (1, 3, 8, 13, 40, 150)),
+    *((n, SystemConfig(n_lgs=3)) for n in (1, 13, 150)),
+    (40, SystemConfig(n_lgs=5, lgs_altitude_m=None)),
+    (20, SystemConfig(n_lgs=1)),
+])
+def test_lane_kernel_equals_the_one_profile_kernel(n_profiles, system):
+    """Many profiles go through the kernels that run lanes of profiles at once (8 to 64 lanes,
     the columns padded to a multiple of the lane count, refined subsets gathered per level), a
-    few through the one that runs lanes of nodes (a partial last group of nodes): same numbers
-    as one profile and one node at a time."""
+    few through those that run lanes of nodes (a partial last group of nodes), with the real
+    symmetric solve (even K) or the complex Hermitian one (odd K): same numbers as one profile
+    and one node at a time."""
     names = ["eso35-median", "eso35-q1", "eso35-q2", "eso35-q3", "eso35-q4"]
     profiles = [reference_profile(n) for n in names]
     h = profiles[0].heights_m
     rng = np.random.default_rng(n_profiles)
     j = np.array([profiles[i % 5].cn2dh for i in range(n_profiles)])
     j *= rng.uniform(0.3, 3.0, size=j.shape)  # different shapes, so levels differ
-    s = SystemConfig()
+    s = system
     a = tomographic_error(h, j, s, [1.0, 4.0])
     b = tomographic_error(h, j, s, [1.0, 4.0], kernel="scalar")
     assert np.array_equal(a.level, b.level)

@@ -18,8 +18,6 @@ Speed comes from the structure of the problem:
 
 from __future__ import annotations
 
-import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -244,10 +242,6 @@ def _phase_table(
     return hit
 
 
-_NODE_SPLIT_MIN = 4096
-_pool: Any = None
-
-
 def _lane_count(n_profiles: int) -> int:
     """Lanes of the profile kernel for n profiles: PROFILE_LANES, or fewer (a multiple of 8) so
     that a small set is padded little and still makes two blocks for the threads."""
@@ -323,67 +317,113 @@ class _Tables:
         return re, im, cols, lanes
 
 
-def _integrate_lanes(tables, todo, idx, w, cj, slot_args, nd, floor, jt, r):
-    """Many profiles, centrosymmetric asterism: lanes of profiles at a time (kernels.py)."""
-    tre, tim, cols, lanes = tables.blocks(todo)
-    o = np.empty((cols.size, 2))
-    kernels.integrate_centrosymmetric_lanes(
-        tre,
-        tim,
-        np.ascontiguousarray(tre[:, kernels.TABLE_GUARD, :].reshape(-1)),
-        np.ascontiguousarray(jt[cols]),
-        idx,
-        w,
-        cj,
-        *slot_args,
-        nd.phi0,
-        nd.pist,
-        nd.eps,
-        floor,
-        r.weights,
-        o,
-        lanes,
-    )
-    return o[: todo.size]
+class _Level:
+    """One quadrature level's profile-independent data, as the kernels take it."""
+
+    def __init__(self, system: SystemConfig, level: int, asterism: float, du: float,
+                 n_table: int, general: bool) -> None:
+        self.nd, sl, self.idx, self.w, self.cj = _plan(
+            system, level, asterism, du, n_table, general=general
+        )
+        self.centrosymmetric = "c" in sl
+        self.slots = (sl["x"], sl["b"], sl["c"]) if self.centrosymmetric else (sl["x"], sl["d"])
+
+    def spectra(self) -> tuple[Any, ...]:
+        nd = self.nd
+        return (nd.phi0, nd.pist, nd.eps, REG_FLOOR)
 
 
-def _integrate_split_nodes(centro, table, todo, idx, w, cj, slot_args, nd, floor, jt, r):
-    """A few profiles: split the nodes between threads (the serial kernels release the GIL)."""
-    global _pool
-    fn = kernels.integrate_centrosymmetric_serial if centro else kernels.integrate_general_serial
-    n = idx.shape[0]
-    parts = min(os.cpu_count() or 1, max(1, n // _NODE_SPLIT_MIN))
+def _evaluate(tables: _Tables, todo: NDArray[np.int64], jt: NDArray[np.float64], lv: _Level,
+              kernel: str) -> NDArray[np.float64]:
+    """(∑ w T, ∑ w N) of the chunk's profiles ``todo`` at one level: the kernel dispatch.
 
-    def run(a: int, b: int) -> NDArray[np.float64]:
-        o = np.empty((todo.size, 2))
-        fn(
-            table,
-            todo,
-            idx[a:b],
-            w[a:b],
-            cj[a:b],
-            *slot_args,
-            nd.phi0[a:b],
-            nd.pist[a:b],
-            nd.eps[a:b],
-            floor,
-            jt,
-            r.weights[a:b],
+    - many profiles: lanes of profiles (``integrate_*_lanes``, threaded over blocks);
+    - a few: each profile alone, lanes of its nodes (``integrate_*_nodes``, this thread);
+    - ``kernel="scalar"``: one profile and one node at a time, the reference of the others.
+
+    The algebra is the real symmetric one for a centrosymmetric asterism, the complex Hermitian
+    one otherwise (or always, with ``kernel="general"``).
+    """
+    weights = lv.nd.rule.weights
+    out = np.empty((todo.size, 2))
+    if kernel == "scalar":
+        fn = kernels.integrate_centrosymmetric if lv.centrosymmetric else kernels.integrate_general
+        fn(tables.complex(), todo, lv.idx, lv.w, lv.cj, *lv.slots, *lv.spectra(), jt, weights,
+           out)
+        return out
+    if todo.size >= SERIAL_BELOW:
+        lanes_fn = (kernels.integrate_centrosymmetric_lanes if lv.centrosymmetric
+                    else kernels.integrate_general_lanes)
+        tre, tim, cols, lanes = tables.blocks(todo)
+        o = np.empty((cols.size, 2))
+        lanes_fn(
+            tre,
+            tim,
+            np.ascontiguousarray(tre[:, kernels.TABLE_GUARD, :].reshape(-1)),
+            np.ascontiguousarray(jt[cols]),
+            lv.idx,
+            lv.w,
+            lv.cj,
+            *lv.slots,
+            *lv.spectra(),
+            weights,
             o,
+            lanes,
         )
-        return o
+        return o[: todo.size]
+    nodes_fn = (kernels.integrate_centrosymmetric_nodes if lv.centrosymmetric
+                else kernels.integrate_general_nodes)
+    for q, row in enumerate(todo):
+        t_re, t_im = tables.row(int(row))
+        nodes_fn(t_re, t_im, float(t_re[kernels.TABLE_GUARD]), float(jt[row]), lv.idx, lv.w,
+                 lv.cj, *lv.slots, *lv.spectra(), weights, out[q], kernels.NODE_LANES)
+    return out
 
-    edges = np.linspace(0, n, parts + 1).astype(int)
-    if parts == 1:
-        return run(0, n)
-    if _pool is None:
-        _pool = ThreadPoolExecutor(
-            max_workers=os.cpu_count() or 1, thread_name_prefix="tomoscope-engine"
-        )
-    futures = [
-        _pool.submit(run, int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True)
-    ]
-    return np.sum([f.result() for f in futures], axis=0)
+
+def _refine(
+    evaluate: Any, n_rows: int, rtol: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    """Adaptive refinement of one chunk at one asterism: ``evaluate(level, todo)`` gives
+    (∑ w T, ∑ w N) of the rows ``todo``; returns the variances, error estimates and levels.
+
+    Every row is evaluated at START_LEVEL and the next; it is accepted at the first level
+    where half the relative difference from the level below is ≤ rtol, and past that first
+    chance only when the last two differences both are (docs/engine.md, "The quadrature").
+    """
+    var_t = np.zeros(n_rows)
+    var_n = np.zeros(n_rows)
+    est = np.zeros(n_rows)
+    lev = np.zeros(n_rows, dtype=np.int64)
+    todo = np.arange(n_rows)
+    previous = np.zeros(n_rows)
+    previous_diff = np.zeros(n_rows)
+    level = START_LEVEL
+    while todo.size:
+        out = evaluate(level, todo)
+        i0 = out[:, 0] + out[:, 1]
+        var_t[todo] = out[:, 0]
+        var_n[todo] = out[:, 1]
+        lev[todo] = level
+        if level > START_LEVEL:
+            scale = np.where(i0 > 0, i0, 1.0)
+            # relative errors in nm are half those of the variance
+            e1 = 0.5 * np.abs(i0 - previous[todo]) / scale
+            est[todo] = e1
+            keep = e1 > rtol
+            if level > START_LEVEL + 1:
+                # Past the first accepted level, R(f) has features the coarse rules miss (few
+                # discrete layers): two successive orders can then agree by chance, so two
+                # successive differences must both be small.
+                keep |= previous_diff[todo] > rtol
+            previous_diff[todo] = e1
+        else:
+            keep = np.ones(todo.size, dtype=bool)
+        if level >= MAX_LEVEL:
+            break
+        previous[todo] = i0
+        todo = todo[keep]
+        level += 1
+    return var_t, var_n, est, lev
 
 
 def _check_inputs(
@@ -397,6 +437,19 @@ def _check_inputs(
     return h, j
 
 
+def _check_asterisms(system: SystemConfig, asterisms_arcmin: ArrayLike | None) -> NDArray[Any]:
+    if asterisms_arcmin is None:
+        return np.array([system.asterism_diameter_arcmin], dtype=float)
+    ast = np.atleast_1d(np.asarray(asterisms_arcmin, dtype=float))
+    if ast.ndim != 1 or ast.size == 0:
+        raise SystemConfigError("asterisms_arcmin", "must be a non-empty list of diameters")
+    if not np.all(np.isfinite(ast)) or np.any(ast < 0) or np.any(ast > MAX_ASTERISM_ARCMIN):
+        raise SystemConfigError(
+            "asterisms_arcmin", f"diameters must be within [0, {MAX_ASTERISM_ARCMIN}] arcmin"
+        )
+    return ast
+
+
 def tomographic_error(
     heights_m: ArrayLike,
     cn2dh: ArrayLike,
@@ -405,6 +458,7 @@ def tomographic_error(
     *,
     rtol: float = 5e-3,
     kernel: str = "auto",
+    cancelled: Any = None,
 ) -> EngineResult:
     """On-axis MMSE tomographic error of one or many profiles sharing an altitude grid.
 
@@ -417,11 +471,12 @@ def tomographic_error(
     asterisms_arcmin : asterism diameters Θ to evaluate (default: the system's).
     rtol : target relative accuracy of ``total_nm``; profiles whose estimated quadrature error is
         larger are refined (up to the finest level).
-    kernel : ``"auto"`` (the real symmetric kernel for centrosymmetric asterisms, run on lanes of
-        profiles or, for a few profiles, lanes of nodes; the complex one otherwise),
-        ``"scalar"`` (the real symmetric kernel one profile and one node at a time) or
-        ``"general"`` (always the complex kernel): the last two are checks of the
-        specialisations.
+    kernel : ``"auto"`` (the lane kernels: the real symmetric solve for centrosymmetric
+        asterisms, the complex Hermitian one otherwise), ``"general"`` (the complex solve for
+        every layout) or ``"scalar"`` (one profile and one node at a time): the last two are
+        checks of the specialisations.
+    cancelled : optional callable, asked between chunks of PROFILE_CHUNK profiles; when it
+        returns true the evaluation stops with :class:`Cancelled`.
 
     Returns
     -------
@@ -431,16 +486,7 @@ def tomographic_error(
     if kernel not in ("auto", "general", "scalar"):
         raise ValueError(f"kernel must be 'auto', 'general' or 'scalar', got {kernel!r}")
     h, j = _check_inputs(heights_m, cn2dh)
-    if asterisms_arcmin is None:
-        ast = np.array([system.asterism_diameter_arcmin], dtype=float)
-    else:
-        ast = np.atleast_1d(np.asarray(asterisms_arcmin, dtype=float))
-    if ast.ndim != 1 or ast.size == 0:
-        raise SystemConfigError("asterisms_arcmin", "must be a non-empty list of diameters")
-    if not np.all(np.isfinite(ast)) or np.any(ast < 0) or np.any(ast > MAX_ASTERISM_ARCMIN):
-        raise SystemConfigError(
-            "asterisms_arcmin", f"diameters must be within [0, {MAX_ASTERISM_ARCMIN}] arcmin"
-        )
+    ast = _check_asterisms(system, asterisms_arcmin)
     lead_shape = j.shape[:-1]
     jf = j.reshape(-1, h.size)
     n_prof = jf.shape[0]
@@ -468,100 +514,27 @@ def tomographic_error(
         float(hs.max()) if hs.size else 0.0, float(ast.max()), system.cutoff_frequency
     )
     cos_t, sin_t = _phase_table(hs, du, n_table)
+    general = kernel == "general"
 
     live = np.flatnonzero(~blind)
     tables: _Tables | None = None
     for c0 in range(0, live.size, PROFILE_CHUNK):
+        if cancelled is not None and cancelled():
+            raise Cancelled()
         rows = live[c0 : c0 + PROFILE_CHUNK]
-        n_rows = rows.size
         tables = _Tables(js[rows], cos_t, sin_t, tables)
-        table = None  # (profiles × samples), complex, for the other kernels when needed
         jt = j_tot[rows]
         for ia in range(ast.size):
-            todo = np.arange(n_rows)
-            previous = np.zeros(n_rows)
-            previous_diff = np.zeros(n_rows)
-            level = START_LEVEL
-            while todo.size:
-                nd, sl, idx, w, cj = _plan(
-                    system, level, float(ast[ia]), du, n_table, general=kernel == "general"
-                )
-                out = np.empty((todo.size, 2))
-                r = nd.rule
-                centro = "c" in sl
-                slot_args = (sl["x"], sl["b"], sl["c"]) if centro else (sl["x"], sl["d"])
-                lanes_ok = centro and kernel != "scalar"
-                if table is None and not lanes_ok:
-                    table = tables.complex()
-                if todo.size >= SERIAL_BELOW and lanes_ok:
-                    out[:] = _integrate_lanes(
-                        tables, todo, idx, w, cj, slot_args, nd, REG_FLOOR, jt, r
-                    )
-                elif todo.size >= SERIAL_BELOW:
-                    fn = kernels.integrate_centrosymmetric if centro else kernels.integrate_general
-                    fn(
-                        table,
-                        todo,
-                        idx,
-                        w,
-                        cj,
-                        *slot_args,
-                        nd.phi0,
-                        nd.pist,
-                        nd.eps,
-                        REG_FLOOR,
-                        jt,
-                        r.weights,
-                        out,
-                    )
-                elif lanes_ok:
-                    for q, row in enumerate(todo):
-                        t_re, t_im = tables.row(int(row))
-                        kernels.integrate_centrosymmetric_nodes(
-                            t_re,
-                            t_im,
-                            float(t_re[kernels.TABLE_GUARD]),
-                            float(jt[row]),
-                            idx,
-                            w,
-                            cj,
-                            *slot_args,
-                            nd.phi0,
-                            nd.pist,
-                            nd.eps,
-                            REG_FLOOR,
-                            r.weights,
-                            out[q],
-                            kernels.NODE_LANES,
-                        )
-                else:
-                    out[:] = _integrate_split_nodes(
-                        centro, table, todo, idx, w, cj, slot_args, nd, REG_FLOOR, jt, r
-                    )
-                i0 = out[:, 0] + out[:, 1]
-                g = rows[todo]
-                var_t[g, ia] = out[:, 0]
-                var_n[g, ia] = out[:, 1]
-                lev[g, ia] = level
-                if level > START_LEVEL:
-                    scale = np.where(i0 > 0, i0, 1.0)
-                    # relative errors in nm are half those of the variance
-                    e1 = 0.5 * np.abs(i0 - previous[todo]) / scale
-                    est[g, ia] = e1
-                    keep = e1 > rtol
-                    if level > START_LEVEL + 1:
-                        # Past the first accepted level, R(f) has features the coarse rules
-                        # miss (few discrete layers): two successive orders can then agree by
-                        # chance, so two successive differences must both be small.
-                        keep |= previous_diff[todo] > rtol
-                    previous_diff[todo] = e1
-                else:
-                    keep = np.ones(todo.size, dtype=bool)
-                if level >= MAX_LEVEL:
-                    break
-                previous[todo] = i0
-                todo = todo[keep]
-                level += 1
+            a = float(ast[ia])
+
+            def evaluate(level: int, todo: NDArray[np.int64], a: float = a,
+                         t: _Tables = tables, jt: NDArray[np.float64] = jt
+                         ) -> NDArray[np.float64]:
+                lv = _Level(system, level, a, du, n_table, general)
+                return _evaluate(t, todo, jt, lv, kernel)
+
+            vt, vn, e, lv_ = _refine(evaluate, rows.size, rtol)
+            var_t[rows, ia], var_n[rows, ia], est[rows, ia], lev[rows, ia] = vt, vn, e, lv_
 
     to_nm = system.wavelength_m * 1e9 / (2.0 * np.pi)
     var_t = np.maximum(var_t, 0.0)
@@ -574,3 +547,7 @@ def tomographic_error(
         rel_error_estimate=est.reshape(shape),
         level=lev.reshape(shape),
     )
+
+
+class Cancelled(Exception):
+    """An evaluation stopped because its ``cancelled`` callable said so."""

@@ -11,8 +11,9 @@ with the weights of the quadrature rule: ``out[q] = (∑ w T, ∑ w N)`` for pro
 ``integrate_centrosymmetric`` is the specialisation for asterisms with α_{k+M} = −α_k (even
 numbers of evenly spaced stars): there the unitary change of basis (v_k ± v_{k+M})/√2 makes A
 real symmetric and x real, halving the work twice over; ``integrate_general`` handles any
-layout with a complex Cholesky. The lane kernels below run the real symmetric solve for many
-profiles (or many nodes of one profile) side by side, vectorised.
+layout with a complex Cholesky. The lane kernels below run either solve for many profiles (or
+many nodes of one profile) side by side, vectorised: these are what the engine runs; the
+one-node-at-a-time kernels are kept as the reference they are tested against.
 """
 
 from __future__ import annotations
@@ -339,6 +340,56 @@ def _lane_scratch(n2, n_slots, nl):
     )
 
 
+@nb.njit(inline="always")
+def _interp_block(tab_re, tab_im, blk, idx, wts, cj, n, chr_, chi_):
+    """χ at the slots of node ``n`` for every lane of block ``blk`` (lanes are profiles)."""
+    nl = chr_.shape[1]
+    for s in range(idx.shape[1]):
+        i0 = idx[n, s] - INTERP_BACK
+        for lane in range(nl):
+            chr_[s, lane] = 0.0
+            chi_[s, lane] = 0.0
+        for k in range(INTERP_POINTS):
+            wk = wts[n, s, k]
+            for lane in range(nl):
+                chr_[s, lane] += wk * tab_re[blk, i0 + k, lane]
+                chi_[s, lane] += wk * tab_im[blk, i0 + k, lane]
+        if cj[n, s]:
+            for lane in range(nl):
+                chi_[s, lane] = -chi_[s, lane]
+
+
+@nb.njit(inline="always")
+def _interp_nodes(tab_re, tab_im, node, idx, wts, cj, chr_, chi_):
+    """χ at the slots of nodes ``node[lane]`` of one profile's table (lanes are nodes)."""
+    nl = chr_.shape[1]
+    for s in range(idx.shape[1]):
+        for lane in range(nl):
+            n = node[lane]
+            i0 = idx[n, s] - INTERP_BACK
+            re = 0.0
+            im = 0.0
+            for k in range(INTERP_POINTS):
+                wk = wts[n, s, k]
+                re += wk * tab_re[i0 + k]
+                im += wk * tab_im[i0 + k]
+            chr_[s, lane] = re
+            chi_[s, lane] = -im if cj[n, s] else im
+
+
+@nb.njit(inline="always")
+def _node_group(n0, n_nodes, w_f, node, wl):
+    # nodes n0 … n0 + nl − 1; past the end, the last node again with weight 0
+    for lane in range(node.shape[0]):
+        n = n0 + lane
+        if n < n_nodes:
+            node[lane] = n
+            wl[lane] = w_f[n]
+        else:
+            node[lane] = n_nodes - 1
+            wl[lane] = 0.0
+
+
 def _integrate_centrosymmetric_lanes(
     tab_re,
     tab_im,
@@ -380,19 +431,7 @@ def _integrate_centrosymmetric_lanes(
             js[lane] = js_all[p0 + lane]
             jt[lane] = jt_all[p0 + lane]
         for n in range(n_nodes):
-            for s in range(n_slots):
-                i0 = idx[n, s] - INTERP_BACK
-                for lane in range(nl):
-                    chr_[s, lane] = 0.0
-                    chi_[s, lane] = 0.0
-                for k in range(INTERP_POINTS):
-                    wk = wts[n, s, k]
-                    for lane in range(nl):
-                        chr_[s, lane] += wk * tab_re[blk, i0 + k, lane]
-                        chi_[s, lane] += wk * tab_im[blk, i0 + k, lane]
-                if cj[n, s]:
-                    for lane in range(nl):
-                        chi_[s, lane] = -chi_[s, lane]
+            _interp_block(tab_re, tab_im, blk, idx, wts, cj, n, chr_, chi_)
             for lane in range(nl):
                 fl = eps_floor * js[lane]
                 er[lane] = fl if fl > eps[n] else eps[n]
@@ -443,30 +482,209 @@ def _integrate_centrosymmetric_nodes(
     nf = 0.0
     fl = eps_floor * js1
     for n0 in range(0, n_nodes, nl):
-        for lane in range(nl):
-            n = n0 + lane
-            if n < n_nodes:
-                node[lane] = n
-                wl[lane] = w_f[n]
-            else:
-                node[lane] = n_nodes - 1
-                wl[lane] = 0.0
-        for s in range(n_slots):
-            for lane in range(nl):
-                n = node[lane]
-                i0 = idx[n, s] - INTERP_BACK
-                re = 0.0
-                im = 0.0
-                for k in range(INTERP_POINTS):
-                    wk = wts[n, s, k]
-                    re += wk * tab_re[i0 + k]
-                    im += wk * tab_im[i0 + k]
-                chr_[s, lane] = re
-                chi_[s, lane] = -im if cj[n, s] else im
+        _node_group(n0, n_nodes, w_f, node, wl)
+        _interp_nodes(tab_re, tab_im, node, idx, wts, cj, chr_, chi_)
         for lane in range(nl):
             e = eps[node[lane]]
             er[lane] = fl if fl > e else e
         _solve_lanes(chr_, chi_, js, er, slot_x, slot_b, slot_c, a, dinv, x, y, v, qv, nv)
+        for lane in range(nl):
+            n = node[lane]
+            wt = wl[lane] * phi0[n]
+            tf += wt * (jt1 - qv[lane] - er[lane] * nv[lane])
+            nf += wt * pist[n] * eps[n] * nv[lane]
+    out[0] = tf
+    out[1] = nf
+
+
+# -- any layout: the complex Hermitian solve on lanes ----------------------------------------------
+
+
+@nb.njit(inline="always")
+def _solve_lanes_general(chr_, chi_, js, er, slot_x, slot_d, sc, qv, nv):
+    """Per lane: the K × K Hermitian A = X + εI (X_kk' = χ(f·(α_k − α_k'))) and x from the χ
+    samples, its Cholesky A = L Lᴴ, y = A⁻¹x; returns Re xᴴy and ‖y‖² in ``qv`` and ``nv``
+    (the algebra of ``integrate_general``, real and imaginary parts in separate arrays)."""
+    ar, ai, dinv, xr, xi, yr, yi, vr, vi = sc
+    kn = slot_x.shape[0]
+    nl = qv.shape[0]
+    for k in range(kn):
+        sx, gx = _slot_sign(slot_x[k])
+        for lane in range(nl):
+            xr[k, lane] = chr_[sx, lane]
+            xi[k, lane] = gx * chi_[sx, lane]
+            ar[k, k, lane] = js[lane] + er[lane]
+        for kk in range(k + 1, kn):
+            sd, gd = _slot_sign(slot_d[k, kk])
+            for lane in range(nl):
+                # the lower triangle: A_kk,k = conj χ(f·(α_k − α_kk))
+                ar[kk, k, lane] = chr_[sd, lane]
+                ai[kk, k, lane] = -gd * chi_[sd, lane]
+    for j in range(kn):
+        for lane in range(nl):
+            vr[lane] = ar[j, j, lane]
+        for k in range(j):
+            for lane in range(nl):
+                vr[lane] -= ar[j, k, lane] * ar[j, k, lane] + ai[j, k, lane] * ai[j, k, lane]
+        for lane in range(nl):
+            d = np.sqrt(vr[lane])
+            ar[j, j, lane] = d
+            dinv[j, lane] = 1.0 / d
+        for i in range(j + 1, kn):
+            for lane in range(nl):
+                vr[lane] = ar[i, j, lane]
+                vi[lane] = ai[i, j, lane]
+            for k in range(j):
+                for lane in range(nl):
+                    # v −= L_ik conj(L_jk)
+                    vr[lane] -= ar[i, k, lane] * ar[j, k, lane] + ai[i, k, lane] * ai[j, k, lane]
+                    vi[lane] -= ai[i, k, lane] * ar[j, k, lane] - ar[i, k, lane] * ai[j, k, lane]
+            for lane in range(nl):
+                ar[i, j, lane] = vr[lane] * dinv[j, lane]
+                ai[i, j, lane] = vi[lane] * dinv[j, lane]
+    for i in range(kn):
+        for lane in range(nl):
+            vr[lane] = xr[i, lane]
+            vi[lane] = xi[i, lane]
+        for k in range(i):
+            for lane in range(nl):
+                vr[lane] -= ar[i, k, lane] * yr[k, lane] - ai[i, k, lane] * yi[k, lane]
+                vi[lane] -= ar[i, k, lane] * yi[k, lane] + ai[i, k, lane] * yr[k, lane]
+        for lane in range(nl):
+            yr[i, lane] = vr[lane] * dinv[i, lane]
+            yi[i, lane] = vi[lane] * dinv[i, lane]
+    for i in range(kn - 1, -1, -1):
+        for lane in range(nl):
+            vr[lane] = yr[i, lane]
+            vi[lane] = yi[i, lane]
+        for k in range(i + 1, kn):
+            for lane in range(nl):
+                # v −= conj(L_ki) y_k
+                vr[lane] -= ar[k, i, lane] * yr[k, lane] + ai[k, i, lane] * yi[k, lane]
+                vi[lane] -= ar[k, i, lane] * yi[k, lane] - ai[k, i, lane] * yr[k, lane]
+        for lane in range(nl):
+            yr[i, lane] = vr[lane] * dinv[i, lane]
+            yi[i, lane] = vi[lane] * dinv[i, lane]
+    for lane in range(nl):
+        qv[lane] = 0.0
+        nv[lane] = 0.0
+    for i in range(kn):
+        for lane in range(nl):
+            qv[lane] += xr[i, lane] * yr[i, lane] + xi[i, lane] * yi[i, lane]
+            nv[lane] += yr[i, lane] * yr[i, lane] + yi[i, lane] * yi[i, lane]
+
+
+@nb.njit(inline="always")
+def _general_scratch(kn, nl):
+    return (
+        np.empty((kn, kn, nl)),
+        np.empty((kn, kn, nl)),
+        np.empty((kn, nl)),
+        np.empty((kn, nl)),
+        np.empty((kn, nl)),
+        np.empty((kn, nl)),
+        np.empty((kn, nl)),
+        np.empty(nl),
+        np.empty(nl),
+    )
+
+
+def _integrate_general_lanes(
+    tab_re,
+    tab_im,
+    js_all,
+    jt_all,
+    idx,
+    wts,
+    cj,
+    slot_x,
+    slot_d,
+    phi0,
+    pist,
+    eps,
+    eps_floor,
+    w_f,
+    out,
+    nl,
+):  # pragma: no cover
+    """``integrate_general`` for ``nl`` profiles at a time, one per lane (tables as for
+    ``integrate_centrosymmetric_lanes``)."""
+    n_nodes = idx.shape[0]
+    n_slots = idx.shape[1]
+    kn = slot_x.shape[0]
+    n_blocks = tab_re.shape[0]
+    for blk in nb.prange(n_blocks):
+        p0 = blk * nl
+        chr_ = np.empty((n_slots, nl))
+        chi_ = np.empty((n_slots, nl))
+        sc = _general_scratch(kn, nl)
+        qv = np.empty(nl)
+        nv = np.empty(nl)
+        er = np.empty(nl)
+        js = np.empty(nl)
+        jt = np.empty(nl)
+        tf = np.zeros(nl)
+        nf = np.zeros(nl)
+        for lane in range(nl):
+            js[lane] = js_all[p0 + lane]
+            jt[lane] = jt_all[p0 + lane]
+        for n in range(n_nodes):
+            _interp_block(tab_re, tab_im, blk, idx, wts, cj, n, chr_, chi_)
+            for lane in range(nl):
+                fl = eps_floor * js[lane]
+                er[lane] = fl if fl > eps[n] else eps[n]
+            _solve_lanes_general(chr_, chi_, js, er, slot_x, slot_d, sc, qv, nv)
+            wt = w_f[n] * phi0[n]
+            wn = wt * pist[n] * eps[n]
+            for lane in range(nl):
+                tf[lane] += wt * (jt[lane] - qv[lane] - er[lane] * nv[lane])
+                nf[lane] += wn * nv[lane]
+        for lane in range(nl):
+            out[p0 + lane, 0] = tf[lane]
+            out[p0 + lane, 1] = nf[lane]
+
+
+def _integrate_general_nodes(
+    tab_re,
+    tab_im,
+    js1,
+    jt1,
+    idx,
+    wts,
+    cj,
+    slot_x,
+    slot_d,
+    phi0,
+    pist,
+    eps,
+    eps_floor,
+    w_f,
+    out,
+    nl,
+):  # pragma: no cover
+    """``integrate_general`` for one profile, ``nl`` nodes at a time, one per lane."""
+    n_nodes = idx.shape[0]
+    n_slots = idx.shape[1]
+    kn = slot_x.shape[0]
+    chr_ = np.empty((n_slots, nl))
+    chi_ = np.empty((n_slots, nl))
+    sc = _general_scratch(kn, nl)
+    qv = np.empty(nl)
+    nv = np.empty(nl)
+    er = np.empty(nl)
+    js = np.full(nl, js1)
+    node = np.empty(nl, dtype=np.int64)
+    wl = np.empty(nl)
+    tf = 0.0
+    nf = 0.0
+    fl = eps_floor * js1
+    for n0 in range(0, n_nodes, nl):
+        _node_group(n0, n_nodes, w_f, node, wl)
+        _interp_nodes(tab_re, tab_im, node, idx, wts, cj, chr_, chi_)
+        for lane in range(nl):
+            e = eps[node[lane]]
+            er[lane] = fl if fl > e else e
+        _solve_lanes_general(chr_, chi_, js, er, slot_x, slot_d, sc, qv, nv)
         for lane in range(nl):
             n = node[lane]
             wt = wl[lane] * phi0[n]
@@ -485,19 +703,30 @@ def _variant(fn, suffix):
     return out
 
 
-# Threaded versions (over profiles) for many profiles; serial ones, releasing the GIL, for a few,
-# which the engine splits over the nodes in Python threads instead.
-integrate_centrosymmetric = nb.njit(parallel=True, cache=True)(
-    _variant(_integrate_centrosymmetric, "_parallel")
-)
+# The lane kernels (what the engine runs): threaded over blocks of profiles, or one profile's
+# nodes in lanes on the calling thread (releasing the GIL). The one-node-at-a-time kernels,
+# threaded over profiles, are the reference the lane kernels are tested against.
 integrate_centrosymmetric_lanes = nb.njit(parallel=True, cache=True, fastmath=True)(
     _variant(_integrate_centrosymmetric_lanes, "_parallel")
 )
 integrate_centrosymmetric_nodes = nb.njit(cache=True, nogil=True, fastmath=True)(
     _variant(_integrate_centrosymmetric_nodes, "_serial")
 )
-integrate_general = nb.njit(parallel=True, cache=True)(_variant(_integrate_general, "_parallel"))
-integrate_centrosymmetric_serial = nb.njit(cache=True, nogil=True)(
-    _variant(_integrate_centrosymmetric, "_serial")
+integrate_general_lanes = nb.njit(parallel=True, cache=True, fastmath=True)(
+    _variant(_integrate_general_lanes, "_parallel")
 )
-integrate_general_serial = nb.njit(cache=True, nogil=True)(_variant(_integrate_general, "_serial"))
+integrate_general_nodes = nb.njit(cache=True, nogil=True, fastmath=True)(
+    _variant(_integrate_general_nodes, "_serial")
+)
+integrate_centrosymmetric = nb.njit(parallel=True, cache=True)(
+    _variant(_integrate_centrosymmetric, "_parallel")
+)
+integrate_general = nb.njit(parallel=True, cache=True)(_variant(_integrate_general, "_parallel"))
+
+ENGINE_KERNELS = (
+    integrate_centrosymmetric_lanes,
+    integrate_centrosymmetric_nodes,
+    integrate_general_lanes,
+    integrate_general_nodes,
+)
+"""The kernels the engine's default path runs (``tomoscope.fourier.warm_up`` compiles them)."""
