@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from tomoscope.api import services
+from tomoscope.api import jobs as jobs_module
 from tomoscope.api.app import create_app
 from tomoscope.fourier import tomographic_error
 from tomoscope.fourier.system import SystemConfig
@@ -136,13 +136,13 @@ class Gate:
 
     def __init__(self, monkeypatch: pytest.MonkeyPatch) -> None:
         self.opened = threading.Event()
-        real = services.build_error_database
+        real = jobs_module.build_for_system
 
         def held(*args, **kwargs):
             self.opened.wait(60)
             return real(*args, **kwargs)
 
-        monkeypatch.setattr(services, "build_error_database", held)
+        monkeypatch.setattr(jobs_module, "build_for_system", held)
 
 
 def test_full_queue_is_429_with_retry_after(settings_for, monkeypatch):

@@ -30,6 +30,7 @@ from tomoscope.api.routers import (
     studies,
     tomography,
     uploads,
+    whatif,
 )
 from tomoscope.api.settings import Settings
 from tomoscope.api.static import accepts_gzip_header, mount_static
@@ -236,7 +237,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.engine_pool = engine_pool
 
     for r in (health.router, databases.router, profiles.router, tomography.router,
-              jobs.router, uploads.router, studies.router):
+              jobs.router, uploads.router, studies.router, whatif.router):
         app.include_router(r, prefix=API_PREFIX)
     _add_analyses(app)
 

@@ -34,6 +34,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
+import numpy as np
+
 from tomoscope import __version__
 from tomoscope.api import services
 from tomoscope.api.registry import DatabaseEntry, DatabaseRegistry
@@ -84,6 +86,69 @@ class EnginePool:
         self._executor.shutdown(wait=False, cancel_futures=True)
 
 
+class Changed:
+    """A job's change notification, for threads and for asyncio tasks alike.
+
+    ``with changed:`` holds its lock; :meth:`notify` (called with or without it) bumps
+    :attr:`version` and wakes every waiter: threads blocked in :meth:`wait_sync` and coroutines
+    awaiting :meth:`wait` on any event loop (woken through ``call_soon_threadsafe``).
+    """
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self.version = 0
+        self._waiters: list[tuple[asyncio.AbstractEventLoop, asyncio.Future[None]]] = []
+
+    def __enter__(self) -> Changed:
+        self._cond.__enter__()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self._cond.__exit__(*exc)
+
+    def notify(self) -> None:
+        with self._cond:
+            self.version += 1
+            waiters, self._waiters = self._waiters, []
+            self._cond.notify_all()
+        for loop, fut in waiters:
+            try:
+                loop.call_soon_threadsafe(_resolve, fut)
+            except RuntimeError:  # that loop is closed: nobody waits there any more
+                pass
+
+    def wait_sync(self, seen: int, timeout: float | None = None) -> int:
+        """Block until :attr:`version` differs from ``seen`` (or the timeout); the version."""
+        with self._cond:
+            self._cond.wait_for(lambda: self.version != seen, timeout)
+            return self.version
+
+    async def wait(self, seen: int, timeout: float | None = None) -> int:
+        """Until :attr:`version` differs from ``seen`` (or the timeout); returns the version."""
+        loop = asyncio.get_running_loop()
+        with self._cond:
+            if self.version != seen:
+                return self.version
+            fut: asyncio.Future[None] = loop.create_future()
+            self._waiters.append((loop, fut))
+        try:
+            await asyncio.wait_for(fut, timeout)
+        except TimeoutError:
+            with self._cond:
+                if (loop, fut) in self._waiters:
+                    self._waiters.remove((loop, fut))
+        return self.version
+
+
+def _resolve(fut: asyncio.Future[None]) -> None:
+    if not fut.done():
+        fut.set_result(None)
+
+
+class Interrupted(Exception):
+    """The server is stopping: the build stops at its next chunk and resumes after a restart."""
+
+
 @dataclass
 class Job:
     id: str
@@ -99,8 +164,15 @@ class Job:
     started: float | None = None
     finished: float | None = None
     cancel_event: threading.Event = field(default_factory=threading.Event, repr=False)
-    changed: threading.Condition = field(default_factory=threading.Condition, repr=False)
+    changed: Changed = field(default_factory=Changed, repr=False)
     future: Future[None] | None = field(default=None, repr=False)
+
+    def eta_s(self, now: float | None = None) -> float | None:
+        """Seconds left, from the progress rate since the job started (None before any)."""
+        if self.status != "running" or self.started is None or not 0 < self.progress < 1:
+            return None
+        elapsed = (time.time() if now is None else now) - self.started
+        return max(0.0, elapsed * (1.0 - self.progress) / self.progress)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -136,12 +208,20 @@ def remove_temporaries(directory: Path) -> list[Path]:
     return removed
 
 
-def _leave_a_core_for_requests() -> None:
-    """Run this thread's parallel engine loops on all cores but one.
+JOB_CHUNK_SIZE = 1024
+"""Profiles per chunk of a job's build: progress is reported, and cancellation and shutdown
+are seen, after each (a fraction of a second on the default database)."""
+INTERACTIVE_EVALUATIONS = 50_000
+"""Jobs of at most this many evaluations (profiles × asterisms; the default database at one or
+a few diameters, seconds of work a user waits for) use every core; larger ones leave one."""
 
-    A job's build keeps every core busy for minutes; with all of them, the requests served
+
+def _engine_threads(n_evaluations: int) -> None:
+    """Run this thread's parallel engine loops on every core, or on all but one.
+
+    A long build would keep every core busy for minutes; with all of them, the requests served
     meanwhile (reads, tomography) get a fraction of the machine and queue up. numba's thread
-    count is per calling thread, so this limits the job worker only.
+    count is per calling thread, so this sets the job worker's only.
     """
     try:
         import numba
@@ -149,7 +229,54 @@ def _leave_a_core_for_requests() -> None:
         return
     # NUMBA_NUM_THREADS: the size of numba's pool (the CPU count unless set in the environment)
     n_threads = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
-    numba.set_num_threads(max(1, n_threads - 1))
+    if n_evaluations > INTERACTIVE_EVALUATIONS:
+        n_threads -= 1
+    numba.set_num_threads(max(1, n_threads))
+
+
+def build_for_system(
+    entry: DatabaseEntry,
+    system: SystemConfig,
+    asterisms: list[float],
+    progress: Callable[[float], None],
+    workdir: Path,
+) -> Any:
+    """The error database of ``entry``'s profiles for ``system``.
+
+    The comparison profiles (ESO, category means, shape clusters) depend on the profiles only:
+    those of the source database are evaluated for the new system rather than derived again
+    (the clustering is most of a build's time besides the engine). A source without them gets
+    them derived as a build does.
+    """
+    from tomoscope.database import build
+    from tomoscope.database.model import ComparisonProfile, ErrorTable
+
+    src = entry.db
+    ast = np.asarray(asterisms, dtype=float)
+
+    def fraction(done: Any, total: Any = None) -> None:
+        progress(float(done) / float(total) if total else float(done))
+
+    db = build.build_database(src.profiles, system, ast, progress=fraction, workdir=workdir,
+                              comparisons=not src.comparisons, chunk_size=JOB_CHUNK_SIZE)
+    if src.comparisons:
+        groups: dict[bytes, list[int]] = {}
+        for i, c in enumerate(src.comparisons):
+            groups.setdefault(np.ascontiguousarray(c.heights_m).tobytes(), []).append(i)
+        tables: dict[int, ErrorTable] = {}
+        for idx in groups.values():
+            h = src.comparisons[idx[0]].heights_m
+            j = np.stack([src.comparisons[i].cn2dh for i in idx])
+            r = build.evaluate_chunk(h, j, system.to_dict(), ast)
+            for row, i in enumerate(idx):
+                tables[i] = ErrorTable(ast.copy(), *(r[k][row:row + 1] for k in (
+                    "total_nm", "tomography_nm", "noise_nm", "rel_error_estimate")))
+        db.comparisons = [
+            ComparisonProfile(name=c.name, kind=c.kind, heights_m=c.heights_m, cn2dh=c.cn2dh,
+                              errors=tables[i], info=dict(c.info))
+            for i, c in enumerate(src.comparisons)
+        ]
+    return db
 
 
 def job_id(entry: DatabaseEntry, system: SystemConfig, asterisms_arcmin: list[float]) -> str:
@@ -182,6 +309,10 @@ class JobManager:
         self._jobs: dict[str, Job] = {}
         self._lock = threading.Lock()
         self._executor = ThreadPoolExecutor(1, thread_name_prefix="tomoscope-job")
+        self._stopping = threading.Event()
+        self.warm = threading.Event()
+        """Set once the engine's kernels are compiled (:meth:`start_warm_up`)."""
+        self.warm_up_s: float | None = None
         self._suffix = services.database_suffix()
 
     # -- files -----------------------------------------------------------------------------------
@@ -206,8 +337,10 @@ class JobManager:
         """Read job records from the state folder; queue again the unfinished ones.
 
         Returns the ids queued again (their builds resume from their finished chunks). Leftovers
-        of a stop in the middle of a write are cleared first (see the module docstring).
+        of a stop in the middle of a write are cleared first (see the module docstring). The
+        engine's warm-up (:meth:`start_warm_up`) starts here, with the job machinery.
         """
+        self.start_warm_up()
         for d in (self.jobs_dir, self.db_dir):
             remove_temporaries(d)
         resumed: list[str] = []
@@ -291,9 +424,30 @@ class JobManager:
             shutil.rmtree(self.work_dir / job.id, ignore_errors=True)
             self._persist(job)
 
+    def start_warm_up(self) -> None:
+        """Compile the engine's kernels in a background thread (``warm`` is set when done), so
+        that neither the first what-if nor the first study pays the compilation."""
+        if getattr(self, "_warm_thread", None) is not None:
+            return
+        self._warm_thread = threading.Thread(target=self._warm_up, name="tomoscope-warm-up",
+                                             daemon=True)
+        self._warm_thread.start()
+
+    def _warm_up(self) -> None:
+        try:
+            from tomoscope.fourier.engine import warm_up
+
+            self.warm_up_s = warm_up()
+            log.info("engine kernels ready in %.1f s", self.warm_up_s)
+        except Exception:  # the requests that need the engine will report it
+            log.warning("engine warm-up failed", exc_info=True)
+        finally:
+            self.warm.set()
+
     def shutdown(self) -> None:
-        for job in list(self._jobs.values()):
-            job.cancel_event.set() if job.status == "queued" else None
+        """Stop: queued jobs are not started, a running build stops at its next chunk (its
+        record stays unfinished, so the next start resumes it from the chunks it kept)."""
+        self._stopping.set()
         self._executor.shutdown(wait=False, cancel_futures=True)
 
     # -- requests --------------------------------------------------------------------------------
@@ -343,35 +497,36 @@ class JobManager:
         with job.changed:
             for k, v in changes.items():
                 setattr(job, k, v)
-            job.changed.notify_all()
+            job.changed.notify()
 
     def _finish(self, job: Job, status: str, error: str | None = None) -> None:
         self._set(job, status=status, error=error, finished=time.time())
         self._persist(job)
 
     def _run(self, job: Job) -> None:
-        _leave_a_core_for_requests()
+        entry = self.registry.get(job.database)
+        _engine_threads(len(entry.db) * len(job.asterisms_arcmin) if entry is not None else 0)
+        if self._stopping.is_set():
+            return
         if job.cancel_event.is_set():
             self._finish(job, "cancelled")
             return
         self._set(job, status="running", started=time.time())
         self._persist(job)
         try:
-            entry = self.registry.get(job.database)
             if entry is None:
                 raise LookupError(f"database {job.database!r} is no longer available")
 
             def progress(fraction: float) -> None:
+                if self._stopping.is_set():
+                    raise Interrupted()
                 if job.cancel_event.is_set():
                     raise services.Cancelled()
                 # The last few per cent are saving and registering the result.
                 self._set(job, progress=round(0.95 * fraction, 4))
 
             workdir = self.work_dir / job.id
-            db = services.build_error_database(
-                entry.db.profiles, job.system, job.asterisms_arcmin,
-                progress=progress, workdir=workdir,
-            )
+            db = build_for_system(entry, job.system, job.asterisms_arcmin, progress, workdir)
             db.info.setdefault("derived_from", entry.id)
             db.info.setdefault("server_version", __version__)
             path = self.result_path(job.id)
@@ -385,6 +540,9 @@ class JobManager:
             self._finish(job, "done")
         except services.Cancelled:
             self._finish(job, "cancelled")
+        except Interrupted:
+            # The record still says running: the next start queues it again and resumes.
+            log.info("job %s interrupted by the shutdown; it resumes at the next start", job.id)
         except Exception as exc:  # a job must end in a status the client can read
             log.exception("job %s failed", job.id)
             self._finish(job, "failed", f"{type(exc).__name__}: {exc}")

@@ -551,3 +551,23 @@ def tomographic_error(
 
 class Cancelled(Exception):
     """An evaluation stopped because its ``cancelled`` callable said so."""
+
+
+def warm_up(system: SystemConfig | None = None) -> float:
+    """Compile (or load from numba's on-disk cache) every kernel the engine's default path runs.
+
+    One small evaluation through each: lanes of profiles and lanes of nodes, with the real
+    symmetric solve (six stars) and the complex one (three). A server calls this at start, in
+    the background, so that no request pays the compilation; returns the seconds it took.
+    """
+    import time
+
+    t0 = time.perf_counter()
+    base = SystemConfig() if system is None else system
+    h = np.array([0.0, 4000.0, 12000.0])
+    j = np.array([2e-13, 6e-14, 3e-14])
+    for n_lgs in (6, 3):
+        s = base.replace(n_lgs=n_lgs)
+        tomographic_error(h, j, s, [1.0])
+        tomographic_error(h, np.tile(j, (SERIAL_BELOW, 1)), s, [1.0])
+    return time.perf_counter() - t0

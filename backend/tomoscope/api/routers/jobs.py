@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import asyncio
 import json
 import time
 from collections.abc import AsyncIterator
-from typing import Annotated
+from typing import Annotated, Any
 
-from fastapi import APIRouter, HTTPException, Path, Request, Response
-from fastapi.responses import StreamingResponse
+from fastapi import APIRouter, HTTPException, Path, Response
+from sse_starlette.sse import EventSourceResponse
 
 from tomoscope.api.deps import (
     JobsDep,
@@ -27,6 +26,7 @@ router = APIRouter(prefix="/jobs", tags=["jobs"])
 JobIdPath = Annotated[str, Path(pattern=r"^[0-9a-f]{1,64}$", description="Job id")]
 EVENTS_MAX_SECONDS = 3600.0
 """An event stream ends after this long even if the job has not (clients reconnect)."""
+KEEPALIVE_SECONDS = 15.0
 
 
 def _out(job: Job) -> JobOut:
@@ -91,33 +91,39 @@ def cancel_job(job_id: JobIdPath, jobs: JobsDep, _: TokenDep) -> JobOut:
     return _out(job)
 
 
+def _event(job: Job) -> dict[str, Any]:
+    """A ``progress`` event: the job as ``GET /jobs/{id}`` gives it, with ``eta_s``."""
+    data = _out(job).model_dump(mode="json")
+    data["eta_s"] = job.eta_s()
+    return {"event": "progress", "data": json.dumps(data)}
+
+
 @router.get(
     "/{job_id}/events",
     operation_id="job_events",
-    response_class=StreamingResponse,
+    response_class=EventSourceResponse,
     responses={200: {"content": {"text/event-stream": {}}, "description": "progress events"}},
 )
-async def job_events(job_id: JobIdPath, jobs: JobsDep, request: Request) -> StreamingResponse:
-    """Server-sent events: a ``progress`` event whenever the job changes, then one ``end``."""
+async def job_events(job_id: JobIdPath, jobs: JobsDep) -> EventSourceResponse:
+    """Server-sent events: a ``progress`` event (the job, plus ``eta_s``, the seconds left at
+    the rate so far) at once and whenever the job changes, then one ``end`` with the final
+    status. Comment lines every 15 s keep the connection open through proxies."""
     job = _job(jobs, job_id)
 
-    async def stream() -> AsyncIterator[bytes]:
-        last = None
+    async def stream() -> AsyncIterator[dict[str, Any]]:
         t0 = time.monotonic()
-        while time.monotonic() - t0 < EVENTS_MAX_SECONDS:
-            state = _out(job).model_dump_json()
-            if state != last:
-                yield f"event: progress\ndata: {state}\n\n".encode()
-                last = state
-            if job.status in TERMINAL:
-                yield f"event: end\ndata: {json.dumps({'status': job.status})}\n\n".encode()
+        seen = job.changed.version
+        yield _event(job)
+        while job.status not in TERMINAL:
+            left = EVENTS_MAX_SECONDS - (time.monotonic() - t0)
+            if left <= 0:
                 return
-            if await request.is_disconnected():
-                return
-            await asyncio.sleep(0.2)
+            version = await job.changed.wait(seen, timeout=min(left, KEEPALIVE_SECONDS))
+            if version != seen:
+                seen = version
+                yield _event(job)
+        yield {"event": "end", "data": json.dumps({"status": job.status})}
 
-    return StreamingResponse(
-        stream(),
-        media_type="text/event-stream",
-        headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
+    return EventSourceResponse(
+        stream(), ping=int(KEEPALIVE_SECONDS), sep="\n", headers={"X-Accel-Buffering": "no"}
     )

@@ -1,0 +1,251 @@
+"""The live what-if: another system's errors on a stratified sample while a slider moves, and
+the selected profile's percentile against the asterism diameter over the whole database.
+
+Both call the engine on the request's own thread of the engine pool (503 + Retry-After when it
+is full, like ``POST /tomography``). The whole database for one system is a job (``POST
+/jobs``): it is cancellable, reports progress and becomes a database of its own.
+
+The sample: the database's profiles sorted by their error at the built asterism nearest to the
+one asked, cut into ``sample`` strata of equal size, one profile drawn from each (seeded, so the
+same profiles answer every move of a slider). A percentile estimated from it carries the
+standard error of a one-per-stratum sample, estimated by collapsing pairs of neighbouring strata
+(Cochran 1977, §5A.12), with the resolution of one stratum as its floor.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import numpy as np
+from fastapi import APIRouter
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field
+
+from tomoscope.api.deps import EnginePoolDep, EntryDep, SettingsDep, unprocessable
+from tomoscope.api.models import SystemModel, SystemOverrides
+from tomoscope.api.registry import DatabaseEntry
+from tomoscope.fourier import tomographic_error
+from tomoscope.fourier.system import SystemConfig, SystemConfigError
+
+router = APIRouter(prefix="/databases/{db}/whatif", tags=["what-if"])
+
+DEFAULT_SAMPLE = 384
+MAX_SAMPLE = 2048
+TRACK_DIAMETERS = tuple(float(x) for x in np.round(np.linspace(0.5, 6.0, 12), 3))
+"""Default diameters of the percentile track: 0.5′ to 6′ in 12 steps."""
+MAX_TRACK_DIAMETERS = 24
+_CACHE = "whatif_strata"
+
+
+class WhatIfSampleRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    system: SystemOverrides | None = Field(
+        default=None, description="Overrides of the database's system")
+    asterism_arcmin: float = Field(ge=0, description="Asterism diameter Θ in arcmin")
+    profile: str | None = Field(default=None, max_length=200,
+                                description="Profile whose error and percentile are wanted")
+    sample: int = Field(default=DEFAULT_SAMPLE, ge=16, le=MAX_SAMPLE,
+                        description="Profiles in the stratified sample")
+
+
+class SelectedOut(BaseModel):
+    id: str
+    total_nm: float = Field(description="The profile's own error: computed, not estimated")
+    percentile: float = Field(description="Its percentile rank (0-100), estimated from the sample")
+    percentile_se: float = Field(description="Standard error of that estimate (percentage points)")
+
+
+class WhatIfSampleOut(BaseModel):
+    database: str
+    system: SystemModel
+    asterism_arcmin: float
+    sample: bool = Field(default=True, description="Always true: these are a sample's errors")
+    n_sample: int
+    n_database: int
+    stratified_by: str = Field(description="What the strata are cut along")
+    ids: list[str]
+    total_nm: list[float]
+    r0_m: list[float]
+    median_nm: float
+    median_se_nm: float = Field(description="Standard error of the median estimate, nm")
+    selected: SelectedOut | None
+    elapsed_s: float
+
+
+class TrackRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    profile: str = Field(max_length=200)
+    system: SystemOverrides | None = None
+    diameters_arcmin: list[float] | None = Field(
+        default=None, min_length=2, max_length=MAX_TRACK_DIAMETERS,
+        description="Θ in arcmin (default: 12 from 0.5′ to 6′)")
+
+
+class TrackOut(BaseModel):
+    database: str
+    profile: str
+    system: SystemModel
+    diameters_arcmin: list[float]
+    total_nm: list[float] = Field(description="The profile's error at each diameter")
+    percentile: list[float] = Field(description="Its percentile rank over the whole database")
+    database_p10_nm: list[float]
+    database_median_nm: list[float]
+    database_p90_nm: list[float]
+    n_database: int
+    elapsed_s: float
+
+
+def _system(entry: DatabaseEntry, overrides: SystemOverrides | None) -> SystemConfig:
+    base = entry.db.system.to_dict()
+    changes = overrides.model_dump(exclude_unset=True) if overrides is not None else {}
+    try:
+        return SystemConfig.from_dict({**base, **changes})
+    except SystemConfigError as exc:
+        raise unprocessable(["body", "system", exc.field], str(exc)) from None
+
+
+def _row(entry: DatabaseEntry, profile: str, loc: list[Any]) -> int:
+    try:
+        return int(entry.db.index_of(profile))
+    except KeyError:
+        raise unprocessable(loc, f"unknown profile id {profile!r} in database {entry.id!r}"
+                            ) from None
+
+
+def percentile_rank(values: NDArray[np.float64], v: float) -> float:
+    """Percentile rank of ``v`` among ``values`` (ties count half), as the dashboard's."""
+    below = np.count_nonzero(values < v)
+    equal_or_below = np.count_nonzero(values <= v)
+    return float(50.0 * (below + equal_or_below) / values.size)
+
+
+_lock = threading.Lock()
+
+
+def strata(entry: DatabaseEntry, n: int, column: int) -> NDArray[np.int64]:
+    """Rows of the stratified sample: one seeded draw from each of ``n`` equal strata of the
+    errors at asterism ``column``, in ascending order of that error."""
+    key = (n, column)
+    with _lock:
+        cache = entry.extra.setdefault(_CACHE, {})
+        hit = cache.get(key)
+        if hit is not None:
+            return hit  # type: ignore[no-any-return]
+    errors = entry.db.errors.total_nm[:, column]
+    order = np.argsort(errors, kind="stable")
+    edges = np.linspace(0, order.size, n + 1).astype(np.int64)
+    rng = np.random.default_rng(20260)
+    pick = edges[:-1] + (rng.random(n) * (edges[1:] - edges[:-1])).astype(np.int64)
+    rows = order[np.minimum(pick, order.size - 1)]
+    rows.setflags(write=False)
+    with _lock:
+        entry.extra.setdefault(_CACHE, {})[key] = rows
+    return rows
+
+
+def _collapsed_se(y: NDArray[np.float64]) -> float:
+    """SE of the mean of a one-per-stratum sample (strata in order), collapsed in pairs.
+
+    Never below 1/(n √12), the spread of a quantity known to one stratum's width: with strata
+    cut along a variable that orders ``y`` well, every pair but one can agree and the collapsed
+    estimate alone would be 0."""
+    m = y.size // 2
+    if m == 0:
+        return float("nan")
+    d = y[1 : 2 * m : 2] - y[0 : 2 * m : 2]
+    return max(float(np.sqrt(np.sum(d**2)) / y.size), 1.0 / (y.size * np.sqrt(12.0)))
+
+
+def _sample(entry: DatabaseEntry, req: WhatIfSampleRequest, system: SystemConfig,
+            sel_row: int | None) -> WhatIfSampleOut:
+    t0 = time.perf_counter()
+    db = entry.db
+    built = db.errors.asterisms_arcmin
+    column = int(np.argmin(np.abs(built - req.asterism_arcmin)))
+    n = min(req.sample, len(db))
+    rows = strata(entry, n, column)
+    todo = rows if sel_row is None else np.append(rows, sel_row)
+    res = tomographic_error(db.profiles.heights_m, db.profiles.cn2dh[todo], system,
+                            [req.asterism_arcmin])
+    tot = res.total_nm[:, 0]
+    errs = tot[:n]
+    ids = db.profiles.ids
+    r0 = entry.parameters["r0_m"].to_numpy()[rows]
+    ordered = np.sort(errs)
+    median = float(np.median(errs))
+    # SE of the median through that of the proportion below it (Woodruff's interval / 2)
+    below_med = (errs <= median).astype(float)
+    p_se = _collapsed_se(below_med)  # the sample is in the strata's order
+    lo = float(np.quantile(ordered, max(0.0, 0.5 - p_se)))
+    hi = float(np.quantile(ordered, min(1.0, 0.5 + p_se)))
+    selected = None
+    if sel_row is not None:
+        e_sel = float(tot[-1])
+        y = 0.5 * ((errs < e_sel).astype(float) + (errs <= e_sel).astype(float))
+        selected = SelectedOut(id=str(ids[sel_row]), total_nm=e_sel,
+                               percentile=100.0 * float(y.mean()),
+                               percentile_se=100.0 * _collapsed_se(y))
+    return WhatIfSampleOut(
+        database=entry.id, system=SystemModel.model_validate(system.to_dict()),
+        asterism_arcmin=req.asterism_arcmin, n_sample=n, n_database=len(db),
+        stratified_by=f"error at {built[column]:g} arcmin for the database's system",
+        ids=[str(i) for i in ids[rows]], total_nm=errs.tolist(), r0_m=r0.tolist(),
+        median_nm=median, median_se_nm=0.5 * (hi - lo), selected=selected,
+        elapsed_s=round(time.perf_counter() - t0, 4),
+    )
+
+
+@router.post("/sample", operation_id="whatif_sample")
+async def whatif_sample(req: WhatIfSampleRequest, entry: EntryDep, pool: EnginePoolDep,
+                        settings: SettingsDep) -> WhatIfSampleOut:
+    """Errors of a stratified sample of the database for another system at one diameter, the
+    selected profile's own error and its percentile estimated from the sample, with standard
+    errors: what the dashboard draws while a slider moves (labelled as a sample)."""
+    if req.asterism_arcmin > settings.max_asterism_arcmin:
+        raise unprocessable(["body", "asterism_arcmin"],
+                            f"must be within [0, {settings.max_asterism_arcmin:g}]")
+    if not entry.has_errors:
+        raise unprocessable(["path", "db"], f"database {entry.id!r} has no error table")
+    system = _system(entry, req.system)
+    sel = None if req.profile is None else _row(entry, req.profile, ["body", "profile"])
+    return await pool.run(_sample, entry, req, system, sel)
+
+
+def _track(entry: DatabaseEntry, row: int, system: SystemConfig,
+           diameters: list[float]) -> TrackOut:
+    t0 = time.perf_counter()
+    db = entry.db
+    res = tomographic_error(db.profiles.heights_m, db.profiles.cn2dh, system, diameters)
+    tot = res.total_nm
+    q = np.quantile(tot, [0.1, 0.5, 0.9], axis=0)
+    return TrackOut(
+        database=entry.id, profile=str(db.profiles.ids[row]),
+        system=SystemModel.model_validate(system.to_dict()), diameters_arcmin=list(diameters),
+        total_nm=tot[row].tolist(),
+        percentile=[percentile_rank(tot[:, k], float(tot[row, k])) for k in range(len(diameters))],
+        database_p10_nm=q[0].tolist(), database_median_nm=q[1].tolist(),
+        database_p90_nm=q[2].tolist(), n_database=len(db),
+        elapsed_s=round(time.perf_counter() - t0, 3),
+    )
+
+
+@router.post("/track", operation_id="percentile_track")
+async def percentile_track(req: TrackRequest, entry: EntryDep, pool: EnginePoolDep,
+                           settings: SettingsDep) -> TrackOut:
+    """A profile's percentile rank over the whole database against the asterism diameter
+    (default 0.5′-6′ in 12 steps), every profile computed by the engine for each diameter."""
+    diameters = list(req.diameters_arcmin or TRACK_DIAMETERS)
+    loc: list[Any] = ["body", "diameters_arcmin"]
+    for k, a in enumerate(diameters):
+        if not (np.isfinite(a) and 0 <= a <= settings.max_asterism_arcmin):
+            raise unprocessable([*loc, k], f"must be within [0, {settings.max_asterism_arcmin:g}]")
+    if len(set(diameters)) != len(diameters):
+        raise unprocessable(loc, "duplicate diameters")
+    system = _system(entry, req.system)
+    row = _row(entry, req.profile, ["body", "profile"])
+    return await pool.run(_track, entry, row, system, diameters)
+

@@ -1,0 +1,158 @@
+"""Benchmark of the what-if on a freshly started server (no cold start in front of the user).
+
+Starts ``tomoscope serve`` in its own process with an empty state folder, on the default
+database, and measures from the client side:
+
+1. the time until ``GET /api/v1/health`` says ``warm`` (the kernels compiled in the background);
+2. the first what-if job (3 LGS, noise 2 rad², Θ = 3′, whole default database) from POST to
+   done, asked right after the server answers (not after it is warm), then a second (Θ = 2.5′);
+3. the slider's sample answer (``POST …/whatif/sample``) for a few diameters;
+4. the percentile track of one profile over 12 diameters (0.5′-6′, whole database);
+5. the server's peak RSS (VmHWM) after all that.
+
+Then, in this process, a reference: the engine on 1024 default profiles × Θ = 1, 2, 4′ (six
+LGS), so the figures can be scaled between a loaded and a quiet machine (ratio = figure /
+reference). Run: ``python benchmarks/whatif.py [--port 8765]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+API = "/api/v1"
+
+
+def machine() -> str:
+    load = os.getloadavg()
+    model = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return (f"{platform.machine()} {model} cpus={os.cpu_count()} "
+            f"python={platform.python_version()} load={load[0]:.1f},{load[1]:.1f},{load[2]:.1f}")
+
+
+def wait_job(c: httpx.Client, job: dict, timeout: float = 600) -> dict:
+    t0 = time.monotonic()
+    while job["status"] not in ("done", "failed", "cancelled"):
+        if time.monotonic() - t0 > timeout:
+            raise TimeoutError(job)
+        time.sleep(0.02)
+        job = c.get(f"{API}/jobs/{job['id']}").json()
+    return job
+
+
+def vm_hwm_mib(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def reference_s() -> float:
+    from tomoscope.atmosphere.generator import generate_paranal
+    from tomoscope.fourier import SystemConfig, tomographic_error
+    from tomoscope.fourier.engine import warm_up
+
+    warm_up()
+    gen = generate_paranal().subset(slice(0, 1024))
+    t = time.perf_counter()
+    tomographic_error(gen.heights_m, gen.cn2dh, SystemConfig(), [1.0, 2.0, 4.0])
+    return time.perf_counter() - t
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--port", type=int, default=8765)
+    args = ap.parse_args(argv)
+    print(f"machine: {machine()}")
+    state = tempfile.mkdtemp(prefix="tomoscope-whatif-bench-")
+    env = {**os.environ, "TOMOSCOPE_STATE_DIR": state}
+    t_start = time.monotonic()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tomoscope.cli.main", "serve", "--host", "127.0.0.1",
+         "--port", str(args.port), "--log-level", "warning"], env=env)
+    base = f"http://127.0.0.1:{args.port}"
+    try:
+        with httpx.Client(base_url=base, timeout=120) as c:
+            while True:
+                try:
+                    h = c.get(f"{API}/health").json()
+                    break
+                except httpx.TransportError:
+                    if proc.poll() is not None:
+                        raise RuntimeError("server exited") from None
+                    time.sleep(0.05)
+            t_up = time.monotonic() - t_start
+            print(f"server answering after {t_up:.2f} s (warm: {h['warm']})")
+
+            body = {"database": "default", "system": {"n_lgs": 3, "noise_rad2": 2.0},
+                    "asterisms_arcmin": [3.0]}
+            t = time.perf_counter()
+            job = wait_job(c, c.post(f"{API}/jobs", json=body).json())
+            t_first = time.perf_counter() - t
+            h = c.get(f"{API}/health").json()
+            print(f"first what-if job (3 LGS, 2 rad², 3′, {job['status']}): {t_first:.2f} s "
+                  f"(target 15 s); warm: {h['warm']} after {h['warm_up_s']} s of compilation")
+            body["asterisms_arcmin"] = [2.5]
+            t = time.perf_counter()
+            job = wait_job(c, c.post(f"{API}/jobs", json=body).json())
+            t_second = time.perf_counter() - t
+            print(f"second what-if job (2.5′, {job['status']}): {t_second:.2f} s (target 2.5 s)")
+
+            ids = c.get(f"{API}/databases/default/profiles?limit=1").json()
+            pid = (ids.get("items") or ids.get("profiles") or ids)[0]["id"] \
+                if isinstance(ids, dict) else ids[0]["id"]
+            times = []
+            for a in (0.8, 1.7, 2.9, 4.4, 5.6):
+                t = time.perf_counter()
+                r = c.post(f"{API}/databases/default/whatif/sample",
+                           json={"system": {"n_lgs": 3, "noise_rad2": 2.0},
+                                 "asterism_arcmin": a, "profile": pid})
+                times.append(time.perf_counter() - t)
+                s = r.json()
+            print(f"slider sample ({s['n_sample']} profiles + the selected one): "
+                  + ", ".join(f"{x * 1000:.0f}" for x in times) + " ms at 0.8-5.6′; last: "
+                  f"percentile {s['selected']['percentile']:.1f} ± "
+                  f"{s['selected']['percentile_se']:.1f}")
+            t = time.perf_counter()
+            r = c.post(f"{API}/databases/default/whatif/track",
+                       json={"profile": pid, "system": {"n_lgs": 3, "noise_rad2": 2.0}},
+                       timeout=300)
+            t_track = time.perf_counter() - t
+            tr = r.json()
+            print(f"percentile track, 12 diameters × {tr['n_database']} profiles: {t_track:.2f} s "
+                  f"(target 5 s); percentiles "
+                  + " ".join(f"{p:.0f}" for p in tr["percentile"]))
+            print(f"server peak RSS: {vm_hwm_mib(proc.pid):.0f} MiB (target 1024)")
+    finally:
+        proc.terminate()
+        proc.wait(30)
+    ref = reference_s()
+    print(f"reference (this process): 1024 profiles × 1, 2, 4′, 6 LGS: {ref:.2f} s "
+          f"({ref / 3072 * 1e6:.0f} µs per evaluation; 1.0 on the quiet machine of "
+          f"benchmarks/README.md ~ 0.32 s)")
+    print(json.dumps({"first_job_s": t_first, "second_job_s": t_second,
+                      "sample_ms": [round(x * 1000) for x in times], "track_s": t_track,
+                      "reference_s": ref}))
+    return 0
+
+
+if __name__ == "__main__":
+    np.seterr(all="ignore")
+    sys.exit(main())

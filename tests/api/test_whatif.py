@@ -1,0 +1,228 @@
+"""The live what-if's server side: warm-up, progress events, cancellation and shutdown, the
+stratified sample and the percentile track."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import threading
+import time
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from tomoscope.api import jobs as jobs_module
+from tomoscope.api.app import create_app
+from tomoscope.api.routers.whatif import percentile_rank
+from tomoscope.database import build
+from tomoscope.fourier import engine, tomographic_error
+
+API = "/api/v1"
+
+
+def wait_job(client, job_id: str, timeout: float = 300.0) -> dict:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        body = client.get(f"{API}/jobs/{job_id}").json()
+        if body["status"] in ("done", "failed", "cancelled"):
+            return body
+        time.sleep(0.02)
+    raise AssertionError(f"job {job_id} did not finish in {timeout} s")
+
+
+class CountedChunks:
+    """Counts the chunks a build evaluates; each waits for ``step`` to be released, so a test
+    decides when the next one may run. (The build passes its tolerance to every chunk; the
+    comparison profiles, evaluated after the build, are called without it and not counted.)"""
+
+    def __init__(self, monkeypatch: pytest.MonkeyPatch, chunk: int) -> None:
+        self.calls = 0
+        self.step = threading.Semaphore(0)
+        real = build.evaluate_chunk
+
+        def counted(*args, **kwargs):
+            if len(args) + len(kwargs) < 5:
+                return real(*args, **kwargs)
+            self.calls += 1
+            assert self.step.acquire(timeout=60), "the test never released this chunk"
+            return real(*args, **kwargs)
+
+        monkeypatch.setattr(build, "evaluate_chunk", counted)
+        monkeypatch.setattr(jobs_module, "JOB_CHUNK_SIZE", chunk)
+
+
+def test_health_says_warm_once_the_kernels_are_compiled(settings_for, monkeypatch):
+    release = threading.Event()
+    real = engine.warm_up
+
+    def held(*args, **kwargs):
+        release.wait(60)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(engine, "warm_up", held)
+    with TestClient(create_app(settings_for())) as c:
+        h = c.get(f"{API}/health").json()
+        assert h["status"] == "ok" and h["warm"] is False and h["warm_up_s"] is None
+        release.set()
+        t0 = time.monotonic()
+        while not (h := c.get(f"{API}/health").json())["warm"]:
+            assert time.monotonic() - t0 < 600, "never warm"
+            time.sleep(0.05)
+        assert h["warm_up_s"] >= 0
+
+
+def test_changed_wakes_an_awaiting_task_from_another_thread():
+    changed = jobs_module.Changed()
+
+    async def scenario() -> tuple[int, float, int]:
+        seen = changed.version
+        threading.Timer(0.05, changed.notify).start()
+        t0 = time.monotonic()
+        v = await changed.wait(seen, timeout=30)
+        woke = time.monotonic() - t0
+        # no change: the wait ends at its timeout with the version unchanged
+        same = await changed.wait(v, timeout=0.05)
+        return v - seen, woke, same - v
+
+    bumped, woke, unchanged = asyncio.run(scenario())
+    assert bumped == 1 and unchanged == 0
+    assert woke < 20  # woken by the notification, not by the 30 s timeout
+
+
+def test_a_cancelled_what_if_stops_its_work(settings_for, api_db, monkeypatch):
+    chunk = 8
+    n_chunks = -(-len(api_db) // chunk)
+    assert n_chunks >= 4
+    counted = CountedChunks(monkeypatch, chunk)
+    with TestClient(create_app(settings_for())) as c:
+        jid = c.post(f"{API}/jobs", json={"system": {"n_lgs": 3, "noise_rad2": 2.0},
+                                          "asterisms": [3.0]}).json()["id"]
+        counted.step.release()  # the first chunk runs
+        t0 = time.monotonic()
+        while c.get(f"{API}/jobs/{jid}").json()["progress"] == 0:
+            assert time.monotonic() - t0 < 300
+            time.sleep(0.02)
+        assert c.delete(f"{API}/jobs/{jid}").json()["status"] in ("running", "cancelled")
+        for _ in range(n_chunks):  # let every chunk run that still would
+            counted.step.release()
+        job = wait_job(c, jid)
+        assert job["status"] == "cancelled" and job["result_database"] is None
+        assert counted.calls <= 2 < n_chunks  # the chunk under way when cancelled, no more
+        assert 0 < job["progress"] < 0.95
+
+
+def test_shutdown_stops_a_running_build_at_its_next_chunk_and_it_resumes(settings_for,
+                                                                          api_db, monkeypatch):
+    chunk = 8
+    s = settings_for()
+    counted = CountedChunks(monkeypatch, chunk)
+    body = {"system": {"noise_rad2": 1.7}, "asterisms": [2.0]}
+    with TestClient(create_app(s)) as c:
+        jid = c.post(f"{API}/jobs", json=body).json()["id"]
+        counted.step.release()
+        t0 = time.monotonic()
+        while c.get(f"{API}/jobs/{jid}").json()["progress"] == 0:
+            assert time.monotonic() - t0 < 300
+            time.sleep(0.02)
+        app_jobs = c.app.state.jobs  # type: ignore[attr-defined]
+    # leaving the client ran the shutdown: the build stops at its next chunk
+    counted.step.release()
+    app_jobs._executor.shutdown(wait=True)
+    assert counted.calls == 2
+    record = json.loads((s.resolved_state_dir() / "jobs" / f"{jid}.json").read_text())
+    assert record["status"] == "running"  # not cancelled: the next start resumes it
+    for _ in range(10_000):
+        counted.step.release()
+    with TestClient(create_app(s)) as c:
+        job = wait_job(c, jid)
+        assert job["status"] == "done"
+    n_chunks = -(-len(api_db) // chunk)
+    assert counted.calls == 2 + n_chunks - 2  # the first two chunks were kept, not redone
+
+
+def test_job_events_are_pushed_by_a_real_server(live):
+    """Over uvicorn: the stream is framed as server-sent events (sse-starlette), starts with
+    the job's state, carries progress events with a time estimate and ends with ``end``."""
+    r = live.post(f"{API}/jobs", json={"system": {"n_lgs": 5, "noise_rad2": 0.3},
+                                       "asterisms": [2.5]})
+    assert r.status_code in (200, 202)
+    jid = r.json()["id"]
+    events = []
+    with live.stream("GET", f"{API}/jobs/{jid}/events", timeout=300) as s:
+        assert s.headers["content-type"].startswith("text/event-stream")
+        name = None
+        for line in s.iter_lines():
+            if line.startswith("event:"):
+                name = line.split(":", 1)[1].strip()
+            elif line.startswith("data:"):
+                events.append((name, json.loads(line.split(":", 1)[1])))
+    names = [n for n, _ in events]
+    assert names[0] == "progress" and names[-1] == "end"
+    assert events[-1][1]["status"] == "done"
+    progress = [d for n, d in events if n == "progress"]
+    assert all("eta_s" in d for d in progress)
+    assert [d["progress"] for d in progress] == sorted(d["progress"] for d in progress)
+    assert progress[-1]["status"] == "done" and progress[-1]["result_database"]
+
+
+def test_sample_is_stratified_and_its_percentile_agrees_with_the_whole_database(client, api_db):
+    pid = str(api_db.profiles.ids[7])
+    system = {"n_lgs": 3, "noise_rad2": 2.0}
+    r = client.post(f"{API}/databases/default/whatif/sample",
+                    json={"system": system, "asterism_arcmin": 2.7, "profile": pid,
+                          "sample": 32})
+    assert r.status_code == 200, r.text
+    s = r.json()
+    assert s["sample"] is True and s["n_sample"] == 32 and len(s["total_nm"]) == 32
+    assert len(set(s["ids"])) == 32
+    sc = api_db.system.replace(n_lgs=3, noise_rad2=2.0)
+    full = tomographic_error(api_db.profiles.heights_m, api_db.profiles.cn2dh, sc, [2.7])
+    tot = full.total_nm[:, 0]
+    row = 7
+    # The selected profile's own error is computed, not estimated.
+    assert np.isclose(s["selected"]["total_nm"], tot[row], rtol=1e-2)
+    # The sample's errors are those of the profiles it names.
+    index = {str(i): k for k, i in enumerate(api_db.profiles.ids)}
+    np.testing.assert_allclose(s["total_nm"], tot[[index[i] for i in s["ids"]]], rtol=1e-2)
+    # One profile per stratum of the built errors: the sample spans their range evenly.
+    col = int(np.argmin(np.abs(api_db.errors.asterisms_arcmin - 2.7)))
+    built = api_db.errors.total_nm[:, col]
+    ranks = np.array([percentile_rank(built, built[index[i]]) for i in s["ids"]])
+    assert np.all(np.abs(np.sort(ranks) - (np.arange(32) + 0.5) * 100 / 32) <= 100 / 32 + 1)
+    truth = percentile_rank(tot, tot[row])
+    est, se = s["selected"]["percentile"], s["selected"]["percentile_se"]
+    assert se > 0 and abs(est - truth) <= 4 * se + 100 / 32
+
+
+def test_sample_and_track_name_bad_fields(client):
+    url = f"{API}/databases/default/whatif"
+    r = client.post(f"{url}/sample", json={"asterism_arcmin": 2, "profile": "nope"})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "profile"]
+    r = client.post(f"{url}/sample", json={"asterism_arcmin": 2, "system": {"n_lgs": 0}})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"][:3] == ["body", "system", "n_lgs"]
+    r = client.post(f"{url}/sample", json={"asterism_arcmin": 99})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "asterism_arcmin"]
+    r = client.post(f"{url}/track", json={"profile": "x", "diameters_arcmin": [1, 1]})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "diameters_arcmin"]
+
+
+def test_percentile_track_is_the_rank_over_the_whole_database(client, api_db):
+    pid = str(api_db.profiles.ids[3])
+    diam = [0.5, 2.0, 6.0]
+    r = client.post(f"{API}/databases/default/whatif/track",
+                    json={"profile": pid, "diameters_arcmin": diam, "system": {"n_lgs": 4}})
+    assert r.status_code == 200, r.text
+    t = r.json()
+    sc = api_db.system.replace(n_lgs=4)
+    full = tomographic_error(api_db.profiles.heights_m, api_db.profiles.cn2dh, sc, diam).total_nm
+    np.testing.assert_allclose(t["total_nm"], full[3], rtol=1e-2)
+    for k in range(3):
+        # ranks from an independent evaluation: equal unless a neighbour sits within the
+        # engine's accuracy of the selected profile, then at most one rank apart
+        want = 100.0 * (np.sum(full[:, k] < full[3, k]) + 0.5) / full.shape[0]
+        assert abs(t["percentile"][k] - want) <= 100.0 / full.shape[0] + 1e-9
+    assert t["database_p10_nm"][0] <= t["database_median_nm"][0] <= t["database_p90_nm"][0]
+    # The tomographic error grows with the asterism (DESIGN.md section 3).
+    assert t["database_median_nm"][0] < t["database_median_nm"][1] < t["database_median_nm"][2]
+
