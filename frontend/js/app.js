@@ -8,6 +8,7 @@ import { COLOURS, densityFigure, fmt, histogramFigure, percentileFigure, profile
 import { formatHash, parseHash } from "./state.js";
 import { nearestToPercentiles, percentileRanks } from "./stats.js";
 import { initViews, showView } from "./views.js";
+import { initWhatIf } from "./whatif.js";
 
 const $ = (sel) => document.querySelector(sel);
 
@@ -551,64 +552,14 @@ function fillSystemForm(bundle) {
   const sys = bundle.summary?.system;
   $("#sys-shown").textContent = `${bundle.tag} · Θ = ${bundle.table.asterisms.map(fmt).join(", ")}′ · database ${bundle.summary?.name ?? bundle.dbId}`;
   if (!sys) return;
-  $("#sys-asterisms").value = bundle.table.asterisms.map(fmt).join(", ");
-  $("#sys-nlgs").value = String(sys.n_lgs);
-  $("#sys-noise").value = String(sys.noise_rad2);
-  const ngs = sys.lgs_altitude_m === null || sys.lgs_altitude_m === undefined;
-  $("#sys-ngs").checked = ngs;
-  $("#sys-hlgs").disabled = ngs;
-  if (!ngs) $("#sys-hlgs").value = String(sys.lgs_altitude_m / 1000);
-}
-
-/** Read the form; throws an Error naming the field when a value is not a number in range. */
-function readSystemForm() {
-  const ast = $("#sys-asterisms").value.split(/[,\s]+/).filter(Boolean).map(Number);
-  if (ast.length === 0 || ast.some((a) => !Number.isFinite(a) || a < 0 || a > 10)) {
-    throw new Error("asterism diameters: give numbers between 0 and 10 arcmin, separated by commas");
-  }
-  const nlgs = Number($("#sys-nlgs").value);
-  if (!Number.isInteger(nlgs) || nlgs < 1) throw new Error("number of guide stars: a whole number ≥ 1");
-  const noise = Number($("#sys-noise").value);
-  if (!Number.isFinite(noise) || noise < 0) throw new Error("noise: a number ≥ 0 rad²");
-  let hlgs = null;
-  if (!$("#sys-ngs").checked) {
-    hlgs = Number($("#sys-hlgs").value) * 1000;
-    if (!Number.isFinite(hlgs) || hlgs <= 0) throw new Error("LGS altitude: a number > 0 km");
-  }
-  return { asterisms_arcmin: ast, n_lgs: nlgs, noise_rad2: noise, lgs_altitude_m: hlgs };
-}
-
-function sameAsBuilt(sys) {
-  const base = app.bundles.get(systemKey(app.baseDb, null));
-  if (!base) return false;
-  const s = base.summary?.system;
-  const ast = base.table.asterisms;
-  return s && sys.n_lgs === s.n_lgs && sys.noise_rad2 === s.noise_rad2
-    && (sys.lgs_altitude_m ?? null) === (s.lgs_altitude_m ?? null)
-    && sys.asterisms_arcmin.length === ast.length && sys.asterisms_arcmin.every((a, i) => Math.abs(a - ast[i]) < 1e-9);
-}
-
-async function onSystemSubmit(ev) {
-  ev.preventDefault();
-  let sys;
-  try {
-    sys = readSystemForm();
-  } catch (err) {
-    showError("another system", err);
-    return;
-  }
-  await switchSystem(sameAsBuilt(sys) ? null : sys);
 }
 
 async function switchSystem(sys) {
-  $("#sys-submit").disabled = true;
   try {
     await showSystem(sys);
   } catch (err) {
     showError("another system", err);
     setStatus("the new system could not be computed; the plots still show the previous one");
-  } finally {
-    $("#sys-submit").disabled = false;
   }
 }
 
@@ -661,9 +612,6 @@ function bindUI() {
     writeHash();
     drawProfile();
   });
-  $("#system-form").addEventListener("submit", onSystemSubmit);
-  $("#sys-ngs").addEventListener("change", (ev) => { $("#sys-hlgs").disabled = ev.target.checked; });
-  $("#sys-reset").addEventListener("click", () => switchSystem(null));
   $("#db-select").addEventListener("change", async (ev) => {
     app.baseDb = ev.target.value;
     app.state.db = ev.target.value;
@@ -742,6 +690,7 @@ async function main() {
     const system = app.state.system;
     app.current = app.bundles.get(systemKey(base.id, null));
     fillOverlaySelect();
+    initWhatIf(app, { showError, showSystem: switchSystem });
     await showSystem(null);
     if (system) await switchSystem(system);
     if (!app.state.profile) await drawProfile();

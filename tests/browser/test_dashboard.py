@@ -201,8 +201,12 @@ def test_percentile_picker_returns_the_best_single_profile(page, table) -> None:
 def test_changing_the_asterism_diameter_recomputes_for_the_new_system(page, table) -> None:  # noqa: ANN001
     open_dashboard(page)
     before = page.evaluate("document.body.dataset.systemKey")
-    page.locator("#sys-asterisms").fill("3")
-    page.locator("#sys-submit").click()
+    # the what-if slider released at 3′, its whole-database answer, then every plot for it
+    page.evaluate("""() => { const s = document.querySelector('#wi-theta'); s.value = '3';
+        s.dispatchEvent(new Event('input')); s.dispatchEvent(new Event('change')); }""")
+    page.wait_for_selector("#whatif-card[data-kind='database']", state="attached",
+                           timeout=180_000)
+    page.locator("#wi-apply").click()
     page.wait_for_selector("#histograms .card[data-asterism='3']", state="attached",
                            timeout=180_000)
     page.wait_for_selector("body[data-busy='false']", state="attached", timeout=180_000)
