@@ -174,7 +174,9 @@ async function sendSample() {
 
 function drawSample(s, c, sentAt, seq) {
   const sel = s.selected;
-  const label = `stratified sample of ${s.n_sample} of ${s.n_database} profiles (an estimate)`;
+  const label = s.n_sample >= s.n_database
+    ? `all ${s.n_database} profiles (the sample is the whole database)`
+    : `stratified sample of ${s.n_sample} of ${s.n_database} profiles (an estimate)`;
   const summary = sel
     ? `${sel.id}: ${sel.total_nm.toFixed(1)} nm, percentile ≈ ${sel.percentile.toFixed(1)} ± ${sel.percentile_se.toFixed(1)} (sample)`
     : "select a profile to see its percentile";

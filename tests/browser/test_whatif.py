@@ -39,7 +39,11 @@ def test_slider_sample_while_moving_and_the_whole_database_on_release(page, tabl
                            ".includes('Θ = 3.30′')")
     assert page.locator("#whatif-card").get_attribute("data-kind") == "sample"
     label = page.locator("#whatif-label").inner_text()
-    assert "sample" in label and "estimate" in label
+    n_sample = 384  # the default sample; the test database may be smaller than it
+    if n > n_sample:
+        assert "stratified sample" in label and "estimate" in label
+    else:
+        assert "the sample is the whole database" in label
     status = page.locator("#whatif-status").inner_text()
     assert pid in status and "±" in status and "(sample)" in status
     hist = page.locator("#wi-plot-hist").evaluate("d => d.data[0].y.reduce((a, b) => a + b)")

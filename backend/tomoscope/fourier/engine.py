@@ -18,6 +18,7 @@ Speed comes from the structure of the problem:
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -553,21 +554,53 @@ class Cancelled(Exception):
     """An evaluation stopped because its ``cancelled`` callable said so."""
 
 
+def _warm(n_lgs: int, system: SystemConfig | None = None) -> None:
+    """One small evaluation through the lane and node kernels of an asterism of n_lgs stars."""
+    s = (SystemConfig() if system is None else system).replace(n_lgs=n_lgs)
+    h = np.array([0.0, 4000.0, 12000.0])
+    j = np.array([2e-13, 6e-14, 3e-14])
+    tomographic_error(h, j, s, [1.0])
+    tomographic_error(h, np.tile(j, (SERIAL_BELOW, 1)), s, [1.0])
+
+
+def _cached_on_disk(dispatcher: Any) -> bool:
+    """Whether numba's on-disk cache holds an index for this kernel (False when unknown)."""
+    try:
+        return bool(os.path.exists(dispatcher._cache._cache_file._index_path))
+    except Exception:  # numba's cache internals: any change there just disables the shortcut
+        return False
+
+
 def warm_up(system: SystemConfig | None = None) -> float:
     """Compile (or load from numba's on-disk cache) every kernel the engine's default path runs.
 
     One small evaluation through each: lanes of profiles and lanes of nodes, with the real
-    symmetric solve (six stars) and the complex one (three). A server calls this at start, in
-    the background, so that no request pays the compilation; returns the seconds it took.
+    symmetric solve (six stars) and the complex one (three). When the complex kernels are not
+    in the on-disk cache yet (a fresh install), a child process compiles them into it while this
+    one compiles the real ones (numba compiles one function at a time per process), and this
+    process then loads them. A server calls this at start, in the background, so that no
+    request pays the compilation; returns the seconds it took.
     """
+    import subprocess
+    import sys
     import time
 
     t0 = time.perf_counter()
-    base = SystemConfig() if system is None else system
-    h = np.array([0.0, 4000.0, 12000.0])
-    j = np.array([2e-13, 6e-14, 3e-14])
-    for n_lgs in (6, 3):
-        s = base.replace(n_lgs=n_lgs)
-        tomographic_error(h, j, s, [1.0])
-        tomographic_error(h, np.tile(j, (SERIAL_BELOW, 1)), s, [1.0])
+    child = None
+    if (os.cpu_count() or 1) > 1 and not _cached_on_disk(kernels.integrate_general_lanes):
+        try:
+            child = subprocess.Popen(
+                [sys.executable, "-c", "from tomoscope.fourier.engine import _warm; _warm(3)"],
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            )
+        except OSError:
+            child = None
+    _warm(6, system)
+    if child is not None:
+        try:
+            child.wait(timeout=900)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait()
+    _warm(3, system)
     return time.perf_counter() - t0

@@ -182,13 +182,16 @@ def _sample(entry: DatabaseEntry, req: WhatIfSampleRequest, system: SystemConfig
     p_se = _collapsed_se(below_med)  # the sample is in the strata's order
     lo = float(np.quantile(ordered, max(0.0, 0.5 - p_se)))
     hi = float(np.quantile(ordered, min(1.0, 0.5 + p_se)))
+    whole = n >= len(db)  # a small database: the "sample" is all of it, nothing is estimated
     selected = None
     if sel_row is not None:
         e_sel = float(tot[-1])
         y = 0.5 * ((errs < e_sel).astype(float) + (errs <= e_sel).astype(float))
         selected = SelectedOut(id=str(ids[sel_row]), total_nm=e_sel,
                                percentile=100.0 * float(y.mean()),
-                               percentile_se=100.0 * _collapsed_se(y))
+                               percentile_se=0.0 if whole else 100.0 * _collapsed_se(y))
+    if whole:
+        lo = hi = median
     return WhatIfSampleOut(
         database=entry.id, system=SystemModel.model_validate(system.to_dict()),
         asterism_arcmin=req.asterism_arcmin, n_sample=n, n_database=len(db),
