@@ -425,4 +425,3 @@ export function whatIfState() {
   return { job: w.job?.id ?? null, shown: w.shown?.kind ?? null, key: w.shown?.key ?? null };
 }
 
-export { cancelJob };
