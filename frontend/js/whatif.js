@@ -112,6 +112,11 @@ export function initWhatIf(app, hooks) {
   prog.hidden = true;
   prog.innerHTML = '<progress max="1" value="0"></progress> <span></span>';
   host.append(prog);
+  const note = document.createElement("p");
+  note.id = "wi-note";
+  note.className = "hint";
+  note.setAttribute("aria-live", "polite");
+  host.append(note);
   $("#wi-cancel").addEventListener("click", () => cancelRunning("cancelled"));
   $("#wi-apply").addEventListener("click", applyToDashboard);
   $("#wi-reset").addEventListener("click", () => {
@@ -234,6 +239,7 @@ async function runWhole(c, key) {
   w.job = job;
   $("#wi-cancel").hidden = false;
   $("#wi-apply").disabled = true;
+  $("#wi-note").textContent = "";
   showProgress(0, "queued", null);
   try {
     const dbId = await runJob(
@@ -252,7 +258,7 @@ async function runWhole(c, key) {
     $("#wi-apply").disabled = false;
   } catch (err) {
     if (err?.name === "AbortError") {
-      if (job.reason === "cancelled") $("#whatif-status").textContent = "computation cancelled; the plots show the last answer";
+      if (job.reason === "cancelled") $("#wi-note").textContent = "whole-database computation cancelled; the plots show the last answer";
     } else {
       w.hooks.showError("what-if over the whole database", err);
     }

@@ -129,7 +129,8 @@ def test_a_newer_release_cancels_the_job_under_way_and_cancel_stops_it(page, tab
         page.wait_for_timeout(100)
         status = get_json(page.base + f"/api/v1/jobs/{jid}")["status"]
     assert status in ("cancelled", "done")  # done only if it ended before the DELETE came
-    assert "cancelled" in page.locator("#whatif-status").inner_text()
+    page.wait_for_function("() => document.querySelector('#wi-note').textContent"
+                           ".includes('cancelled')")
     assert page.console.errors == []
 
 
