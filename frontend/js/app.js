@@ -13,6 +13,7 @@ import {
 import { formatHash, parseHash } from "./state.js";
 import { BANDS, inUnits, percentileRanks } from "./stats.js";
 import { drawExplain, drawStudy, STUDY_VIEWS } from "./views.js";
+import { initWhatIf } from "./whatif.js";
 
 const $ = (sel) => document.querySelector(sel);
 
@@ -242,6 +243,9 @@ async function ensureBundle(base, system) {
     if (system.n_lgs !== null && system.n_lgs !== undefined) overrides.n_lgs = system.n_lgs;
     if (system.noise_rad2 !== null && system.noise_rad2 !== undefined) overrides.noise_rad2 = system.noise_rad2;
     if (system.lgs_altitude_m !== undefined) overrides.lgs_altitude_m = system.lgs_altitude_m;
+    for (const k of ["zenith_deg", "outer_scale_m"]) {
+      if (system[k] !== null && system[k] !== undefined) overrides[k] = system[k];
+    }
     const body = { database: base.id, system: overrides };
     if (system.asterisms_arcmin?.length) body.asterisms_arcmin = system.asterisms_arcmin;
     setStatus("computing the errors of every profile for the new system…", true);
@@ -741,37 +745,10 @@ function renderPicker() {
   }, 120);
 }
 
-// -- the "another system" form (the what-if panel plugs in through window.tomoscopeDashboard) ------
+// -- the system shown (the what-if sliders of whatif.js ask for another through requestSystem) --
 
 function fillSystemForm(bundle) {
-  const sys = bundle.summary?.system;
   $("#sys-shown").textContent = `${bundle.tag} · Θ = ${bundle.table.asterisms.map(fmt).join(", ")}′ · database ${bundle.summary?.name ?? bundle.dbId}`;
-  if (!sys) return;
-  $("#sys-asterisms").value = bundle.table.asterisms.map(fmt).join(", ");
-  $("#sys-nlgs").value = String(sys.n_lgs);
-  $("#sys-noise").value = String(sys.noise_rad2);
-  const ngs = sys.lgs_altitude_m === null || sys.lgs_altitude_m === undefined;
-  $("#sys-ngs").checked = ngs;
-  $("#sys-hlgs").disabled = ngs;
-  if (!ngs) $("#sys-hlgs").value = String(sys.lgs_altitude_m / 1000);
-}
-
-/** Read the form; throws an Error naming the field when a value is not a number in range. */
-function readSystemForm() {
-  const ast = $("#sys-asterisms").value.split(/[,\s]+/).filter(Boolean).map(Number);
-  if (ast.length === 0 || ast.some((a) => !Number.isFinite(a) || a < 0 || a > 10)) {
-    throw new Error("asterism diameters: give numbers between 0 and 10 arcmin, separated by commas");
-  }
-  const nlgs = Number($("#sys-nlgs").value);
-  if (!Number.isInteger(nlgs) || nlgs < 1) throw new Error("number of guide stars: a whole number ≥ 1");
-  const noise = Number($("#sys-noise").value);
-  if (!Number.isFinite(noise) || noise < 0) throw new Error("noise: a number ≥ 0 rad²");
-  let hlgs = null;
-  if (!$("#sys-ngs").checked) {
-    hlgs = Number($("#sys-hlgs").value) * 1000;
-    if (!Number.isFinite(hlgs) || hlgs <= 0) throw new Error("LGS altitude: a number > 0 km");
-  }
-  return { asterisms_arcmin: ast, n_lgs: nlgs, noise_rad2: noise, lgs_altitude_m: hlgs };
 }
 
 function sameAsBuilt(sys) {
@@ -781,30 +758,14 @@ function sameAsBuilt(sys) {
   const ast = base.table.asterisms;
   return s && sys.n_lgs === s.n_lgs && sys.noise_rad2 === s.noise_rad2
     && (sys.lgs_altitude_m ?? null) === (s.lgs_altitude_m ?? null)
+    && (sys.zenith_deg ?? s.zenith_deg) === s.zenith_deg && (sys.outer_scale_m ?? s.outer_scale_m) === s.outer_scale_m
     && sys.asterisms_arcmin.length === ast.length && sys.asterisms_arcmin.every((a, i) => Math.abs(a - ast[i]) < 1e-9);
 }
 
 /** Show the errors of another system (null: the database as built); a job computes them. */
 export async function requestSystem(sys) {
   const system = sys && sameAsBuilt(sys) ? null : sys;
-  $("#sys-submit").disabled = true;
-  try {
-    await commit({ system });
-  } finally {
-    $("#sys-submit").disabled = false;
-  }
-}
-
-async function onSystemSubmit(ev) {
-  ev.preventDefault();
-  let sys;
-  try {
-    sys = readSystemForm();
-  } catch (err) {
-    showError("another system", err);
-    return;
-  }
-  await requestSystem(sys);
+  await commit({ system });
 }
 
 function renderHistory() {
@@ -918,9 +879,6 @@ function bindUI() {
   });
   $("#overlay-select").addEventListener("change", (ev) => commit({ overlay: ev.target.value }));
   $("#overlay-median").addEventListener("change", (ev) => commit({ median: ev.target.checked }));
-  $("#system-form").addEventListener("submit", onSystemSubmit);
-  $("#sys-ngs").addEventListener("change", (ev) => { $("#sys-hlgs").disabled = ev.target.checked; });
-  $("#sys-reset").addEventListener("click", () => requestSystem(null));
   $("#db-select").addEventListener("change", (ev) => {
     const d = app.databases.find((x) => x.id === ev.target.value);
     commit({ db: d?.is_default ? null : ev.target.value, profile: null, system: null, overlay: "" });
@@ -964,6 +922,7 @@ async function main() {
     const wanted = (app.state.db && dbs.find((d) => d.id === app.state.db)) || dbs.find((d) => d.is_default) || dbs[0];
     await Promise.all([plotly, loadBundle(systemKey(wanted.id, null), wanted.id, wanted)]);
     await scheduleRender();
+    initWhatIf(app, { showError, showSystem: requestSystem });
   } catch (err) {
     showError("loading the dashboard", err);
     setStatus("could not load the data: see the message above");

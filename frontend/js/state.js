@@ -5,7 +5,7 @@
 //    &overlay=<comparison name or profile:<id>>&median=1
 // parseHash and formatHash are inverse: app.js is the only writer of the hash.
 
-const SYSTEM_KEYS = ["ast", "nlgs", "noise", "hlgs"];
+const SYSTEM_KEYS = ["ast", "nlgs", "noise", "hlgs", "zen", "l0"];
 
 export const VIEWS = ["distributions", "cumulative", "table", "pairs", "scaling", "averaging", "compression"];
 export const DENSITY_X = ["r0", "theta0", "heff", "gl"];
@@ -16,7 +16,7 @@ export const UNITS = ["nm", "J", "H", "K"];
  * @returns {{profile: string|null, db: string|null, a: number|null, pa: number|null,
  *   pb: number|null, view: string, x: string, units: string, overlay: string, median: boolean,
  *   system: null | {asterisms_arcmin: number[], n_lgs: number|null, noise_rad2: number|null,
- *   lgs_altitude_m: number|null|undefined}}}
+ *   lgs_altitude_m: number|null|undefined, zenith_deg: number|null, outer_scale_m: number|null}}}
  */
 export function parseHash(hash) {
   const p = new URLSearchParams(hash.replace(/^#/, ""));
@@ -40,6 +40,8 @@ export function parseHash(hash) {
       noise_rad2: num("noise"),
       // undefined: as built; null: natural guide stars
       lgs_altitude_m: hlgs === null ? undefined : hlgs === "ngs" ? null : num("hlgs"),
+      zenith_deg: num("zen"),
+      outer_scale_m: num("l0"),
     };
   }
   const view = p.get("view");
@@ -80,6 +82,8 @@ export function formatHash(state) {
     if (s.noise_rad2 !== null && s.noise_rad2 !== undefined) p.set("noise", String(s.noise_rad2));
     if (s.lgs_altitude_m === null) p.set("hlgs", "ngs");
     else if (s.lgs_altitude_m !== undefined) p.set("hlgs", String(s.lgs_altitude_m));
+    if (s.zenith_deg !== null && s.zenith_deg !== undefined) p.set("zen", String(s.zenith_deg));
+    if (s.outer_scale_m !== null && s.outer_scale_m !== undefined) p.set("l0", String(s.outer_scale_m));
   }
   // URLSearchParams escapes "," and ":" ; keep lists and "profile:<id>" readable.
   return "#" + p.toString().replace(/%2C/g, ",").replace(/%3A/g, ":");

@@ -70,6 +70,10 @@ def _engine_requests(api_db) -> dict[str, dict[str, object]]:  # type: ignore[no
         "get_median_profile": {"method": "GET", "url": f"{db}/median-profile"},
         "scaling_fit": {"method": "GET", "url": f"{db}/scaling-fit", "params": {"ids": pid}},
         "explain_profile": {"method": "GET", "url": f"{db}/profiles/{pid}/explain"},
+        "whatif_sample": {"method": "POST", "url": f"{db}/whatif/sample",
+                          "json": {"asterism_arcmin": 2.0, "sample": 16}},
+        "percentile_track": {"method": "POST", "url": f"{db}/whatif/track",
+                             "json": {"profile": pid, "diameters_arcmin": [1.0, 2.0]}},
     }
 
 

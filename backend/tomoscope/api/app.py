@@ -39,6 +39,7 @@ from tomoscope.api.routers import (
     studies,
     tomography,
     uploads,
+    whatif,
 )
 from tomoscope.api.settings import Settings
 from tomoscope.api.static import accepts_gzip_header, mount_static
@@ -95,7 +96,7 @@ TOKEN_OPERATIONS = frozenset({
     # engine work started by a request
     "tomography", "create_job", "upload_profiles",
     "asterism_scaling", "averaging_study", "compression_sweep", "get_median_profile",
-    "scaling_fit", "explain_profile",
+    "scaling_fit", "explain_profile", "whatif_sample", "percentile_track",
     # and the one that stops it
     "cancel_job",
 })
@@ -565,7 +566,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.cache = cache
 
     routers = [health.router, databases.router, profiles.router, tomography.router,
-               jobs.router, uploads.router, studies.router, insight.router]
+               jobs.router, uploads.router, studies.router, insight.router,
+               whatif.router]
     for r in routers:
         app.include_router(r, prefix=API_PREFIX)
     analyses_router = _add_analyses(app)
