@@ -487,23 +487,28 @@ def test_a_full_engine_pool_answers_503_and_reads_still_answer(
         serving.join(timeout=30)
 
 
-def test_a_job_thread_leaves_a_core_to_the_requests() -> None:
+def test_a_long_job_thread_leaves_a_core_to_the_requests() -> None:
+    """A job larger than a what-if (the default database at a few diameters) runs its engine
+    loops on all cores but one; a what-if-sized one on every core. The limit is the job
+    thread's own."""
     import numba
 
-    from tomoscope.api.jobs import _leave_a_core_for_requests
+    from tomoscope.api.jobs import INTERACTIVE_EVALUATIONS, _engine_threads
 
     before = numba.get_num_threads()
     seen: list[int] = []
 
-    def job_thread() -> None:
-        _leave_a_core_for_requests()
+    def job_thread(n_evaluations: int) -> None:
+        _engine_threads(n_evaluations)
         seen.append(numba.get_num_threads())
 
-    t = threading.Thread(target=job_thread)
-    t.start()
-    t.join()
-    assert seen == [max(1, numba.config.NUMBA_NUM_THREADS - 1)]  # type: ignore[attr-defined]
-    assert numba.get_num_threads() == before  # the limit is the job thread's own
+    for n in (INTERACTIVE_EVALUATIONS + 1, INTERACTIVE_EVALUATIONS):
+        t = threading.Thread(target=job_thread, args=(n,))
+        t.start()
+        t.join()
+    pool = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]
+    assert seen == [max(1, pool - 1), pool]
+    assert numba.get_num_threads() == before
 
 
 def test_a_result_damaged_after_the_start_is_named_to_the_client(
