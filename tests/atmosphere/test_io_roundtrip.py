@@ -27,6 +27,7 @@ from tomoscope.atmosphere.io import (
     write_profiles,
 )
 from tomoscope.atmosphere.profileset import ProfileSet
+from tomoscope.fourier import SystemConfig
 from tomoscope.paths import data_dir
 
 K500 = 2 * math.pi / 500e-9
@@ -240,7 +241,7 @@ def test_dashboard_downloads_read_back(sample: ProfileSet, tmp_path: Path) -> No
     files = {
         "d.csv": downloads.profile_csv(meta, h, j),
         "d.fits": downloads.profile_fits(meta, h, j, []),
-        "d.ini": downloads.profile_ini(meta, h, j, 25.0, wind),
+        "d.ini": downloads.profile_ini(meta, h, j, SystemConfig(), wind),  # L0 25 m
         "d.json": downloads.profile_json({**meta, "heights_m": h.tolist(), "cn2dh": j.tolist(),
                                           "wind_speed_m_s": None, "parameters": {},
                                           "errors": []}),
