@@ -57,6 +57,14 @@ function place(div) {
     el.style.top = `${div.offsetTop + ya._offset}px`;
     el.style.height = `${ya._length}px`;
     el.hidden = !inX;
+    // the label right of the line, or left of it where it would run past the plot's right edge
+    const span = el.querySelector("span");
+    span.style.left = "";
+    span.style.right = "";
+    if (inX && px + 4 + span.offsetWidth > xa._offset + xa._length) {
+      span.style.left = "auto";
+      span.style.right = "4px";
+    }
     return;
   }
   const py = ya._offset + ya.c2p(spec.y);

@@ -105,7 +105,8 @@ export function initWhatIf(app, hooks) {
   row.className = "row";
   row.innerHTML = '<button id="wi-cancel" type="button" hidden>Cancel</button>'
     + '<button id="wi-apply" type="button" disabled title="redraw every plot of the dashboard for this system">Show in every plot</button>'
-    + '<button id="wi-reset" type="button">As built</button>';
+    + '<button id="wi-reset" type="button">As built</button>'
+    + '<button id="wi-track" type="button" title="the selected profile\'s percentile over the whole database against the asterism diameter, 0.5′-6′">Percentile track</button>';
   host.append(row);
   const prog = document.createElement("div");
   prog.id = "wi-progress";
@@ -335,6 +336,7 @@ async function applyToDashboard() {
 function draw(d) {
   w.shown = d;
   const card = $("#whatif-card");
+  card.hidden = false; // shown from the first what-if on: until then the figures stay in view
   card.dataset.kind = d.kind;
   $("#whatif-label").textContent = `${d.label} · ${describe(d.c)}`;
   $("#whatif-label").className = d.kind === "sample" ? "wi-label sample" : "wi-label exact";
@@ -390,6 +392,7 @@ function draw(d) {
 async function drawTrack() {
   const id = w.app.state.profile;
   const note = $("#wi-track-note");
+  $("#whatif-card").hidden = false;
   if (!id) {
     note.textContent = "select a profile first";
     return;
