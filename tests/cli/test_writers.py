@@ -95,7 +95,7 @@ def test_an_oserror_anywhere_in_a_command_is_one_line(tmp_path: Path,
 @pytest.mark.parametrize("payload, field", [
     (b"[" * 100_000 + b"]" * 100_000, "request: JSON nested deeper than 64 levels"),
     (b'{"profile": {"heights_m": [0, 1e309], "cn2dh": [1e-13, 1e-13]}}',
-     "profile.heights_m[1]: Input should be a finite number"),
+     "profile.heights_m[1]: must be finite"),
     ('{"profile": {"heights_m": [0], "cn2dh": [1e-13]}, "\u00e9": 1}'.encode("latin-1"),
      "request: not UTF-8 text (byte 0xe9 at offset"),
 ])
