@@ -56,6 +56,8 @@ def build_system(overrides: SystemIn | None, base: SystemConfig | None = None,
     """The full system: ``base`` (the reference system) with the overrides given."""
     values = (base or SystemConfig()).to_dict()
     given = overrides.model_dump(exclude_unset=True) if overrides is not None else {}
+    # null means "the reference value", except for the LGS altitude, where it means NGS
+    given = {k: v for k, v in given.items() if v is not None or k == "lgs_altitude_m"}
     values.update(given)
     if values["subaperture_m"] > values["telescope_diameter_m"]:
         name = "subaperture_m" if "subaperture_m" in given else "telescope_diameter_m"
