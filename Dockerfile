@@ -22,9 +22,9 @@ COPY --from=build /wheels /wheels
 RUN pip install --no-index --find-links /wheels tomoscope && rm -rf /wheels
 USER tomoscope
 WORKDIR /home/tomoscope
-# compile the engine's kernels once, into the user's numba cache: the one-profile kernel (API
-# requests) and the many-profile one (jobs, uploads)
-RUN python -c "from tomoscope.fourier import tomographic_error as t; t([0.0, 1e4], [2e-13, 1e-13]); t([0.0, 1e4], [[2e-13, 1e-13]] * 16)"
+# compile every kernel of the engine's default path once, into the user's numba cache, so that
+# no request pays the compilation (the server's background warm-up then loads it in ~1 s)
+RUN tomoscope warm-up
 EXPOSE 8000
 HEALTHCHECK --interval=30s --timeout=5s --start-period=60s --retries=3 \
     CMD python -c "import urllib.request,sys; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8000/api/v1/health', timeout=4).status == 200 else 1)"

@@ -17,9 +17,11 @@ $(BIN)/python:
 
 install: $(BIN)/python
 	$(BIN)/pip install --quiet -e .
+	$(BIN)/tomoscope warm-up
 
 install-test: $(BIN)/python
 	$(BIN)/pip install --quiet -e ".[test]"
+	$(BIN)/tomoscope warm-up
 
 serve: install
 	$(BIN)/tomoscope serve --host $(HOST) --port $(PORT)

@@ -24,6 +24,7 @@ SUBCOMMAND_MODULES = [
     "tomoscope.cli.export",
     "tomoscope.cli.table",
     "tomoscope.cli.report",
+    "tomoscope.cli.warmup",
 ]
 
 
@@ -36,6 +37,7 @@ COMMANDS = {
     "export": "tomoscope.cli.export",
     "table": "tomoscope.cli.table",
     "report": "tomoscope.cli.report",
+    "warm-up": "tomoscope.cli.warmup",
 }
 
 
