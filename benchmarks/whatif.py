@@ -136,6 +136,8 @@ def main(argv: list[str] | None = None) -> int:
                        timeout=300)
             t_track = time.perf_counter() - t
             tr = r.json()
+            if r.status_code != 200:
+                raise SystemExit(f"percentile track: HTTP {r.status_code}: {tr}")
             print(f"percentile track, 12 diameters × {tr['n_database']} profiles: {t_track:.2f} s "
                   f"(target 5 s); percentiles "
                   + " ".join(f"{p:.0f}" for p in tr["percentile"]))

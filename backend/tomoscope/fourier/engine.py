@@ -41,6 +41,13 @@ START_LEVEL = 1
 POINTS_PER_PERIOD = 96
 """Table samples per period of the fastest term of χ(u) (the highest stretched altitude)."""
 PROFILE_CHUNK = 1024
+"""Most profiles in one chunk: the χ tables, and the refinement, are made chunk by chunk."""
+CHUNK_TABLE_BYTES = 160 * 1024 * 1024
+"""Budget of one chunk's χ tables with the refinement's gathered copies of them: a chunk holds
+PROFILE_CHUNK profiles, fewer when the table is long (wide asterisms, high layers)."""
+TABLE_PEAK_BYTES = 40
+"""Bytes per table sample and profile at a chunk's peak: re and im (16), and the re and im of
+the refined profiles gathered into lane blocks (at most 24 with the fancy-indexing temporary)."""
 SERIAL_BELOW = 8
 """Fewer profiles than this run on one thread."""
 
@@ -201,6 +208,13 @@ def _plan(
     plan_key = (system.cutoff_frequency, system.n_lgs, level, asterism, du, n_table, general)
     sl, idx, w, cj = _cached(_PLANS, plan_key, interpolation)
     return nd, sl, idx, w, cj
+
+
+def chunk_rows(n_table: int) -> int:
+    """Profiles per chunk for a χ table of ``n_table`` samples (a multiple of the lane count
+    unless it is PROFILE_CHUNK): its tables stay within CHUNK_TABLE_BYTES."""
+    rows = CHUNK_TABLE_BYTES // (TABLE_PEAK_BYTES * max(int(n_table), 1))
+    return int(min(PROFILE_CHUNK, max(kernels.PROFILE_LANES, rows // kernels.PROFILE_LANES * kernels.PROFILE_LANES)))
 
 
 def _table_spacing(h_stretched_max: float, asterism_max_arcmin: float, cutoff: float):
@@ -471,7 +485,7 @@ def tomographic_error(
         asterisms, the complex Hermitian one otherwise), ``"general"`` (the complex solve for
         every layout) or ``"scalar"`` (one profile and one node at a time): the last two are
         checks of the specialisations.
-    cancelled : optional callable, asked between chunks of PROFILE_CHUNK profiles; when it
+    cancelled : optional callable, asked between chunks of profiles (:func:`chunk_rows`); when it
         returns true the evaluation stops with :class:`Cancelled`.
 
     Returns
@@ -514,10 +528,11 @@ def tomographic_error(
 
     live = np.flatnonzero(~blind)
     tables: _Tables | None = None
-    for c0 in range(0, live.size, PROFILE_CHUNK):
+    step = chunk_rows(n_table)
+    for c0 in range(0, live.size, step):
         if cancelled is not None and cancelled():
             raise Cancelled()
-        rows = live[c0 : c0 + PROFILE_CHUNK]
+        rows = live[c0 : c0 + step]
         tables = _Tables(js[rows], cos_t, sin_t, tables)
         jt = j_tot[rows]
         for ia in range(ast.size):

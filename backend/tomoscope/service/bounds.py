@@ -28,6 +28,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
+from tomoscope.fourier import engine
 from tomoscope.fourier.geometry import layer_geometry
 from tomoscope.fourier.quadrature import MAX_LEVEL, polar_rule
 from tomoscope.fourier.system import ARCMIN, SystemConfig
@@ -36,12 +37,11 @@ from tomoscope.service.limits import GIB, MIB, Limits
 
 POINTS_PER_PERIOD = 96
 TABLE_GUARD = 8
-PROFILE_CHUNK = 1024
 LANES = 64
 
 # Bytes per element of each array family at its peak (temporaries included).
 PHASE_BYTES = 24  # outer product, 2π × it, cos and sin (three live at once)
-CHI_BYTES = 64  # re, im, and the complex copy and its transpose of the general kernel
+CHI_BYTES = engine.TABLE_PEAK_BYTES  # re, im, and the refined profiles' gathered copies
 PLAN_BYTES = 96  # u (×3 while built), position, index, 4 Lagrange weights, conjugation flag
 BASE_BYTES = 8 * MIB
 
@@ -118,12 +118,17 @@ def estimate(heights_m: NDArray[np.float64], system: SystemConfig,
     nodes = _nodes(k)
     total_nodes = sum(nodes)
     slots = _slots(k)
-    chunk = min(max(n_profiles, 1), PROFILE_CHUNK)
+    # the engine's chunk: PROFILE_CHUNK profiles, fewer for a long table (engine.chunk_rows)
+    chunk = min(max(n_profiles, 1), engine.chunk_rows(int(min(t, 1e15))))
     chunk_padded = LANES * math.ceil(chunk / LANES) if chunk >= 8 else chunk
     live = n_profiles if n_sensed else 0
     n_ast = int(ast.size)
+    # an asterism's plans stay in the engine's plan cache (bounded, least recent out) while the
+    # next ones are made: at most the cache's bytes and the plans of the asterism in use
+    plan_one = PLAN_BYTES * total_nodes * slots
+    plans = min(plan_one * n_ast, engine.PLAN_CACHE_BYTES + plan_one)
     mem = (BASE_BYTES + PHASE_BYTES * n_sensed * t + (CHI_BYTES * chunk_padded * t if live else 0)
-           + PLAN_BYTES * total_nodes * slots * n_ast)
+           + plans)
     if k % 2 == 0:
         per_node = NODE_S + SOLVE_S_CENTRO * (k // 2) ** 3
     else:

@@ -1,0 +1,76 @@
+"""Chunks of profiles: a long χ table makes the engine's chunks smaller, never its answers
+different, and the work bounds follow the chunk the engine will use."""
+
+from __future__ import annotations
+
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from tomoscope.fourier import SystemConfig, engine, tomographic_error
+from tomoscope.service import bounds
+from tomoscope.service.limits import Limits
+
+H = np.linspace(0.0, 20_000.0, 40)
+
+
+def profiles(n: int, seed: int = 5) -> np.ndarray:
+    return np.random.default_rng(seed).uniform(1e-15, 1e-13, (n, H.size))
+
+
+def test_chunk_rows_keeps_the_tables_in_budget() -> None:
+    for n_table in (100, 4_000, 8_310, 13_850, 10**6):
+        rows = engine.chunk_rows(n_table)
+        assert 64 <= rows <= engine.PROFILE_CHUNK
+        assert rows == engine.PROFILE_CHUNK or rows % 64 == 0
+        if rows > 64:
+            assert rows * n_table * engine.TABLE_PEAK_BYTES <= engine.CHUNK_TABLE_BYTES
+    assert engine.chunk_rows(100) == engine.PROFILE_CHUNK
+    assert engine.chunk_rows(10**6) == 64
+
+
+@pytest.mark.parametrize("n_lgs", [6, 3])
+def test_small_chunks_give_the_same_errors(monkeypatch: pytest.MonkeyPatch, n_lgs: int) -> None:
+    system = SystemConfig(n_lgs=n_lgs)
+    j = profiles(200)
+    whole = tomographic_error(H, j, system, [1.0, 3.0])
+    monkeypatch.setattr(engine, "CHUNK_TABLE_BYTES", 1)  # every chunk the lane minimum, 64
+    chunked = tomographic_error(H, j, system, [1.0, 3.0])
+    np.testing.assert_allclose(chunked.total_nm, whole.total_nm, rtol=1e-12, atol=0)
+    np.testing.assert_array_equal(chunked.level, whole.level)
+
+
+def test_estimate_follows_the_smaller_chunk_and_bounds_its_peak(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    system = SystemConfig(n_lgs=3)
+    j = profiles(256, seed=8)
+    tomographic_error(H, j[:70], system, [4.0])  # kernels and plans made before the measure
+    full = bounds.estimate(H, system, np.array([4.0]), n_profiles=256)
+    monkeypatch.setattr(engine, "CHUNK_TABLE_BYTES", 1)
+    small = bounds.estimate(H, system, np.array([4.0]), n_profiles=256)
+    assert small.bytes < full.bytes
+    tracemalloc.start()
+    try:
+        tomographic_error(H, j, system, [4.0])
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak <= small.bytes, (peak, small.bytes)
+
+
+def test_whole_database_what_ifs_fit_a_requests_memory() -> None:
+    """The slider's widest asterism (6′) and the percentile track's twelve diameters over the
+    shipped database, for 1-8 guide stars, LGS or NGS: each engine chunk within the memory a
+    request may take (a 1024-profile chunk at 6′ was estimated at 560-870 MiB and refused)."""
+    from tomoscope.api.routers.whatif import TRACK_DIAMETERS
+    from tomoscope.database.store import default_database_path, load_database
+
+    h = load_database(default_database_path()).profiles.heights_m
+    limit = Limits().max_request_bytes
+    for k in range(1, 9):
+        for lgs in (90e3, None):
+            system = SystemConfig(n_lgs=k, lgs_altitude_m=lgs)
+            for ast in ([6.0], list(TRACK_DIAMETERS)):
+                est = bounds.estimate(h, system, np.array(ast), n_profiles=1024)
+                assert est.bytes <= limit, (k, lgs, len(ast), est.bytes / 2**20)
