@@ -214,7 +214,8 @@ def chunk_rows(n_table: int) -> int:
     """Profiles per chunk for a χ table of ``n_table`` samples (a multiple of the lane count
     unless it is PROFILE_CHUNK): its tables stay within CHUNK_TABLE_BYTES."""
     rows = CHUNK_TABLE_BYTES // (TABLE_PEAK_BYTES * max(int(n_table), 1))
-    return int(min(PROFILE_CHUNK, max(kernels.PROFILE_LANES, rows // kernels.PROFILE_LANES * kernels.PROFILE_LANES)))
+    lanes = kernels.PROFILE_LANES
+    return int(min(PROFILE_CHUNK, max(lanes, rows // lanes * lanes)))
 
 
 def _table_spacing(h_stretched_max: float, asterism_max_arcmin: float, cutoff: float):
