@@ -530,7 +530,8 @@ class JobManager:
             db.info.setdefault("derived_from", entry.id)
             db.info.setdefault("server_version", __version__)
             path = self.result_path(job.id)
-            services.save_database_file(db, path)
+            # stored, not deflated: the user waits for it (1.2 s → 0.1 s for the default database)
+            services.save_database_file(db, path, compress=False)
             self.registry.add(
                 DatabaseEntry(self.result_id(job.id), f"{entry.name} / new system", "job", db,
                               path=path)

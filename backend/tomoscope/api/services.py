@@ -35,9 +35,9 @@ def load_database_file(path: Path) -> tuple[ErrorDatabase, bool]:
         return store.load_database(path, allow_stale=True), True
 
 
-def save_database_file(db: ErrorDatabase, path: Path) -> None:
+def save_database_file(db: ErrorDatabase, path: Path, *, compress: bool = True) -> None:
     """Write a database file atomically (the store writes a temp file and renames it)."""
-    store.save_database(db, path)
+    store.save_database(db, path, compress=compress)
 
 
 def default_database_path() -> Path:

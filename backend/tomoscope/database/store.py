@@ -108,23 +108,27 @@ def default_database_path() -> Path:
 # ---------------------------------------------------------------------------------------------
 # saving
 # ---------------------------------------------------------------------------------------------
-def save_database(db: ErrorDatabase, path: str | os.PathLike[str]) -> Path:
+def save_database(db: ErrorDatabase, path: str | os.PathLike[str], *,
+                  compress: bool = True) -> Path:
     """Write ``db`` to ``path`` atomically (temporary file in the same directory, fsync, rename).
 
     Returns the path written. An existing file is replaced only once the new one is complete.
+    ``compress=False`` writes the members stored, not deflated: about twice the size, and a
+    tenth of the time (a server's job results, which a user waits for and nobody ships).
     """
     target = Path(path)
     arrays, header = _to_arrays(db)
     with atomic_write(target) as fh:
-        _write_npz(fh, arrays, header)
+        _write_npz(fh, arrays, header, compress)
     return target
 
 
-def _write_npz(fh: Any, arrays: dict[str, NDArray[Any]], header: dict[str, Any]) -> None:
+def _write_npz(fh: Any, arrays: dict[str, NDArray[Any]], header: dict[str, Any],
+               compress: bool = True) -> None:
     header_bytes = json.dumps(header, sort_keys=True, default=_json_default).encode("utf-8")
     members: dict[str, Any] = {HEADER_MEMBER: np.frombuffer(header_bytes, dtype=np.uint8),
                                **arrays}
-    np.savez_compressed(fh, **members)
+    (np.savez_compressed if compress else np.savez)(fh, **members)
 
 
 def _to_arrays(db: ErrorDatabase) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
