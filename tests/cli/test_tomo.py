@@ -90,3 +90,27 @@ def test_bad_input_exits_2_naming_the_field(payload, field):
 def test_missing_file_is_a_clean_error(tmp_path):
     out = run("", str(tmp_path / "nope.json"))
     assert out.returncode == 2 and "nope.json" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_long_list_needs_max_requests_and_is_batched_in_order():
+    reqs = [{"profile": {"heights_m": PROFILE["heights_m"],
+                         "cn2dh": [2e-13 * (1 + i / 200), 0.6e-13, 0.4e-13]}}
+            for i in range(150)]
+    refused = run(reqs)
+    assert refused.returncode == 2
+    assert "150 requests, more than the limit of 100" in refused.stderr
+    assert "--max-requests" in refused.stderr
+    done = run(reqs, "--max-requests", "150")
+    assert done.returncode == 0, done.stderr
+    answers = json.loads(done.stdout)
+    h = np.array(PROFILE["heights_m"])
+    j = np.array([r["profile"]["cn2dh"] for r in reqs])
+    engine = tomographic_error(h, j, SystemConfig()).total_nm[:, 0]
+    np.testing.assert_allclose([a["tomo_nm"] for a in answers], engine, rtol=1e-12)
+
+
+@pytest.mark.parametrize("option", ["--max-requests", "--max-seconds"])
+def test_limit_options_refuse_nonsense(option):
+    done = run([{"profile": PROFILE}], option, "0")
+    assert done.returncode == 2
+    assert option in done.stderr
