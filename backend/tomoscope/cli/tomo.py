@@ -80,7 +80,8 @@ def run(args: argparse.Namespace) -> int:
         extra = hint.get(kind, "") if exc.problems[0].loc == () else ""
         raise CLIError(f"{exc}{extra}") from None
     try:
-        json.dump(answer, sys.stdout, indent=args.indent)
+        # json.dumps encodes in C (json.dump to a stream runs the pure-Python encoder)
+        sys.stdout.write(json.dumps(answer, indent=args.indent))
         sys.stdout.write("\n")
         sys.stdout.flush()
     except OSError as exc:  # a closed pipe, a full disk behind a redirection

@@ -18,12 +18,18 @@ MAX_DEPTH = 64
 """Deepest nesting of arrays and objects accepted (a request needs 4)."""
 
 _TOKENS = re.compile(rb'"(?:[^"\\]|\\.)*+"|[\[\]{}]', re.DOTALL)
+_NOT_STRUCTURE = b"0123456789.eE+-,: \t\r\n"
+# A lone surrogate can only come from a \uD800-\uDFFF escape (the bytes are strict UTF-8): text
+# without one has none, and its decoded strings need no walk.
+_SURROGATE_ESCAPE = re.compile(rb"\\u[dD][89a-fA-F]")
 
 
 def _depth(data: bytes) -> int:
     """Deepest nesting of ``data``'s arrays and objects (string contents skipped whole)."""
     depth = best = 0
-    for m in _TOKENS.finditer(data):
+    # Numbers, separators and white space first (in C): they hold no bracket or string delimiter,
+    # and in valid JSON no escape sequence loses its backslash or quote by the deletion.
+    for m in _TOKENS.finditer(data.translate(None, _NOT_STRUCTURE)):
         c = m.group()
         if c in (b"[", b"{"):
             depth += 1
@@ -62,7 +68,8 @@ def decode_json(data: bytes | str) -> Any:
         raise InvalidRequest.one((), f"invalid JSON: {exc}", "json_invalid") from None
     except RecursionError:  # pragma: no cover - the depth check comes first
         raise InvalidRequest.one((), "JSON nested too deeply", "json_invalid") from None
-    _check_strings(value, ())
+    if _SURROGATE_ESCAPE.search(raw):
+        _check_strings(value, ())
     return value
 
 

@@ -9,6 +9,7 @@ engine (a 2-D ``cn2dh``), and the answers keep the request order.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -51,10 +52,23 @@ class ParsedList:
         return sum(e.seconds for e in _group_estimates(self.items))
 
 
+_REFERENCE = SystemConfig()
+
+
+@functools.lru_cache(maxsize=64)
+def _system_frozen_dict(system: SystemConfig) -> tuple[tuple[str, Any], ...]:
+    return tuple(system.to_dict().items())
+
+
+def _system_dict(system: SystemConfig) -> dict[str, Any]:
+    """``system.to_dict()``, made once per system (the items of a list share their base)."""
+    return dict(_system_frozen_dict(system))
+
+
 def build_system(overrides: SystemIn | None, base: SystemConfig | None = None,
                  loc: Loc = ("system",)) -> SystemConfig:
     """The full system: ``base`` (the reference system) with the overrides given."""
-    values = (base or SystemConfig()).to_dict()
+    values = _system_dict(base or _REFERENCE)
     given = overrides.model_dump(exclude_unset=True) if overrides is not None else {}
     # null means "the reference value", except for the LGS altitude, where it means NGS
     given = {k: v for k, v in given.items() if v is not None or k == "lgs_altitude_m"}
@@ -132,8 +146,11 @@ def _check_profile(req: TomographyRequest, limits: Limits) -> tuple[NDArray[np.f
 
 
 def parse_one(obj: Any, limits: Limits = DEFAULT_LIMITS,
-              base: SystemConfig | None = None) -> Parsed:
-    """One request object, validated and bounded (:class:`InvalidRequest` naming the field)."""
+              base: SystemConfig | None = None,
+              estimates: dict[tuple[Any, ...], bounds.Estimate] | None = None) -> Parsed:
+    """One request object, validated and bounded (:class:`InvalidRequest` naming the field).
+    ``estimates`` keeps the work estimates of the systems and altitude grids already seen
+    (the items of a list mostly share them)."""
     if not isinstance(obj, dict):
         raise InvalidRequest.one((), "must be an object {profile, system} (or a list of them)",
                                  "model_type")
@@ -143,7 +160,12 @@ def parse_one(obj: Any, limits: Limits = DEFAULT_LIMITS,
         raise from_validation_error(exc) from None
     h, j = _check_profile(req, limits)
     system = build_system(req.system, base)
-    est = bounds.estimate(h, system)
+    key = (system, h.tobytes())
+    est = estimates.get(key) if estimates is not None else None
+    if est is None:
+        est = bounds.estimate(h, system)
+        if estimates is not None:
+            estimates[key] = est
     loc, why = bounds.blame(est, h, system, ("profile",), ("system",))
     bounds.check(est, limits, loc, why)
     return Parsed(h, j, system, lgs_warnings(h, j, system), est)
@@ -161,9 +183,10 @@ def parse(obj: Any, limits: Limits = DEFAULT_LIMITS) -> ParsedList:
             "too_long")
     items: list[Parsed] = []
     problems: list[Problem] = []
+    estimates: dict[tuple[Any, ...], bounds.Estimate] = {}
     for i, item in enumerate(obj):
         try:
-            items.append(parse_one(item, limits))
+            items.append(parse_one(item, limits, estimates=estimates))
         except InvalidRequest as exc:
             problems.extend(exc.at((i,)).problems)
     if problems:
