@@ -205,6 +205,15 @@ def test_sample_and_track_name_bad_fields(client):
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "asterism_arcmin"]
     r = client.post(f"{url}/track", json={"profile": "x", "diameters_arcmin": [1, 1]})
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "diameters_arcmin"]
+    # the request contract's strict numbers, as for /tomography and /jobs
+    for bad in (True, "2", None):
+        r = client.post(f"{url}/sample", json={"asterism_arcmin": bad})
+        assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "asterism_arcmin"]
+    r = client.post(f"{url}/sample", json={"asterism_arcmin": 2, "sample": 100.0})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "sample"]
+    r = client.post(f"{url}/track", json={"profile": "x", "diameters_arcmin": [1, 11]})
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"] == ["body", "diameters_arcmin", 1]
 
 
 def test_percentile_track_is_the_rank_over_the_whole_database(client, api_db):

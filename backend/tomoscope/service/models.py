@@ -161,3 +161,34 @@ class TomographyResult(BaseModel):
 
 
 Kind = Literal["total", "tomography", "noise"]
+
+
+DEFAULT_SAMPLE = 384
+MAX_SAMPLE = 2048
+MAX_TRACK_DIAMETERS = 24
+
+
+class WhatIfSampleRequest(BaseModel):
+    """``POST /databases/{db}/whatif/sample``: a stratified sample's errors for another system."""
+
+    model_config = STRICT
+
+    system: SystemIn | None = Field(
+        default=None, description="Overrides of the database's system")
+    asterism_arcmin: Asterism = Field(description="Asterism diameter Θ in arcmin")
+    profile: str | None = Field(default=None, max_length=200,
+                                description="Profile whose error and percentile are wanted")
+    sample: int = Field(default=DEFAULT_SAMPLE, ge=16, le=MAX_SAMPLE,
+                        description="Profiles in the stratified sample")
+
+
+class TrackRequest(BaseModel):
+    """``POST /databases/{db}/whatif/track``: one profile's percentile against Θ."""
+
+    model_config = STRICT
+
+    profile: str = Field(max_length=200)
+    system: SystemIn | None = None
+    diameters_arcmin: list[Asterism] | None = Field(
+        default=None, min_length=2, max_length=MAX_TRACK_DIAMETERS,
+        description="Θ in arcmin (default: 12 from 0.5′ to 6′)")

@@ -10,6 +10,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from tomoscope.service.models import SystemModel
+
 F = float | None
 
 
@@ -221,4 +223,85 @@ class CompressionResult(_Out):
     sample_size: int
     n_database: int
     seed: int
+    elapsed_s: float
+
+
+class LayerGroupCost(_Out):
+    label: str
+    lo_m: float
+    hi_m: F = Field(description="None: no upper end (the highest group)")
+    cn2_share: F
+    without_nm: list[F] = Field(description="Total error with the group removed, per asterism")
+    alone_nm: list[F] = Field(description="Total error of the group alone, per asterism")
+    cost_nm2: list[F] = Field(description="σ²(full) − σ²(without the group), nm², per asterism")
+
+
+class ExplainResult(_Analysis):
+    """``GET /databases/{db}/profiles/{id}/explain``: what each altitude range costs a profile."""
+
+    id: str
+    asterisms_arcmin: list[F]
+    full_nm: list[F]
+    groups: list[LayerGroupCost]
+
+
+class PaperFitItem(_Out):
+    id: str
+    name: str
+    kind: str = Field(description="'profile' or the comparison kind ('eso35', 'category', ...)")
+    total_nm: list[F]
+    alpha: F
+    beta: F
+    sigma0_nm2: F
+    misfit: F
+    fails: bool
+    model_nm: list[F]
+
+
+class PaperScalingFitResult(_Analysis):
+    """``GET /databases/{db}/scaling-fit``: σ² = α Θ^β + σ0² fitted in nm² over a range."""
+
+    asterisms_arcmin: list[F]
+    fit_range_arcmin: list[float]
+    tolerance: float
+    items: list[PaperFitItem]
+
+
+class SelectedOut(_Out):
+    id: str
+    total_nm: float = Field(description="The profile's own error: computed, not estimated")
+    percentile: float = Field(description="Its percentile rank (0-100), estimated from the sample")
+    percentile_se: float = Field(description="Standard error of that estimate (percentage points)")
+
+
+class WhatIfSampleOut(_Analysis):
+    """The what-if's answer while a slider moves: a sample's errors, labelled as a sample."""
+
+    system: SystemModel
+    asterism_arcmin: float
+    sample: bool = Field(default=True, description="Always true: these are a sample's errors")
+    n_sample: int
+    n_database: int
+    stratified_by: str = Field(description="What the strata are cut along")
+    ids: list[str]
+    total_nm: list[float]
+    r0_m: list[float]
+    median_nm: float
+    median_se_nm: float = Field(description="Standard error of the median estimate, nm")
+    selected: SelectedOut | None
+    elapsed_s: float
+
+
+class TrackOut(_Analysis):
+    """The percentile track: one profile's error and percentile rank over the whole database."""
+
+    profile: str
+    system: SystemModel
+    diameters_arcmin: list[float]
+    total_nm: list[float] = Field(description="The profile's error at each diameter")
+    percentile: list[float] = Field(description="Its percentile rank over the whole database")
+    database_p10_nm: list[float]
+    database_median_nm: list[float]
+    database_p90_nm: list[float]
+    n_database: int
     elapsed_s: float

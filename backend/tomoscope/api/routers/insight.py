@@ -7,7 +7,7 @@ studies (503 + Retry-After when it is full) and their answers are kept per datab
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, Path, Query
@@ -15,18 +15,19 @@ from fastapi import APIRouter, HTTPException, Path, Query
 from tomoscope.api.deps import EnginePoolDep, EntryDep, unprocessable
 from tomoscope.api.registry import DatabaseEntry
 from tomoscope.api.routers import studies
+from tomoscope.service.results import ExplainResult, PaperFitItem, PaperScalingFitResult
 
 router = APIRouter(prefix="/databases/{db}", tags=["analyses"])
 
 
-def _explain(entry: DatabaseEntry, row: int) -> dict[str, Any]:
+def _explain(entry: DatabaseEntry, row: int) -> ExplainResult:
     from tomoscope.analysis._engine import engine_evaluator
     from tomoscope.analysis.contribution import layer_group_costs
 
     db = entry.db
     res = layer_group_costs(db.profiles.heights_m, db.profiles.cn2dh[row],
                             db.errors.asterisms_arcmin, engine_evaluator(db.system))
-    return {"database": entry.id, "id": str(db.profiles.ids[row]), **res.to_dict()}
+    return ExplainResult(database=entry.id, id=str(db.profiles.ids[row]), **res.to_dict())
 
 
 @router.get("/profiles/{profile_id}/explain", operation_id="explain_profile")
@@ -34,7 +35,7 @@ async def explain_profile(
     entry: EntryDep,
     pool: EnginePoolDep,
     profile_id: Annotated[str, Path(max_length=200, description="Profile id")],
-) -> dict[str, Any]:
+) -> ExplainResult:
     """Total error of one profile at every built asterism with each altitude group (0–1, 1–4,
     4–8, 8–14, ≥ 14 km) removed and alone; ``cost_nm2`` = σ²(full) − σ²(without the group)."""
     if not entry.has_errors:
@@ -57,7 +58,7 @@ async def scaling_fit(
         f"(at most {studies.MAX_SCALING_IDS}; default: the comparison profiles)")] = None,
     lo: Annotated[float, Query(ge=0, le=10, description="fitted range from (arcmin)")] = 0.0,
     hi: Annotated[float, Query(gt=0, le=10, description="fitted range to (arcmin)")] = 4.0,
-) -> dict[str, Any]:
+) -> PaperScalingFitResult:
     """The errors of ``/scaling`` (Θ = 0 … 4′) fitted the paper's way: σ0² = σ²(Θ = 0), α and β
     by least squares in nm² over [lo, hi]; ``fails`` where the largest misfit over that range
     exceeds ``tolerance`` × σ² at its widest Θ."""
@@ -77,10 +78,11 @@ async def scaling_fit(
     d = fit.to_dict()
     items = []
     for k, it in enumerate(raw.items):
-        items.append({
-            "id": it.id, "name": it.name, "kind": it.kind, "total_nm": it.total_nm,
-            "alpha": d["alpha"][k], "beta": d["beta"][k], "sigma0_nm2": d["sigma0_nm2"][k],
-            "misfit": d["misfit"][k], "fails": d["fails"][k], "model_nm": d["model_nm"][k],
-        })
-    return {"database": entry.id, "asterisms_arcmin": theta.tolist(),
-            "fit_range_arcmin": [lo, hi], "tolerance": d["tolerance"], "items": items}
+        items.append(PaperFitItem(
+            id=it.id, name=it.name, kind=it.kind, total_nm=it.total_nm,
+            alpha=d["alpha"][k], beta=d["beta"][k], sigma0_nm2=d["sigma0_nm2"][k],
+            misfit=d["misfit"][k], fails=d["fails"][k], model_nm=d["model_nm"][k],
+        ))
+    return PaperScalingFitResult(database=entry.id, asterisms_arcmin=theta.tolist(),
+                                 fit_range_arcmin=[lo, hi], tolerance=d["tolerance"],
+                                 items=items)

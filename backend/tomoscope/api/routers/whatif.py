@@ -21,7 +21,6 @@ from typing import Any
 import numpy as np
 from fastapi import APIRouter, Request
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field
 
 from tomoscope.api import contract
 from tomoscope.api.deps import EnginePoolDep, EntryDep, SettingsDep, unprocessable
@@ -31,77 +30,20 @@ from tomoscope.fourier.system import SystemConfig
 from tomoscope.service import bounds, work
 from tomoscope.service.errors import InvalidRequest
 from tomoscope.service.limits import Limits
-from tomoscope.service.models import SystemIn, SystemModel
+from tomoscope.service.models import (
+    SystemIn,
+    SystemModel,
+    TrackRequest,
+    WhatIfSampleRequest,
+)
+from tomoscope.service.results import SelectedOut, TrackOut, WhatIfSampleOut
 from tomoscope.service.tomography import build_system
 
 router = APIRouter(prefix="/databases/{db}/whatif", tags=["what-if"])
 
-DEFAULT_SAMPLE = 384
-MAX_SAMPLE = 2048
 TRACK_DIAMETERS = tuple(float(x) for x in np.round(np.linspace(0.5, 6.0, 12), 3))
 """Default diameters of the percentile track: 0.5′ to 6′ in 12 steps."""
-MAX_TRACK_DIAMETERS = 24
 _CACHE = "whatif_strata"
-
-
-class WhatIfSampleRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    system: SystemIn | None = Field(
-        default=None, description="Overrides of the database's system")
-    asterism_arcmin: float = Field(ge=0, description="Asterism diameter Θ in arcmin")
-    profile: str | None = Field(default=None, max_length=200,
-                                description="Profile whose error and percentile are wanted")
-    sample: int = Field(default=DEFAULT_SAMPLE, ge=16, le=MAX_SAMPLE,
-                        description="Profiles in the stratified sample")
-
-
-class SelectedOut(BaseModel):
-    id: str
-    total_nm: float = Field(description="The profile's own error: computed, not estimated")
-    percentile: float = Field(description="Its percentile rank (0-100), estimated from the sample")
-    percentile_se: float = Field(description="Standard error of that estimate (percentage points)")
-
-
-class WhatIfSampleOut(BaseModel):
-    database: str
-    system: SystemModel
-    asterism_arcmin: float
-    sample: bool = Field(default=True, description="Always true: these are a sample's errors")
-    n_sample: int
-    n_database: int
-    stratified_by: str = Field(description="What the strata are cut along")
-    ids: list[str]
-    total_nm: list[float]
-    r0_m: list[float]
-    median_nm: float
-    median_se_nm: float = Field(description="Standard error of the median estimate, nm")
-    selected: SelectedOut | None
-    elapsed_s: float
-
-
-class TrackRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    profile: str = Field(max_length=200)
-    system: SystemIn | None = None
-    diameters_arcmin: list[float] | None = Field(
-        default=None, min_length=2, max_length=MAX_TRACK_DIAMETERS,
-        description="Θ in arcmin (default: 12 from 0.5′ to 6′)")
-
-
-class TrackOut(BaseModel):
-    database: str
-    profile: str
-    system: SystemModel
-    diameters_arcmin: list[float]
-    total_nm: list[float] = Field(description="The profile's error at each diameter")
-    percentile: list[float] = Field(description="Its percentile rank over the whole database")
-    database_p10_nm: list[float]
-    database_median_nm: list[float]
-    database_p90_nm: list[float]
-    n_database: int
-    elapsed_s: float
 
 
 def _system(entry: DatabaseEntry, overrides: SystemIn | None) -> SystemConfig:
