@@ -53,7 +53,8 @@ def test_the_installed_wheel_serves_the_dashboard_and_the_default_database(tmp_p
     names = set(zipfile.ZipFile(wheel).namelist())
     for needed in ("tomoscope/data/default.npz", "tomoscope/data/eso35.json",
                    "tomoscope/frontend/index.html", "tomoscope/frontend/js/app.js",
-                   "tomoscope/frontend/style.css", "tomoscope/py.typed"):
+                   "tomoscope/frontend/style.css", "tomoscope/py.typed",
+                   "tomoscope/frontend/vendor/plotly-tomoscope.min.js"):
         assert needed in names, f"{needed} is not in {wheel.name}"
     assert not any(n.startswith(("tests/", "benchmarks/")) for n in names)
 
@@ -93,11 +94,11 @@ def test_the_installed_wheel_serves_the_dashboard_and_the_default_database(tmp_p
         assert status == 200 and headers["content-type"].startswith("text/html")
         html = page.decode()
         assert "tomoscope" in html
-        # plotly.js comes from the plotly wheel, served by the installed package
+        # plotly.js is the package's partial bundle, served by the installed package
         script = html.split('src="', 1)[1].split('"', 1)[0] if "plotly" in html else ""
-        assert "plotly" in script, "index.html names no plotly.js script"
+        assert "plotly" in script and script.endswith("-tomoscope.min.js"), script
         status, js, _ = _get(base + script)
-        assert status == 200 and len(js) > 1_000_000
+        assert status == 200 and js.startswith(b"/**\n* plotly.js v") and len(js) > 1_000_000
         status, body, _ = _get(f"{base}/api/v1/databases")
         default = next(d for d in json.loads(body) if d["id"] == "default")
         assert default["n_profiles"] == 10691

@@ -16,6 +16,7 @@ from fastapi.testclient import TestClient
 from tomoscope.api.app import create_app
 from tomoscope.api.static import (
     HEAD_MARKER,
+    PARTIAL_PLOTLY,
     accepts_gzip,
     etag_matches,
     first_paint_preloads,
@@ -141,8 +142,13 @@ def test_comparisons_are_gzipped_and_revalidate(session_client: TestClient, api_
 
 
 def test_plotly_is_precompressed_and_immutable(session_client: TestClient) -> None:
-    url = session_client.get(f"{API}/health").json()["plotly_url"]
-    wheel_file, _ = plotly_js()
+    health = session_client.get(f"{API}/health").json()
+    url = health["plotly_url"]
+    frontend = Path(session_client.app.state.settings.frontend_dir)
+    wheel_file = frontend / PARTIAL_PLOTLY  # the partial bundle, served by default
+    assert health["plotly_bundle"] == "partial" and url.endswith("-tomoscope.min.js")
+    # the same plotly.js release as the wheel's full bundle
+    assert health["plotly_version"] == plotly_js()[1]
     with session_client.stream("GET", url, headers=GZIP) as r:
         raw = b"".join(r.iter_raw())
         assert r.headers["content-encoding"] == "gzip"
@@ -202,3 +208,24 @@ def test_render_index_without_a_default_database() -> None:
     assert [s.get("src") for s in page.scripts] == ["/vendor/p&q.js"]
     assert "p&amp;q" in html  # attribute values are escaped
     assert render_index("<head></head>", "/p.js", []) == "<head></head>"
+
+
+def test_the_full_plotly_bundle_on_request(settings) -> None:  # noqa: ANN001
+    app = create_app(settings.model_copy(update={"plotly_bundle": "full"}))
+    with TestClient(app) as c:
+        health = c.get(f"{API}/health").json()
+        assert health["plotly_bundle"] == "full"
+        body = c.get(health["plotly_url"], headers=IDENTITY).content
+    assert body == plotly_js()[0].read_bytes()
+
+
+def test_without_the_partial_bundle_the_full_one_is_served(settings, tmp_path) -> None:  # noqa: ANN001
+    import shutil
+
+    frontend = tmp_path / "frontend"
+    shutil.copytree(settings.frontend_dir, frontend, ignore=shutil.ignore_patterns("vendor"))
+    app = create_app(settings.model_copy(update={"frontend_dir": frontend}))
+    with TestClient(app) as c:
+        health = c.get(f"{API}/health").json()
+    assert health["plotly_bundle"] == "full"
+    assert health["plotly_url"] == f"/vendor/plotly-{plotly_js()[1]}.min.js"

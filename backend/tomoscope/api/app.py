@@ -604,7 +604,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         log.exception("unhandled error on %s %s", request.method, request.url.path)
         return JSONResponse({"detail": "internal server error"}, status_code=500)
 
-    mount_static(app, settings.frontend_dir, API_PREFIX, cache=cache)
+    mount_static(app, settings.frontend_dir, API_PREFIX, cache=cache,
+                 plotly_bundle=settings.plotly_bundle)
 
     # Compresses what is not compressed already: the table and plotly.js carry their own gzip
     # form (built once), server-sent events are left alone. Level 6: level 9 costs about twice

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ipaddress
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -37,6 +38,11 @@ class Settings(BaseSettings):
         "'tomoscope-state' beside the user's cache (~/.cache).",
     )
     frontend_dir: Path = Field(default_factory=_default_frontend_dir)
+    plotly_bundle: Literal["partial", "full"] = Field(
+        default="partial",
+        description="plotly.js served to the dashboard: 'partial' (frontend/vendor, the trace "
+        "types the dashboard draws, 1.5 MB; the full one when that file is absent) or 'full' "
+        "(the plotly wheel's, 4.8 MB).")
     host: str = "127.0.0.1"
     port: int = Field(default=8000, ge=0, le=65535)
     token: SecretStr | None = Field(

@@ -1,4 +1,9 @@
-"""Static files: the dashboard, plotly.js from the plotly wheel, offline API docs.
+"""Static files: the dashboard, its plotly.js, offline API docs.
+
+plotly.js is ``frontend/vendor/plotly-tomoscope.min.js``, plotly.js with the trace types the
+dashboard draws (built by tools/plotly-bundle from the wheel's plotly.js release), or the
+plotly wheel's full ``plotly/package_data/plotly.min.js`` when that file is absent or the
+``plotly_bundle`` setting says ``full``.
 
 Vendored assets carry their version in the URL and are cached for a year; the dashboard's own
 files are revalidated on every load (their names carry no version).
@@ -16,6 +21,7 @@ import gzip
 import hashlib
 import html
 import importlib.metadata
+import re
 from collections.abc import Callable
 from pathlib import Path
 
@@ -68,6 +74,27 @@ def plotly_js() -> tuple[Path, str]:
 
     path = Path(plotly.__file__).resolve().parent / "package_data" / "plotly.min.js"
     return path, get_plotlyjs_version()
+
+
+PARTIAL_PLOTLY = Path("vendor") / "plotly-tomoscope.min.js"
+_BANNER = re.compile(rb"plotly\.js v(\d+\.\d+\.\d+[\w.-]*) \(partial bundle")
+
+
+def dashboard_plotly_js(frontend_dir: Path, bundle: str = "partial") -> tuple[Path, str, str]:
+    """The plotly.js the dashboard gets: (file, plotly.js version, ``"partial"`` or ``"full"``).
+
+    The partial bundle's version is read from its banner; a file without one is not used."""
+    if bundle == "partial":
+        path = Path(frontend_dir) / PARTIAL_PLOTLY
+        try:
+            with open(path, "rb") as fh:
+                m = _BANNER.search(fh.read(512))
+        except OSError:
+            m = None
+        if m is not None:
+            return path, m.group(1).decode(), "partial"
+    path, version = plotly_js()
+    return path, version, "full"
 
 
 def docs_assets() -> tuple[Path, str]:
@@ -211,17 +238,19 @@ class FrontendStatic(StaticFiles):
 
 
 def mount_static(app: FastAPI, frontend_dir: Path, api_prefix: str = "/api/v1",
-                 cache: MemoryCache | None = None) -> None:
+                 cache: MemoryCache | None = None, plotly_bundle: str = "partial") -> None:
     """Mount the dashboard at ``/``, plotly.js at its versioned URL and the API docs pages.
 
     ``app.state.plotly_gzip`` is the :class:`Precompressed` plotly.js (warm it with
     ``.gzip_bytes()`` before the first page load to spare that page the compression). The gzip
     forms are kept in ``cache`` (the app's one cache; default: one of this module).
     """
-    js_path, js_version = plotly_js()
-    plotly_url = f"/vendor/plotly-{js_version}.min.js"
+    js_path, js_version, js_kind = dashboard_plotly_js(frontend_dir, plotly_bundle)
+    suffix = "-tomoscope" if js_kind == "partial" else ""
+    plotly_url = f"/vendor/plotly-{js_version}{suffix}.min.js"
     plotly_gz = Precompressed(js_path, cache)
     app.state.plotly_version = js_version
+    app.state.plotly_bundle = js_kind
     app.state.plotly_url = plotly_url
     app.state.plotly_gzip = plotly_gz
 

@@ -19,6 +19,8 @@ class HealthOut(Health):
         "compile in the background.")
     warm_up_s: float | None = Field(
         default=None, description="Seconds the compilation took (null until warm).")
+    plotly_bundle: str = Field(
+        default="full", description="'partial' (the dashboard's trace types only) or 'full'.")
 
 
 @router.get("/health", operation_id="health")
@@ -32,6 +34,7 @@ def health(request: Request) -> HealthOut:
         engine_version=ENGINE_VERSION,
         plotly_version=request.app.state.plotly_version,
         plotly_url=request.app.state.plotly_url,
+        plotly_bundle=request.app.state.plotly_bundle,
         warm=jobs.warm.is_set(),
         warm_up_s=None if jobs.warm_up_s is None else round(jobs.warm_up_s, 3),
     )
