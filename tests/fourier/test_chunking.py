@@ -23,7 +23,7 @@ def test_chunk_rows_keeps_the_tables_in_budget() -> None:
     for n_table in (100, 4_000, 8_310, 13_850, 10**6):
         rows = engine.chunk_rows(n_table)
         assert 64 <= rows <= engine.PROFILE_CHUNK
-        assert rows == engine.PROFILE_CHUNK or rows % 64 == 0
+        assert rows in (engine.PROFILE_CHUNK, 64) or rows % 128 == 0
         if rows > 64:
             assert rows * n_table * engine.TABLE_PEAK_BYTES <= engine.CHUNK_TABLE_BYTES
     assert engine.chunk_rows(100) == engine.PROFILE_CHUNK

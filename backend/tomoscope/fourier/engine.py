@@ -42,9 +42,10 @@ POINTS_PER_PERIOD = 96
 """Table samples per period of the fastest term of χ(u) (the highest stretched altitude)."""
 PROFILE_CHUNK = 1024
 """Most profiles in one chunk: the χ tables, and the refinement, are made chunk by chunk."""
-CHUNK_TABLE_BYTES = 160 * 1024 * 1024
+CHUNK_TABLE_BYTES = 168 * 1024 * 1024
 """Budget of one chunk's χ tables with the refinement's gathered copies of them: a chunk holds
-PROFILE_CHUNK profiles, fewer when the table is long (wide asterisms, high layers)."""
+PROFILE_CHUNK profiles, fewer when the table is long (wide asterisms, high layers; 768 at 4′ and
+512 at 6′ on the default database's altitudes)."""
 TABLE_PEAK_BYTES = 40
 """Bytes per table sample and profile at a chunk's peak: re and im (16), and the re and im of
 the refined profiles gathered into lane blocks (at most 24 with the fancy-indexing temporary)."""
@@ -211,11 +212,14 @@ def _plan(
 
 
 def chunk_rows(n_table: int) -> int:
-    """Profiles per chunk for a χ table of ``n_table`` samples (a multiple of the lane count
-    unless it is PROFILE_CHUNK): its tables stay within CHUNK_TABLE_BYTES."""
+    """Profiles per chunk for a χ table of ``n_table`` samples: its tables stay within
+    CHUNK_TABLE_BYTES. An even number of lane blocks (two threads share them evenly: an odd
+    count left one idle for a block, 8 % of the time at 11 blocks), one block at the least."""
     rows = CHUNK_TABLE_BYTES // (TABLE_PEAK_BYTES * max(int(n_table), 1))
-    lanes = kernels.PROFILE_LANES
-    return int(min(PROFILE_CHUNK, max(lanes, rows // lanes * lanes)))
+    pair = 2 * kernels.PROFILE_LANES
+    if rows >= PROFILE_CHUNK:
+        return PROFILE_CHUNK
+    return int(max(kernels.PROFILE_LANES, rows // pair * pair))
 
 
 def _table_spacing(h_stretched_max: float, asterism_max_arcmin: float, cutoff: float):
