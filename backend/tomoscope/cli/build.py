@@ -20,7 +20,6 @@ from typing import Any
 from pydantic import ValidationError
 
 from tomoscope.atmosphere import generator as gen
-from tomoscope.atmosphere.io import read_profiles
 from tomoscope.atmosphere.profileset import ProfileSet
 from tomoscope.cli.errors import CLIError
 from tomoscope.database import build as dbbuild
@@ -109,6 +108,9 @@ def read_profile_source(source: str) -> tuple[ProfileSet, dict[str, Any]]:
         except DatabaseError as exc:
             raise CLIError(str(exc)) from exc
         return db.profiles, {"profiles": str(path), "format": "tomoscope-database"}
+    # the readers (astropy among them) only when a file is read: not for `build default`
+    from tomoscope.atmosphere.io import read_profiles
+
     try:
         profiles, report = read_profiles(path)
     except (ValueError, OSError) as exc:  # ProfileFormatError is a ValueError naming row/column
