@@ -384,6 +384,7 @@ function draw(d) {
     }
   }
   const cfg = { displaylogo: false, responsive: true };
+  $("#wi-plots").hidden = false; // empty until the first sample or database (not for a track alone)
   Plotly.react($("#wi-plot-hist"), hist.data, hist.layout, cfg);
   Plotly.react($("#wi-plot-density"), dens.data, dens.layout, cfg);
   card.classList.remove("loading");

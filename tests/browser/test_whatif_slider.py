@@ -149,5 +149,7 @@ def test_percentile_track_of_the_selected_profile(page, table) -> None:  # noqa:
         want = percentile_rank(e2, e2[table["ids"].index(pid)])
         assert abs(trace["y"][k] - want) <= 100 / e2.size + 1e-9
     assert "moves" in page.locator("#wi-track-note").inner_text()
+    # no what-if yet: its distribution plots leave no empty space above the track
+    assert page.locator("#wi-plots").is_hidden()
     screenshot(page, "whatif-track")
     assert page.console.errors == []
