@@ -47,6 +47,10 @@ bench: install-test
 	$(BIN)/python benchmarks/analyses.py
 	$(BIN)/python benchmarks/api.py
 	$(BIN)/python benchmarks/dashboard.py
+	$(BIN)/python benchmarks/engine_k.py
+	$(BIN)/python benchmarks/whatif.py
+	$(BIN)/python benchmarks/whatif_browser.py
+	$(BIN)/python benchmarks/tomo_list.py
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info .pytest_cache .mypy_cache .ruff_cache artifacts
