@@ -74,3 +74,18 @@ def test_whole_database_what_ifs_fit_a_requests_memory() -> None:
             for ast in ([6.0], list(TRACK_DIAMETERS)):
                 est = bounds.estimate(h, system, np.array(ast), n_profiles=1024)
                 assert est.bytes <= limit, (k, lgs, len(ast), est.bytes / 2**20)
+
+
+def test_refined_profiles_gathered_in_pieces_give_the_same_errors(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from tomoscope.database.store import default_database_path, load_database
+
+    db = load_database(default_database_path())
+    h, j = db.profiles.heights_m, db.profiles.cn2dh[:300]
+    system = SystemConfig(n_lgs=7)  # at 4′ a quarter of the default profiles refine
+    whole = tomographic_error(h, j, system, [4.0])
+    assert (whole.level > 2).sum() > 20  # the refinement (a subset of the chunk) is exercised
+    monkeypatch.setattr(engine, "GATHER_ROWS", 16)  # pieces of 16, the last one maybe < 8
+    pieces = tomographic_error(h, j, system, [4.0])
+    np.testing.assert_allclose(pieces.total_nm, whole.total_nm, rtol=1e-12, atol=0)
+    np.testing.assert_array_equal(pieces.level, whole.level)

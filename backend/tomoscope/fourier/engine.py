@@ -43,12 +43,17 @@ POINTS_PER_PERIOD = 96
 PROFILE_CHUNK = 1024
 """Most profiles in one chunk: the χ tables, and the refinement, are made chunk by chunk."""
 CHUNK_TABLE_BYTES = 168 * 1024 * 1024
-"""Budget of one chunk's χ tables with the refinement's gathered copies of them: a chunk holds
-PROFILE_CHUNK profiles, fewer when the table is long (wide asterisms, high layers; 768 at 4′ and
-512 at 6′ on the default database's altitudes)."""
-TABLE_PEAK_BYTES = 40
-"""Bytes per table sample and profile at a chunk's peak: re and im (16), and the re and im of
-the refined profiles gathered into lane blocks (at most 24 with the fancy-indexing temporary)."""
+"""Budget of one chunk's χ tables: a chunk holds PROFILE_CHUNK profiles, fewer when the table is
+long (wide asterisms, high layers: up to 7.7′ on the default database's altitudes 1024, 768 at
+10′)."""
+TABLE_PEAK_BYTES = 16
+"""Bytes per table sample and profile of a chunk's tables: re and im."""
+GATHER_ROWS = 256
+"""Refined profiles whose tables are gathered into lane blocks at a time (four blocks, so that
+two threads share them evenly)."""
+GATHER_PEAK_BYTES = 24
+"""Bytes per table sample and gathered profile at the gather's peak: the gathered re and im,
+and one fancy-indexing temporary."""
 SERIAL_BELOW = 8
 """Fewer profiles than this run on one thread."""
 
@@ -163,7 +168,7 @@ def _node_data(system: SystemConfig, level: int) -> _NodeData:
 
 
 NODE_CACHE_BYTES = 32 * 1024 * 1024
-PLAN_CACHE_BYTES = 256 * 1024 * 1024
+PLAN_CACHE_BYTES = 160 * 1024 * 1024
 """Memory kept for spectra at the nodes and for interpolation plans, shared by every thread
 (least recently used out first; tomoscope.cache)."""
 _NODES = MemoryCache(NODE_CACHE_BYTES)
@@ -366,32 +371,52 @@ def _evaluate(tables: _Tables, todo: NDArray[np.int64], jt: NDArray[np.float64],
         fn(tables.complex(), todo, lv.idx, lv.w, lv.cj, *lv.slots, *lv.spectra(), jt, weights,
            out)
         return out
-    if todo.size >= SERIAL_BELOW:
-        lanes_fn = (kernels.integrate_centrosymmetric_lanes if lv.centrosymmetric
-                    else kernels.integrate_general_lanes)
-        tre, tim, cols, lanes = tables.blocks(todo)
-        o = np.empty((cols.size, 2))
-        lanes_fn(
-            tre,
-            tim,
-            np.ascontiguousarray(tre[:, kernels.TABLE_GUARD, :].reshape(-1)),
-            np.ascontiguousarray(jt[cols]),
-            lv.idx,
-            lv.w,
-            lv.cj,
-            *lv.slots,
-            *lv.spectra(),
-            weights,
-            o,
-            lanes,
-        )
-        return o[: todo.size]
+    if todo.size >= SERIAL_BELOW and todo.size == tables.n_rows and tables.lanes > 1:
+        return _evaluate_lanes(tables, todo, jt, lv)  # the chunk's own tables, no copy
+    if todo.size < SERIAL_BELOW:
+        return _evaluate_nodes(tables, todo, jt, lv)
+    # the refined profiles' tables are gathered GATHER_ROWS at a time: the copies stay small
+    out = np.empty((todo.size, 2))
+    for k0 in range(0, todo.size, GATHER_ROWS):
+        piece = todo[k0 : k0 + GATHER_ROWS]
+        run = _evaluate_lanes if piece.size >= SERIAL_BELOW else _evaluate_nodes
+        out[k0 : k0 + piece.size] = run(tables, piece, jt, lv)
+    return out
+
+
+def _evaluate_lanes(tables: _Tables, todo: NDArray[np.int64], jt: NDArray[np.float64],
+                    lv: _Level) -> NDArray[np.float64]:
+    lanes_fn = (kernels.integrate_centrosymmetric_lanes if lv.centrosymmetric
+                else kernels.integrate_general_lanes)
+    tre, tim, cols, lanes = tables.blocks(todo)
+    o = np.empty((cols.size, 2))
+    lanes_fn(
+        tre,
+        tim,
+        np.ascontiguousarray(tre[:, kernels.TABLE_GUARD, :].reshape(-1)),
+        np.ascontiguousarray(jt[cols]),
+        lv.idx,
+        lv.w,
+        lv.cj,
+        *lv.slots,
+        *lv.spectra(),
+        lv.nd.rule.weights,
+        o,
+        lanes,
+    )
+    return o[: todo.size]
+
+
+def _evaluate_nodes(tables: _Tables, todo: NDArray[np.int64], jt: NDArray[np.float64],
+                    lv: _Level) -> NDArray[np.float64]:
     nodes_fn = (kernels.integrate_centrosymmetric_nodes if lv.centrosymmetric
                 else kernels.integrate_general_nodes)
+    out = np.empty((todo.size, 2))
     for q, row in enumerate(todo):
         t_re, t_im = tables.row(int(row))
         nodes_fn(t_re, t_im, float(t_re[kernels.TABLE_GUARD]), float(jt[row]), lv.idx, lv.w,
-                 lv.cj, *lv.slots, *lv.spectra(), weights, out[q], kernels.NODE_LANES)
+                 lv.cj, *lv.slots, *lv.spectra(), lv.nd.rule.weights, out[q],
+                 kernels.NODE_LANES)
     return out
 
 

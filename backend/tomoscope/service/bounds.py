@@ -41,8 +41,9 @@ LANES = 64
 
 # Bytes per element of each array family at its peak (temporaries included).
 PHASE_BYTES = 24  # outer product, 2π × it, cos and sin (three live at once)
-CHI_BYTES = engine.TABLE_PEAK_BYTES  # re, im, and the refined profiles' gathered copies
-PLAN_BYTES = 96  # u (×3 while built), position, index, 4 Lagrange weights, conjugation flag
+CHI_BYTES = engine.TABLE_PEAK_BYTES  # re and im of the chunk (gathered copies: see estimate)
+PLAN_BYTES = 96  # a plan being made: u (×3 while built), position, index, weights, flag
+PLAN_KEPT_BYTES = 41  # a plan made: index (8), 4 Lagrange weights (32), conjugation flag (1)
 BASE_BYTES = 8 * MIB
 
 # Seconds per unit of work, measured on a shared 2-core EPYC (benchmarks/bounds.py prints the
@@ -123,12 +124,14 @@ def estimate(heights_m: NDArray[np.float64], system: SystemConfig,
     chunk_padded = LANES * math.ceil(chunk / LANES) if chunk >= 8 else chunk
     live = n_profiles if n_sensed else 0
     n_ast = int(ast.size)
-    # an asterism's plans stay in the engine's plan cache (bounded, least recent out) while the
-    # next ones are made: at most the cache's bytes and the plans of the asterism in use
-    plan_one = PLAN_BYTES * total_nodes * slots
-    plans = min(plan_one * n_ast, engine.PLAN_CACHE_BYTES + plan_one)
-    mem = (BASE_BYTES + PHASE_BYTES * n_sensed * t + (CHI_BYTES * chunk_padded * t if live else 0)
-           + plans)
+    # the plans of the asterisms done stay in the engine's plan cache (bounded, least recent
+    # out) while the next asterism's are made, at their peak
+    per_asterism = total_nodes * slots
+    plans = (min(PLAN_KEPT_BYTES * per_asterism * max(n_ast - 1, 0), engine.PLAN_CACHE_BYTES)
+             + PLAN_BYTES * per_asterism)
+    gathered = min(engine.GATHER_ROWS, chunk_padded)  # refined profiles' tables, copied
+    tables = (CHI_BYTES * chunk_padded + engine.GATHER_PEAK_BYTES * gathered) * t if live else 0
+    mem = BASE_BYTES + PHASE_BYTES * n_sensed * t + tables + plans
     if k % 2 == 0:
         per_node = NODE_S + SOLVE_S_CENTRO * (k // 2) ** 3
     else:
