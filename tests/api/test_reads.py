@@ -30,7 +30,8 @@ def test_health_reports_versions(session_client):
     assert body["status"] == "ok"
     assert body["version"] == __version__
     assert body["engine_version"] == ENGINE_VERSION
-    assert body["plotly_url"] == f"/vendor/plotly-{body['plotly_version']}.min.js"
+    assert body["plotly_bundle"] == "partial"  # the dashboard's trace types only
+    assert body["plotly_url"] == f"/vendor/plotly-{body['plotly_version']}-tomoscope.min.js"
 
 
 def test_database_list_describes_the_default(session_client, api_db):
