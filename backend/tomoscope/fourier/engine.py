@@ -364,12 +364,11 @@ def _evaluate(tables: _Tables, todo: NDArray[np.int64], jt: NDArray[np.float64],
     The algebra is the real symmetric one for a centrosymmetric asterism, the complex Hermitian
     one otherwise (or always, with ``kernel="general"``).
     """
-    weights = lv.nd.rule.weights
-    out = np.empty((todo.size, 2))
     if kernel == "scalar":
+        out = np.empty((todo.size, 2))
         fn = kernels.integrate_centrosymmetric if lv.centrosymmetric else kernels.integrate_general
-        fn(tables.complex(), todo, lv.idx, lv.w, lv.cj, *lv.slots, *lv.spectra(), jt, weights,
-           out)
+        fn(tables.complex(), todo, lv.idx, lv.w, lv.cj, *lv.slots, *lv.spectra(), jt,
+           lv.nd.rule.weights, out)
         return out
     if todo.size >= SERIAL_BELOW and todo.size == tables.n_rows and tables.lanes > 1:
         return _evaluate_lanes(tables, todo, jt, lv)  # the chunk's own tables, no copy
