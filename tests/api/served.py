@@ -47,3 +47,15 @@ class Served:
 
     def client(self, **kw: object) -> httpx.Client:
         return httpx.Client(base_url=self.url, timeout=120, **kw)  # type: ignore[arg-type]
+
+
+def wait_job(client: httpx.Client, job_id: str, timeout: float = 120.0) -> dict:
+    """A job's record once it has ended (done, failed or cancelled); AssertionError after
+    ``timeout`` seconds. ``client``: a TestClient or an httpx client on the API's host."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        body: dict = client.get(f"/api/v1/jobs/{job_id}").json()
+        if body["status"] in ("done", "failed", "cancelled"):
+            return body
+        time.sleep(0.02)
+    raise AssertionError(f"job {job_id} did not finish in {timeout} s")

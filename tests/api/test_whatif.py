@@ -11,6 +11,7 @@ import time
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from served import wait_job
 
 from tomoscope.api import jobs as jobs_module
 from tomoscope.api.app import create_app
@@ -19,16 +20,6 @@ from tomoscope.database import build
 from tomoscope.fourier import engine, tomographic_error
 
 API = "/api/v1"
-
-
-def wait_job(client, job_id: str, timeout: float = 300.0) -> dict:
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        body = client.get(f"{API}/jobs/{job_id}").json()
-        if body["status"] in ("done", "failed", "cancelled"):
-            return body
-        time.sleep(0.02)
-    raise AssertionError(f"job {job_id} did not finish in {timeout} s")
 
 
 class CountedChunks:
@@ -106,7 +97,7 @@ def test_a_cancelled_what_if_stops_its_work(settings_for, api_db, monkeypatch):
         assert c.delete(f"{API}/jobs/{jid}").json()["status"] in ("running", "cancelled")
         for _ in range(n_chunks):  # let every chunk run that still would
             counted.step.release()
-        job = wait_job(c, jid)
+        job = wait_job(c, jid, timeout=300)
         assert job["status"] == "cancelled" and job["result_database"] is None
         assert counted.calls <= 2 < n_chunks  # the chunk under way when cancelled, no more
         assert 0 < job["progress"] < 0.95
@@ -135,7 +126,7 @@ def test_shutdown_stops_a_running_build_at_its_next_chunk_and_it_resumes(setting
     for _ in range(10_000):
         counted.step.release()
     with TestClient(create_app(s)) as c:
-        job = wait_job(c, jid)
+        job = wait_job(c, jid, timeout=300)
         assert job["status"] == "done"
     n_chunks = -(-len(api_db) // chunk)
     assert counted.calls == 2 + n_chunks - 2  # the first two chunks were kept, not redone

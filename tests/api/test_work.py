@@ -9,6 +9,7 @@ import time
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from served import wait_job
 
 from tomoscope.api import jobs as jobs_module
 from tomoscope.api.app import create_app
@@ -16,16 +17,6 @@ from tomoscope.fourier import tomographic_error
 from tomoscope.fourier.system import SystemConfig
 
 API = "/api/v1"
-
-
-def wait_job(client: TestClient, job_id: str, timeout: float = 120.0) -> dict:
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        body = client.get(f"{API}/jobs/{job_id}").json()
-        if body["status"] in ("done", "failed", "cancelled"):
-            return body
-        time.sleep(0.05)
-    raise AssertionError(f"job {job_id} did not finish in {timeout} s")
 
 
 # -- tomography --------------------------------------------------------------------------------

@@ -8,18 +8,11 @@ import sys
 from tomoscope.fourier import kernels
 from tomoscope.fourier.engine import _cached_on_disk
 
-DEFAULT_PATH_KERNELS = [
-    kernels.integrate_centrosymmetric_lanes,
-    kernels.integrate_centrosymmetric_nodes,
-    kernels.integrate_general_lanes,
-    kernels.integrate_general_nodes,
-]
-
 
 def test_warm_up_caches_every_default_path_kernel() -> None:
     done = subprocess.run([sys.executable, "-m", "tomoscope.cli.main", "warm-up"],
                           capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr
     assert "compiled and cached" in done.stdout
-    missing = [k.__name__ for k in DEFAULT_PATH_KERNELS if not _cached_on_disk(k)]
+    missing = [k.__name__ for k in kernels.ENGINE_KERNELS if not _cached_on_disk(k)]
     assert not missing, f"not in numba's disk cache after warm-up: {missing}"
