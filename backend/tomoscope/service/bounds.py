@@ -28,16 +28,16 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
-from tomoscope.fourier import engine
+from tomoscope.fourier import engine, kernels
 from tomoscope.fourier.geometry import layer_geometry
 from tomoscope.fourier.quadrature import MAX_LEVEL, polar_rule
 from tomoscope.fourier.system import ARCMIN, SystemConfig
 from tomoscope.service.errors import InvalidRequest, Loc
 from tomoscope.service.limits import GIB, MIB, Limits
 
-POINTS_PER_PERIOD = 96
+POINTS_PER_PERIOD = engine.POINTS_PER_PERIOD
 TABLE_GUARD = 8
-LANES = 64
+LANES = kernels.PROFILE_LANES
 
 # Bytes per element of each array family at its peak (temporaries included).
 PHASE_BYTES = 24  # outer product, 2π × it, cos and sin (three live at once)
@@ -121,7 +121,7 @@ def estimate(heights_m: NDArray[np.float64], system: SystemConfig,
     slots = _slots(k)
     # the engine's chunk: PROFILE_CHUNK profiles, fewer for a long table (engine.chunk_rows)
     chunk = min(max(n_profiles, 1), engine.chunk_rows(int(min(t, 1e15))))
-    chunk_padded = LANES * math.ceil(chunk / LANES) if chunk >= 8 else chunk
+    chunk_padded = LANES * math.ceil(chunk / LANES) if chunk >= engine.SERIAL_BELOW else chunk
     live = n_profiles if n_sensed else 0
     n_ast = int(ast.size)
     # the plans of the asterisms done stay in the engine's plan cache (bounded, least recent
