@@ -30,6 +30,7 @@ INTERP_POINTS = 4
 """Lagrange interpolation of the χ table: INTERP_POINTS samples from i − INTERP_BACK on, around
 u = (i + t) Δu, 0 ≤ t < 1."""
 INTERP_BACK = INTERP_POINTS // 2 - 1
+assert INTERP_POINTS == 4, "_interp_block writes out four Lagrange terms"
 TABLE_GUARD = 3
 """Samples below u = 0 at the start of a χ table: the table holds χ((i − TABLE_GUARD) Δu)."""
 
@@ -342,21 +343,31 @@ def _lane_scratch(n2, n_slots, nl):
 
 @nb.njit(inline="always")
 def _interp_block(tab_re, tab_im, blk, idx, wts, cj, n, chr_, chi_):
-    """χ at the slots of node ``n`` for every lane of block ``blk`` (lanes are profiles)."""
+    """χ at the slots of node ``n`` for every lane of block ``blk`` (lanes are profiles).
+
+    One pass over the lanes per slot, the four Lagrange terms written out (INTERP_POINTS = 4):
+    a loop per term costs a loop's set-up per term, more than its arithmetic at 64 lanes."""
     nl = chr_.shape[1]
     for s in range(idx.shape[1]):
         i0 = idx[n, s] - INTERP_BACK
+        w0 = wts[n, s, 0]
+        w1 = wts[n, s, 1]
+        w2 = wts[n, s, 2]
+        w3 = wts[n, s, 3]
+        g = -1.0 if cj[n, s] else 1.0
+        r0 = tab_re[blk, i0]
+        r1 = tab_re[blk, i0 + 1]
+        r2 = tab_re[blk, i0 + 2]
+        r3 = tab_re[blk, i0 + 3]
+        m0 = tab_im[blk, i0]
+        m1 = tab_im[blk, i0 + 1]
+        m2 = tab_im[blk, i0 + 2]
+        m3 = tab_im[blk, i0 + 3]
+        cr = chr_[s]
+        ci = chi_[s]
         for lane in range(nl):
-            chr_[s, lane] = 0.0
-            chi_[s, lane] = 0.0
-        for k in range(INTERP_POINTS):
-            wk = wts[n, s, k]
-            for lane in range(nl):
-                chr_[s, lane] += wk * tab_re[blk, i0 + k, lane]
-                chi_[s, lane] += wk * tab_im[blk, i0 + k, lane]
-        if cj[n, s]:
-            for lane in range(nl):
-                chi_[s, lane] = -chi_[s, lane]
+            cr[lane] = w0 * r0[lane] + w1 * r1[lane] + w2 * r2[lane] + w3 * r3[lane]
+            ci[lane] = g * (w0 * m0[lane] + w1 * m1[lane] + w2 * m2[lane] + w3 * m3[lane])
 
 
 @nb.njit(inline="always")
