@@ -5,8 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
-from tomoscope.fourier import kernels
-from tomoscope.fourier.engine import _cached_on_disk
+from tomoscope.fourier.engine import ENGINE_KERNELS, _cached_on_disk
 
 
 def test_warm_up_caches_every_default_path_kernel() -> None:
@@ -14,5 +13,5 @@ def test_warm_up_caches_every_default_path_kernel() -> None:
                           capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr
     assert "compiled and cached" in done.stdout
-    missing = [k.__name__ for k in kernels.ENGINE_KERNELS if not _cached_on_disk(k)]
+    missing = [k.__name__ for k in ENGINE_KERNELS if not _cached_on_disk(k)]
     assert not missing, f"not in numba's disk cache after warm-up: {missing}"

@@ -28,13 +28,17 @@ def test_real_symmetric_kernel_equals_complex_kernel(system, n_profiles):
     *((n, SystemConfig(n_lgs=3)) for n in (1, 13, 150)),
     (40, SystemConfig(n_lgs=5, lgs_altitude_m=None)),
     (20, SystemConfig(n_lgs=1)),
+    *((40, SystemConfig(n_lgs=k)) for k in (2, 4, 7, 8)),
+    (40, SystemConfig(n_lgs=6, lgs_altitude_m=None)),
+    *((40, SystemConfig(n_lgs=k)) for k in (9, 10)),  # above MAX_UNROLLED: the generic kernels
 ])
 def test_lane_kernel_equals_the_one_profile_kernel(n_profiles, system):
     """Many profiles go through the kernels that run lanes of profiles at once (8 to 64 lanes,
     the columns padded to a multiple of the lane count, refined subsets gathered per level), a
     few through those that run lanes of nodes (a partial last group of nodes), with the real
-    symmetric solve (even K) or the complex Hermitian one (odd K): same numbers as one profile
-    and one node at a time."""
+    symmetric solve (even K) or the complex Hermitian one (odd K), written out for each K up to
+    MAX_UNROLLED (unrolled.py) and generic above: same numbers as one profile and one node at a
+    time."""
     names = ["eso35-median", "eso35-q1", "eso35-q2", "eso35-q3", "eso35-q4"]
     profiles = [reference_profile(n) for n in names]
     h = profiles[0].heights_m
@@ -92,3 +96,19 @@ def test_quadrature_rule_integrates_polynomials_over_the_square(n_stars):
                                                 (1, [0, 90]), (2, [0, 90])])
 def test_angular_panels_end_on_the_asterism_mirror_lines(n_stars, edges_deg):
     assert np.allclose(np.degrees(mirror_angles(n_stars)), edges_deg)
+
+
+def test_written_out_kernels_are_what_the_generator_writes():
+    """unrolled.py is generated: it must be the generator's current output (after a change to
+    unrolled_gen.py, run ``python -m tomoscope.fourier.unrolled_gen``)."""
+    from tomoscope.fourier import unrolled_gen
+
+    assert unrolled_gen.TARGET.read_text(encoding="utf-8") == unrolled_gen.source()
+
+
+def test_every_number_of_stars_up_to_max_unrolled_has_its_kernel():
+    from tomoscope.fourier import unrolled, unrolled_gen
+
+    ks = sorted([*unrolled.CENTROSYMMETRIC_LANES, *unrolled.GENERAL_LANES])
+    assert unrolled.MAX_UNROLLED == unrolled_gen.MAX_UNROLLED
+    assert ks == list(range(1, unrolled.MAX_UNROLLED + 1))

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tomoscope.cache import MemoryCache
-from tomoscope.fourier import kernels
+from tomoscope.fourier import kernels, unrolled
 from tomoscope.fourier.geometry import layer_geometry
 from tomoscope.fourier.quadrature import MAX_LEVEL, PolarRule, polar_rule
 from tomoscope.fourier.reference import REG_FLOOR
@@ -383,10 +383,18 @@ def _evaluate(tables: _Tables, todo: NDArray[np.int64], jt: NDArray[np.float64],
     return out
 
 
+def _lanes_kernel(lv: _Level) -> Any:
+    """The lane kernel of a level: the one written out for its number of stars (unrolled.py),
+    the generic one above MAX_UNROLLED stars, or with the complex solve at even K."""
+    k = lv.slots[0].shape[0]
+    if lv.centrosymmetric:
+        return unrolled.CENTROSYMMETRIC_LANES.get(2 * k, kernels.integrate_centrosymmetric_lanes)
+    return unrolled.GENERAL_LANES.get(k, kernels.integrate_general_lanes)
+
+
 def _evaluate_lanes(tables: _Tables, todo: NDArray[np.int64], jt: NDArray[np.float64],
                     lv: _Level) -> NDArray[np.float64]:
-    lanes_fn = (kernels.integrate_centrosymmetric_lanes if lv.centrosymmetric
-                else kernels.integrate_general_lanes)
+    lanes_fn = _lanes_kernel(lv)
     tre, tim, cols, lanes = tables.blocks(todo)
     o = np.empty((cols.size, 2))
     lanes_fn(
@@ -610,15 +618,31 @@ def _cached_on_disk(dispatcher: Any) -> bool:
         return False
 
 
+_WARM_EVEN = (*unrolled.CENTROSYMMETRIC_LANES, unrolled.MAX_UNROLLED + 2)
+_WARM_ODD = (*unrolled.GENERAL_LANES, unrolled.MAX_UNROLLED + 1)
+"""Numbers of stars whose evaluation runs every kernel of the default path: each written-out
+lane kernel, the generic ones (above MAX_UNROLLED) and the node kernels."""
+
+ENGINE_KERNELS = (
+    *unrolled.CENTROSYMMETRIC_LANES.values(),
+    *unrolled.GENERAL_LANES.values(),
+    kernels.integrate_centrosymmetric_lanes,
+    kernels.integrate_general_lanes,
+    kernels.integrate_centrosymmetric_nodes,
+    kernels.integrate_general_nodes,
+)
+"""The kernels the engine's default path runs (:func:`warm_up` compiles them)."""
+
+
 def warm_up(system: SystemConfig | None = None) -> float:
     """Compile (or load from numba's on-disk cache) every kernel the engine's default path runs.
 
     One small evaluation through each: lanes of profiles and lanes of nodes, with the real
-    symmetric solve (six stars) and the complex one (three). When the complex kernels are not
-    in the on-disk cache yet (a fresh install), a child process compiles them into it while this
-    one compiles the real ones (numba compiles one function at a time per process), and this
-    process then loads them. A server calls this at start, in the background, so that no
-    request pays the compilation; returns the seconds it took.
+    symmetric solve (even numbers of stars) and the complex one (odd). When the complex kernels
+    are not in the on-disk cache yet (a fresh install), a child process compiles them into it
+    while this one compiles the real ones (numba compiles one function at a time per process),
+    and this process then loads them. A server calls this at start, in the background, so that
+    no request pays the compilation; returns the seconds it took.
     """
     import subprocess
     import sys
@@ -626,20 +650,25 @@ def warm_up(system: SystemConfig | None = None) -> float:
 
     t0 = time.perf_counter()
     child = None
-    if (os.cpu_count() or 1) > 1 and not _cached_on_disk(kernels.integrate_general_lanes):
+    odd_cached = all(_cached_on_disk(k) for k in unrolled.GENERAL_LANES.values())
+    if (os.cpu_count() or 1) > 1 and not (odd_cached
+                                         and _cached_on_disk(kernels.integrate_general_lanes)):
         try:
             child = subprocess.Popen(
-                [sys.executable, "-c", "from tomoscope.fourier.engine import _warm; _warm(3)"],
+                [sys.executable, "-c", "from tomoscope.fourier.engine import _WARM_ODD, _warm; "
+                 "[_warm(k) for k in _WARM_ODD]"],
                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
             )
         except OSError:
             child = None
-    _warm(6, system)
+    for k in _WARM_EVEN:
+        _warm(k, system)
     if child is not None:
         try:
             child.wait(timeout=900)
         except subprocess.TimeoutExpired:
             child.kill()
             child.wait()
-    _warm(3, system)
+    for k in _WARM_ODD:
+        _warm(k, system)
     return time.perf_counter() - t0

@@ -733,11 +733,3 @@ integrate_centrosymmetric = nb.njit(parallel=True, cache=True)(
     _variant(_integrate_centrosymmetric, "_parallel")
 )
 integrate_general = nb.njit(parallel=True, cache=True)(_variant(_integrate_general, "_parallel"))
-
-ENGINE_KERNELS = (
-    integrate_centrosymmetric_lanes,
-    integrate_centrosymmetric_nodes,
-    integrate_general_lanes,
-    integrate_general_nodes,
-)
-"""The kernels the engine's default path runs (``tomoscope.fourier.warm_up`` compiles them)."""
