@@ -52,3 +52,34 @@ def test_lone_surrogates_are_refused(text: bytes) -> None:
 def test_surrogate_pairs_and_escaped_backslashes_pass() -> None:
     assert decode_json(b'{"a": "\\ud83d\\ude00"}') == {"a": "\U0001F600"}
     assert decode_json(b'{"a": "\\\\ud800"}') == {"a": "\\ud800"}
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Equal values of equal types all the way down (1 and 1.0 differ; -0.0 and 0.0 differ)."""
+    if type(a) is not type(b):
+        return False
+    if isinstance(a, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, dict):
+        return list(a) == list(b) and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, float):
+        return a == b and str(a) == str(b)
+    return bool(a == b)
+
+
+@settings(max_examples=400, deadline=None)
+@given(values, st.booleans())
+def test_decoder_reads_what_the_standard_library_reads(v: Any, ascii_only: bool) -> None:
+    """The fast decoder (orjson) and the standard library's agree on every value, number types
+    included (integers of any size stay integers)."""
+    text = json.dumps(v, ensure_ascii=ascii_only)
+    assert _same(decode_json(text.encode("utf-8")), json.loads(text))
+
+
+@pytest.mark.parametrize("text, expected", [
+    (b'{"x": NaN}', "nan"), (b'{"x": Infinity}', "inf"), (b'{"x": 1e309}', "inf"),
+    (b'{"x": 123456789012345678901234567890}', "123456789012345678901234567890"),
+])
+def test_what_orjson_refuses_or_reads_otherwise_is_decoded_as_the_standard_library_does(
+        text: bytes, expected: str) -> None:
+    assert str(decode_json(text)["x"]) == expected

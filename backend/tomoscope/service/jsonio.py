@@ -4,6 +4,11 @@ Bytes must be UTF-8 (a latin-1 byte is refused, naming its position). ``NaN``, `
 numbers beyond the float range (``1e309``) decode to non-finite floats, so that validation can
 name the field they were given for instead of a parse error. Nesting deeper than
 :data:`MAX_DEPTH` is refused before it is decoded: no recursion limit is ever reached.
+
+Decoding is orjson's (about 4× the standard library's speed on the number arrays of a list of
+profiles); a text orjson refuses, or reads otherwise than the standard library (``NaN``,
+``1e309``, lone surrogates, integers of 19 digits or more, which orjson turns into floats), is
+decoded by the standard library, whose answer and error messages then hold.
 """
 
 from __future__ import annotations
@@ -11,6 +16,8 @@ from __future__ import annotations
 import json
 import re
 from typing import Any
+
+import orjson
 
 from tomoscope.service.errors import InvalidRequest
 
@@ -22,6 +29,11 @@ _NOT_STRUCTURE = b"0123456789.eE+-,: \t\r\n"
 # A lone surrogate can only come from a \uD800-\uDFFF escape (the bytes are strict UTF-8): text
 # without one has none, and its decoded strings need no walk.
 _SURROGATE_ESCAPE = re.compile(rb"\\u[dD][89a-fA-F]")
+# orjson reads an integer beyond 64 bits as a float; the standard library keeps it an int. A
+# run of 19 digits is found by mapping every digit to 0 and a plain search (a regex backtracks
+# through every 17-digit number).
+_DIGITS_TO_ZERO = bytes.maketrans(b"123456789", b"000000000")
+_LONG_RUN = b"0" * 19
 
 
 def _depth(data: bytes) -> int:
@@ -62,6 +74,11 @@ def decode_json(data: bytes | str) -> Any:
     if _depth(raw) > MAX_DEPTH:
         raise InvalidRequest.one(
             (), f"JSON nested deeper than {MAX_DEPTH} levels", "json_invalid")
+    if _LONG_RUN not in raw.translate(_DIGITS_TO_ZERO):
+        try:
+            return orjson.loads(raw)
+        except orjson.JSONDecodeError:
+            pass  # the standard library decides, and words the error
     try:
         value = json.loads(raw.decode("utf-8"))
     except ValueError as exc:
