@@ -52,8 +52,9 @@ GATHER_ROWS = 256
 """Refined profiles whose tables are gathered into lane blocks at a time (four blocks, so that
 two threads share them evenly)."""
 GATHER_PEAK_BYTES = 24
-"""Bytes per table sample and gathered profile at the gather's peak: the gathered re and im,
-and one fancy-indexing temporary."""
+"""Bytes per table sample and gathered profile at the gather's peak: the gathered re and im
+(16), and half as much again of margin (the gather, ``kernels.gather_lanes``, makes no
+temporary; numpy's fancy indexing, before it, made one of 8)."""
 SERIAL_BELOW = 8
 """Fewer profiles than this run on one thread."""
 
@@ -331,9 +332,9 @@ class _Tables:
         lanes = _lane_count(todo.size)
         cols = _padded(todo, lanes)
         b, lane = np.divmod(cols, self.lanes)
-        shape = (cols.size // lanes, lanes, self.re.shape[1])
-        re = np.ascontiguousarray(self.re[b, :, lane].reshape(shape).transpose(0, 2, 1))
-        im = np.ascontiguousarray(self.im[b, :, lane].reshape(shape).transpose(0, 2, 1))
+        shape = (cols.size // lanes, self.re.shape[1], lanes)
+        re, im = np.empty(shape), np.empty(shape)
+        kernels.gather_lanes(self.re, self.im, b, lane, re, im)
         return re, im, cols, lanes
 
 
@@ -608,6 +609,8 @@ def _warm(n_lgs: int, system: SystemConfig | None = None) -> None:
     j = np.array([2e-13, 6e-14, 3e-14])
     tomographic_error(h, j, s, [1.0])
     tomographic_error(h, np.tile(j, (SERIAL_BELOW, 1)), s, [1.0])
+    t = np.zeros((1, 4, 8))
+    kernels.gather_lanes(t, t, np.zeros(8, dtype=np.int64), np.arange(8), t.copy(), t.copy())
 
 
 def _cached_on_disk(dispatcher: Any) -> bool:
@@ -630,6 +633,7 @@ ENGINE_KERNELS = (
     kernels.integrate_general_lanes,
     kernels.integrate_centrosymmetric_nodes,
     kernels.integrate_general_nodes,
+    kernels.gather_lanes,
 )
 """The kernels the engine's default path runs (:func:`warm_up` compiles them)."""
 

@@ -733,3 +733,23 @@ integrate_centrosymmetric = nb.njit(parallel=True, cache=True)(
     _variant(_integrate_centrosymmetric, "_parallel")
 )
 integrate_general = nb.njit(parallel=True, cache=True)(_variant(_integrate_general, "_parallel"))
+
+
+
+@nb.njit(parallel=True, cache=True)
+def gather_lanes(src_re, src_im, blk, lane, out_re, out_im):  # pragma: no cover
+    """Profiles ``(blk[k], lane[k])`` of a chunk's block tables into new blocks: column k of the
+    output is ``out[k // nl, :, k % nl]``. Rows go 64 at a time per column, so that each source
+    cache line is read once while it is warm (4× numpy's fancy indexing and its temporary)."""
+    nl = out_re.shape[2]
+    n = src_re.shape[1]
+    for ob in nb.prange(out_re.shape[0]):
+        for i0 in range(0, n, 64):
+            i1 = min(i0 + 64, n)
+            for l in range(nl):
+                k = ob * nl + l
+                b = blk[k]
+                q = lane[k]
+                for i in range(i0, i1):
+                    out_re[ob, i, l] = src_re[b, i, q]
+                    out_im[ob, i, l] = src_im[b, i, q]
