@@ -89,3 +89,42 @@ def test_refined_profiles_gathered_in_pieces_give_the_same_errors(
     pieces = tomographic_error(h, j, system, [4.0])
     np.testing.assert_allclose(pieces.total_nm, whole.total_nm, rtol=1e-12, atol=0)
     np.testing.assert_array_equal(pieces.level, whole.level)
+
+
+def test_buffers_kept_between_calls_leave_no_trace_in_the_answers() -> None:
+    """The χ tables, the products' temporaries and the gathered copies come from memory kept
+    between calls (engine._SCRATCH), larger than needed and full of an earlier call's numbers:
+    a call's answers are the same after a bigger call, a different system and a smaller one as
+    on an empty pool, and the pool never keeps more than its bound."""
+    j = profiles(300, seed=11)
+    engine._SCRATCH.clear()
+    first = tomographic_error(H, j, SystemConfig(n_lgs=3), [0.5, 2.0])
+    assert engine._SCRATCH.idle, "the call gave its tables back"
+    tomographic_error(H, profiles(1500, seed=12), SystemConfig(), [6.0])  # longer tables
+    tomographic_error(H, j[:7], SystemConfig(n_lgs=5), [1.0])  # one lane per block
+    again = tomographic_error(H, j, SystemConfig(n_lgs=3), [0.5, 2.0])
+    assert np.array_equal(again.total_nm, first.total_nm)
+    assert np.array_equal(again.level, first.level)
+    kept = sum(b.nbytes for b in engine._SCRATCH.idle)
+    assert 0 < kept <= engine.SCRATCH_KEEP_BYTES
+
+
+def test_scratch_pool_lends_each_buffer_to_one_caller_at_a_time() -> None:
+    pool = engine._Scratch(12_000)  # bytes: 1500 float64
+    a = pool.take((10, 100))
+    pool.give(a)
+    b = pool.take((5, 100))  # the idle buffer, big enough
+    assert np.shares_memory(a, b)
+    c = pool.take((5, 100))  # none idle: a new one
+    assert not np.shares_memory(b, c)
+    pool.give(b)
+    pool.give(b)  # twice: kept once
+    pool.give(c)
+    assert len(pool.idle) == 2 and sum(x.nbytes for x in pool.idle) == 12_000
+    d = np.empty(1000)
+    pool.give(d)  # over the bound: the longest idle (a's memory) goes
+    assert sum(x.nbytes for x in pool.idle) <= pool.keep
+    assert not any(np.shares_memory(x, a) for x in pool.idle)
+    assert any(x is d for x in pool.idle)
+    pool.give(np.empty(2000))  # bigger than the bound: not kept
+    assert sum(x.nbytes for x in pool.idle) <= pool.keep

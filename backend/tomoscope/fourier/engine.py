@@ -19,6 +19,8 @@ Speed comes from the structure of the problem:
 from __future__ import annotations
 
 import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -48,6 +50,9 @@ long (wide asterisms, high layers: up to 7.7′ on the default database's altitu
 10′)."""
 TABLE_PEAK_BYTES = 16
 """Bytes per table sample and profile of a chunk's tables: re and im."""
+TABLE_GROUP_BLOCKS = 8
+"""Blocks of a chunk's tables made by one matrix product (on one thread, into a temporary of
+n_table × TABLE_GROUP_BLOCKS · lanes samples: 34 MB at 6′ on the default database)."""
 GATHER_ROWS = 256
 """Refined profiles whose tables are gathered into lane blocks at a time (four blocks, so that
 two threads share them evenly)."""
@@ -277,6 +282,91 @@ def _padded(cols: NDArray[np.int64], lanes: int) -> NDArray[np.int64]:
     return np.concatenate([cols, np.full(pad, cols[-1])]) if pad else cols
 
 
+_BLAS = None
+_BLAS_LOCK = threading.Lock()
+
+
+def _single_threaded_blas() -> Any:
+    """A context in which BLAS runs on the calling thread only (threadpoolctl)."""
+    global _BLAS
+    with _BLAS_LOCK:
+        if _BLAS is None:
+            from threadpoolctl import ThreadpoolController
+
+            _BLAS = ThreadpoolController()
+    return _BLAS.limit(limits=1, user_api="blas")
+
+
+def _blocks_in_threads(fn: Any, n_blocks: int) -> None:
+    """``fn(b)`` for b < n_blocks, on as many threads as the kernels use (numba's count for this
+    thread), each product on one BLAS thread.
+
+    The products of a chunk's tables (samples × layers by layers × 64 or 512) are too small for
+    BLAS's own threads to pay: they reached about 24 GFLOP/s on two cores, and after each call
+    they spin for a while, which slowed the kernel run right after the products by a fifth. A
+    group of blocks per thread, BLAS single-threaded, reaches ~34 GFLOP/s, and the kernels then
+    have the cores to themselves.
+    """
+    import numba
+
+    n_threads = min(int(numba.get_num_threads()), n_blocks)
+    with _single_threaded_blas():
+        if n_threads <= 1:
+            for b in range(n_blocks):
+                fn(b)
+            return
+        with ThreadPoolExecutor(n_threads, thread_name_prefix="tomoscope-tables") as ex:
+            for _ in ex.map(fn, range(n_blocks)):
+                pass
+
+
+SCRATCH_KEEP_BYTES = 256 * 1024 * 1024
+"""Idle table buffers kept for the next call, at most: one chunk's tables (CHUNK_TABLE_BYTES),
+the products' temporaries and a gather's copies."""
+
+
+class _Scratch:
+    """Idle float64 buffers kept between calls. A fresh array of 100 MB costs 0.1-0.2 s of page
+    faults at its first touch (as much as the products that fill it); a kept one nothing. Each
+    buffer is lent whole to one caller at a time (``take``), and ``give`` returns it."""
+
+    def __init__(self, keep: int) -> None:
+        self.keep = keep
+        self.idle: list[NDArray[np.float64]] = []
+        self.lock = threading.Lock()
+
+    def take(self, shape: tuple[int, ...]) -> NDArray[np.float64]:
+        n = int(np.prod(shape))
+        with self.lock:
+            fits = [i for i, b in enumerate(self.idle) if b.size >= n]
+            if fits:
+                b = self.idle.pop(min(fits, key=lambda i: self.idle[i].size))
+                return b[:n].reshape(shape)
+        return np.empty(n).reshape(shape)
+
+    def give(self, a: NDArray[np.float64] | None) -> None:
+        if a is None:
+            return
+        root = a
+        while isinstance(root.base, np.ndarray):
+            root = root.base
+        if root.dtype != np.float64 or root.ndim != 1 or root.nbytes > self.keep:
+            return
+        with self.lock:
+            if any(b is root for b in self.idle):
+                return
+            self.idle.append(root)
+            while sum(b.nbytes for b in self.idle) > self.keep:
+                self.idle.pop(0)  # the longest idle
+
+    def clear(self) -> None:
+        with self.lock:
+            self.idle.clear()
+
+
+_SCRATCH = _Scratch(SCRATCH_KEEP_BYTES)
+
+
 class _Tables:
     """The χ tables of a chunk of profiles, in blocks of lanes: ``re[b, i, l] + 1j im[b, i, l]``
     = χ_p(u_i) for profile p = b·lanes + l of the chunk.
@@ -305,12 +395,36 @@ class _Tables:
             # the previous chunk's memory, already mapped (~100 MB per chunk of 1024 profiles)
             self.re, self.im = p.re[:n_blocks], p.im[:n_blocks]
         else:
-            self.re, self.im = np.empty(shape), np.empty(shape)
+            if p is not None:
+                p.release()
+            self.re, self.im = _SCRATCH.take(shape), _SCRATCH.take(shape)
         cos_tt, sin_tt = cos_t.T, sin_t.T
-        for b in range(n_blocks):
-            jb = js[cols[b * self.lanes : (b + 1) * self.lanes]].T
-            np.matmul(cos_tt, jb, out=self.re[b])
-            np.matmul(sin_tt, jb, out=self.im[b])
+        lanes = self.lanes
+
+        def group(g: int) -> None:
+            # TABLE_GROUP_BLOCKS blocks in one product (samples × layers by layers × 512), then
+            # each block's columns copied out: twice the rate of one product per block
+            b0 = g * TABLE_GROUP_BLOCKS
+            b1 = min(b0 + TABLE_GROUP_BLOCKS, n_blocks)
+            jb = js[cols[b0 * lanes : b1 * lanes]].T
+            if b1 - b0 == 1:
+                np.matmul(cos_tt, jb, out=self.re[b0])
+                np.matmul(sin_tt, jb, out=self.im[b0])
+                return
+            tmp = _SCRATCH.take((n_table, (b1 - b0) * lanes))
+            try:
+                for t, dst in ((cos_tt, self.re), (sin_tt, self.im)):
+                    np.matmul(t, jb, out=tmp)
+                    dst[b0:b1] = tmp.reshape(n_table, b1 - b0, lanes).transpose(1, 0, 2)
+            finally:
+                _SCRATCH.give(tmp)
+
+        _blocks_in_threads(group, -(-n_blocks // TABLE_GROUP_BLOCKS))
+
+    def release(self) -> None:
+        """Return the tables' memory to the scratch pool (the tables are not used after)."""
+        _SCRATCH.give(self.re)
+        _SCRATCH.give(self.im)
 
     def row(self, q: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """One profile's table (re, im), contiguous."""
@@ -333,7 +447,7 @@ class _Tables:
         cols = _padded(todo, lanes)
         b, lane = np.divmod(cols, self.lanes)
         shape = (cols.size // lanes, self.re.shape[1], lanes)
-        re, im = np.empty(shape), np.empty(shape)
+        re, im = _SCRATCH.take(shape), _SCRATCH.take(shape)
         kernels.gather_lanes(self.re, self.im, b, lane, re, im)
         return re, im, cols, lanes
 
@@ -412,6 +526,9 @@ def _evaluate_lanes(tables: _Tables, todo: NDArray[np.int64], jt: NDArray[np.flo
         o,
         lanes,
     )
+    if tre is not tables.re:  # gathered copies
+        _SCRATCH.give(tre)
+        _SCRATCH.give(tim)
     return o[: todo.size]
 
 
@@ -567,23 +684,27 @@ def tomographic_error(
     live = np.flatnonzero(~blind)
     tables: _Tables | None = None
     step = chunk_rows(n_table)
-    for c0 in range(0, live.size, step):
-        if cancelled is not None and cancelled():
-            raise Cancelled()
-        rows = live[c0 : c0 + step]
-        tables = _Tables(js[rows], cos_t, sin_t, tables)
-        jt = j_tot[rows]
-        for ia in range(ast.size):
-            a = float(ast[ia])
+    try:
+        for c0 in range(0, live.size, step):
+            if cancelled is not None and cancelled():
+                raise Cancelled()
+            rows = live[c0 : c0 + step]
+            tables = _Tables(js[rows], cos_t, sin_t, tables)
+            jt = j_tot[rows]
+            for ia in range(ast.size):
+                a = float(ast[ia])
 
-            def evaluate(level: int, todo: NDArray[np.int64], a: float = a,
-                         t: _Tables = tables, jt: NDArray[np.float64] = jt
-                         ) -> NDArray[np.float64]:
-                lv = _Level(system, level, a, du, n_table, general)
-                return _evaluate(t, todo, jt, lv, kernel)
+                def evaluate(level: int, todo: NDArray[np.int64], a: float = a,
+                             t: _Tables = tables, jt: NDArray[np.float64] = jt
+                             ) -> NDArray[np.float64]:
+                    lv = _Level(system, level, a, du, n_table, general)
+                    return _evaluate(t, todo, jt, lv, kernel)
 
-            vt, vn, e, lv_ = _refine(evaluate, rows.size, rtol)
-            var_t[rows, ia], var_n[rows, ia], est[rows, ia], lev[rows, ia] = vt, vn, e, lv_
+                vt, vn, e, lv_ = _refine(evaluate, rows.size, rtol)
+                var_t[rows, ia], var_n[rows, ia], est[rows, ia], lev[rows, ia] = vt, vn, e, lv_
+    finally:
+        if tables is not None:
+            tables.release()  # its memory, mapped, for the next call
 
     to_nm = system.wavelength_m * 1e9 / (2.0 * np.pi)
     var_t = np.maximum(var_t, 0.0)

@@ -61,6 +61,13 @@ SOLVE_S_GENERAL = 5e-9  # per node × K³ of the complex K × K solve
 CALL_S = 5e-3  # fixed cost of an engine call
 
 
+def _threads() -> int:
+    """Threads the engine's table products run on at most (numba's pool)."""
+    import numba
+
+    return max(1, int(numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
+
+
 @lru_cache(maxsize=64)
 def _nodes(n_stars: int) -> tuple[int, ...]:
     """Quadrature nodes per level (independent of the cut-off frequency)."""
@@ -130,7 +137,10 @@ def estimate(heights_m: NDArray[np.float64], system: SystemConfig,
     plans = (min(PLAN_KEPT_BYTES * per_asterism * max(n_ast - 1, 0), engine.PLAN_CACHE_BYTES)
              + PLAN_BYTES * per_asterism)
     gathered = min(engine.GATHER_ROWS, chunk_padded)  # refined profiles' tables, copied
-    tables = (CHI_BYTES * chunk_padded + engine.GATHER_PEAK_BYTES * gathered) * t if live else 0
+    # the products' temporaries: one group of blocks per thread (engine.TABLE_GROUP_BLOCKS)
+    grouped = min(engine.TABLE_GROUP_BLOCKS * LANES, chunk_padded) * _threads()
+    tables = ((CHI_BYTES * chunk_padded + engine.GATHER_PEAK_BYTES * gathered + 8 * grouped) * t
+              if live else 0)
     mem = BASE_BYTES + PHASE_BYTES * n_sensed * t + tables + plans
     if k % 2 == 0:
         per_node = NODE_S + SOLVE_S_CENTRO * (k // 2) ** 3
