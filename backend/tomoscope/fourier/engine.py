@@ -248,6 +248,8 @@ def _table_spacing(h_stretched_max: float, asterism_max_arcmin: float, cutoff: f
 
 
 PHASE_CACHE_BYTES = 128 * 1024 * 1024
+PHASE_ROUND = 1024
+"""Table samples the phase table is made in multiples of (about 0.75′ on the default grid)."""
 _PHASES = MemoryCache(PHASE_CACHE_BYTES)
 
 
@@ -257,15 +259,20 @@ def _phase_table(
     """cos and sin of 2π h'_l u_i, (layers × table): χ = J @ cos + i J @ sin for any profile.
 
     It depends only on the altitude grid, so it is kept for the next call (one profile at a
-    time through the API costs mostly this otherwise).
+    time through the API costs mostly this otherwise). It is made PHASE_ROUND samples at a time
+    and a call gets the first n_table columns: the samples are the same whatever the length, so
+    nearby asterism diameters (a slider's successive positions) share one table.
     """
+    n_made = PHASE_ROUND * -(-n_table // PHASE_ROUND)
+
     def make() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        u_tab = (np.arange(n_table) - float(kernels.TABLE_GUARD)) * du
+        u_tab = (np.arange(n_made) - float(kernels.TABLE_GUARD)) * du
         phase = 2.0 * np.pi * np.outer(hs, u_tab)
         return np.cos(phase), np.sin(phase)
 
-    key = (np.ascontiguousarray(hs).tobytes(), du, n_table)
-    return _PHASES.get_or_compute(key, make)  # type: ignore[no-any-return]
+    key = (np.ascontiguousarray(hs).tobytes(), du, n_made)
+    cos_t, sin_t = _PHASES.get_or_compute(key, make)
+    return cos_t[:, :n_table], sin_t[:, :n_table]
 
 
 def _lane_count(n_profiles: int) -> int:
@@ -297,6 +304,13 @@ def _single_threaded_blas() -> Any:
     return _BLAS.limit(limits=1, user_api="blas")
 
 
+def _table_threads() -> int:
+    """Threads the table products run on: as many as numba's kernels use on this thread."""
+    import numba
+
+    return max(1, int(numba.get_num_threads()))
+
+
 def _blocks_in_threads(fn: Any, n_blocks: int) -> None:
     """``fn(b)`` for b < n_blocks, on as many threads as the kernels use (numba's count for this
     thread), each product on one BLAS thread.
@@ -307,9 +321,7 @@ def _blocks_in_threads(fn: Any, n_blocks: int) -> None:
     group of blocks per thread, BLAS single-threaded, reaches ~34 GFLOP/s, and the kernels then
     have the cores to themselves.
     """
-    import numba
-
-    n_threads = min(int(numba.get_num_threads()), n_blocks)
+    n_threads = min(_table_threads(), n_blocks)
     with _single_threaded_blas():
         if n_threads <= 1:
             for b in range(n_blocks):
@@ -401,11 +413,14 @@ class _Tables:
         cos_tt, sin_tt = cos_t.T, sin_t.T
         lanes = self.lanes
 
+        # up to TABLE_GROUP_BLOCKS blocks in one product (samples × layers by layers × 512),
+        # then each block's columns copied out: twice the rate of one product per block; fewer
+        # when a small chunk would otherwise leave a thread idle
+        per = max(1, min(TABLE_GROUP_BLOCKS, -(-n_blocks // _table_threads())))
+
         def group(g: int) -> None:
-            # TABLE_GROUP_BLOCKS blocks in one product (samples × layers by layers × 512), then
-            # each block's columns copied out: twice the rate of one product per block
-            b0 = g * TABLE_GROUP_BLOCKS
-            b1 = min(b0 + TABLE_GROUP_BLOCKS, n_blocks)
+            b0 = g * per
+            b1 = min(b0 + per, n_blocks)
             jb = js[cols[b0 * lanes : b1 * lanes]].T
             if b1 - b0 == 1:
                 np.matmul(cos_tt, jb, out=self.re[b0])
@@ -419,7 +434,7 @@ class _Tables:
             finally:
                 _SCRATCH.give(tmp)
 
-        _blocks_in_threads(group, -(-n_blocks // TABLE_GROUP_BLOCKS))
+        _blocks_in_threads(group, -(-n_blocks // per))
 
     def release(self) -> None:
         """Return the tables' memory to the scratch pool (the tables are not used after)."""
