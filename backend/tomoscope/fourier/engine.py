@@ -60,8 +60,9 @@ GATHER_PEAK_BYTES = 24
 """Bytes per table sample and gathered profile at the gather's peak: the gathered re and im
 (16), and half as much again of margin (the gather, ``kernels.gather_lanes``, makes no
 temporary; numpy's fancy indexing, before it, made one of 8)."""
-SERIAL_BELOW = 8
-"""Fewer profiles than this run on one thread."""
+SERIAL_BELOW = 2
+"""Fewer profiles than this (one) run on one thread, lanes of nodes; two or more run in lanes of
+profiles (a set of 2-7 in one block of 8 lanes: faster than the node kernel from two on)."""
 
 
 @dataclass
