@@ -128,3 +128,19 @@ def test_scratch_pool_lends_each_buffer_to_one_caller_at_a_time() -> None:
     assert any(x is d for x in pool.idle)
     pool.give(np.empty(2000))  # bigger than the bound: not kept
     assert sum(x.nbytes for x in pool.idle) <= pool.keep
+
+
+def test_prime_leaves_a_whole_chunk_of_table_memory_and_the_phase_table() -> None:
+    """engine.prime (run by the server after the kernels are compiled) leaves one chunk's χ
+    tables at the widest asterism in the scratch pool, and the phase table in its cache."""
+    engine._SCRATCH.clear()
+    engine._PHASES.clear()
+    system = SystemConfig()
+    engine.prime(H, system, 6.0)
+    geo = engine.layer_geometry(H, system)
+    hs = geo.stretched_m[geo.sensed]
+    du, n_table = engine._table_spacing(float(hs.max()), 6.0, system.cutoff_frequency)
+    chunk = min(engine.PROFILE_CHUNK, engine.chunk_rows(n_table))
+    biggest = sorted((b.nbytes for b in engine._SCRATCH.idle), reverse=True)
+    assert len(biggest) >= 2 and biggest[1] >= chunk * n_table * 8  # re and im of a chunk
+    assert len(engine._PHASES) == 1

@@ -211,6 +211,9 @@ def remove_temporaries(directory: Path) -> list[Path]:
 JOB_CHUNK_SIZE = 1024
 """Profiles per chunk of a job's build: progress is reported, and cancellation and shutdown
 are seen, after each (a fraction of a second on the default database)."""
+PRIME_ASTERISM_ARCMIN = 6.0
+"""Widest asterism the engine is primed for at start: the what-if slider's and the percentile
+track's right end."""
 INTERACTIVE_EVALUATIONS = 50_000
 """Jobs of at most this many evaluations (profiles × asterisms; the default database at one or
 a few diameters, seconds of work a user waits for) use every core; larger ones leave one."""
@@ -439,10 +442,22 @@ class JobManager:
 
             self.warm_up_s = warm_up()
             log.info("engine kernels ready in %.1f s", self.warm_up_s)
+            self._prime()
         except Exception:  # the requests that need the engine will report it
             log.warning("engine warm-up failed", exc_info=True)
         finally:
             self.warm.set()
+
+    def _prime(self) -> None:
+        """The default database's phase table and table memory made ahead (engine.prime), so
+        that the first what-if over it does not pay them."""
+        from tomoscope.fourier.engine import prime
+
+        entry = self.registry.get("default")
+        if entry is None:
+            return
+        seconds = prime(entry.db.profiles.heights_m, entry.db.system, PRIME_ASTERISM_ARCMIN)
+        log.info("engine primed for the default database in %.2f s", seconds)
 
     def shutdown(self) -> None:
         """Stop: queued jobs are not started, a running build stops at its next chunk (its

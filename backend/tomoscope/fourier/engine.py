@@ -758,6 +758,23 @@ def _cached_on_disk(dispatcher: Any) -> bool:
         return False
 
 
+def prime(heights_m: ArrayLike, system: SystemConfig | None = None,
+          asterism_max_arcmin: float = 6.0) -> float:
+    """Make ahead, for an altitude grid, what the first large evaluation on it would make: the
+    phase table up to ``asterism_max_arcmin`` (shorter tables are its first columns) and one
+    chunk's table memory, its products' temporaries and a gather's copies in the scratch pool
+    (a fresh 100 MB costs 0.1-0.2 s of page faults). One evaluation of PROFILE_CHUNK smooth
+    profiles at that diameter; returns the seconds it took."""
+    import time
+
+    t0 = time.perf_counter()
+    h = np.asarray(heights_m, dtype=float)
+    j = np.full((PROFILE_CHUNK, h.size), 1e-13 / max(h.size, 1))
+    j[::2] *= np.linspace(0.2, 3.0, h.size)  # two shapes: some refined, so a gather happens
+    tomographic_error(h, j, system, [asterism_max_arcmin])
+    return time.perf_counter() - t0
+
+
 _WARM_EVEN = (*unrolled.CENTROSYMMETRIC_LANES, unrolled.MAX_UNROLLED + 2)
 _WARM_ODD = (*unrolled.GENERAL_LANES, unrolled.MAX_UNROLLED + 1)
 """Numbers of stars whose evaluation runs every kernel of the default path: each written-out
