@@ -55,6 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"warm-up (compile or cache load): {warm_up():.1f} s")
     gen = generate_paranal().subset(slice(0, args.profiles))
     print(f"{args.profiles} default profiles x {len(gen.heights_m)} layers x Θ = {ast} arcmin")
+    run(gen, SystemConfig(), ast)  # untimed: the first call makes the tables' memory and plans
     ref, lev = run(gen, SystemConfig(), ast)
     print(f"{'system':<18} {'µs/eval':>9} {'ratio to 6 LGS':>15}   profiles at level 2 / 3 / 4 / 5")
     print(f"{'6 LGS (reference)':<18} {ref * 1e6:9.1f} {1.0:15.2f}   {lev[2:].tolist()}")
