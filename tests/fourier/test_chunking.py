@@ -144,3 +144,23 @@ def test_prime_leaves_a_whole_chunk_of_table_memory_and_the_phase_table() -> Non
     biggest = sorted((b.nbytes for b in engine._SCRATCH.idle), reverse=True)
     assert len(biggest) >= 2 and biggest[1] >= chunk * n_table * 8  # re and im of a chunk
     assert len(engine._PHASES) == 1
+
+
+def test_blas_limit_of_overlapping_users_is_restored_by_the_last_one_out() -> None:
+    """Engine calls in two threads overlap: BLAS stays on one thread until both are done, then
+    gets its own count back (restoring per user, out of order, would leave it wrong)."""
+    from threadpoolctl import threadpool_info
+
+    def blas_threads() -> list[int]:
+        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+    before = blas_threads()
+    assert before, "numpy's BLAS is loaded"
+    a, b = engine._SingleThreadedBlas(), engine._SingleThreadedBlas()
+    a.__enter__()
+    b.__enter__()
+    assert blas_threads() == [1] * len(before)
+    a.__exit__(None, None, None)  # the first one out: the other still runs
+    assert blas_threads() == [1] * len(before)
+    b.__exit__(None, None, None)
+    assert blas_threads() == before

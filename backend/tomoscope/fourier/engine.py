@@ -290,19 +290,31 @@ def _padded(cols: NDArray[np.int64], lanes: int) -> NDArray[np.int64]:
     return np.concatenate([cols, np.full(pad, cols[-1])]) if pad else cols
 
 
-_BLAS = None
+_BLAS: dict[str, Any] = {"controller": None, "limit": None, "users": 0}
 _BLAS_LOCK = threading.Lock()
 
 
-def _single_threaded_blas() -> Any:
-    """A context in which BLAS runs on the calling thread only (threadpoolctl)."""
-    global _BLAS
-    with _BLAS_LOCK:
-        if _BLAS is None:
-            from threadpoolctl import ThreadpoolController
+class _SingleThreadedBlas:
+    """A context in which BLAS runs on the calling thread only (threadpoolctl). BLAS's thread
+    count is one setting for the whole process: the first of concurrent users sets it, the last
+    one out restores it (one ``limit`` each would restore it out of order)."""
 
-            _BLAS = ThreadpoolController()
-    return _BLAS.limit(limits=1, user_api="blas")
+    def __enter__(self) -> None:
+        with _BLAS_LOCK:
+            if _BLAS["users"] == 0:
+                if _BLAS["controller"] is None:
+                    from threadpoolctl import ThreadpoolController
+
+                    _BLAS["controller"] = ThreadpoolController()
+                _BLAS["limit"] = _BLAS["controller"].limit(limits=1, user_api="blas")
+            _BLAS["users"] += 1
+
+    def __exit__(self, *exc: Any) -> None:
+        with _BLAS_LOCK:
+            _BLAS["users"] -= 1
+            if _BLAS["users"] == 0:
+                _BLAS["limit"].restore_original_limits()
+                _BLAS["limit"] = None
 
 
 def _table_threads() -> int:
@@ -323,7 +335,7 @@ def _blocks_in_threads(fn: Any, n_blocks: int) -> None:
     have the cores to themselves.
     """
     n_threads = min(_table_threads(), n_blocks)
-    with _single_threaded_blas():
+    with _SingleThreadedBlas():
         if n_threads <= 1:
             for b in range(n_blocks):
                 fn(b)
@@ -395,7 +407,7 @@ class _Tables:
     im: NDArray[np.float64]
 
     def __init__(self, js: NDArray[np.float64], cos_t: NDArray[np.float64],
-                 sin_t: NDArray[np.float64], previous: _Tables | None = None) -> None:
+                 sin_t: NDArray[np.float64]) -> None:
         n_rows = js.shape[0]
         self.n_rows = n_rows
         self.lanes = _lane_count(n_rows) if n_rows >= SERIAL_BELOW else 1
@@ -403,14 +415,8 @@ class _Tables:
         n_blocks = cols.size // self.lanes
         n_table = cos_t.shape[1]
         shape = (n_blocks, n_table, self.lanes)
-        p = previous
-        if p is not None and p.re.shape[1:] == shape[1:] and p.re.shape[0] >= n_blocks:
-            # the previous chunk's memory, already mapped (~100 MB per chunk of 1024 profiles)
-            self.re, self.im = p.re[:n_blocks], p.im[:n_blocks]
-        else:
-            if p is not None:
-                p.release()
-            self.re, self.im = _SCRATCH.take(shape), _SCRATCH.take(shape)
+        # memory already mapped: the previous chunk's or an earlier call's (~100 MB per chunk)
+        self.re, self.im = _SCRATCH.take(shape), _SCRATCH.take(shape)
         cos_tt, sin_tt = cos_t.T, sin_t.T
         lanes = self.lanes
 
@@ -698,15 +704,14 @@ def tomographic_error(
     general = kernel == "general"
 
     live = np.flatnonzero(~blind)
-    tables: _Tables | None = None
     step = chunk_rows(n_table)
-    try:
-        for c0 in range(0, live.size, step):
-            if cancelled is not None and cancelled():
-                raise Cancelled()
-            rows = live[c0 : c0 + step]
-            tables = _Tables(js[rows], cos_t, sin_t, tables)
-            jt = j_tot[rows]
+    for c0 in range(0, live.size, step):
+        if cancelled is not None and cancelled():
+            raise Cancelled()
+        rows = live[c0 : c0 + step]
+        tables = _Tables(js[rows], cos_t, sin_t)
+        jt = j_tot[rows]
+        try:
             for ia in range(ast.size):
                 a = float(ast[ia])
 
@@ -718,9 +723,8 @@ def tomographic_error(
 
                 vt, vn, e, lv_ = _refine(evaluate, rows.size, rtol)
                 var_t[rows, ia], var_n[rows, ia], est[rows, ia], lev[rows, ia] = vt, vn, e, lv_
-    finally:
-        if tables is not None:
-            tables.release()  # its memory, mapped, for the next call
+        finally:
+            tables.release()  # its memory, mapped, for the next chunk or call
 
     to_nm = system.wavelength_m * 1e9 / (2.0 * np.pi)
     var_t = np.maximum(var_t, 0.0)
