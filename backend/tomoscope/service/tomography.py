@@ -68,10 +68,20 @@ def _system_dict(system: SystemConfig) -> dict[str, Any]:
 def build_system(overrides: SystemIn | None, base: SystemConfig | None = None,
                  loc: Loc = ("system",)) -> SystemConfig:
     """The full system: ``base`` (the reference system) with the overrides given."""
-    values = _system_dict(base or _REFERENCE)
     given = overrides.model_dump(exclude_unset=True) if overrides is not None else {}
     # null means "the reference value", except for the LGS altitude, where it means NGS
     given = {k: v for k, v in given.items() if v is not None or k == "lgs_altitude_m"}
+    # the items of a list mostly give the same overrides: the system is made once for them
+    # (the type is in the key, so that 2 and 2.0 stay what they were given as)
+    key = tuple(sorted((k, type(v).__name__, v) for k, v in given.items()))
+    return _build_system(base or _REFERENCE, key, tuple(loc))
+
+
+@functools.lru_cache(maxsize=256)
+def _build_system(base: SystemConfig, key: tuple[tuple[str, str, Any], ...],
+                  loc: Loc) -> SystemConfig:
+    values = _system_dict(base)
+    given = {k: v for k, _, v in key}
     values.update(given)
     if values["subaperture_m"] > values["telescope_diameter_m"]:
         name = "subaperture_m" if "subaperture_m" in given else "telescope_diameter_m"
@@ -131,9 +141,8 @@ def _check_profile(req: TomographyRequest, limits: Limits) -> tuple[NDArray[np.f
     if j.size != h.size:
         raise InvalidRequest.one((*loc, name), (
             f"has {j.size} values but heights_m has {h.size}"))
-    bad = np.flatnonzero(np.diff(h) <= 0)
-    if bad.size:
-        i = int(bad[0]) + 1
+    if h.size > 1 and not (h[1:] > h[:-1]).all():
+        i = int(np.flatnonzero(~(h[1:] > h[:-1]))[0]) + 1
         raise InvalidRequest.one((*loc, "heights_m", i), (
             f"altitudes must be strictly increasing: {h[i]:g} m follows {h[i - 1]:g} m"))
     if not j.sum() > 0:
@@ -147,10 +156,11 @@ def _check_profile(req: TomographyRequest, limits: Limits) -> tuple[NDArray[np.f
 
 def parse_one(obj: Any, limits: Limits = DEFAULT_LIMITS,
               base: SystemConfig | None = None,
-              estimates: dict[tuple[Any, ...], bounds.Estimate] | None = None) -> Parsed:
+              estimates: dict[tuple[Any, ...], Any] | None = None) -> Parsed:
     """One request object, validated and bounded (:class:`InvalidRequest` naming the field).
-    ``estimates`` keeps the work estimates of the systems and altitude grids already seen
-    (the items of a list mostly share them)."""
+    ``estimates`` keeps what depends only on the system and the altitude grid (the work
+    estimate, what its bound would blame, whether layers are above the LGS) for the items
+    already seen: the items of a list mostly share them."""
     if not isinstance(obj, dict):
         raise InvalidRequest.one((), "must be an object {profile, system} (or a list of them)",
                                  "model_type")
@@ -161,14 +171,18 @@ def parse_one(obj: Any, limits: Limits = DEFAULT_LIMITS,
     h, j = _check_profile(req, limits)
     system = build_system(req.system, base)
     key = (system, h.tobytes())
-    est = estimates.get(key) if estimates is not None else None
-    if est is None:
+    seen = estimates.get(key) if estimates is not None else None
+    if seen is None:
         est = bounds.estimate(h, system)
+        loc, why = bounds.blame(est, h, system, ("profile",), ("system",))
+        H = system.lgs_range_m
+        above = H is not None and bool(np.any(h * system.airmass >= H))
+        seen = (est, loc, why, above)
         if estimates is not None:
-            estimates[key] = est
-    loc, why = bounds.blame(est, h, system, ("profile",), ("system",))
+            estimates[key] = seen
+    est, loc, why, above = seen
     bounds.check(est, limits, loc, why)
-    return Parsed(h, j, system, lgs_warnings(h, j, system), est)
+    return Parsed(h, j, system, lgs_warnings(h, j, system) if above else [], est)
 
 
 def parse(obj: Any, limits: Limits = DEFAULT_LIMITS) -> ParsedList:
@@ -183,7 +197,7 @@ def parse(obj: Any, limits: Limits = DEFAULT_LIMITS) -> ParsedList:
             "too_long")
     items: list[Parsed] = []
     problems: list[Problem] = []
-    estimates: dict[tuple[Any, ...], bounds.Estimate] = {}
+    estimates: dict[tuple[Any, ...], Any] = {}
     for i, item in enumerate(obj):
         try:
             items.append(parse_one(item, limits, estimates=estimates))
