@@ -82,7 +82,7 @@ def test_refined_profiles_gathered_in_pieces_give_the_same_errors(
 
     db = load_database(default_database_path())
     h, j = db.profiles.heights_m, db.profiles.cn2dh[:300]
-    system = SystemConfig(n_lgs=7)  # at 4′ a quarter of the default profiles refine
+    system = SystemConfig(n_lgs=7)  # at 4′ about a sixth of the default profiles refine
     whole = tomographic_error(h, j, system, [4.0])
     assert (whole.level > 2).sum() > 20  # the refinement (a subset of the chunk) is exercised
     monkeypatch.setattr(engine, "GATHER_ROWS", 16)  # pieces of 16, the last one maybe < 8

@@ -35,7 +35,7 @@ from tomoscope.fourier.reference import REG_FLOOR
 from tomoscope.fourier.spectrum import piston_filter, sh_response2, von_karman_unit_psd
 from tomoscope.fourier.system import ARCMIN, MAX_ASTERISM_ARCMIN, SystemConfig, SystemConfigError
 
-ENGINE_VERSION = "2.1.0"
+ENGINE_VERSION = "2.2.0"
 """Changes whenever a result of the engine changes; error databases store it (staleness)."""
 
 START_LEVEL = 1

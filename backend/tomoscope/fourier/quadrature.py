@@ -31,7 +31,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 ORDERS = (4, 6, 9, 13, 19, 28)
-"""Gauss nodes per outer octave in radius and per 30° of angle, by level."""
+"""Gauss nodes per outer octave in radius and per 30° of angle, by level (the angular ones
+× :func:`angular_scale`, 2 from seven guide stars on)."""
 MAX_LEVEL = len(ORDERS) - 1
 GRADING_DEPTH = 12
 """Annuli are octaves from fc down to fc/2^GRADING_DEPTH, plus the disk inside."""
@@ -43,6 +44,13 @@ INNER_ANGULAR = 2
 order/4 at the finer levels, so that every part of the rule converges)."""
 CORNER_RADIAL_FRACTION = 0.5
 """Radial nodes of a corner panel, as a fraction of the order."""
+MANY_STARS = 7
+MANY_STARS_ANGULAR = 2.0
+"""From MANY_STARS guide stars on, the outer annuli and the corners get MANY_STARS_ANGULAR ×
+the angular nodes of the order. With more pairs of stars R(f) has more structure in angle
+between the mirror lines: at the plain orders a quarter to a third of the default profiles
+were refined to levels 4-5 with seven or eight stars, with twice the angular nodes nearly all
+are accepted at level 2, which costs less and is more accurate (docs/engine.md)."""
 
 
 @dataclass(frozen=True)
@@ -79,7 +87,12 @@ def mirror_angles(n_stars: int) -> NDArray[np.float64]:
     return np.array(edges)
 
 
-def _angular_nodes(order: int, width: float, minimum: int = 2) -> int:
+def angular_scale(n_stars: int) -> float:
+    """Factor of the angular nodes of the outer annuli and the corners for K guide stars."""
+    return MANY_STARS_ANGULAR if n_stars >= MANY_STARS else 1.0
+
+
+def _angular_nodes(order: float, width: float, minimum: int = 2) -> int:
     return max(minimum, int(round(order * width / (np.pi / 6))))
 
 
@@ -98,6 +111,7 @@ def polar_rule(cutoff: float, level: int, n_stars: int = 6) -> PolarRule:
     if n_stars < 1:
         raise ValueError("n_stars must be at least 1")
     order = ORDERS[level]
+    angular_order = angular_scale(n_stars) * order
     ang = mirror_angles(n_stars)
     fxs, fys, ws = [], [], []
 
@@ -114,7 +128,7 @@ def polar_rule(cutoff: float, level: int, n_stars: int = 6) -> PolarRule:
         rr, wr = _gauss_on(n_r, edges[p], edges[p + 1])
         inner_angular = max(INNER_ANGULAR, order // 4)
         for a, b in zip(ang[:-1], ang[1:], strict=True):
-            n_th = _angular_nodes(order, b - a) if outer else max(
+            n_th = _angular_nodes(angular_order, b - a) if outer else max(
                 1, int(round(inner_angular * (b - a) / (np.pi / 6)))
             )
             tt, wt = _gauss_on(n_th, a, b)
@@ -124,7 +138,7 @@ def polar_rule(cutoff: float, level: int, n_stars: int = 6) -> PolarRule:
     ss, wss = _gauss_on(max(2, int(np.ceil(order * CORNER_RADIAL_FRACTION))), 0.0, 1.0)
     for a, b in zip(corner_edges[:-1], corner_edges[1:], strict=True):
         # at least 3 nodes: r_e(θ) = fc / max(cos θ, sin θ) is not a polynomial in θ
-        tt, wt = _gauss_on(_angular_nodes(order, b - a, 3), a, b)
+        tt, wt = _gauss_on(_angular_nodes(angular_order, b - a, 3), a, b)
         S, TH = np.meshgrid(ss, tt, indexing="ij")
         re = cutoff / np.maximum(np.cos(TH), np.sin(TH))
         R = cutoff + S * (re - cutoff)

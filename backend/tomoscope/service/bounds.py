@@ -131,11 +131,12 @@ def estimate(heights_m: NDArray[np.float64], system: SystemConfig,
     chunk_padded = LANES * math.ceil(chunk / LANES) if chunk >= engine.SERIAL_BELOW else chunk
     live = n_profiles if n_sensed else 0
     n_ast = int(ast.size)
-    # the plans of the asterisms done stay in the engine's plan cache (bounded, least recent
-    # out) while the next asterism's are made, at their peak
-    per_asterism = total_nodes * slots
-    plans = (min(PLAN_KEPT_BYTES * per_asterism * max(n_ast - 1, 0), engine.PLAN_CACHE_BYTES)
-             + PLAN_BYTES * per_asterism)
+    # the plans made stay in the engine's plan cache (bounded, least recent out) while the
+    # next one, of one level of one asterism, is made at its peak (no level below START_LEVEL
+    # is ever planned)
+    per_asterism = sum(nodes[engine.START_LEVEL:]) * slots
+    plans = (min(PLAN_KEPT_BYTES * per_asterism * n_ast, engine.PLAN_CACHE_BYTES)
+             + PLAN_BYTES * max(nodes) * slots)
     gathered = min(engine.GATHER_ROWS, chunk_padded)  # refined profiles' tables, copied
     # the products' temporaries: one group of blocks per thread (engine.TABLE_GROUP_BLOCKS)
     grouped = min(engine.TABLE_GROUP_BLOCKS * LANES, chunk_padded) * _threads()
