@@ -34,7 +34,7 @@ def cpu_model() -> str:
 def clear_engine_caches() -> None:
     """Each case starts cold (its plans and phase tables built in the call, as for a new
     request): the engine's module caches are emptied."""
-    for name in ("_NODES", "_PLANS", "_PHASES"):
+    for name in ("_NODES", "_PLANS", "_PHASES", "_SCRATCH"):
         getattr(engine, name).clear()
 
 
@@ -55,6 +55,8 @@ CASES = [
      SystemConfig(lgs_altitude_m=None, asterism_diameter_arcmin=10.0), 1),
     ("5 LGS (general kernel), 100 layers", grid(100, 24_750), SystemConfig(n_lgs=5), 16),
     ("24 LGS, 10 layers", grid(10, 20_000), SystemConfig(n_lgs=24), 1),
+    ("7 LGS x 2400 profiles, 1-6' (pooled)", grid(100, 24_750), SystemConfig(n_lgs=7), 2400,
+     [1.0, 3.0, 6.0]),
 ]
 
 
@@ -68,18 +70,19 @@ def main() -> None:
     print(f"{'case':38s} {'est MiB':>9s} {'peak MiB':>9s} {'est s':>8s} {'meas s':>8s} "
           f"{'estimate µs':>11s}")
     worst_mem = worst_time = 0.0
-    for name, h, system, n in CASES:
+    for name, h, system, n, *more in CASES:
+        ast = np.array(more[0]) if more else None
         j = rng.uniform(0.5e-14, 2e-13, size=(n, h.size))
         t0 = time.perf_counter()
-        est = bounds.estimate(h, system, n_profiles=n)
+        est = bounds.estimate(h, system, ast, n_profiles=n)
         t_est = time.perf_counter() - t0
         clear_engine_caches()
         t0 = time.perf_counter()
-        tomographic_error(h, j, system)
+        tomographic_error(h, j, system, ast)
         secs = time.perf_counter() - t0
         clear_engine_caches()
         tracemalloc.start()
-        tomographic_error(h, j, system)
+        tomographic_error(h, j, system, ast)
         _, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
         worst_mem = max(worst_mem, peak / est.bytes)

@@ -41,15 +41,29 @@ def test_small_chunks_give_the_same_errors(monkeypatch: pytest.MonkeyPatch, n_lg
     np.testing.assert_array_equal(chunked.level, whole.level)
 
 
+@pytest.mark.parametrize("pooled", [False, True])
 def test_estimate_follows_the_smaller_chunk_and_bounds_its_peak(
-        monkeypatch: pytest.MonkeyPatch) -> None:
+        monkeypatch: pytest.MonkeyPatch, pooled: bool) -> None:
     system = SystemConfig(n_lgs=3)
     j = profiles(256, seed=8)
     tomographic_error(H, j[:70], system, [4.0])  # kernels and plans made before the measure
     full = bounds.estimate(H, system, np.array([4.0]), n_profiles=256)
     monkeypatch.setattr(engine, "CHUNK_TABLE_BYTES", 1)
-    small = bounds.estimate(H, system, np.array([4.0]), n_profiles=256)
-    assert small.bytes < full.bytes
+    if not pooled:  # the chunks' tables alone
+        monkeypatch.setattr(engine, "POOL_ROWS", 0)
+        small = bounds.estimate(H, system, np.array([4.0]), n_profiles=256)
+        assert small.bytes < full.bytes
+    else:  # four chunks of 64: the refinement pool is counted beside them
+        small = bounds.estimate(H, system, np.array([4.0]), n_profiles=256)
+        monkeypatch.setattr(engine, "POOL_ROWS", 0)
+        unpooled = bounds.estimate(H, system, np.array([4.0]), n_profiles=256)
+        monkeypatch.undo()
+        monkeypatch.setattr(engine, "CHUNK_TABLE_BYTES", 1)
+        rows = min(engine.pool_rows(small.table_samples), 256)
+        assert small.bytes - unpooled.bytes == pytest.approx(rows * small.table_samples * 16,
+                                                             rel=1e-3)
+        assert rows > 0
+    engine._SCRATCH.clear()  # every buffer allocated in the call, where tracemalloc sees it
     tracemalloc.start()
     try:
         tomographic_error(H, j, system, [4.0])
@@ -61,18 +75,21 @@ def test_estimate_follows_the_smaller_chunk_and_bounds_its_peak(
 
 def test_whole_database_what_ifs_fit_a_requests_memory() -> None:
     """The slider's widest asterism (6′) and the percentile track's twelve diameters over the
-    shipped database, for 1-8 guide stars, LGS or NGS: each engine chunk within the memory a
-    request may take (a 1024-profile chunk at 6′ was estimated at 560-870 MiB and refused)."""
+    shipped database, for 1-8 guide stars, LGS or NGS: one engine call (a chunk of 1024 profiles
+    and the refinement pool) within the memory a request may take (a 1024-profile chunk at 6′
+    was estimated at 560-870 MiB and refused)."""
     from tomoscope.api.routers.whatif import TRACK_DIAMETERS
     from tomoscope.database.store import default_database_path, load_database
 
-    h = load_database(default_database_path()).profiles.heights_m
+    db = load_database(default_database_path())
+    h = db.profiles.heights_m
     limit = Limits().max_request_bytes
     for k in range(1, 9):
         for lgs in (90e3, None):
             system = SystemConfig(n_lgs=k, lgs_altitude_m=lgs)
             for ast in ([6.0], list(TRACK_DIAMETERS)):
-                est = bounds.estimate(h, system, np.array(ast), n_profiles=1024)
+                # one call over the whole database: one chunk and the refinement pool
+                est = bounds.estimate(h, system, np.array(ast), n_profiles=len(db))
                 assert est.bytes <= limit, (k, lgs, len(ast), est.bytes / 2**20)
 
 
@@ -164,3 +181,36 @@ def test_blas_limit_of_overlapping_users_is_restored_by_the_last_one_out() -> No
     assert blas_threads() == [1] * len(before)
     b.__exit__(None, None, None)
     assert blas_threads() == before
+
+
+@pytest.mark.parametrize("pool", [48, 4])
+def test_profiles_refined_in_the_pool_give_the_errors_of_their_chunk(
+        monkeypatch: pytest.MonkeyPatch, pool: int) -> None:
+    """The profiles refined past level 2 wait in the pool across chunks and are refined there
+    together: the same levels and errors as refined in their own chunk. A pool of 48 fills and
+    is refined in the middle of the call as well as at its end; one of 4 is too small for most
+    chunks (10-46 profiles to refine each), which then refine their own."""
+    from tomoscope.database.store import default_database_path, load_database
+
+    db = load_database(default_database_path())
+    h, j = db.profiles.heights_m, db.profiles.cn2dh[:640]
+    system = SystemConfig(n_lgs=7)
+    monkeypatch.setattr(engine, "PROFILE_CHUNK", 128)
+    monkeypatch.setattr(engine, "POOL_ROWS", 0)  # no pool: each chunk refines its own
+    alone = tomographic_error(h, j, system, [2.0, 4.0])
+    assert (alone.level > 2).sum() > 60
+    made: list[int] = []
+    real = engine._Pool.__init__
+
+    def spy(self, capacity, *args):  # type: ignore[no-untyped-def]
+        made.append(capacity)
+        real(self, capacity, *args)
+
+    monkeypatch.setattr(engine, "pool_rows", lambda n_table: pool)
+    monkeypatch.setattr(engine._Pool, "__init__", spy)
+    pooled = tomographic_error(h, j, system, [2.0, 4.0])
+    assert made == [pool]
+    np.testing.assert_array_equal(pooled.level, alone.level)
+    np.testing.assert_allclose(pooled.total_nm, alone.total_nm, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(pooled.rel_error_estimate, alone.rel_error_estimate, rtol=1e-9,
+                               atol=1e-15)

@@ -60,6 +60,13 @@ GATHER_PEAK_BYTES = 24
 """Bytes per table sample and gathered profile at the gather's peak: the gathered re and im
 (16), and half as much again of margin (the gather, ``kernels.gather_lanes``, makes no
 temporary; numpy's fancy indexing, before it, made one of 8)."""
+POOL_ROWS = 512
+POOL_BYTES = 48 * 1024 * 1024
+"""Profiles refined past level START_LEVEL + 1, at most, whose tables wait (copied out of their
+chunk, one row each, within POOL_BYTES) to be refined together with those of the next chunks:
+a chunk refines a few of its profiles at each asterism (7-8 of 1024 on the percentile track),
+which in blocks of eight lanes, each with its own gather, cost 4-7 × as much per node as a full
+block of 64."""
 SERIAL_BELOW = 2
 """Fewer profiles than this (one) run on one thread, lanes of nodes; two or more run in lanes of
 profiles (a set of 2-7 in one block of 8 lanes: faster than the node kernel from two on)."""
@@ -443,6 +450,14 @@ class _Tables:
 
         _blocks_in_threads(group, -(-n_blocks // per))
 
+    @classmethod
+    def holding(cls, n_rows: int, n_table: int) -> _Tables:
+        """Room for the tables of n_rows profiles, one lane per block, filled by the caller."""
+        t = cls.__new__(cls)
+        t.n_rows, t.lanes = n_rows, 1
+        t.re, t.im = _SCRATCH.take((n_rows, n_table, 1)), _SCRATCH.take((n_rows, n_table, 1))
+        return t
+
     def release(self) -> None:
         """Return the tables' memory to the scratch pool (the tables are not used after)."""
         _SCRATCH.give(self.re)
@@ -567,25 +582,50 @@ def _evaluate_nodes(tables: _Tables, todo: NDArray[np.int64], jt: NDArray[np.flo
     return out
 
 
-def _refine(
-    evaluate: Any, n_rows: int, rtol: float
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+@dataclass
+class _Refinement:
+    """Where the adaptive refinement of some rows stands: their sums at the last level
+    evaluated, its error estimates and level, the rows still to refine (``todo``) and the level
+    they go on at."""
+
+    var_t: NDArray[np.float64]
+    var_n: NDArray[np.float64]
+    est: NDArray[np.float64]
+    lev: NDArray[np.int64]
+    previous: NDArray[np.float64]
+    previous_diff: NDArray[np.float64]
+    todo: NDArray[np.int64]
+    level: int
+
+    @classmethod
+    def start(cls, n_rows: int) -> _Refinement:
+        z = np.zeros(n_rows)
+        return cls(z, z.copy(), z.copy(), np.zeros(n_rows, dtype=np.int64), z.copy(), z.copy(),
+                   np.arange(n_rows), START_LEVEL)
+
+    def take(self, todo: NDArray[np.int64]) -> _Refinement:
+        """The rows ``todo`` alone (renumbered from 0), to go on elsewhere."""
+        return _Refinement(self.var_t[todo], self.var_n[todo], self.est[todo], self.lev[todo],
+                           self.previous[todo], self.previous_diff[todo],
+                           np.arange(todo.size), self.level)
+
+
+def _refine(evaluate: Any, state: _Refinement, rtol: float, until: int = MAX_LEVEL) -> _Refinement:
     """Adaptive refinement of one chunk at one asterism: ``evaluate(level, todo)`` gives
-    (∑ w T, ∑ w N) of the rows ``todo``; returns the variances, error estimates and levels.
+    (∑ w T, ∑ w N) of the rows ``todo``; updates ``state`` (the variances, error estimates and
+    levels) level by level, through level ``until`` at the most, and returns it.
 
     Every row is evaluated at START_LEVEL and the next; it is accepted at the first level
     where half the relative difference from the level below is ≤ rtol, and past that first
     chance only when the last two differences both are (docs/engine.md, "The quadrature").
+    A refinement stopped at ``until`` goes on from its state (its ``todo`` at its ``level``)
+    with the same decisions as in one run.
     """
-    var_t = np.zeros(n_rows)
-    var_n = np.zeros(n_rows)
-    est = np.zeros(n_rows)
-    lev = np.zeros(n_rows, dtype=np.int64)
-    todo = np.arange(n_rows)
-    previous = np.zeros(n_rows)
-    previous_diff = np.zeros(n_rows)
-    level = START_LEVEL
-    while todo.size:
+    st = state
+    var_t, var_n, est, lev = st.var_t, st.var_n, st.est, st.lev
+    previous, previous_diff = st.previous, st.previous_diff
+    todo, level = st.todo, st.level
+    while todo.size and level <= until:
         out = evaluate(level, todo)
         i0 = out[:, 0] + out[:, 1]
         var_t[todo] = out[:, 0]
@@ -606,11 +646,92 @@ def _refine(
         else:
             keep = np.ones(todo.size, dtype=bool)
         if level >= MAX_LEVEL:
+            todo = todo[:0]
             break
         previous[todo] = i0
         todo = todo[keep]
         level += 1
-    return var_t, var_n, est, lev
+    st.todo, st.level = todo, level
+    return st
+
+
+def pool_rows(n_table: int) -> int:
+    """Profiles the refinement pool holds for a χ table of ``n_table`` samples: POOL_ROWS
+    within POOL_BYTES, or none when fewer than two full lane blocks would fit (each chunk then
+    refines its own profiles)."""
+    rows = min(POOL_ROWS, POOL_BYTES // (TABLE_PEAK_BYTES * max(int(n_table), 1)))
+    return int(rows) if rows >= 2 * kernels.PROFILE_LANES else 0
+
+
+class _Pool:
+    """The profiles of the chunks done that are still refined past level START_LEVEL + 1: their
+    tables (copied out of their chunk, one slot each) and, per asterism, where their refinement
+    stands. ``flush`` refines them all together, asterism by asterism, in full lane blocks."""
+
+    def __init__(self, capacity: int, n_table: int, n_asterisms: int, evaluate: Any,
+                 store: Any, rtol: float) -> None:
+        self.capacity = capacity
+        self.tables = _Tables.holding(capacity, n_table)
+        self.jt = np.empty(capacity)
+        self.used = 0
+        self.evaluate = evaluate  # (asterism index, level, tables, slots, jt) -> sums
+        self.store = store  # (asterism index, rows of the call, refinement)
+        self.rtol = rtol
+        self.waiting: list[list[tuple[NDArray[np.int64], NDArray[np.int64], _Refinement]]] = [
+            [] for _ in range(n_asterisms)]
+
+    @classmethod
+    def for_call(cls, n_profiles: int, n_table: int, n_asterisms: int, evaluate: Any,
+                 store: Any, rtol: float) -> _Pool | None:
+        rows = min(pool_rows(n_table), n_profiles)
+        return cls(rows, n_table, n_asterisms, evaluate, store, rtol) if rows else None
+
+    def add(self, tables: _Tables, jt: NDArray[np.float64], rows: NDArray[np.int64],
+            states: list[_Refinement]) -> bool:
+        """Take a chunk's profiles still to refine (``states[ia].todo``, chunk rows; ``rows``
+        the call's rows of the chunk); False when they are more than the pool holds."""
+        pending = np.unique(np.concatenate([st.todo for st in states]))
+        if pending.size > self.capacity:
+            return False
+        if self.used + pending.size > self.capacity:
+            self.flush()
+        s0, s1 = self.used, self.used + pending.size
+        b, lane = np.divmod(pending, tables.lanes)
+        kernels.gather_lanes(tables.re, tables.im, b, lane,
+                             self.tables.re[s0:s1], self.tables.im[s0:s1])
+        self.jt[s0:s1] = jt[pending]
+        slot = np.empty(rows.size, dtype=np.int64)
+        slot[pending] = np.arange(s0, s1)
+        for ia, st in enumerate(states):
+            if st.todo.size:
+                self.waiting[ia].append((rows[st.todo], slot[st.todo], st.take(st.todo)))
+        self.used = s1
+        return True
+
+    def flush(self) -> None:
+        for ia, parts in enumerate(self.waiting):
+            if not parts:
+                continue
+            rows = np.concatenate([r for r, _, _ in parts])
+            slots = np.concatenate([q for _, q, _ in parts])
+            sts = [st for _, _, st in parts]
+            st = _Refinement(
+                np.concatenate([x.var_t for x in sts]), np.concatenate([x.var_n for x in sts]),
+                np.concatenate([x.est for x in sts]), np.concatenate([x.lev for x in sts]),
+                np.concatenate([x.previous for x in sts]),
+                np.concatenate([x.previous_diff for x in sts]),
+                np.arange(rows.size), sts[0].level)
+
+            def evaluate(level: int, todo: NDArray[np.int64], ia: int = ia,
+                         slots: NDArray[np.int64] = slots) -> NDArray[np.float64]:
+                return self.evaluate(ia, level, self.tables, slots[todo], self.jt)
+
+            self.store(ia, rows, _refine(evaluate, st, self.rtol))
+        self.waiting = [[] for _ in self.waiting]
+        self.used = 0
+
+    def release(self) -> None:
+        self.tables.release()
 
 
 def _check_inputs(
@@ -705,26 +826,61 @@ def tomographic_error(
 
     live = np.flatnonzero(~blind)
     step = chunk_rows(n_table)
-    for c0 in range(0, live.size, step):
-        if cancelled is not None and cancelled():
-            raise Cancelled()
-        rows = live[c0 : c0 + step]
-        tables = _Tables(js[rows], cos_t, sin_t)
-        jt = j_tot[rows]
-        try:
-            for ia in range(ast.size):
-                a = float(ast[ia])
 
-                def evaluate(level: int, todo: NDArray[np.int64], a: float = a,
-                             t: _Tables = tables, jt: NDArray[np.float64] = jt
-                             ) -> NDArray[np.float64]:
-                    lv = _Level(system, level, a, du, n_table, general)
-                    return _evaluate(t, todo, jt, lv, kernel)
+    def evaluate(ia: int, level: int, tables: _Tables, todo: NDArray[np.int64],
+                 jt: NDArray[np.float64]) -> NDArray[np.float64]:
+        lv = _Level(system, level, float(ast[ia]), du, n_table, general)
+        return _evaluate(tables, todo, jt, lv, kernel)
 
-                vt, vn, e, lv_ = _refine(evaluate, rows.size, rtol)
-                var_t[rows, ia], var_n[rows, ia], est[rows, ia], lev[rows, ia] = vt, vn, e, lv_
-        finally:
-            tables.release()  # its memory, mapped, for the next chunk or call
+    def store(ia: int, rows: NDArray[np.int64], st: _Refinement) -> None:
+        var_t[rows, ia], var_n[rows, ia], est[rows, ia], lev[rows, ia] = (
+            st.var_t, st.var_n, st.est, st.lev)
+
+    # A chunk's profiles are evaluated at the first two levels; those refined further wait in
+    # the pool, with the next chunks', to be refined in full lane blocks (a call of one chunk
+    # refines them in the chunk, as does a chunk with more of them than the pool holds).
+    pool = (_Pool.for_call(live.size, n_table, ast.size, evaluate, store, rtol)
+            if kernel != "scalar" and live.size > step else None)
+    until = START_LEVEL + 1 if pool is not None else MAX_LEVEL
+    try:
+        for c0 in range(0, live.size, step):
+            if cancelled is not None and cancelled():
+                raise Cancelled()
+            rows = live[c0 : c0 + step]
+            tables = _Tables(js[rows], cos_t, sin_t)
+            jt = j_tot[rows]
+            try:
+                states = []
+                for ia in range(ast.size):
+
+                    def at(level: int, todo: NDArray[np.int64], ia: int = ia,
+                           t: _Tables = tables, jt: NDArray[np.float64] = jt
+                           ) -> NDArray[np.float64]:
+                        return evaluate(ia, level, t, todo, jt)
+
+                    st = _refine(at, _Refinement.start(rows.size), rtol, until)
+                    store(ia, rows, st)
+                    states.append((at, st))
+                if pool is not None and not pool.add(tables, jt, rows, [st for _, st in states]):
+                    for ia, (at, st) in enumerate(states):  # too many for the pool: here
+                        if st.todo.size:
+                            sub = st.take(st.todo)
+                            todo = st.todo
+
+                            def at_sub(level: int, q: NDArray[np.int64], at: Any = at,
+                                       todo: NDArray[np.int64] = todo) -> NDArray[np.float64]:
+                                return at(level, todo[q])
+
+                            store(ia, rows[todo], _refine(at_sub, sub, rtol))
+            finally:
+                tables.release()  # its memory, mapped, for the next chunk or call
+        if pool is not None:
+            if cancelled is not None and cancelled():
+                raise Cancelled()
+            pool.flush()
+    finally:
+        if pool is not None:
+            pool.release()
 
     to_nm = system.wavelength_m * 1e9 / (2.0 * np.pi)
     var_t = np.maximum(var_t, 0.0)

@@ -140,8 +140,12 @@ def estimate(heights_m: NDArray[np.float64], system: SystemConfig,
     gathered = min(engine.GATHER_ROWS, chunk_padded)  # refined profiles' tables, copied
     # the products' temporaries: one group of blocks per thread (engine.TABLE_GROUP_BLOCKS)
     grouped = min(engine.TABLE_GROUP_BLOCKS * LANES, chunk_padded) * _threads()
-    tables = ((CHI_BYTES * chunk_padded + engine.GATHER_PEAK_BYTES * gathered + 8 * grouped) * t
-              if live else 0)
+    # refined profiles of the chunks done wait in the pool (a call of more than one chunk);
+    # the products' temporaries live only while a chunk's tables are made, the gathered copies
+    # only after (from the same scratch buffers): the larger of the two counts
+    pooled = min(engine.pool_rows(int(min(t, 1e15))), live) if live > chunk else 0
+    tables = ((CHI_BYTES * (chunk_padded + pooled)
+               + max(engine.GATHER_PEAK_BYTES * gathered, 8 * grouped)) * t if live else 0)
     mem = BASE_BYTES + PHASE_BYTES * n_sensed * t + tables + plans
     if k % 2 == 0:
         per_node = NODE_S + SOLVE_S_CENTRO * (k // 2) ** 3

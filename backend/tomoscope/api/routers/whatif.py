@@ -14,7 +14,6 @@ standard error of a one-per-stratum sample, estimated by collapsing pairs of nei
 
 from __future__ import annotations
 
-import math
 import time
 from typing import Any
 
@@ -27,7 +26,7 @@ from tomoscope.api.deps import EnginePoolDep, EntryDep, SettingsDep, unprocessab
 from tomoscope.api.registry import DatabaseEntry
 from tomoscope.fourier import tomographic_error
 from tomoscope.fourier.system import SystemConfig
-from tomoscope.service import bounds, work
+from tomoscope.service import bounds
 from tomoscope.service.errors import InvalidRequest
 from tomoscope.service.limits import Limits
 from tomoscope.service.models import (
@@ -55,19 +54,15 @@ def _system(entry: DatabaseEntry, overrides: SystemIn | None) -> SystemConfig:
 
 def _bound(entry: DatabaseEntry, system: SystemConfig, diameters: list[float], n_profiles: int,
            limits: Limits, loc: tuple[str, ...], what: str, whole_database: bool) -> None:
-    """Refuse, before anything is computed, work over the limits: the memory of one engine chunk
-    and the time of the whole (a stratified sample is held to a request's time; the track, a
-    whole-database computation like a job, to a job's)."""
+    """Refuse, before anything is computed, work over the limits: the memory and the time of
+    the one engine call (a stratified sample is held to a request's time; the track, a
+    whole-database computation like a job, to a job's). The call's memory is that of one of
+    its chunks and of the refinement pool that its chunks share."""
     h = entry.db.profiles.heights_m
     ast = np.asarray(diameters, dtype=float)
     try:
-        chunk = bounds.estimate(h, system, ast, n_profiles=min(n_profiles, work.JOB_CHUNK))
-        bounds.check(chunk, limits, loc, what, max_seconds=math.inf)
         total = bounds.estimate(h, system, ast, n_profiles=n_profiles)
-        bounds.check(bounds.Estimate(0, total.seconds, total.table_samples, total.sensed_layers,
-                                     total.profiles, total.driver, total.driver_layer,
-                                     total.stretched_max_m),
-                     limits, loc, what,
+        bounds.check(total, limits, loc, what,
                      max_seconds=limits.max_job_seconds if whole_database else None)
     except InvalidRequest as exc:
         raise contract.unprocessable(exc, prefix=()) from None
