@@ -359,9 +359,12 @@ function draw(d) {
       legend: { orientation: "h", y: -0.25 },
     },
   };
+  // One trace type for the sample and the whole database: a switch between SVG and WebGL
+  // rebuilds the plot (~350 ms in Chromium without a GPU), an update of the WebGL one takes
+  // ~110 ms for the 10 691 profiles of the default database and ~45 ms for a sample.
   const dens = {
     data: [{
-      type: d.errors.length > 2000 && w.app.gl ? "scattergl" : "scatter", mode: "markers",
+      type: w.app.gl ? "scattergl" : "scatter", mode: "markers",
       x: d.r0.map((r) => r * 100), y: d.errors, name: `profiles${sampleNote}`,
       marker: { size: d.kind === "sample" ? 5 : 3, color: COLOURS.points, opacity: d.kind === "sample" ? 0.8 : 0.35 },
       hovertemplate: "r0 %{x:.1f} cm: %{y:.0f} nm<extra></extra>",
