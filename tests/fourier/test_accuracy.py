@@ -83,3 +83,40 @@ def test_fast_engine_within_half_a_percent_of_the_converged_reference(case, syst
         err,
         ref_uncertainty,
     )
+
+
+WIDE_CASES = [
+    # (guide stars, LGS altitude or None, asterism ′): where engines 2.1-2.2 accepted level 2
+    # with errors of 1-4 % (wide asterisms: R oscillates in angle in the octave below the four
+    # outer ones) or 0.66 % (five stars at 2′), their two first levels agreeing
+    (3, 90e3, 4.0),
+    (3, 90e3, 6.0),
+    (4, 90e3, 6.0),
+    (3, None, 6.0),
+    (6, 90e3, 6.0),
+    (5, 90e3, 2.0),
+    (3, 90e3, 9.0),
+]
+
+
+@pytest.mark.parametrize("n_lgs, lgs, asterism", WIDE_CASES)
+def test_other_systems_and_wide_asterisms_within_half_a_percent(n_lgs, lgs, asterism):
+    # default-database profiles from three nights, checked against the uniform-grid reference
+    gen = generate_paranal()
+    rows = [40, 4000, 8000]
+    s = SystemConfig(n_lgs=n_lgs, lgs_altitude_m=lgs)
+    fast = tomographic_error(gen.heights_m, gen.cn2dh[rows], s, [asterism])
+    to_nm = s.wavelength_m * 1e9 / (2 * np.pi)
+    for q, row in enumerate(rows):
+        h, j = gen.heights_m, gen.cn2dh[row]
+        n = 512
+        coarse = np.sqrt(reference_error(h, j, s, asterism, n)["total"]) * to_nm
+        while True:  # wide asterisms need the finer grids (0.4-0.7 % from 512² to 1024² at 6-9′)
+            n *= 2
+            ref = np.sqrt(reference_error(h, j, s, asterism, n)["total"]) * to_nm
+            ref_uncertainty = abs(ref / coarse - 1)
+            if ref_uncertainty < REF_SETTLED or n >= 2048:
+                break
+            coarse = ref
+        err = abs(fast.total_nm[q, 0] / ref - 1)
+        assert err + ref_uncertainty <= TOL, (row, fast.total_nm[q, 0], ref, coarse, n)

@@ -30,12 +30,18 @@ from numpy.typing import ArrayLike, NDArray
 from tomoscope.cache import MemoryCache
 from tomoscope.fourier import kernels, unrolled
 from tomoscope.fourier.geometry import layer_geometry
-from tomoscope.fourier.quadrature import MAX_LEVEL, PolarRule, polar_rule
+from tomoscope.fourier.quadrature import (
+    MAX_LEVEL,
+    MIDDLE_OCTAVES,
+    PolarRule,
+    middle_octaves,
+    polar_rule,
+)
 from tomoscope.fourier.reference import REG_FLOOR
 from tomoscope.fourier.spectrum import piston_filter, sh_response2, von_karman_unit_psd
 from tomoscope.fourier.system import ARCMIN, MAX_ASTERISM_ARCMIN, SystemConfig, SystemConfigError
 
-ENGINE_VERSION = "2.2.0"
+ENGINE_VERSION = "2.3.0"
 """Changes whenever a result of the engine changes; error databases store it (staleness)."""
 
 START_LEVEL = 1
@@ -171,8 +177,8 @@ class _NodeData:
     eps: NDArray[np.float64]
 
 
-def _node_data(system: SystemConfig, level: int) -> _NodeData:
-    rule = polar_rule(system.cutoff_frequency, level, system.n_lgs)
+def _node_data(system: SystemConfig, level: int, middle: int = MIDDLE_OCTAVES) -> _NodeData:
+    rule = polar_rule(system.cutoff_frequency, level, system.n_lgs, middle)
     f = np.hypot(rule.fx, rule.fy)
     pist = piston_filter(f, system.telescope_diameter_m)
     phi0 = von_karman_unit_psd(f**2, system.wavelength_m, system.outer_scale_m) * pist
@@ -217,8 +223,9 @@ def _plan(
         system.noise_rad2_at_science,
         system.wavelength_m,
         level,
+        middle_octaves(asterism),
     )
-    nd = _cached(_NODES, node_key, lambda: _node_data(system, level))
+    nd = _cached(_NODES, node_key, lambda: _node_data(system, level, middle_octaves(asterism)))
 
     def interpolation() -> tuple[Any, ...]:
         sl = _slots(system, asterism, general)

@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 
 from tomoscope.fourier import engine, kernels
 from tomoscope.fourier.geometry import layer_geometry
-from tomoscope.fourier.quadrature import MAX_LEVEL, polar_rule
+from tomoscope.fourier.quadrature import MAX_LEVEL, MIDDLE_OCTAVES, middle_octaves, polar_rule
 from tomoscope.fourier.system import ARCMIN, SystemConfig
 from tomoscope.service.errors import InvalidRequest, Loc
 from tomoscope.service.limits import GIB, MIB, Limits
@@ -69,9 +69,9 @@ def _threads() -> int:
 
 
 @lru_cache(maxsize=64)
-def _nodes(n_stars: int) -> tuple[int, ...]:
+def _nodes(n_stars: int, middle: int = MIDDLE_OCTAVES) -> tuple[int, ...]:
     """Quadrature nodes per level (independent of the cut-off frequency)."""
-    return tuple(polar_rule(1.0, level, n_stars).size for level in range(MAX_LEVEL + 1))
+    return tuple(polar_rule(1.0, level, n_stars, middle).size for level in range(MAX_LEVEL + 1))
 
 
 def _slots(k: int) -> int:
@@ -123,7 +123,7 @@ def estimate(heights_m: NDArray[np.float64], system: SystemConfig,
     samples = u_max * hq * POINTS_PER_PERIOD + 2 * TABLE_GUARD + 2
     t = samples if samples < 1e18 else 1e18
     k = system.n_lgs
-    nodes = _nodes(k)
+    nodes = _nodes(k, middle_octaves(theta))  # the widest asterism's, the most
     total_nodes = sum(nodes)
     slots = _slots(k)
     # the engine's chunk: PROFILE_CHUNK profiles, fewer for a long table (engine.chunk_rows)
