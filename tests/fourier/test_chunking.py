@@ -156,7 +156,8 @@ def test_prime_leaves_a_whole_chunk_of_table_memory_and_the_phase_table() -> Non
     engine.prime(H, system, 6.0)
     geo = engine.layer_geometry(H, system)
     hs = geo.stretched_m[geo.sensed]
-    du, n_table = engine._table_spacing(float(hs.max()), 6.0, system.cutoff_frequency)
+    du, n_table = engine._table_spacing(float(hs.max()), 6.0, system.cutoff_frequency,
+                                        engine._table_reach(system, 6.0, False))
     chunk = min(engine.PROFILE_CHUNK, engine.chunk_rows(n_table))
     biggest = sorted((b.nbytes for b in engine._SCRATCH.idle), reverse=True)
     assert len(biggest) >= 2 and biggest[1] >= chunk * n_table * 8  # re and im of a chunk
@@ -214,3 +215,26 @@ def test_profiles_refined_in_the_pool_give_the_errors_of_their_chunk(
     np.testing.assert_allclose(pooled.total_nm, alone.total_nm, rtol=1e-12, atol=0)
     np.testing.assert_allclose(pooled.rel_error_estimate, alone.rel_error_estimate, rtol=1e-9,
                                atol=1e-15)
+
+
+@pytest.mark.parametrize("general", [False, True])
+@pytest.mark.parametrize("n_lgs", range(1, 11))
+def test_table_reaches_every_node_and_no_further(n_lgs: int, general: bool) -> None:
+    """The χ table is made as long as u = f·v gets at the nodes of every level (fc times the
+    largest |vx| + |vy| of the slot vectors), not to the bound √2 fc Θ: 0.35-1 of it."""
+    from tomoscope.fourier.quadrature import MAX_LEVEL, polar_rule
+    from tomoscope.fourier.system import ARCMIN
+
+    system = SystemConfig(n_lgs=n_lgs)
+    theta = 6.0
+    reach = engine._table_reach(system, theta, general)
+    vecs = engine._slots(system, theta, general)["vecs"]
+    fc = system.cutoff_frequency
+    u_nodes = 0.0
+    for level in range(1, MAX_LEVEL + 1):
+        rule = polar_rule(fc, level, n_lgs)
+        u = np.abs(np.outer(rule.fx, vecs[:, 0]) + np.outer(rule.fy, vecs[:, 1]))
+        u_nodes = max(u_nodes, float(u.max()))
+    assert u_nodes <= fc * reach * (1 + 1e-12)
+    assert u_nodes >= 0.97 * fc * reach  # the corners of the square come close to it
+    assert reach <= np.sqrt(2.0) * theta * ARCMIN * (1 + 1e-12)

@@ -248,16 +248,28 @@ def chunk_rows(n_table: int) -> int:
     return int(max(kernels.PROFILE_LANES, rows // pair * pair))
 
 
-def _table_spacing(h_stretched_max: float, asterism_max_arcmin: float, cutoff: float):
+def _table_reach(system: SystemConfig, asterism_max_arcmin: float, general: bool) -> float:
+    """max(|vx| + |vy|) over the slot vectors v of the widest asterism (rad): u = f·v reaches at
+    most fc times it on the controlled square |fx|, |fy| ≤ fc. For three stars it is 0.83 of
+    √2 Θ, the bound the table was made to before (their differences are 0.87 Θ long, and none
+    lies on a diagonal of the square), for the hexagon 0.97."""
+    vecs = _slots(system, asterism_max_arcmin, general)["vecs"]
+    return float(np.abs(vecs).sum(axis=1).max()) if len(vecs) else 0.0
+
+
+def _table_spacing(h_stretched_max: float, asterism_max_arcmin: float, cutoff: float,
+                   reach: float | None = None):
     """Spacing and length of the χ table.
 
     The spacing resolves the fastest term of χ, exp(2iπ h'_max u), with POINTS_PER_PERIOD
     samples; h'_max is rounded up to a multiple of 5 km so that databases on similar grids share
-    cached interpolation plans. u = f·v reaches at most √2 fc |α_k ± α_k'| ≤ √2 fc Θ.
+    cached interpolation plans. u = f·v reaches at most fc ``reach`` (:func:`_table_reach`),
+    and in any case √2 fc |α_k ± α_k'| ≤ √2 fc Θ.
     """
     hq = 5000.0 * np.ceil(max(h_stretched_max, 1.0) / 5000.0)
     du = 1.0 / (hq * POINTS_PER_PERIOD)
-    u_max = np.sqrt(2.0) * cutoff * asterism_max_arcmin * ARCMIN
+    u_max = (np.sqrt(2.0) * cutoff * asterism_max_arcmin * ARCMIN if reach is None
+             else cutoff * reach)
     n_table = int(np.ceil(u_max / du)) + 2 * kernels.TABLE_GUARD + 2
     return du, n_table
 
@@ -825,11 +837,12 @@ def tomographic_error(
         var_t[blind] = (j_tot[blind] * np.dot(nd.rule.weights, nd.phi0))[:, None]
         lev[blind] = MAX_LEVEL
 
+    general = kernel == "general"
     du, n_table = _table_spacing(
-        float(hs.max()) if hs.size else 0.0, float(ast.max()), system.cutoff_frequency
+        float(hs.max()) if hs.size else 0.0, float(ast.max()), system.cutoff_frequency,
+        _table_reach(system, float(ast.max()), general),
     )
     cos_t, sin_t = _phase_table(hs, du, n_table)
-    general = kernel == "general"
 
     live = np.flatnonzero(~blind)
     step = chunk_rows(n_table)
