@@ -22,6 +22,7 @@ import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -250,10 +251,17 @@ def chunk_rows(n_table: int) -> int:
 
 def _table_reach(system: SystemConfig, asterism_max_arcmin: float, general: bool) -> float:
     """max(|vx| + |vy|) over the slot vectors v of the widest asterism (rad): u = f·v reaches at
-    most fc times it on the controlled square |fx|, |fy| ≤ fc. For three stars it is 0.83 of
+    most fc times it on the controlled square |fx|, |fy| ≤ fc. For three stars it is 0.84 of
     √2 Θ, the bound the table was made to before (their differences are 0.87 Θ long, and none
     lies on a diagonal of the square), for the hexagon 0.97."""
-    vecs = _slots(system, asterism_max_arcmin, general)["vecs"]
+    return asterism_max_arcmin * _reach_per_arcmin(system.n_lgs, general)
+
+
+@lru_cache(maxsize=64)
+def _reach_per_arcmin(n_lgs: int, general: bool) -> float:
+    # the slot vectors scale with Θ and depend only on the number of stars (finding them takes
+    # milliseconds: as long as a whole evaluation of one profile)
+    vecs = _slots(SystemConfig(n_lgs=n_lgs), 1.0, general)["vecs"]
     return float(np.abs(vecs).sum(axis=1).max()) if len(vecs) else 0.0
 
 
