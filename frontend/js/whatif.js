@@ -127,6 +127,51 @@ export function initWhatIf(app, hooks) {
   });
   $("#wi-track").addEventListener("click", drawTrack);
   resetSliders();
+  // after the dashboard's own plots, while the page is idle
+  const idle = window.requestIdleCallback || ((fn) => setTimeout(fn, 200));
+  idle(() => prewarm(), { timeout: 2000 });
+}
+
+/** The what-if's two plots drawn once out of sight, with a few made-up points, before the first
+ * move: a plot's first drawing with a legend, axis titles and its traces costs ~200 ms more
+ * than an update (the first sample after a move took 252-333 ms to be drawn, the later ones
+ * 113-232 ms; 125 ms with this). The card is then hidden again until the first what-if. */
+async function prewarm() {
+  if (w.shown) return;
+  const card = $("#whatif-card");
+  const plots = $("#wi-plots");
+  card.classList.add("wi-prewarm");
+  card.style.width = `${$("#histograms").clientWidth || 1000}px`;
+  card.hidden = false;
+  plots.hidden = false;
+  try {
+    const cfg = { displaylogo: false, responsive: true };
+    const layout = (x, y) => ({
+      ...baseLayout("what-if"), xaxis: { title: { text: x } }, yaxis: { title: { text: y } },
+      showlegend: true, margin: { l: 60, r: 20, t: 40, b: 70 }, legend: { orientation: "h", y: -0.25 },
+    });
+    const marker = { type: "scatter", mode: "markers", x: [15], y: [130], name: "selected" };
+    await Plotly.newPlot($("#wi-plot-hist"), [
+      { type: "bar", x: [100, 120, 140], y: [0.2, 0.5, 0.2], name: "profiles" },
+      { type: "scatter", mode: "lines", x: [120, 120], y: [0, 0.5], name: "selected" },
+    ], layout("nm", "fraction"), cfg);
+    if (!w.shown) {
+      await Plotly.newPlot($("#wi-plot-density"), [
+        { type: w.app.gl ? "scattergl" : "scatter", mode: "markers", x: [10, 15, 20], y: [100, 130, 160], name: "profiles" },
+        marker,
+      ], layout("cm", "nm"), cfg);
+    }
+  } catch (err) {
+    console.warn("what-if plots not drawn ahead:", err);
+  } finally {
+    card.classList.remove("wi-prewarm");
+    card.style.width = "";
+    if (w.shown) draw(w.shown); // a what-if came meanwhile: its answer over the made-up points
+    else {
+      card.hidden = true;
+      plots.hidden = true;
+    }
+  }
 }
 
 /** Set the sliders to the shown database's system (and its middle asterism). */

@@ -28,6 +28,11 @@ def test_slider_sample_while_moving_and_the_whole_database_on_release(page, tabl
     pid = table["ids"][5]
     open_with_profile(page, pid)
     n = len(table["ids"])
+    # the what-if's plots are drawn ahead, out of sight, and the card hidden again
+    page.wait_for_function("() => !!document.querySelector('#wi-plot-density').data")
+    page.wait_for_function("() => !document.querySelector('#whatif-card')"
+                           ".classList.contains('wi-prewarm')")
+    assert page.locator("#whatif-card").is_hidden()
     seq0 = int(page.evaluate("document.querySelector('#whatif-card').dataset.sampleSeq || 0"))
     for v in (1.2, 1.9, 2.6, 3.3):
         page.evaluate(MOVE, v)
