@@ -145,21 +145,15 @@ async function prewarm() {
   card.hidden = false;
   plots.hidden = false;
   try {
-    const cfg = { displaylogo: false, responsive: true };
-    const layout = (x, y) => ({
-      ...baseLayout("what-if"), xaxis: { title: { text: x } }, yaxis: { title: { text: y } },
-      showlegend: true, margin: { l: 60, r: 20, t: 40, b: 70 }, legend: { orientation: "h", y: -0.25 },
-    });
-    const marker = { type: "scatter", mode: "markers", x: [15], y: [130], name: "selected" };
     await Plotly.newPlot($("#wi-plot-hist"), [
       { type: "bar", x: [100, 120, 140], y: [0.2, 0.5, 0.2], name: "profiles" },
       { type: "scatter", mode: "lines", x: [120, 120], y: [0, 0.5], name: "selected" },
-    ], layout("nm", "fraction"), cfg);
+    ], histLayout("Error distribution"), PLOT_CONFIG);
     if (!w.shown) {
       await Plotly.newPlot($("#wi-plot-density"), [
         { type: w.app.gl ? "scattergl" : "scatter", mode: "markers", x: [10, 15, 20], y: [100, 130, 160], name: "profiles" },
-        marker,
-      ], layout("cm", "nm"), cfg);
+        { type: "scatter", mode: "markers", x: [15], y: [130], name: "selected" },
+      ], densityLayout("Error against r0"), PLOT_CONFIG);
     }
   } catch (err) {
     console.warn("what-if plots not drawn ahead:", err);
@@ -378,6 +372,27 @@ async function applyToDashboard() {
 
 // -- drawing ------------------------------------------------------------------------------------------
 
+const PLOT_CONFIG = { displaylogo: false, responsive: true };
+
+/** Layout of the card's two plots (drawn ahead in prewarm, then by draw). */
+function cardLayout(title, x, y) {
+  return {
+    ...baseLayout(title),
+    xaxis: { title: { text: x } },
+    yaxis: { title: { text: y } },
+    margin: { l: 60, r: 20, t: 40, b: 70 },
+    legend: { orientation: "h", y: -0.25 },
+  };
+}
+
+function histLayout(title) {
+  return { ...cardLayout(title, "total tomographic error (nm)", "fraction of profiles"), showlegend: true };
+}
+
+function densityLayout(title) {
+  return cardLayout(title, "r0 at 500 nm (cm)", "total tomographic error (nm)");
+}
+
 function draw(d) {
   w.shown = d;
   const card = $("#whatif-card");
@@ -395,14 +410,7 @@ function draw(d) {
       width: h.edges.length > 1 ? h.edges[1] - h.edges[0] : undefined, name: `profiles${sampleNote}`, marker: { color: d.kind === "sample" ? "#9bb7d4" : COLOURS.points },
       hovertemplate: "%{x:.0f} nm: %{y:.3f}<extra></extra>",
     }],
-    layout: {
-      ...baseLayout(`Error distribution${sampleNote}, Θ = ${d.c.theta.toFixed(2)}′`),
-      xaxis: { title: { text: "total tomographic error (nm)" } },
-      yaxis: { title: { text: "fraction of profiles" } },
-      showlegend: true,
-      margin: { l: 60, r: 20, t: 40, b: 70 },
-      legend: { orientation: "h", y: -0.25 },
-    },
+    layout: histLayout(`Error distribution${sampleNote}, Θ = ${d.c.theta.toFixed(2)}′`),
   };
   // One trace type for the sample and the whole database: a switch between SVG and WebGL
   // rebuilds the plot (~350 ms in Chromium without a GPU), an update of the WebGL one takes
@@ -414,13 +422,7 @@ function draw(d) {
       marker: { size: d.kind === "sample" ? 5 : 3, color: COLOURS.points, opacity: d.kind === "sample" ? 0.8 : 0.35 },
       hovertemplate: "r0 %{x:.1f} cm: %{y:.0f} nm<extra></extra>",
     }],
-    layout: {
-      ...baseLayout(`Error against r0${sampleNote}`),
-      xaxis: { title: { text: "r0 at 500 nm (cm)" } },
-      yaxis: { title: { text: "total tomographic error (nm)" } },
-      margin: { l: 60, r: 20, t: 40, b: 70 },
-      legend: { orientation: "h", y: -0.25 },
-    },
+    layout: densityLayout(`Error against r0${sampleNote}`),
   };
   if (d.selected) {
     const top = Math.max(...hist.data[0].y, 0) * 1.05;
@@ -431,10 +433,9 @@ function draw(d) {
         name: `selected ${d.selected.id}`, marker: { size: 12, symbol: "x", color: COLOURS.selected } });
     }
   }
-  const cfg = { displaylogo: false, responsive: true };
   $("#wi-plots").hidden = false; // empty until the first sample or database (not for a track alone)
-  Plotly.react($("#wi-plot-hist"), hist.data, hist.layout, cfg);
-  Plotly.react($("#wi-plot-density"), dens.data, dens.layout, cfg);
+  Plotly.react($("#wi-plot-hist"), hist.data, hist.layout, PLOT_CONFIG);
+  Plotly.react($("#wi-plot-density"), dens.data, dens.layout, PLOT_CONFIG);
   card.classList.remove("loading");
 }
 
@@ -466,7 +467,7 @@ async function drawTrack() {
       yaxis: { title: { text: "percentile of the error (%)" }, range: [0, 100] },
       margin: { l: 60, r: 20, t: 58, b: 60 },
       showlegend: false,
-    }, { displaylogo: false, responsive: true });
+    }, PLOT_CONFIG);
     div.dataset.drawn = "true";
     const moved = Math.max(...t.percentile) - Math.min(...t.percentile);
     note.textContent = `from ${t.percentile[0].toFixed(0)} % at ${fmt(t.diameters_arcmin[0])}′ to ${t.percentile.at(-1).toFixed(0)} % at ${fmt(t.diameters_arcmin.at(-1))}′ (moves ${moved.toFixed(0)} points) · computed in ${((performance.now() - t0) / 1000).toFixed(1)} s`;

@@ -54,6 +54,21 @@ reference by 0.46 %, 1024² → 2048² by 0.05 %)."""
 SYSTEMS = {"lgs": SystemConfig(), "ngs": SystemConfig(lgs_altitude_m=None, noise_rad2=0.3)}
 
 
+def settled_reference(h, j, s, asterism):  # noqa: ANN001, ANN201
+    """The uniform-grid reference (nm), from 512² doubled until it changes by less than
+    REF_SETTLED or reaches 2048²: (finest, the one before, their relative change, finest n)."""
+    to_nm = s.wavelength_m * 1e9 / (2 * np.pi)
+    n = 512
+    coarse = np.sqrt(reference_error(h, j, s, asterism, n)["total"]) * to_nm
+    while True:
+        n *= 2
+        ref = np.sqrt(reference_error(h, j, s, asterism, n)["total"]) * to_nm
+        change = abs(ref / coarse - 1)
+        if change < REF_SETTLED or n >= 2048:
+            return ref, coarse, change, n
+        coarse = ref
+
+
 @pytest.mark.parametrize("system", list(SYSTEMS))
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
 @pytest.mark.parametrize("asterism", [1.0, 4.0])
@@ -63,16 +78,7 @@ def test_fast_engine_within_half_a_percent_of_the_converged_reference(case, syst
     if system == "ngs" and not name.startswith(("eso35-median", "generated", "six")):
         pytest.skip("NGS checked on a subset to bound the run time")
     fast = tomographic_error(h, j, s, [asterism])
-    to_nm = s.wavelength_m * 1e9 / (2 * np.pi)
-    n = 512
-    coarse = np.sqrt(reference_error(h, j, s, asterism, n)["total"]) * to_nm
-    while True:
-        n *= 2
-        ref = np.sqrt(reference_error(h, j, s, asterism, n)["total"]) * to_nm
-        ref_uncertainty = abs(ref / coarse - 1)
-        if ref_uncertainty < REF_SETTLED or n >= 2048:
-            break
-        coarse = ref
+    ref, coarse, ref_uncertainty, n = settled_reference(h, j, s, asterism)
     err = abs(fast.total_nm[0] / ref - 1)
     assert err + ref_uncertainty <= TOL, (name, fast.total_nm[0], ref, coarse, n)
     # the engine's own estimate bounds its error (it is meant to be conservative), up to the
@@ -106,17 +112,9 @@ def test_other_systems_and_wide_asterisms_within_half_a_percent(n_lgs, lgs, aste
     rows = [40, 4000, 8000]
     s = SystemConfig(n_lgs=n_lgs, lgs_altitude_m=lgs)
     fast = tomographic_error(gen.heights_m, gen.cn2dh[rows], s, [asterism])
-    to_nm = s.wavelength_m * 1e9 / (2 * np.pi)
     for q, row in enumerate(rows):
-        h, j = gen.heights_m, gen.cn2dh[row]
-        n = 512
-        coarse = np.sqrt(reference_error(h, j, s, asterism, n)["total"]) * to_nm
-        while True:  # wide asterisms need the finer grids (0.4-0.7 % from 512² to 1024² at 6-9′)
-            n *= 2
-            ref = np.sqrt(reference_error(h, j, s, asterism, n)["total"]) * to_nm
-            ref_uncertainty = abs(ref / coarse - 1)
-            if ref_uncertainty < REF_SETTLED or n >= 2048:
-                break
-            coarse = ref
+        # wide asterisms need the finer grids (0.4-0.7 % from 512² to 1024² at 6-9′)
+        ref, coarse, ref_uncertainty, n = settled_reference(gen.heights_m, gen.cn2dh[row], s,
+                                                            asterism)
         err = abs(fast.total_nm[q, 0] / ref - 1)
         assert err + ref_uncertainty <= TOL, (row, fast.total_nm[q, 0], ref, coarse, n)

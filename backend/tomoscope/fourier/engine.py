@@ -215,6 +215,7 @@ def _plan(
     table, so that systems differing only in noise, wavelength, L0 or subaperture (the jobs a
     user asks for) share it.
     """
+    middle = middle_octaves(asterism)
     node_key = (
         system.cutoff_frequency,
         system.n_lgs,
@@ -224,9 +225,9 @@ def _plan(
         system.noise_rad2_at_science,
         system.wavelength_m,
         level,
-        middle_octaves(asterism),
+        middle,
     )
-    nd = _cached(_NODES, node_key, lambda: _node_data(system, level, middle_octaves(asterism)))
+    nd = _cached(_NODES, node_key, lambda: _node_data(system, level, middle))
 
     def interpolation() -> tuple[Any, ...]:
         sl = _slots(system, asterism, general)
@@ -892,14 +893,7 @@ def tomographic_error(
                 if pool is not None and not pool.add(tables, jt, rows, [st for _, st in states]):
                     for ia, (at, st) in enumerate(states):  # too many for the pool: here
                         if st.todo.size:
-                            sub = st.take(st.todo)
-                            todo = st.todo
-
-                            def at_sub(level: int, q: NDArray[np.int64], at: Any = at,
-                                       todo: NDArray[np.int64] = todo) -> NDArray[np.float64]:
-                                return at(level, todo[q])
-
-                            store(ia, rows[todo], _refine(at_sub, sub, rtol))
+                            store(ia, rows, _refine(at, st, rtol))
             finally:
                 tables.release()  # its memory, mapped, for the next chunk or call
         if pool is not None:

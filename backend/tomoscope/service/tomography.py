@@ -19,6 +19,7 @@ from pydantic import ValidationError
 
 from tomoscope.atmosphere import profile as prof
 from tomoscope.fourier.engine import ENGINE_VERSION, tomographic_error
+from tomoscope.fourier.geometry import layer_geometry
 from tomoscope.fourier.system import SystemConfig, SystemConfigError
 from tomoscope.service import bounds
 from tomoscope.service.errors import InvalidRequest, Loc, Problem, from_validation_error
@@ -99,13 +100,16 @@ def _build_system(base: SystemConfig, key: tuple[tuple[str, str, Any], ...],
         raise InvalidRequest.one((*loc, exc.field), str(exc).split(": ", 1)[-1]) from None
 
 
+def layers_above_lgs(heights_m: NDArray[np.float64], system: SystemConfig) -> NDArray[np.bool_]:
+    """The layers at or above the LGS along the line of sight, which the engine does not sense
+    (none for NGS)."""
+    return ~layer_geometry(heights_m, system).sensed
+
+
 def lgs_warnings(heights_m: NDArray[np.float64], cn2dh: NDArray[np.float64],
                  system: SystemConfig) -> list[str]:
     """The documented treatment of layers at or above the LGS, said in the answer."""
-    H = system.lgs_range_m
-    if H is None:
-        return []
-    above = heights_m * system.airmass >= H
+    above = layers_above_lgs(heights_m, system)
     if not above.any():
         return []
     share = float(cn2dh[..., above].sum() / cn2dh.sum()) if cn2dh.ndim == 1 else float("nan")
@@ -175,9 +179,7 @@ def parse_one(obj: Any, limits: Limits = DEFAULT_LIMITS,
     if seen is None:
         est = bounds.estimate(h, system)
         loc, why = bounds.blame(est, h, system, ("profile",), ("system",))
-        H = system.lgs_range_m
-        above = H is not None and bool(np.any(h * system.airmass >= H))
-        seen = (est, loc, why, above)
+        seen = (est, loc, why, bool(layers_above_lgs(h, system).any()))
         if estimates is not None:
             estimates[key] = seen
     est, loc, why, above = seen
