@@ -1,30 +1,73 @@
-"""``tomoscope tomo [FILE|-]``: the tomographic error of the profile(s) of a JSON request."""
+"""``tomoscope tomo [FILE|-]``: the tomographic error of a JSON request or of a profile file.
+
+Two inputs, one answer each:
+
+- a JSON request ``{"profile": {...}, "system": {...}}`` or a list of them (the body of
+  ``POST /api/v1/tomography``): answered by one result object, or a list in the same order;
+- a profile file of any format the importers read (``tomoscope import``): answered by a list,
+  one result per profile (and per asterism diameter), each with the profile's ``id``. The system
+  is the one the file states (a TipTop ini's telescope, zenith, outer scale, guide stars...; a
+  download's FITS header or JSON ``system``), else the reference system; ``--system`` overrides
+  it. What was taken from the file and what was left out is reported on standard error.
+
+``--asterisms 1 2 4`` answers every request or profile at each diameter (arcmin).
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import re
 import sys
+import tempfile
+from pathlib import Path
+from typing import Any
 
 from tomoscope.cli.errors import CLIError
+
+# Files whose size makes the work worth a progress bar are evaluated in chunks of this many
+# (profile, asterism) pairs: one engine call per chunk and system.
+CHUNK = 1024
+_INI_SECTION = re.compile(rb"^\[[A-Za-z_][A-Za-z0-9_ ]*\]\s*$")
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "tomo",
-        help="tomographic error of one profile (or a list) given as JSON",
+        help="tomographic error of a JSON request, or of every profile of a profile file",
         description=(
-            'Reads {"profile": {"heights_m": [...], "cn2dh": [...]}, "system": {...}} (or a list '
-            "of them) from FILE or standard input and prints the errors as JSON. See DESIGN.md "
-            "section 6 for the fields."
+            'FILE is a JSON request {"profile": {"heights_m": [...], "cn2dh": [...]}, '
+            '"system": {...}} (or a list of them), answered by the errors as JSON (one object, '
+            "or a list in order); or a profile file of any format `tomoscope import` reads "
+            "(Stereo-SCIDAR text, CSV, FITS, TipTop ini, JSON as `tomoscope import --out` and "
+            "the API's download write it), answered by a list with one object per profile and "
+            "asterism, each with the profile's id, for the system the file states (a TipTop "
+            "ini's, a FITS or JSON download's; the reference system otherwise). What was "
+            "taken from the file is reported on standard error. Fields: docs/api.md."
         ),
     )
-    p.add_argument("file", nargs="?", default="-", help="request file, or - for standard input")
+    p.add_argument("file", nargs="?", default="-",
+                   help="request or profile file (or a folder of TipTop ini files or of "
+                   "Stereo-SCIDAR nights), or - for standard input")
+    p.add_argument("--asterisms", type=_asterism, nargs="+", default=None, metavar="ARCMIN",
+                   help="answer at each of these asterism diameters (arcmin), e.g. 1 2 4 "
+                   "(default: the request's, or the file's)")
+    p.add_argument("--system", type=_system_json, default=None, metavar="JSON",
+                   help="overrides of the system for a profile file, as the request's system "
+                   'object, e.g. \'{"n_lgs": 4, "zenith_deg": 30}\'; they win over the file\'s')
+    p.add_argument("--input-format", default=None, metavar="FORMAT",
+                   help="format of a profile file (default: detected), one of "
+                   "`tomoscope import --input-format`'s")
+    p.add_argument("--quiet", action="store_true",
+                   help="no report of what was read from a profile file")
     p.add_argument("--indent", type=int, default=None, help="pretty-print with this indent")
     p.add_argument("--max-requests", type=_positive_int, default=None, metavar="N",
-                   help="longest list accepted (default 100, the web API's limit)")
+                   help="longest list accepted (default for a request: 100, the web API's "
+                   "limit; for a profile file: none), profiles × asterisms for a file")
     p.add_argument("--max-seconds", type=_positive_float, default=None, metavar="S",
-                   help="longest estimated evaluation accepted (default 20, the web API's)")
+                   help="longest estimated evaluation accepted (default for a request: 20, "
+                   "the web API's; for a profile file: none)")
     p.set_defaults(func=run)
 
 
@@ -48,37 +91,70 @@ def _positive_float(text: str) -> float:
     return x
 
 
-def run(args: argparse.Namespace) -> int:
-    import dataclasses
+def _asterism(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0 <= x < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return x
 
-    from tomoscope.service import tomography
+
+def _system_json(text: str) -> dict[str, Any]:
+    try:
+        value = json.loads(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"not JSON: {exc}") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError("must be a JSON object of system fields")
+    return value
+
+
+def _read_input(name: str) -> bytes | None:
+    """The bytes of FILE or standard input; None for a folder."""
+    if name != "-" and os.path.isdir(name):
+        return None
+    try:
+        if name == "-":
+            return sys.stdin.buffer.read()
+        with open(name, "rb") as fh:
+            return fh.read()
+    except OSError as exc:
+        raise CLIError(f"cannot read {name}: {exc.strerror or exc}") from None
+
+
+def is_request(data: bytes) -> tuple[bool, Any]:
+    """Whether ``data`` is meant as a JSON request, and its decoded value when it decodes.
+
+    A JSON object with ``heights_m`` and no ``profile`` is a profile file (the tool's own JSON);
+    text that does not decode is a request gone wrong if it opens as JSON does (``{``, ``[``
+    other than an ini section header) or is empty, and a profile file otherwise.
+    """
     from tomoscope.service.errors import InvalidRequest
     from tomoscope.service.jsonio import decode_json
-    from tomoscope.service.limits import DEFAULT_LIMITS
 
-    limits = DEFAULT_LIMITS
-    if args.max_requests is not None:
-        limits = dataclasses.replace(limits, max_profiles_per_request=args.max_requests)
-    if args.max_seconds is not None:
-        limits = dataclasses.replace(limits, max_request_seconds=args.max_seconds)
+    if data.startswith((b"SIMPLE  =", b"\x1f\x8b", b"BZh")):
+        return False, None
+    try:
+        value = decode_json(data)
+    except InvalidRequest:
+        head = data.lstrip(b"\xef\xbb\xbf \t\r\n")
+        first_line = head.split(b"\n", 1)[0].strip()
+        if not head or (head[:1] in (b"{", b"[") and not _INI_SECTION.match(first_line)):
+            return True, None
+        return False, None
+    if isinstance(value, dict) and "heights_m" in value and "profile" not in value:
+        return False, value
+    return True, value
 
-    try:
-        if args.file == "-":
-            data = sys.stdin.buffer.read()
-        else:
-            with open(args.file, "rb") as fh:
-                data = fh.read()
-    except OSError as exc:
-        raise CLIError(f"cannot read {args.file}: {exc.strerror or exc}") from None
-    try:
-        parsed = tomography.parse(decode_json(data), limits)
-        answer = tomography.answer(parsed, tomography.evaluate(parsed))
-    except InvalidRequest as exc:
-        hint = {"too_long": " (--max-requests raises it)",
-                "work_limit": " (--max-seconds raises it)"}
-        kind = exc.problems[0].type
-        extra = hint.get(kind, "") if exc.problems[0].loc == () else ""
-        raise CLIError(f"{exc}{extra}") from None
+
+def run(args: argparse.Namespace) -> int:
+    data = _read_input(args.file)
+    request = False
+    if data is not None and args.input_format is None:
+        request, _ = is_request(data)
+    answer = _run_request(args, data) if request and data is not None else _run_file(args, data)
     try:
         # json.dumps encodes in C (json.dump to a stream runs the pure-Python encoder)
         sys.stdout.write(json.dumps(answer, indent=args.indent))
@@ -87,3 +163,160 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:  # a closed pipe, a full disk behind a redirection
         raise CLIError(f"cannot write the answer: {exc.strerror or exc}") from None
     return 0
+
+
+def _limits(args: argparse.Namespace, file: bool) -> Any:
+    import dataclasses
+
+    from tomoscope.service.limits import DEFAULT_LIMITS
+
+    limits = DEFAULT_LIMITS
+    if file:  # a file is the user's own work on their own machine: no list bound by default
+        limits = dataclasses.replace(limits, max_profiles_per_request=2**62,
+                                     max_request_seconds=float("inf"))
+    if args.max_requests is not None:
+        limits = dataclasses.replace(limits, max_profiles_per_request=args.max_requests)
+    if args.max_seconds is not None:
+        limits = dataclasses.replace(limits, max_request_seconds=args.max_seconds)
+    return limits
+
+
+def _with_asterisms(obj: Any, asterisms: list[float]) -> list[Any]:
+    """Every request of ``obj`` at each diameter, request by request."""
+    items = obj if isinstance(obj, list) else [obj]
+    out = []
+    for item in items:
+        for a in asterisms:
+            if isinstance(item, dict) and isinstance(item.get("system", {}), dict | None):
+                system = dict(item.get("system") or {})
+                system["asterism_diameter_arcmin"] = a
+                out.append({**item, "system": system})
+            else:
+                out.append(item)  # refused by the parser, naming it
+    return out
+
+
+def _run_request(args: argparse.Namespace, data: bytes) -> Any:
+    from tomoscope.service import tomography
+    from tomoscope.service.errors import InvalidRequest
+    from tomoscope.service.jsonio import decode_json
+
+    if args.system is not None:
+        raise CLIError("--system: goes with a profile file; a request carries its own system")
+    limits = _limits(args, file=False)
+    try:
+        obj = decode_json(data)
+        if args.asterisms:
+            obj = _with_asterisms(obj, args.asterisms)
+        parsed = tomography.parse(obj, limits)
+        return tomography.answer(parsed, tomography.evaluate(parsed))
+    except InvalidRequest as exc:
+        hint = {"too_long": " (--max-requests raises it)",
+                "work_limit": " (--max-seconds raises it)"}
+        kind = exc.problems[0].type
+        extra = hint.get(kind, "") if exc.problems[0].loc == () else ""
+        raise CLIError(f"{exc}{extra}") from None
+
+
+def _read_file(args: argparse.Namespace, data: bytes | None) -> Any:
+    from tomoscope.atmosphere.formats.common import ProfileFormatError
+    from tomoscope.service.profile_files import read_profile_file
+
+    tmp: str | None = None
+    path = args.file
+    if args.file == "-":
+        assert data is not None
+        with tempfile.NamedTemporaryFile(prefix="tomoscope-stdin-", delete=False) as fh:
+            fh.write(data)
+            tmp = path = fh.name
+    try:
+        return read_profile_file(path, args.input_format)
+    except (ProfileFormatError, ValueError, OSError) as exc:
+        raise CLIError(str(exc)) from None
+    finally:
+        if tmp is not None:
+            os.unlink(tmp)
+
+
+def _say(lines: list[str]) -> None:
+    for line in lines:
+        print(f"tomoscope tomo: {line}", file=sys.stderr)
+
+
+def _run_file(args: argparse.Namespace, data: bytes | None) -> list[dict[str, Any]]:
+    from tomoscope.database.build import terminal_progress
+    from tomoscope.service import tomography
+    from tomoscope.service.errors import InvalidRequest, dotted
+
+    pf = _read_file(args, data)
+    name = "standard input" if args.file == "-" else args.file
+    report = pf.report
+    lines = [f"{name}: {pf.format}, {len(pf.ids)} profiles of {pf.heights_m.size} layers"]
+    if report is not None and report.n_dropped:
+        lines += [f"dropped, {why}: {n}" for why, n in report.dropped.items()]
+    if report is not None:
+        lines += [f"guessed: {g}" for g in report.guessed]
+    lines += [f"system: {t}" for t in pf.taken] or [
+        "system: the file states none; the reference system" + (
+            " with --system" if args.system else "")]
+    lines += [f"not taken: {t}" for t in pf.ignored]
+    if args.system:
+        lines.append(f"system: {', '.join(sorted(args.system))} from --system")
+    asterisms = args.asterisms or pf.asterisms_arcmin
+    if args.asterisms:
+        lines.append(f"asterisms: {', '.join(f'{a:g}' for a in asterisms)} arcmin from "
+                     "--asterisms")
+    if not args.quiet:
+        _say(lines)
+
+    limits = _limits(args, file=True)
+    cli_system = dict(args.system or {})
+    n_ast = len(asterisms) if asterisms else 1
+    total = len(pf.ids) * n_ast
+    if total > limits.max_profiles_per_request:
+        raise CLIError(f"{total} profiles × asterisms, more than --max-requests "
+                       f"{limits.max_profiles_per_request}")
+    h = pf.heights_m.tolist()
+
+    def source(field: str) -> str:
+        if field in cli_system:
+            return "--system"
+        if field == "asterism_diameter_arcmin" and args.asterisms:
+            return "--asterisms"
+        return pf.sources.get(field, "the system")
+
+    estimates: dict[tuple[Any, ...], Any] = {}
+    items: list[tomography.Parsed] = []
+    keys: list[tuple[str, float | None]] = []
+    for i, pid in enumerate(pf.ids):
+        system = {**pf.systems[i], **cli_system}
+        for a in (asterisms or [None]):
+            if a is not None:
+                system = {**system, "asterism_diameter_arcmin": a}
+            obj = {"profile": {"heights_m": h, "cn2dh": pf.cn2dh[i].tolist()},
+                   "system": system}
+            try:
+                items.append(tomography.parse_one(obj, limits, estimates=estimates))
+            except InvalidRequest as exc:
+                prob = exc.problems[0]
+                if prob.loc[:1] == ("system",) and len(prob.loc) > 1:
+                    field = str(prob.loc[1])
+                    given = json.dumps(system.get(field))
+                    raise CLIError(f"{name}: {source(field)}: {field} = {given}: "
+                                   f"{prob.msg}") from None
+                raise CLIError(f"{name}: profile {pid!r}: {dotted(prob.loc)}: {prob.msg}"
+                               ) from None
+            keys.append((pid, a))
+    secs = sum(e.seconds for e in tomography._group_estimates(items))
+    if secs > limits.max_request_seconds:
+        raise CLIError(f"about {secs:.3g} s to evaluate, over --max-seconds "
+                       f"{limits.max_request_seconds:g}")
+    results: list[Any] = []
+    with terminal_progress(desc="tomographic error") as bar:
+        for start in range(0, len(items), CHUNK):
+            chunk = tomography.ParsedList(items[start:start + CHUNK], many=True)
+            results.extend(tomography.evaluate(chunk))
+            if bar is not None and len(items) > CHUNK:
+                bar(min(start + CHUNK, len(items)), len(items))
+    return [{"id": pid, **r.model_dump(mode="json")}
+            for (pid, _), r in zip(keys, results, strict=True)]

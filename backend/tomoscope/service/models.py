@@ -1,7 +1,7 @@
 """The request and answer models: the one definition of what a request may hold.
 
 Validation is strict (DESIGN.md section 6 contract, docs/api.md): numbers are JSON numbers (no
-``true`` for 1, no ``"6"`` for 6), floats are finite, every field has a physical range, unknown
+``true`` for 1, no ``"6"`` for 6; an integer field takes ``6.0`` but not ``6.5``), floats are finite, every field has a physical range, unknown
 fields are refused. Cross-field rules (one J per altitude, increasing altitudes, the subaperture
 within the telescope) and the work bounds are checked by :mod:`tomoscope.service.tomography`
 and :mod:`tomoscope.service.bounds`, which name the field as these models do.
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import AliasChoices, BaseModel, ConfigDict, Field, StringConstraints
+from pydantic import AliasChoices, BaseModel, BeforeValidator, ConfigDict, Field, StringConstraints
 
 from tomoscope.fourier.system import MAX_ASTERISM_ARCMIN, MAX_GUIDE_STARS
 
@@ -33,6 +33,20 @@ WAVELENGTH_RANGE_M = (1.0e-7, 1.0e-4)
 MAX_ZENITH_DEG = 70.0
 
 STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+
+
+
+def _integral(value: object) -> object:
+    """A float with no fractional part (``6.0``, what numpy-based clients send for 6) as the
+    integer it is; anything else unchanged, for the strict integer check to refuse (6.5, ``"6"``,
+    ``true``, a non-finite number)."""
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    return value
+
+
+WholeNumber = Annotated[int, BeforeValidator(_integral)]
+"""An integer field: a JSON integer, or a number with no fractional part."""
 
 Height = Annotated[float, Field(ge=0, le=MAX_HEIGHT_M)]
 Strength = Annotated[float, Field(ge=0, le=MAX_CN2DH)]
@@ -68,7 +82,7 @@ class SystemIn(BaseModel):
     subaperture_m: Annotated[
         float, Field(ge=SUBAPERTURE_RANGE_M[0], le=SUBAPERTURE_RANGE_M[1])] | None = None
     dm_pitch_m: Annotated[float, Field(ge=PITCH_RANGE_M[0], le=PITCH_RANGE_M[1])] | None = None
-    n_lgs: Annotated[int, Field(ge=1, le=MAX_GUIDE_STARS)] | None = None
+    n_lgs: Annotated[WholeNumber, Field(ge=1, le=MAX_GUIDE_STARS)] | None = None
     asterism_diameter_arcmin: Asterism | None = None
     lgs_altitude_m: Annotated[
         float, Field(ge=LGS_ALTITUDE_RANGE_M[0], le=LGS_ALTITUDE_RANGE_M[1])] | None = None
@@ -119,7 +133,7 @@ class SelectRequest(BaseModel):
     theta0_pct: Percent = 50.0
     weights: dict[Literal["error", "r0", "theta0"], Weight] | None = Field(
         default=None, description="relative weights of the three distances; at least one > 0")
-    n: Annotated[int, Field(ge=1, le=200)] = 10
+    n: Annotated[WholeNumber, Field(ge=1, le=200)] = 10
     joint: bool = False
 
 
@@ -178,7 +192,7 @@ class WhatIfSampleRequest(BaseModel):
     asterism_arcmin: Asterism = Field(description="Asterism diameter Θ in arcmin")
     profile: str | None = Field(default=None, max_length=200,
                                 description="Profile whose error and percentile are wanted")
-    sample: int = Field(default=DEFAULT_SAMPLE, ge=16, le=MAX_SAMPLE,
+    sample: WholeNumber = Field(default=DEFAULT_SAMPLE, ge=16, le=MAX_SAMPLE,
                         description="Profiles in the stratified sample")
 
 

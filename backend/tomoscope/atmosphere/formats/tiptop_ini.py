@@ -18,6 +18,7 @@ import ast
 import configparser
 import math
 import re
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -77,7 +78,8 @@ def _vector(value: str, key: str, path: Path) -> np.ndarray:
     return a
 
 
-def _section(path: Path) -> tuple[dict[str, tuple[str, str]], list[str]]:
+def _config(path: Path) -> configparser.ConfigParser:
+    """The whole file, parsed (keys keep their case; no interpolation)."""
     try:
         size = path.stat().st_size
         if size > MAX_INI_BYTES:
@@ -97,18 +99,31 @@ def _section(path: Path) -> tuple[dict[str, tuple[str, str]], list[str]]:
         line = getattr(exc, "lineno", None)
         msg = str(exc).splitlines()[0][:200]
         raise ProfileFormatError(f"not an ini file ({msg})", path, line) from None
+    return cp
+
+
+def _keys(cp: configparser.ConfigParser, section: str, path: Path
+          ) -> dict[str, tuple[str, str]] | None:
+    """``lower-case key -> (key as written, value)`` of a section (any case), None if absent."""
     names = {s.lower(): s for s in cp.sections()}
-    if "atmosphere" not in names:
-        raise ProfileFormatError(f"no [atmosphere] section (sections: "
-                                 f"{', '.join(cp.sections()) or 'none'})", path,
-                                 keyword="[atmosphere]")
-    sec = cp[names["atmosphere"]]
+    if section.lower() not in names:
+        return None
     keys: dict[str, tuple[str, str]] = {}
-    for k, v in sec.items():
+    for k, v in cp[names[section.lower()]].items():
         low = k.lower()
         if low in keys:
             raise ProfileFormatError("given twice", path, keyword=k)
         keys[low] = (k, v)
+    return keys
+
+
+def _section(path: Path) -> tuple[dict[str, tuple[str, str]], list[str]]:
+    cp = _config(path)
+    keys = _keys(cp, "atmosphere", path)
+    if keys is None:
+        raise ProfileFormatError(f"no [atmosphere] section (sections: "
+                                 f"{', '.join(cp.sections()) or 'none'})", path,
+                                 keyword="[atmosphere]")
     others = [s for s in cp.sections() if s.lower() != "atmosphere"]
     return keys, others
 
@@ -204,6 +219,160 @@ def _read_one(path: Path) -> tuple[dict[str, Any], list[str], list[str], list[st
         ignored.append(f"sections {', '.join(f'[{s}]' for s in others)}: not profile data")
     j = weights[order] / total * float(prof.cn2dh_total_from_r0(r0, wavelength))
     return {"heights": heights[order], "cn2dh": j, "wind": wind}, read, guessed, ignored
+
+
+@dataclass
+class IniSystem:
+    """The AO system an ini file states, as overrides of the reference system.
+
+    ``values`` are fields of the system (``telescope_diameter_m``, ``n_lgs``...), ``sources`` the
+    ``[section] Key`` each was taken from, ``taken`` and ``ignored`` one line each, for the
+    report: what the Fourier model of the tomographic error represents is taken, the rest
+    (obscuration, the LO loop, temporal and detector terms, DMs above the ground) is named.
+    """
+
+    values: dict[str, Any] = field(default_factory=dict)
+    sources: dict[str, str] = field(default_factory=dict)
+    taken: list[str] = field(default_factory=list)
+    ignored: list[str] = field(default_factory=list)
+
+
+# Sections whose keys do not enter the tomographic error at all (named once in the report).
+_OTHER_SECTIONS = {"sources_lo": "the low-order loop", "sensor_lo": "the low-order loop",
+                   "sensor_science": "the science detector", "rtc": "the temporal terms"}
+# Keys of the sections read that the model has no place for, and why.
+_NOT_MODELLED = {
+    ("telescope", "obscurationratio"): "the model's pupil has no central obscuration",
+    ("atmosphere", "winddirection"): "directions do not enter the tomographic error",
+    ("sources_ho", "azimuth"): None,  # checked: the model spaces the stars evenly
+    ("dm", "dmheights"): None,  # checked: the model's one DM is at the ground
+}
+
+
+def _optional_vector(kv: tuple[str, str], path: Path) -> np.ndarray | None:
+    """A list of numbers, or None for ``None`` / ``[None]`` (TipTop's "compute it")."""
+    v = _literal(kv[1], kv[0], path)
+    if v is None or (isinstance(v, list | tuple) and v and all(x is None for x in v)):
+        return None
+    return _vector(kv[1], kv[0], path)
+
+
+def read_tiptop_system(path: Path) -> IniSystem:
+    """The system of one TipTop/P3 parameter file (see :class:`IniSystem`).
+
+    As P3 reads them: ``[telescope] TelescopeDiameter`` (m) and ``ZenithAngle`` (degrees);
+    ``[atmosphere] L0`` (m); ``[sources_science] Wavelength`` (m, the first if several);
+    ``[sources_HO] Zenith`` (arcsec from the axis: one entry per guide star, the asterism
+    diameter twice the radius), ``Wavelength`` and ``Height`` (m, 0 for natural guide stars);
+    ``[sensor_HO] SizeLenslets`` (m, else TelescopeDiameter / NumberLenslets) and
+    ``NoiseVariance`` (rad² at the science wavelength, P3's convention; ``[None]``, TipTop's
+    "compute it from the photons", leaves the reference noise); ``[DM] DmPitchs`` (m).
+    """
+    cp = _config(path)
+    out = IniSystem()
+
+    def key(section: str, name: str) -> tuple[str, str] | None:
+        keys = _keys(cp, section, path)
+        return None if keys is None else keys.get(name.lower())
+
+    def take(field_name: str, value: Any, section: str, kv: tuple[str, str], how: str = ""
+             ) -> None:
+        out.values[field_name] = value
+        out.sources[field_name] = f"[{section}] {kv[0]}"
+        shown = "NGS" if value is None else f"{value:g}" if isinstance(value, float) else value
+        out.taken.append(f"{field_name} = {shown} from [{section}] {kv[0]}{how}")
+
+    def first(kv: tuple[str, str], section: str, what: str) -> float:
+        v = _vector(kv[1], kv[0], path)
+        if v.size > 1 and not np.allclose(v, v[0], rtol=1e-9, atol=0):
+            out.ignored.append(f"[{section}] {kv[0]}: {v.size} values, the first taken ({what})")
+        return float(v[0])
+
+    if (kv := key("telescope", "TelescopeDiameter")) is not None:
+        take("telescope_diameter_m", _number(kv[1], kv[0], path), "telescope", kv)
+    if (kv := key("telescope", "ZenithAngle")) is not None:
+        take("zenith_deg", _number(kv[1], kv[0], path), "telescope", kv)
+    if (kv := key("atmosphere", "L0")) is not None:
+        take("outer_scale_m", _number(kv[1], kv[0], path), "atmosphere", kv)
+    lam_sci = 500e-9
+    if (kv := key("sources_science", "Wavelength")) is not None:
+        lam_sci = first(kv, "sources_science", "errors are given at one wavelength")
+        take("wavelength_m", lam_sci, "sources_science", kv)
+    for name in ("Zenith", "Azimuth"):
+        kv = key("sources_science", name)
+        if kv is not None and np.any(_vector(kv[1], kv[0], path) != 0):
+            out.ignored.append(f"[sources_science] {kv[0]}: off-axis science directions; "
+                               "the error is the on-axis one")
+    if (kv := key("sources_HO", "Zenith")) is not None:
+        zen = _vector(kv[1], kv[0], path)
+        if (zen < 0).any():
+            raise ProfileFormatError("a zenith distance is negative", path, keyword=kv[0])
+        take("n_lgs", int(zen.size), "sources_HO", kv, " (one guide star per entry)")
+        radius = float(zen.mean())
+        if not np.allclose(zen, radius, rtol=1e-6, atol=1e-9):
+            out.ignored.append(f"[sources_HO] {kv[0]}: the stars are at different distances "
+                               f"from the axis; their mean, {radius:g} arcsec, taken")
+        take("asterism_diameter_arcmin", 2 * radius / 60.0, "sources_HO", kv,
+             " (twice the radius, arcsec to arcmin)")
+        az = key("sources_HO", "Azimuth")
+        if az is not None and zen.size > 1:
+            a = np.sort(np.mod(_vector(az[1], az[0], path), 360.0))
+            steps = np.diff(np.append(a, a[0] + 360.0))
+            if a.size != zen.size or not np.allclose(steps, 360.0 / zen.size, atol=1e-6):
+                out.ignored.append(f"[sources_HO] {az[0]}: not evenly spaced; the model places "
+                                   "the stars evenly on the circle")
+    lam_wfs = None
+    if (kv := key("sources_HO", "Wavelength")) is not None:
+        lam_wfs = first(kv, "sources_HO", "one sensing wavelength")
+    if (kv := key("sources_HO", "Height")) is not None:
+        height = _number(kv[1], kv[0], path)
+        take("lgs_altitude_m", None if height == 0 else height, "sources_HO", kv,
+             " (0: natural guide stars)" if height == 0 else "")
+    if (kv := key("sensor_HO", "SizeLenslets")) is not None:
+        take("subaperture_m", first(kv, "sensor_HO", "one subaperture size"), "sensor_HO", kv)
+    elif (kv := key("sensor_HO", "NumberLenslets")) is not None:
+        diameter = out.values.get("telescope_diameter_m")
+        if diameter is not None:
+            n = first(kv, "sensor_HO", "one lenslet array")
+            if n >= 1:
+                take("subaperture_m", float(diameter) / n, "sensor_HO", kv,
+                     " (TelescopeDiameter / NumberLenslets)")
+    if (kv := key("sensor_HO", "NoiseVariance")) is not None:
+        nv = _optional_vector(kv, path)
+        if nv is None:
+            out.ignored.append(f"[sensor_HO] {kv[0]} = None: TipTop computes the noise from the "
+                               "photons and the detector; the reference noise is used")
+        else:
+            if (nv < 0).any():
+                raise ProfileFormatError("a noise variance is negative", path, keyword=kv[0])
+            if nv.size > 1 and not np.allclose(nv, nv[0], rtol=1e-9, atol=0):
+                out.ignored.append(f"[sensor_HO] {kv[0]}: one value per star; their mean taken")
+            # P3 takes NoiseVariance in rad² at the science wavelength: kept as the same
+            # variance stated at the sensing wavelength (the model scales it back as λ⁻²)
+            lam = lam_wfs if lam_wfs is not None else lam_sci
+            take("noise_rad2", float(nv.mean()) * (lam_sci / lam) ** 2, "sensor_HO", kv,
+                 f" (rad² at {lam_sci * 1e9:g} nm, stated at {lam * 1e9:g} nm)")
+            wl = key("sources_HO", "Wavelength") or ("Wavelength", repr(lam))
+            take("noise_wavelength_m", lam, "sources_HO" if lam_wfs else "sources_science", wl)
+    if (kv := key("DM", "DmPitchs")) is not None:
+        take("dm_pitch_m", first(kv, "DM", "one DM at the ground"), "DM", kv)
+    if (kv := key("DM", "DmHeights")) is not None:
+        dh = _vector(kv[1], kv[0], path)
+        if np.any(dh != 0):
+            out.ignored.append(f"[DM] {kv[0]} = {kv[1].strip()[:40]}: the model's one DM is at "
+                               "the ground")
+    for (section, name), why in _NOT_MODELLED.items():
+        kv = key(section, name)
+        if why is not None and kv is not None:
+            v = _literal(kv[1], kv[0], path)
+            if v not in (0, 0.0, [0], [0.0]) and not (
+                    isinstance(v, list | tuple) and all(x == 0 for x in v)):
+                out.ignored.append(f"[{section}] {kv[0]} = {kv[1].strip()[:40]}: {why}")
+    present = {s.lower(): s for s in cp.sections()}
+    for low, what in _OTHER_SECTIONS.items():
+        if low in present:
+            out.ignored.append(f"[{present[low]}]: {what}, not in the tomographic error")
+    return out
 
 
 def read_tiptop_ini(path: Path) -> _Raw:
