@@ -124,7 +124,10 @@ def test_fits_header_carries_the_system(session_client, api_db):
     assert h["GSTYPE"] == "LGS" and h["LGSALT"] == sys.lgs_altitude_m
     assert h["WFSNOISE"] == sys.noise_rad2 and h["NOISEWL"] == sys.noise_wavelength_m
     assert h["L0"] == sys.outer_scale_m and h["DMPITCH"] == sys.dm_pitch_m
-    for k, a in enumerate(api_db.errors.asterisms_arcmin):
+    # counted from 1 (docs/api.md), named as the JSON answers' total, tomography, noise
+    assert "AST0" not in h
+    for k, a in enumerate(api_db.errors.asterisms_arcmin, start=1):
         assert h[f"AST{k}"] == a
-        assert h[f"TOMO{k}"] == pytest.approx(api_db.errors.total_nm[0, k])
-        assert h[f"NOISE{k}"] == pytest.approx(api_db.errors.noise_nm[0, k])
+        assert h[f"TOTAL{k}"] == pytest.approx(api_db.errors.total_nm[0, k - 1])
+        assert h[f"TOMOG{k}"] == pytest.approx(api_db.errors.tomography_nm[0, k - 1])
+        assert h[f"NOISE{k}"] == pytest.approx(api_db.errors.noise_nm[0, k - 1])

@@ -76,7 +76,9 @@ def test_export_table_columns_and_values(built: Path, capsys) -> None:
     code, out, err = run_cli(["export", "table", "--db", str(built)], capsys)
     assert code == 0, err
     rows = list(csv.reader(io.StringIO(out)))
-    assert rows[0] == TABLE_COLUMNS + ["tomo_nm_1", "tomo_nm_0.5", "tomo_nm_4"]
+    labels = ["1", "0.5", "4"]
+    assert rows[0] == TABLE_COLUMNS + [f"{kind}_{a}" for kind in (
+        "tomo_nm", "total_nm", "tomography_nm", "noise_nm") for a in labels]
     db = load_database(built)
     assert len(rows) == 1 + len(db)
     frame = pd.read_csv(io.StringIO(out), dtype={"id": str, "time": str, "night": str},
@@ -90,6 +92,12 @@ def test_export_table_columns_and_values(built: Path, capsys) -> None:
     # the physics the table must show: wider asterism, larger error
     assert (frame["tomo_nm_4"] > frame["tomo_nm_1"]).all()
     assert (frame["tomo_nm_1"] > frame["tomo_nm_0.5"]).all()
+    # the parts under the JSON answers' names; the total is tomo_nm, in quadrature
+    for i, a in enumerate(labels):
+        np.testing.assert_array_equal(frame[f"total_nm_{a}"], frame[f"tomo_nm_{a}"])
+        np.testing.assert_array_equal(frame[f"tomography_nm_{a}"], db.errors.tomography_nm[:, i])
+        np.testing.assert_allclose(np.hypot(frame[f"tomography_nm_{a}"], frame[f"noise_nm_{a}"]),
+                                   frame[f"total_nm_{a}"], rtol=1e-12)
 
 
 def test_export_profiles_is_a_build_input(built: Path, tmp_path: Path, capsys) -> None:
@@ -129,7 +137,9 @@ def test_export_without_db_uses_the_default(small_db_path: Path, tmp_path: Path,
     monkeypatch.setenv("TOMOSCOPE_DATA_DIR", str(tmp_path))
     code, out, err = run_cli(["export", "table"], capsys)
     assert code == 0, err
-    assert out.splitlines()[0].split(",")[-3:] == ["tomo_nm_1", "tomo_nm_2", "tomo_nm_4"]
+    header = out.splitlines()[0].split(",")
+    assert [c for c in header if c.startswith("tomo_nm_")] == ["tomo_nm_1", "tomo_nm_2",
+                                                               "tomo_nm_4"]
     assert len(out.splitlines()) == 1 + len(load_database(small_db_path))
 
 

@@ -57,6 +57,12 @@ def system_cards(system: SystemConfig) -> list[tuple[str, object, str]]:
     ]
 
 
+ERROR_CARDS = (("TOTAL", "total_nm", "total error"),
+               ("TOMOG", "tomography_nm", "tomographic part"),
+               ("NOISE", "noise_nm", "noise part"))
+"""FITS card prefix, error name (as in the JSON answers), comment."""
+
+
 def profile_fits(
     meta: dict[str, str],
     heights_m: NDArray[np.float64],
@@ -82,14 +88,19 @@ def profile_fits(
     if system is not None:
         for key, value, comment in system_cards(system):
             h[key] = (value, comment)
-    for k, e in enumerate(errors[:99]):
+    # AST<k>, TOTAL<k>, TOMOG<k>, NOISE<k> for k = 1, 2, ... (the FITS habit of TTYPE1):
+    # asterism diameter, total error, its tomographic part and its noise part
+    k = 0
+    for e in errors:
         if e.get("total_nm") is None:
             continue
+        k += 1
+        if k > 99:
+            break
         h[f"AST{k}"] = (float(e["asterism_arcmin"]), "[arcmin] asterism diameter")
-        h[f"TOMO{k}"] = (float(e["total_nm"]), "[nm] tomographic error (total)")
-        for key, name in (("TOMOG", "tomography_nm"), ("NOISE", "noise_nm")):
+        for key, name, what in ERROR_CARDS:
             if e.get(name) is not None:
-                h[f"{key}{k}"] = (float(e[name]), f"[nm] {name[:-3]} part")
+                h[f"{key}{k}"] = (float(e[name]), f"[nm] {what} at AST{k}")
     out = io.BytesIO()
     fits.HDUList([fits.PrimaryHDU(), hdu]).writeto(out)
     return out.getvalue()

@@ -102,6 +102,9 @@ class ProfileDetail(BaseModel):
     wind_speed_m_s: list[float | None] | None = None
     parameters: Parameters
     errors: list[ErrorAt]
+    system: SystemModel | None = Field(
+        default=None, description="The AO system of the errors (the database's); with the "
+        "asterism diameters of `errors`, what `tomoscope tomo` answers this file for.")
 
 
 class ComparisonOut(BaseModel):

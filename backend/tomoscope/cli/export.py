@@ -5,7 +5,8 @@ Contract (DESIGN.md section 6):
 - ``table``: one row per profile, columns ``id``, ``time``, ``night``, ``r0_m``,
   ``theta0_arcsec``, ``heff_m``, ``gl_fraction``, then ``tomo_nm_<Θ>`` (total error in nm at the
   science wavelength) for each asterism diameter Θ in arcmin as built (``tomo_nm_1``,
-  ``tomo_nm_0.5``);
+  ``tomo_nm_0.5``), then the three parts under the names of the JSON answers: ``total_nm_<Θ>``
+  (the same total), ``tomography_nm_<Θ>`` and ``noise_nm_<Θ>`` for each Θ;
 - ``profiles``: ``id`` then one column per altitude bin named by its altitude in metres, values J
   in m^(1/3); this file is itself a valid PROFILES input of ``tomoscope build``.
 
@@ -27,6 +28,8 @@ from tomoscope.database.store import DatabaseError, default_database_path, load_
 from tomoscope.fourier import ENGINE_VERSION
 
 TABLE_PARAMETERS = ("r0_m", "theta0_arcsec", "heff_m", "gl_fraction")
+ERROR_COLUMNS = ("total_nm", "tomography_nm", "noise_nm")
+"""The three errors, named as in the JSON answers; ``tomo_nm`` is the total's published name."""
 
 
 def register(subparsers: Any) -> None:
@@ -36,7 +39,8 @@ def register(subparsers: Any) -> None:
     sub = p.add_subparsers(dest="what", metavar="WHAT")
     sub.required = True
     for name, helptext in (
-        ("table", "one row per profile: id, time, night, parameters, tomo_nm_<asterism>"),
+        ("table", "one row per profile: id, time, night, parameters, tomo_nm_<asterism> (the "
+                  "total), then total_nm_, tomography_nm_ and noise_nm_<asterism>"),
         ("profiles", "id then J (m^(1/3)) per altitude bin, columns named by altitude in m"),
     ):
         q = sub.add_parser(name, help=helptext, description=helptext)
@@ -63,8 +67,14 @@ def table_frame(db: ErrorDatabase) -> pd.DataFrame:
     out = pd.DataFrame({c: meta[c].astype(str) for c in ("id", "time", "night")})
     for c in TABLE_PARAMETERS:
         out[c] = db.parameters[c].to_numpy(dtype=float)
-    for i, a in enumerate(db.asterisms_arcmin):
-        out[f"tomo_nm_{asterism_label(a)}"] = db.errors.total_nm[:, i]
+    labels = [asterism_label(a) for a in db.asterisms_arcmin]
+    # tomo_nm_<Θ> first: the published column of the total, where scripts find it
+    for i, a in enumerate(labels):
+        out[f"tomo_nm_{a}"] = db.errors.total_nm[:, i]
+    for kind in ERROR_COLUMNS:
+        values = getattr(db.errors, kind)
+        for i, a in enumerate(labels):
+            out[f"{kind}_{a}"] = values[:, i]
     return out
 
 

@@ -157,9 +157,11 @@ class SystemModel(BaseModel):
 class TomographyResult(BaseModel):
     """The answer of ``tomoscope tomo`` and ``POST /tomography`` for one request."""
 
-    tomo_nm: float = Field(description="total: √(tomography² + noise²), nm at the science λ")
-    tomography_nm: float
-    noise_nm: float
+    tomo_nm: float = Field(description="the total error: the same number as total_nm, under the "
+                           "name of the command's published answer")
+    total_nm: float = Field(description="total: √(tomography² + noise²), nm at the science λ")
+    tomography_nm: float = Field(description="the tomographic part, nm at the science λ")
+    noise_nm: float = Field(description="the propagated WFS noise part, nm at the science λ")
     rel_error_estimate: float = Field(description="estimated relative quadrature error")
     r0_m: float = Field(description="500 nm, zenith")
     seeing_arcsec: float

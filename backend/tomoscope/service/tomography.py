@@ -253,6 +253,7 @@ def evaluate(parsed: ParsedList) -> list[TomographyResult]:
         for q, i in enumerate(rows):
             out[i] = TomographyResult(
                 tomo_nm=float(res.total_nm[q, 0]),
+                total_nm=float(res.total_nm[q, 0]),
                 tomography_nm=float(res.tomography_nm[q, 0]),
                 noise_nm=float(res.noise_nm[q, 0]),
                 rel_error_estimate=float(res.rel_error_estimate[q, 0]),

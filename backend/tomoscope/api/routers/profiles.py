@@ -11,7 +11,13 @@ from fastapi import APIRouter, HTTPException, Path, Query, Response
 
 from tomoscope.api import downloads
 from tomoscope.api.deps import EntryDep, asterism_column, unprocessable
-from tomoscope.api.models import Parameters, ProfileDetail, ProfilePage, ProfileSummary
+from tomoscope.api.models import (
+    Parameters,
+    ProfileDetail,
+    ProfilePage,
+    ProfileSummary,
+    SystemModel,
+)
 from tomoscope.api.registry import DatabaseEntry, finite_list
 from tomoscope.api.routers.common import errors_at, row_parameters
 
@@ -117,6 +123,7 @@ def _detail(entry: DatabaseEntry, i: int) -> ProfileDetail:
         wind_speed_m_s=wind,
         parameters=row_parameters(entry, i),
         errors=errors_at(entry, entry.db.errors, i) if entry.has_errors else [],
+        system=SystemModel(**entry.db.system.to_dict()) if entry.has_errors else None,
     )
 
 
