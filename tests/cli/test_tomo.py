@@ -1,4 +1,4 @@
-"""The ``tomoscope tomo`` contract (DESIGN.md section 6): JSON in, JSON out, exit 2 on bad input."""
+"""The ``tomoscope tomo`` request contract (docs/api.md): JSON in, JSON out, exit 2 on bad input."""
 
 import json
 import subprocess
@@ -29,6 +29,7 @@ def test_single_request_answers_the_engine_and_the_parameters():
     h, j = np.array(PROFILE["heights_m"]), np.array(PROFILE["cn2dh"])
     ref = tomographic_error(h, j, SystemConfig.from_dict(system))
     assert np.isclose(ans["tomo_nm"], ref.total_nm[0], rtol=1e-12)
+    assert ans["total_nm"] == ans["tomo_nm"]
     assert np.isclose(ans["tomography_nm"], ref.tomography_nm[0], rtol=1e-12)
     assert np.isclose(ans["noise_nm"], ref.noise_nm[0], rtol=1e-12)
     assert np.isclose(ans["r0_m"], r0_from_cn2dh(j), rtol=1e-12)
@@ -107,6 +108,20 @@ def test_long_list_needs_max_requests_and_is_batched_in_order():
     j = np.array([r["profile"]["cn2dh"] for r in reqs])
     engine = tomographic_error(h, j, SystemConfig()).total_nm[:, 0]
     np.testing.assert_allclose([a["tomo_nm"] for a in answers], engine, rtol=1e-12)
+
+
+def test_asterisms_answer_each_request_at_each_diameter():
+    out = run([{"profile": PROFILE}, {"profile": PROFILE, "system": {"n_lgs": 3}}],
+              "--asterisms", "1", "3")
+    assert out.returncode == 0, out.stderr
+    ans = json.loads(out.stdout)
+    assert [(a["system"]["n_lgs"], a["asterism_diameter_arcmin"]) for a in ans] == [
+        (6, 1.0), (6, 3.0), (3, 1.0), (3, 3.0)]
+    h, j = np.array(PROFILE["heights_m"]), np.array(PROFILE["cn2dh"])
+    ref = tomographic_error(h, j, SystemConfig(n_lgs=3), [1.0, 3.0]).total_nm
+    np.testing.assert_allclose([a["total_nm"] for a in ans[2:]], ref, rtol=1e-12)
+    refused = run({"profile": PROFILE}, "--system", '{"n_lgs": 4}')
+    assert refused.returncode == 2 and "--system" in refused.stderr
 
 
 @pytest.mark.parametrize("option", ["--max-requests", "--max-seconds"])

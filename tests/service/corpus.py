@@ -76,6 +76,7 @@ TOMOGRAPHY: list[tuple[str, Any, Loc]] = [
     ("n_lgs as a string", with_system(n_lgs="6"), ("system", "n_lgs")),
     ("n_lgs as a boolean", with_system(n_lgs=True), ("system", "n_lgs")),
     ("n_lgs 2.5", with_system(n_lgs=2.5), ("system", "n_lgs")),
+    ("n_lgs 4.0, an integral float (numpy-based clients)", with_system(n_lgs=4.0), None),
     ("diameter as a string", with_system(telescope_diameter_m="39"),
      ("system", "telescope_diameter_m")),
     ("cn2dh booleans", {"profile": {"heights_m": [0, 1], "cn2dh": [True, False]}},

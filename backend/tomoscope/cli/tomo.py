@@ -222,20 +222,20 @@ def _read_file(args: argparse.Namespace, data: bytes | None) -> Any:
     from tomoscope.atmosphere.formats.common import ProfileFormatError
     from tomoscope.service.profile_files import read_profile_file
 
-    tmp: str | None = None
-    path = args.file
-    if args.file == "-":
-        assert data is not None
-        with tempfile.NamedTemporaryFile(prefix="tomoscope-stdin-", delete=False) as fh:
-            fh.write(data)
-            tmp = path = fh.name
-    try:
-        return read_profile_file(path, args.input_format)
-    except (ProfileFormatError, ValueError, OSError) as exc:
-        raise CLIError(str(exc)) from None
-    finally:
-        if tmp is not None:
-            os.unlink(tmp)
+    if args.file != "-":
+        try:
+            return read_profile_file(args.file, args.input_format)
+        except (ProfileFormatError, ValueError, OSError) as exc:
+            raise CLIError(str(exc)) from None
+    assert data is not None
+    # the readers take a path: standard input becomes the file "stdin" (its profile's id)
+    with tempfile.TemporaryDirectory(prefix="tomoscope-") as folder:
+        path = Path(folder) / "stdin"
+        path.write_bytes(data)
+        try:
+            return read_profile_file(path, args.input_format)
+        except (ProfileFormatError, ValueError, OSError) as exc:
+            raise CLIError(str(exc).replace(str(path), "standard input")) from None
 
 
 def _say(lines: list[str]) -> None:
