@@ -191,7 +191,7 @@ def test_registered_in_the_tomoscope_command(capsys: pytest.CaptureFixture[str])
     from tomoscope.cli import main
 
     assert "tomoscope.cli.generate" in main.SUBCOMMAND_MODULES
-    parser = main.build_parser()
+    parser = main.build_parser("generate")
     with pytest.raises(SystemExit):
         parser.parse_args(["generate", "--help"])
     assert "--report" in capsys.readouterr().out

@@ -15,7 +15,9 @@ __all__ = ["CLIError", "build_parser", "main"]
 # Each module defines ``register(subparsers)``, which adds its sub-command(s) and sets
 # ``func(args) -> int`` as the handler. A command line naming one command imports only its
 # module (see COMMANDS): the others pull in scipy.stats, pandas or the web stack, seconds of
-# start-up that `tomoscope tomo` in a script's loop should not pay.
+# start-up that `tomoscope tomo` in a script's loop should not pay. `tomoscope --help` (or no
+# command, or an unknown one) imports none of them: it lists SUMMARIES, which
+# tests/cli/test_main.py holds equal to the modules' own help lines.
 SUBCOMMAND_MODULES = [
     "tomoscope.cli.serve",
     "tomoscope.cli.tomo",
@@ -40,8 +42,24 @@ COMMANDS = {
     "warm-up": "tomoscope.cli.warmup",
 }
 
+SUMMARIES = {
+    "serve": "serve the dashboard at / and the REST API at /api/v1",
+    "tomo": "tomographic error of a JSON request, or of every profile of a profile file",
+    "generate": "generate a synthetic Paranal-like profile database",
+    "import": "read a profile file, print the import report, optionally convert it",
+    "build": "compute the tomographic error of every profile and write an error database",
+    "export": "write an error database's table or profiles as CSV on stdout",
+    "table": "print the comparison table (database quartiles and comparison sets)",
+    "report": "write a self-contained HTML report of all analyses",
+    "warm-up": "compile the engine's kernels into numba's on-disk cache (run once after install)",
+}
+"""The one-line help of each command, for the command list of ``tomoscope --help``."""
 
-def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+
+def build_parser(command: str | None = None, full: bool = False) -> argparse.ArgumentParser:
+    """The parser for a command line whose first word is ``command``: that command's module
+    registered in full; any other first word (``--help``, none, a typo) gets the command list
+    only, without importing a module, unless ``full`` asks for every module registered."""
     parser = argparse.ArgumentParser(
         prog="tomoscope",
         description="Tomographic error of laser-tomography AO over turbulence-profile databases.",
@@ -49,9 +67,14 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"tomoscope {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    modules = [COMMANDS[command]] if command in COMMANDS else SUBCOMMAND_MODULES
-    for name in modules:
-        importlib.import_module(name).register(sub)
+    if command in COMMANDS:
+        importlib.import_module(COMMANDS[command]).register(sub)
+    elif full:
+        for name in SUBCOMMAND_MODULES:
+            importlib.import_module(name).register(sub)
+    else:
+        for name, text in SUMMARIES.items():
+            sub.add_parser(name, help=text, add_help=False)
     return parser
 
 
