@@ -11,19 +11,27 @@ PYTEST_ARGS ?=
 
 .PHONY: serve test install install-test chromium lint bench clean
 
+# Each step says what it does; pip shows its own progress (a first install takes a minute or
+# more), and the warm-up a bar of the kernels it compiles.
 $(BIN)/python:
+	@echo "make: creating the virtual environment $(VENV)"
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --upgrade --progress-bar on pip
 
 install: $(BIN)/python
-	$(BIN)/pip install --quiet -e .
+	@echo "make: installing tomoscope and its dependencies into $(VENV)"
+	$(BIN)/pip install --progress-bar on -e .
+	@echo "make: compiling the engine's kernels once (tomoscope warm-up)"
 	$(BIN)/tomoscope warm-up
 
 install-test: $(BIN)/python
-	$(BIN)/pip install --quiet -e ".[test]"
+	@echo "make: installing tomoscope with the test dependencies into $(VENV)"
+	$(BIN)/pip install --progress-bar on -e ".[test]"
+	@echo "make: compiling the engine's kernels once (tomoscope warm-up)"
 	$(BIN)/tomoscope warm-up
 
 serve: install
+	@echo "make: starting the dashboard on http://$(HOST):$(PORT)/"
 	$(BIN)/tomoscope serve --host $(HOST) --port $(PORT)
 
 # Debian's Chromium drives the browser tests (never `playwright install`: it downloads a browser)
@@ -41,7 +49,7 @@ test: install-test chromium lint
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 bench: install-test
-	$(BIN)/pip install --quiet -e ".[test,bench]"
+	$(BIN)/pip install --progress-bar on -e ".[test,bench]"
 	$(BIN)/python benchmarks/engine.py
 	$(BIN)/python benchmarks/build.py
 	$(BIN)/python benchmarks/analyses.py

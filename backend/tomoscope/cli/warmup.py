@@ -21,8 +21,44 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from tomoscope.fourier.engine import warm_up
+    import sys
 
-    seconds = warm_up()
+    from tqdm import tqdm
+
+    from tomoscope.fourier import engine
+
+    even, odd = list(engine._WARM_EVEN), list(engine._WARM_ODD)
+    total = len(even) + len(odd)
+    tty = sys.stderr.isatty()
+    print(f"tomoscope warm-up: compiling the engine's kernels into numba's cache, {total} small "
+          f"evaluations (asterisms of {', '.join(str(k) for k in even + odd)} stars); about a "
+          "minute on a fresh install, a second once cached", file=sys.stderr, flush=True)
+    bar = tqdm(total=total, desc="warm-up", unit="kernel set", file=sys.stderr, disable=not tty,
+               dynamic_ncols=True)
+    # warm_up runs its steps through engine._warm: counting those calls gives the bar without a
+    # second copy of its sequence (the even ones here while a child process compiles the odd
+    # ones, which this process then loads)
+    original = engine._warm
+    done = 0
+
+    def counted(n_lgs: int, system: Any = None) -> None:
+        kind = "symmetric real solve" if n_lgs in even else "complex solve"
+        bar.set_postfix_str(f"{n_lgs} stars, {kind}")
+        nonlocal done
+        original(n_lgs, system)
+        done += 1
+        bar.update(1)
+        if not tty:
+            print(f"tomoscope warm-up: [{done}/{total}] {n_lgs} star{'s' if n_lgs > 1 else ''}, "
+                  f"{kind}", file=sys.stderr, flush=True)
+        if done == len(even):
+            bar.set_postfix_str("odd numbers of stars: compiled by a second process, loading")
+
+    engine._warm = counted  # type: ignore[assignment]
+    try:
+        seconds = engine.warm_up()
+    finally:
+        engine._warm = original  # type: ignore[assignment]
+        bar.close()
     print(f"tomoscope warm-up: the engine's kernels are compiled and cached ({seconds:.1f} s)")
     return 0
