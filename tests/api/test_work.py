@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -233,6 +234,19 @@ def test_upload_becomes_a_database_with_errors(client, api_db, settings):
     state = settings.resolved_state_dir()
     names = [p.name for p in state.rglob("*") if p.is_file()]
     assert not any("evil" in n for n in names)
+
+
+def test_upload_takes_every_format_name_of_the_readers(client):
+    from tomoscope.atmosphere.io import READ_FORMATS
+
+    op = client.get("/openapi.json").json()["paths"][f"{API}/uploads"]["post"]
+    param = next(p for p in op["parameters"] if p["name"] == "format")
+    assert set(param["schema"]["enum"]) == {"auto", "csv", "fits", "ini", *READ_FORMATS}
+    ini = Path(__file__).parents[1] / "atmosphere" / "data" / "ltao_4lgs.ini"
+    r = client.post(f"{API}/uploads", params={"format": "tiptop-ini"},
+                    files={"file": ("ltao.ini", ini.read_bytes(), "text/plain")})
+    assert r.status_code == 201, r.text
+    assert r.json()["n_profiles"] == 1 and r.json()["n_layers"] == 3
 
 
 def test_upload_errors_name_row_and_column(client, api_db):

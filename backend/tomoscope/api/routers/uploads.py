@@ -1,4 +1,5 @@
-"""``POST /uploads``: a profile file (CSV or FITS) becomes a new served database."""
+"""``POST /uploads``: a profile file of any format the readers take becomes a new served
+database."""
 
 from __future__ import annotations
 
@@ -15,6 +16,11 @@ from tomoscope.fourier.system import SystemConfig
 router = APIRouter(prefix="/uploads", tags=["uploads"])
 CHUNK = 1 << 16
 
+UploadFormat = Literal["auto", "csv", "fits", "ini", "scidar", "csv-wide", "csv-long",
+                       "fits-table", "fits-image", "tomoscope", "tiptop-ini", "json"]
+"""``auto`` (from the first bytes), every format name of the readers (``READ_FORMATS``), and
+their short names ``csv``, ``fits``, ``ini`` (the kind resolved from the content)."""
+
 
 @router.post("", operation_id="upload_profiles", status_code=201)
 async def upload_profiles(
@@ -23,8 +29,11 @@ async def upload_profiles(
     registry: RegistryDep,
     pool: EnginePoolDep,
     _: TokenDep,
-    file: Annotated[UploadFile, File(description="CSV (wide or long) or FITS profile file")],
-    format: Annotated[Literal["auto", "csv", "fits"], Query()] = "auto",
+    file: Annotated[UploadFile, File(description="profile file: CSV (wide or long), FITS "
+                                     "(table, ESO image, tomoscope's own), TipTop ini, JSON, "
+                                     "Stereo-SCIDAR text")],
+    format: Annotated[UploadFormat, Query(
+        description="the file's format; auto: from its first bytes")] = "auto",
 ) -> UploadOut:
     """Read a profile file into a new database (its id is answered).
 
