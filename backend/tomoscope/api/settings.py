@@ -21,6 +21,11 @@ def _default_frontend_dir() -> Path:
     return Path(__file__).resolve().parents[1] / "frontend"
 
 
+def default_state_root() -> Path:
+    """The folder holding each port's default state folder (``~/.cache/tomoscope-state``)."""
+    return Path.home() / ".cache" / "tomoscope-state"
+
+
 class Settings(BaseSettings):
     """Settings of ``tomoscope serve``; every field can be set as ``TOMOSCOPE_<NAME>``.
 
@@ -35,7 +40,8 @@ class Settings(BaseSettings):
     state_dir: Path | None = Field(
         default=None,
         description="Where job results, uploads and job records are kept; None: a folder "
-        "'tomoscope-state' beside the user's cache (~/.cache).",
+        "of this server's port in the user's cache, ~/.cache/tomoscope-state/port-<port>, so "
+        "that servers on one machine keep their work apart unless told to share it.",
     )
     frontend_dir: Path = Field(default_factory=_default_frontend_dir)
     plotly_bundle: Literal["partial", "full"] = Field(
@@ -153,4 +159,4 @@ class Settings(BaseSettings):
     def resolved_state_dir(self) -> Path:
         if self.state_dir is not None:
             return self.state_dir
-        return Path.home() / ".cache" / "tomoscope-state"
+        return default_state_root() / f"port-{self.port}"
