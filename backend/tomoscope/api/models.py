@@ -57,7 +57,7 @@ class Table(BaseModel):
     noise_nm: dict[str, list[float | None]]
 
 
-class Parameters(BaseModel):
+class ProfileParameters(BaseModel):
     """Integrated parameters at 500 nm, zenith (DESIGN.md section 1)."""
 
     r0_m: float | None
@@ -66,6 +66,11 @@ class Parameters(BaseModel):
     heff_m: float | None
     gl_fraction: float | None
     tau0_ms: float | None = None
+
+
+Parameters = ProfileParameters
+"""The name the routes use; the schema's component is ``ProfileParameters`` (``Parameters`` is
+one of TypeScript's own types, which openapi-generator's TypeScript clients rename)."""
 
 
 class ErrorAt(BaseModel):
@@ -82,7 +87,7 @@ class ProfileSummary(BaseModel):
     id: str
     time: str
     night: str
-    parameters: Parameters
+    parameters: ProfileParameters
     total_nm: dict[str, float | None]
 
 
@@ -100,7 +105,7 @@ class ProfileDetail(BaseModel):
     heights_m: list[float]
     cn2dh: list[float]
     wind_speed_m_s: list[float | None] | None = None
-    parameters: Parameters
+    parameters: ProfileParameters
     errors: list[ErrorAt]
     system: SystemModel | None = Field(
         default=None, description="The AO system of the errors (the database's); with the "
@@ -112,7 +117,7 @@ class ComparisonOut(BaseModel):
     kind: str
     heights_m: list[float]
     cn2dh: list[float]
-    parameters: Parameters
+    parameters: ProfileParameters
     errors: list[ErrorAt]
     info: dict[str, Any] = Field(default_factory=dict)
 
@@ -124,7 +129,7 @@ class MedianProfile(BaseModel):
     n_profiles: int
     heights_m: list[float]
     cn2dh: list[float]
-    parameters: Parameters
+    parameters: ProfileParameters
     errors: list[ErrorAt]
 
 
