@@ -1,10 +1,11 @@
 """The request and answer models: the one definition of what a request may hold.
 
-Validation is strict (DESIGN.md section 6 contract, docs/api.md): numbers are JSON numbers (no
-``true`` for 1, no ``"6"`` for 6; an integer field takes ``6.0`` but not ``6.5``), floats are finite, every field has a physical range, unknown
-fields are refused. Cross-field rules (one J per altitude, increasing altitudes, the subaperture
-within the telescope) and the work bounds are checked by :mod:`tomoscope.service.tomography`
-and :mod:`tomoscope.service.bounds`, which name the field as these models do.
+Validation is strict (docs/api.md): numbers are JSON numbers (no ``true`` for 1, no ``"6"``
+for 6; an integer field takes ``6.0`` but not ``6.5``), floats are finite, every field has a
+physical range, unknown fields are refused. Cross-field rules (one J per altitude, increasing
+altitudes, the subaperture within the telescope) and the work bounds are checked by
+:mod:`tomoscope.service.tomography` and :mod:`tomoscope.service.bounds`, which name the field
+as these models do.
 """
 
 from __future__ import annotations

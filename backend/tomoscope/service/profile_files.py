@@ -182,8 +182,9 @@ def _json_system(out: ProfileFile) -> None:
         _same_for_all(out, values)
     errors = doc.get("errors")
     if isinstance(errors, list):
-        ast = [e.get("asterism_arcmin") for e in errors if isinstance(e, dict)]
-        ast = [float(a) for a in ast if isinstance(a, int | float) and not isinstance(a, bool)]
+        given = [e.get("asterism_arcmin") for e in errors if isinstance(e, dict)]
+        ast = [float(a) for a in given
+               if isinstance(a, int | float) and not isinstance(a, bool)]
         if ast:
             out.asterisms_arcmin = ast
             out.taken.append(f"asterism diameters {', '.join(f'{a:g}' for a in ast)} arcmin "

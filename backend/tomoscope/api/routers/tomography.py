@@ -13,10 +13,10 @@ which is what puts it among the schema's components.
 
 from __future__ import annotations
 
+from typing import Any
+
 from fastapi import APIRouter, Request
 from fastapi.concurrency import run_in_threadpool
-
-from typing import Any
 
 from tomoscope.api import contract
 from tomoscope.api.deps import EnginePoolDep
