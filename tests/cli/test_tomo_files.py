@@ -137,3 +137,32 @@ def test_the_tools_own_json_of_many_profiles(tmp_path, capsys):
     ref = tomographic_error(h, j, SystemConfig(), [1.0, 2.0]).total_nm
     assert [a["id"] for a in ans] == [i for p in doc["profiles"] for i in [p["id"]] * 2]
     np.testing.assert_allclose([a["total_nm"] for a in ans], ref.ravel(), rtol=1e-12)
+
+
+def test_an_ini_stating_photons_gets_p3s_own_noise(tmp_path, capsys):
+    # TipTop files state the noise as photons; where P3's noise does not depend on the seeing
+    # (a centre of gravity, no read-out noise, pixels wider than the spot) it is taken as P3
+    # computes it: P3 itself is the reference
+    aosystem = pytest.importorskip("p3.aoSystem.aoSystem")
+    capsys.readouterr()  # what P3 prints as it is imported
+    text = INI.read_text().replace(
+        "NoiseVariance = [0.2, 0.2, 0.2, 0.2]",
+        "NumberPhotons = [40, 40, 40, 40]\nSigmaRON = 0.0\nExcessNoiseFactor = 2.0\n"
+        "Algorithm = 'cog'\nPixelScale = 5000\nFieldOfView = 8\nNoiseVariance = [None]")
+    text = text.replace("[sources_science]",
+                        "[sensor_science]\nPixelScale = 20\nFieldOfView = 128\n\n[sources_science]")
+    f = tmp_path / "photons.ini"
+    f.write_text(text)
+    code, ans, err = tomo(capsys, str(f))
+    assert code == 0, err
+    p3 = aosystem.aoSystem(str(f))
+    want = float(np.mean(p3.wfs.NoiseVariance(0.1, 589e-9)))  # rad² at 589 nm
+    capsys.readouterr()  # what P3 printed
+    assert math.isclose(ans[0]["system"]["noise_rad2"], want, rel_tol=1e-12)
+    assert ans[0]["system"]["noise_wavelength_m"] == 589e-9
+    assert "NumberPhotons" in err
+    # with read-out noise P3's noise depends on the detector and the seeing: not taken, said
+    f.write_text(text.replace("SigmaRON = 0.0", "SigmaRON = 3.0"))
+    code, ans, err = tomo(capsys, str(f))
+    assert code == 0 and ans[0]["system"]["noise_rad2"] == 1.0
+    assert "reference noise" in err

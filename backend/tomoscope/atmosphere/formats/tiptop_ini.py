@@ -257,6 +257,66 @@ def _optional_vector(kv: tuple[str, str], path: Path) -> np.ndarray | None:
     return _vector(kv[1], kv[0], path)
 
 
+RAD2ARCSEC = 180 / math.pi * 3600
+
+
+def _p3_photon_noise(cp: configparser.ConfigParser, key: Any, path: Path,
+                     lam_wfs: float | None, out: IniSystem) -> tuple[float, str] | None:
+    """The WFS noise (rad² at the sensing wavelength) P3 computes from ``[sensor_HO]``'s photons,
+    where it does not depend on the seeing: a centre of gravity (``Algorithm`` 'cog' or 'tcog')
+    without read-out noise, on pixels at least as wide as the spot (P3's N_T = N_D = 1), where
+    P3's noise is ExcessNoiseFactor · π² / (2 ln 2 NumberPhotons) (Thomas et al. 2006). None
+    otherwise (P3's noise then depends on the seeing and the detector: not taken)."""
+    nph_kv = key("sensor_HO", "NumberPhotons")
+    ps_kv = key("sensor_HO", "PixelScale")
+    if nph_kv is None or ps_kv is None or lam_wfs is None:
+        return None
+    algo_kv = key("sensor_HO", "Algorithm")
+    algo = "wcog" if algo_kv is None else _literal(algo_kv[1], algo_kv[0], path)
+    ron_kv = key("sensor_HO", "SigmaRON")
+    ron = 0.0 if ron_kv is None else _number(ron_kv[1], ron_kv[0], path)
+    ex_kv = key("sensor_HO", "ExcessNoiseFactor")
+    excess = 1.0 if ex_kv is None else _number(ex_kv[1], ex_kv[0], path)
+    if algo not in ("cog", "tcog") or ron != 0:
+        return None
+    nph = _vector(nph_kv[1], nph_kv[0], path)
+    if (nph <= 0).any():
+        return None
+    pixel = _number(ps_kv[1], ps_kv[0], path) / 1e3  # mas -> arcsec
+    size_kv = key("sensor_HO", "SizeLenslets")
+    diameter = key("telescope", "TelescopeDiameter")
+    lenslets = key("sensor_HO", "NumberLenslets")
+    if size_kv is not None:
+        dsub = float(_vector(size_kv[1], size_kv[0], path)[0])
+    elif diameter is not None and lenslets is not None:
+        dsub = (_number(diameter[1], diameter[0], path)
+                / float(_vector(lenslets[1], lenslets[0], path)[0]))
+    else:
+        return None
+    spot_kv = key("sensor_HO", "SpotFWHM")
+    spot = 0.0
+    if spot_kv is not None:
+        v = _literal(spot_kv[1], spot_kv[0], path)
+        flat = np.ravel(np.asarray(v, dtype=float)) if v is not None else np.zeros(1)
+        spot = float(np.max(flat[:2])) / 1e3 if flat.size else 0.0
+    one, _, _, _ = _read_one(path)
+    r0 = float(prof.r0_from_cn2dh(one["cn2dh"]))  # 500 nm, zenith
+    zen_kv = key("telescope", "ZenithAngle")
+    zenith = 0.0 if zen_kv is None else _number(zen_kv[1], zen_kv[0], path)
+    # the spot along the line of sight at the sensing wavelength, tip-tilt removed (P3's
+    # 0.98 λ / r0 / √2), and the diffraction of a subaperture, both in pixels
+    r0_wfs = r0 * math.cos(math.radians(zenith)) ** 0.6 * (lam_wfs / 500e-9) ** 1.2
+    n_t = math.hypot(spot, 0.98 * RAD2ARCSEC * lam_wfs / r0_wfs / math.sqrt(2)) / pixel
+    n_d = RAD2ARCSEC * lam_wfs / dsub / pixel
+    if n_t > 1 or n_d > 1:
+        return None
+    if nph.size > 1 and not np.allclose(nph, nph[0], rtol=1e-9, atol=0):
+        out.ignored.append(f"[sensor_HO] {nph_kv[0]}: one value per star; the mean noise taken")
+    noise = float(np.mean(excess * math.pi**2 / (2 * math.log(2) * nph)))
+    return noise, (f"P3's photon noise of a centre of gravity, ExcessNoiseFactor × π²/(2 ln2 "
+                   f"NumberPhotons), rad² at {lam_wfs * 1e9:g} nm")
+
+
 def read_tiptop_system(path: Path) -> IniSystem:
     """The system of one TipTop/P3 parameter file (see :class:`IniSystem`).
 
@@ -340,8 +400,18 @@ def read_tiptop_system(path: Path) -> IniSystem:
     if (kv := key("sensor_HO", "NoiseVariance")) is not None:
         nv = _optional_vector(kv, path)
         if nv is None:
-            out.ignored.append(f"[sensor_HO] {kv[0]} = None: TipTop computes the noise from the "
-                               "photons and the detector; the reference noise is used")
+            photon = _p3_photon_noise(cp, key, path, lam_wfs, out)
+            if photon is None:
+                out.ignored.append(f"[sensor_HO] {kv[0]} = None: TipTop computes the noise from "
+                                   "the photons, the detector and the seeing; the reference "
+                                   "noise is used")
+            else:
+                noise, how = photon
+                lam = lam_wfs if lam_wfs is not None else 500e-9
+                take("noise_rad2", noise, "sensor_HO", key("sensor_HO", "NumberPhotons")
+                     or kv, f" ({how})")
+                wl = key("sources_HO", "Wavelength") or ("Wavelength", repr(lam))
+                take("noise_wavelength_m", lam, "sources_HO", wl)
         else:
             if (nv < 0).any():
                 raise ProfileFormatError("a noise variance is negative", path, keyword=kv[0])
@@ -354,6 +424,18 @@ def read_tiptop_system(path: Path) -> IniSystem:
                  f" (rad² at {lam_sci * 1e9:g} nm, stated at {lam * 1e9:g} nm)")
             wl = key("sources_HO", "Wavelength") or ("Wavelength", repr(lam))
             take("noise_wavelength_m", lam, "sources_HO" if lam_wfs else "sources_science", wl)
+    elif key("sensor_HO", "NumberPhotons") is not None:
+        photon = _p3_photon_noise(cp, key, path, lam_wfs, out)
+        kv = key("sensor_HO", "NumberPhotons")
+        assert kv is not None
+        if photon is None:
+            out.ignored.append(f"[sensor_HO] {kv[0]}: TipTop computes the noise from the photons, "
+                               "the detector and the seeing; the reference noise is used")
+        else:
+            lam = lam_wfs if lam_wfs is not None else 500e-9
+            take("noise_rad2", photon[0], "sensor_HO", kv, f" ({photon[1]})")
+            wl = key("sources_HO", "Wavelength") or ("Wavelength", repr(lam))
+            take("noise_wavelength_m", lam, "sources_HO", wl)
     if (kv := key("DM", "DmPitchs")) is not None:
         take("dm_pitch_m", first(kv, "DM", "one DM at the ground"), "DM", kv)
     if (kv := key("DM", "DmHeights")) is not None:
