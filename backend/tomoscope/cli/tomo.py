@@ -290,11 +290,11 @@ def _run_file(args: argparse.Namespace, data: bytes | None) -> list[dict[str, An
     keys: list[tuple[str, float | None]] = []
     for i, pid in enumerate(pf.ids):
         system = {**pf.systems[i], **cli_system}
+        profile = {"heights_m": h, "cn2dh": pf.cn2dh[i].tolist()}
         for a in (asterisms or [None]):
             if a is not None:
                 system = {**system, "asterism_diameter_arcmin": a}
-            obj = {"profile": {"heights_m": h, "cn2dh": pf.cn2dh[i].tolist()},
-                   "system": system}
+            obj = {"profile": profile, "system": system}
             try:
                 items.append(tomography.parse_one(obj, limits, estimates=estimates))
             except InvalidRequest as exc:
@@ -307,7 +307,7 @@ def _run_file(args: argparse.Namespace, data: bytes | None) -> list[dict[str, An
                 raise CLIError(f"{name}: profile {pid!r}: {dotted(prob.loc)}: {prob.msg}"
                                ) from None
             keys.append((pid, a))
-    secs = sum(e.seconds for e in tomography._group_estimates(items))
+    secs = tomography.ParsedList(items, many=True).estimated_seconds
     if secs > limits.max_request_seconds:
         raise CLIError(f"about {secs:.3g} s to evaluate, over --max-seconds "
                        f"{limits.max_request_seconds:g}")
