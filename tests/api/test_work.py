@@ -100,6 +100,10 @@ def test_job_computes_the_database_of_another_system(client, api_db):
     assert np.all(np.array(t["total_nm"]["1"]) >= api_db.errors.total_nm[:, 0])
     listed = {d["id"]: d for d in client.get(f"{API}/databases").json()}
     assert listed[db_id]["source"] == "job" and listed[db_id]["system"]["noise_rad2"] == 4.0
+    # its name says the system it was computed for, not only the database it came from
+    name = listed[db_id]["name"]
+    assert name.startswith(f"{listed['default']['name']} / ") and "noise 4 rad²" in name
+    assert "Θ 1, 3′" in name
     # The same request again is answered from the cache at once.
     again = client.post(f"{API}/jobs", json=req)
     assert again.status_code == 200

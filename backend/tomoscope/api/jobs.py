@@ -282,6 +282,16 @@ def build_for_system(
     return db
 
 
+def result_name(source: str, system: SystemConfig, asterisms_arcmin: list[float]) -> str:
+    """Name of a job's result database: its source and the system it was computed for, so that
+    two results of one database never read alike in ``GET /databases``."""
+    gs = ("NGS" if system.lgs_altitude_m is None
+          else f"LGS at {system.lgs_altitude_m / 1000:g} km")
+    ast = ", ".join(f"{a:g}" for a in asterisms_arcmin)
+    return (f"{source} / {system.n_lgs} {gs}, Θ {ast}′, noise {system.noise_rad2:g} rad², "
+            f"zenith {system.zenith_deg:g}°, L0 {system.outer_scale_m:g} m")
+
+
 def job_id(entry: DatabaseEntry, system: SystemConfig, asterisms_arcmin: list[float]) -> str:
     """Hash of everything a job's result depends on (profiles, system, asterisms, versions)."""
     # The system's own asterism diameter does not enter the table (the asterisms list does).
@@ -419,7 +429,9 @@ class JobManager:
             return
         if job.status in ("queued", "running") and not stale:
             # Stopped after the result was written but before the record said so: it is done.
-            self.registry.add(DatabaseEntry(self.result_id(job.id), f"{job.database} / new system",
+            self.registry.add(DatabaseEntry(self.result_id(job.id),
+                                            result_name(job.database, job.system,
+                                                        job.asterisms_arcmin),
                                             "job", db, path=path))
             job.status, job.progress = "done", 1.0
             job.result_database = self.result_id(job.id)
@@ -548,7 +560,8 @@ class JobManager:
             # stored, not deflated: the user waits for it (1.2 s → 0.1 s for the default database)
             services.save_database_file(db, path, compress=False)
             self.registry.add(
-                DatabaseEntry(self.result_id(job.id), f"{entry.name} / new system", "job", db,
+                DatabaseEntry(self.result_id(job.id),
+                              result_name(entry.name, job.system, job.asterisms_arcmin), "job", db,
                               path=path)
             )
             shutil.rmtree(workdir, ignore_errors=True)
