@@ -94,12 +94,12 @@ def one_load(ctx, base: str, selections: int) -> dict:  # noqa: ANN001
     page.wait_for_selector("body[data-ready='true']", state="attached", timeout=180_000)
     marks = page.evaluate("Object.fromEntries(performance.getEntriesByType('mark')"
                           ".map(e => [e.name, e.startTime]))")
-    ids = page.evaluate("window.tomoscopeDashboard.app.current.table.ids")
-    gl = page.evaluate("window.tomoscopeDashboard.app.gl")
+    ids = page.evaluate("(async () => (await import('/js/app.js')).app.current.table.ids)()")
+    gl = page.evaluate("(async () => (await import('/js/app.js')).app.gl)()")
     sel = []
     rng = random.Random(1)
     for pid in rng.sample(ids, min(selections, len(ids))):
-        page.evaluate("id => window.tomoscopeDashboard.selectProfile(id)", pid)
+        page.evaluate("async id => (await import('/js/app.js')).selectProfile(id)", pid)
         sel.append(page.evaluate(
             "performance.getEntriesByName('tomoscope:selection').at(-1).duration"))
     page.close()

@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
                 ms = page.evaluate("""(v) => new Promise((resolve) => {
                     const card = document.querySelector('#whatif-card');
                     const seq = Number(card.dataset.sampleSeq || 0);
-                    const s = document.querySelector('#wi-theta');
+                    const s = document.querySelector('#wi-asterism_arcmin');
                     const t0 = performance.now();
                     s.value = String(v); s.dispatchEvent(new Event('input'));
                     const want = 'Θ = ' + Number(s.value).toFixed(2) + '′';
@@ -90,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
             for k in range(args.releases):
                 th = round(1.15 + 1.3 * k, 2)
                 ms = page.evaluate("""(v) => new Promise((resolve) => {
-                    const s = document.querySelector('#wi-theta');
+                    const s = document.querySelector('#wi-asterism_arcmin');
                     s.value = String(v); s.dispatchEvent(new Event('input'));
                     const want = 'Θ = ' + Number(s.value).toFixed(2) + '′';
                     const t0 = performance.now();

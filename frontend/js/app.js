@@ -1,6 +1,7 @@
 // The tomoscope dashboard. One render path: the state lives in location.hash (state.js), every
-// change goes through commit() (the only writer of the hash) or a pasted link (hashchange), and
-// render() brings the screen to the state, redrawing only the parts whose inputs changed.
+// change goes through commit() (the only writer of the hash), a pasted link (hashchange) or
+// Back/Forward (popstate), and render() brings the screen to the state, the live what-if's card
+// included, redrawing only the parts whose inputs changed.
 // Distributions are drawn from the database's columnar table; densities, percentile shifts, the
 // representative-profile search, fits and tables come from the API's analyses.
 
@@ -13,11 +14,11 @@ import {
 import { formatHash, parseHash } from "./state.js";
 import { BANDS, inUnits, percentileRanks } from "./stats.js";
 import { drawExplain, drawStudy, STUDY_VIEWS } from "./views.js";
-import { initWhatIf } from "./whatif.js";
+import { initWhatIf, renderWhatIf } from "./whatif.js";
 
 const $ = (sel) => document.querySelector(sel);
 
-const app = {
+export const app = {
   state: parseHash(location.hash),
   databases: [],
   baseDb: null, // the database whose profiles are shown (its own system = "as built")
@@ -28,7 +29,6 @@ const app = {
   analyses: new Map(), // API path -> answer (promise); databases never change
   drawn: new Map(), // plot div id -> key of what it shows
   firstPaintDone: false,
-  bundleListeners: [],
   gl: webglAvailable(),
 };
 
@@ -76,19 +76,62 @@ export function showError(context, err) {
   box.append(item);
 }
 
-/** The only writer of location.hash: replaces it (no history entry, no hashchange event). */
-function writeHash() {
-  const h = formatHash(app.state);
-  if (h !== location.hash && !(h === "#" && location.hash === "")) {
-    history.replaceState(null, "", h === "#" ? location.pathname + location.search : h);
-  }
+let dragging = false; // a slider's motion under way: its one history entry is replaced as it moves
+
+/** Whether the address already says `h` (an empty hash reads as "#"). */
+function addressIs(h) {
+  return h === location.hash || (h === "#" && location.hash === "");
 }
 
-/** Change the state, write the address, bring the screen to it. */
-export function commit(patch) {
+/**
+ * The only writer of location.hash (pushState and replaceState fire no hashchange):
+ * "push" adds a history entry (a change Back should undo: selection, view, database, system,
+ * a released slider); "transient" is a slider's motion: its first step adds one entry and the
+ * later ones replace it, so Back undoes a whole drag; "replace" rewrites the entry (the state
+ * normalised by render(), a cancelled computation).
+ */
+function writeHash(mode = "replace") {
+  const h = formatHash(app.state);
+  const url = h === "#" ? location.pathname + location.search : h;
+  const same = addressIs(h);
+  if (mode === "transient") {
+    if (same) return;
+    if (dragging) history.replaceState(null, "", url);
+    else history.pushState(null, "", url);
+    dragging = true;
+    return;
+  }
+  if (mode === "push") {
+    const inDrag = dragging;
+    dragging = false;
+    if (same) return; // a release where the motion left it: the drag's entry is the change
+    if (inDrag) history.replaceState(null, "", url);
+    else history.pushState(null, "", url);
+    return;
+  }
+  if (!same) history.replaceState(null, "", url);
+}
+
+/**
+ * Change the state, write the address, bring the screen to it.
+ * @param {object} patch  fields of the state (state.js)
+ * @param {{history?: "push"|"transient"|"replace"}} [options]  how the address changes (writeHash)
+ */
+export function commit(patch, { history: mode = "push" } = {}) {
   Object.assign(app.state, patch);
-  writeHash();
+  writeHash(mode);
+  // The what-if's part at once (render() brings it to the state again, idempotently): a slider
+  // is answered without waiting for a render busy elsewhere (another system's job, a study).
+  if (app.current) renderWhatIf();
   return scheduleRender();
+}
+
+/** The state read back from the address (a pasted link, Back or Forward). */
+function fromAddress() {
+  dragging = false;
+  if (addressIs(formatHash(app.state))) return; // popstate and hashchange of one step
+  app.state = parseHash(location.hash);
+  scheduleRender();
 }
 
 const nextFrame = () => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)));
@@ -102,7 +145,8 @@ function plotConfig() {
   };
 }
 
-async function draw(div, fig) {
+/** Draw a figure into a plot div with the page's one plot config. */
+export async function draw(div, fig) {
   div.classList.toggle("gl-under", Boolean(fig.meta?.gl));
   await Plotly.react(div, fig.data, fig.layout, plotConfig());
   div._meta = fig.meta;
@@ -170,7 +214,7 @@ function databaseLabel(d) {
   return `${base} · Θ ${ast}′ · ${describeSystem(d.system)} (${d.n_profiles} profiles, ${d.id.slice(0, 8)})`;
 }
 
-function systemKey(baseDb, sys) {
+export function systemKey(baseDb, sys) {
   return JSON.stringify([baseDb, sys ?? null]);
 }
 
@@ -368,7 +412,6 @@ async function render() {
     fillSystemForm(bundle);
     renderHistory();
     fillOverlaySelect();
-    for (const fn of app.bundleListeners) fn(bundle);
   }
   const astOptions = t.asterisms.map((a) => [a, `${fmt(a)}′`]);
   for (const [sel, v] of [["#density-asterism", s.a], ["#pick-asterism", s.a], ["#pct-a", s.pa], ["#pct-b", s.pb], ["#study-asterism", s.a]]) fillSelect($(sel), astOptions, v);
@@ -378,6 +421,7 @@ async function render() {
   fillOverlayValue();
   for (const el of document.querySelectorAll(".system-tag")) el.textContent = systemTagText(bundle);
   showTabs(s.view);
+  renderWhatIf(); // starts what it needs (samples, jobs, the track) and draws what has come
 
   // 3. the parts of the view shown, each redrawn only when what it shows changed
   if (s.view === "distributions") {
@@ -394,7 +438,6 @@ async function render() {
     placeMarkers();
     renderExplain();
   } else {
-    await renderProfileOnly();
     await drawStudy(s.view, studyContext());
   }
   renderSelectionInfo();
@@ -646,9 +689,6 @@ async function renderProfile() {
   app.drawn.set(div.id, key);
 }
 
-/** The profile plot is on the first tab only; other tabs need only the selection's numbers. */
-async function renderProfileOnly() {}
-
 function renderExplain() {
   const card = $("#card-explain");
   const id = app.state.profile;
@@ -881,7 +921,7 @@ function bindUI() {
   $("#overlay-median").addEventListener("change", (ev) => commit({ median: ev.target.checked }));
   $("#db-select").addEventListener("change", (ev) => {
     const d = app.databases.find((x) => x.id === ev.target.value);
-    commit({ db: d?.is_default ? null : ev.target.value, profile: null, system: null, overlay: "" });
+    commit({ db: d?.is_default ? null : ev.target.value, profile: null, system: null, overlay: "", whatif: null, track: null });
   });
   for (const a of document.querySelectorAll(".tabs a[data-view]")) {
     a.addEventListener("click", (ev) => {
@@ -898,11 +938,9 @@ function bindUI() {
     const name = btn.dataset.png === "histogram" ? `histogram-${card.dataset.asterism}arcmin` : btn.dataset.png;
     exportPng(div, name);
   });
-  // A pasted or edited link: the whole state is read from it (profile, database, system, view...).
-  window.addEventListener("hashchange", () => {
-    app.state = parseHash(location.hash);
-    scheduleRender();
-  });
+  // A pasted or edited link, Back or Forward: the whole state is read from the address.
+  window.addEventListener("popstate", fromAddress);
+  window.addEventListener("hashchange", fromAddress);
   let resizeTimer = null;
   const ro = new ResizeObserver(() => {
     clearTimeout(resizeTimer);
@@ -921,25 +959,12 @@ async function main() {
     if (!dbs.length) throw new ApiError("the server has no database");
     const wanted = (app.state.db && dbs.find((d) => d.id === app.state.db)) || dbs.find((d) => d.is_default) || dbs[0];
     await Promise.all([plotly, loadBundle(systemKey(wanted.id, null), wanted.id, wanted)]);
+    initWhatIf(); // its sliders, before the first render brings them to the state
     await scheduleRender();
-    initWhatIf(app, { showError, showSystem: requestSystem });
   } catch (err) {
     showError("loading the dashboard", err);
     setStatus("could not load the data: see the message above");
   }
 }
 
-/** The hooks another panel (the what-if sliders) uses: state, system requests, bundle events. */
-window.tomoscopeDashboard = {
-  app,
-  commit,
-  selectProfile,
-  requestSystem,
-  exportFigureOf,
-  /** fn(bundle) each time another (database, system) is shown */
-  onBundle(fn) {
-    app.bundleListeners.push(fn);
-    if (app.current) fn(app.current);
-  },
-};
 main();

@@ -59,10 +59,12 @@ function glUnder(layout, gl) {
   return { ...layout, paper_bgcolor: "rgba(0,0,0,0)", plot_bgcolor: "rgba(0,0,0,0)" };
 }
 
-export function baseLayout() {
+/** The layout every figure starts from; `title` (optional) is drawn in the plot, left-aligned. */
+export function baseLayout(title) {
   return {
     font: FONT,
-    margin: { l: 58, r: 14, t: 10, b: 46 },
+    margin: { l: 58, r: 14, t: title ? 36 : 10, b: 46 },
+    ...(title ? { title: { text: title, x: 0, xref: "paper", xanchor: "left", y: 0.98, yref: "container", font: { size: 13 } } } : {}),
     hovermode: "closest",
     showlegend: false,
     legend: { orientation: "h", yanchor: "top", y: -0.18, x: 0, font: { size: 11 } },

@@ -1,92 +1,134 @@
 // The live what-if: sliders for the AO system (asterism diameter, noise, guide stars, LGS
-// altitude, zenith angle, outer scale). While a slider moves, the error histogram, the error
-// against r0 and the selected profile's percentile come from a stratified sample of the
+// altitude, zenith angle, outer scale), in the page's state like every other view: the sliders
+// write `state.whatif` (the address's `wi.*` keys, the API's field names) through commit(), and
+// renderWhatIf(), called by the dashboard's render(), brings the card to that state. While a
+// slider moves (one history entry per drag, replaced as it moves), the error histogram, the
+// error against r0 and the selected profile's percentile come from a stratified sample of the
 // database (POST …/whatif/sample, labelled as a sample with its standard error); when it is
-// released the whole database is computed by a job (cancellable, with progress and a time
-// estimate; a newer release cancels the job under way) and those plots show every profile.
-// The percentile track (POST …/whatif/track) draws the selected profile's percentile against
-// the asterism diameter over the whole database.
+// released, or when a link or Back/Forward brings a what-if, the whole database is computed by
+// a job (cancellable, with progress and a time estimate; a newer state cancels the job under
+// way) and those plots show every profile. The percentile track (`state.track`, POST
+// …/whatif/track) draws a profile's percentile and error against the asterism diameter over
+// the whole database, beside the database's p10, median and p90.
 
-import { ApiError, adaptTable, request } from "./api.js";
-import { cancelJob, runJob } from "./jobs.js";
+import { adaptTable, request } from "./api.js";
+import { app, commit, draw, requestSystem, showError, systemKey } from "./app.js";
+import { runJob } from "./jobs.js";
 import { COLOURS, baseLayout, fmt } from "./plots.js";
+import { SYSTEM_FIELDS } from "./state.js";
 import { histogram, quantile } from "./stats.js";
 
 const $ = (sel) => document.querySelector(sel);
 
+// One slider per field of the API's what-if request (`asterism_arcmin`, then `system.*`).
 const SLIDERS = [
-  // key, label, min, max, step, unit, system field, to-system factor
-  { key: "theta", label: "asterism diameter Θ", min: 0.5, max: 6, step: 0.01, unit: "′", digits: 2 },
-  { key: "noise", label: "WFS noise", min: 0, max: 10, step: 0.05, unit: " rad²", digits: 2, field: "noise_rad2" },
-  { key: "nlgs", label: "guide stars", min: 1, max: 12, step: 1, unit: "", digits: 0, field: "n_lgs" },
-  { key: "hlgs", label: "LGS altitude", min: 60, max: 150, step: 1, unit: " km", digits: 0, field: "lgs_altitude_m", scale: 1000 },
-  { key: "zenith", label: "zenith angle", min: 0, max: 60, step: 1, unit: "°", digits: 0, field: "zenith_deg" },
-  { key: "l0", label: "outer scale L0", min: 5, max: 100, step: 1, unit: " m", digits: 0, field: "outer_scale_m" },
+  { field: "asterism_arcmin", label: "asterism diameter Θ", min: 0.5, max: 6, step: 0.01, unit: "′" },
+  { field: "noise_rad2", label: "WFS noise", min: 0, max: 10, step: 0.05, unit: " rad²" },
+  { field: "n_lgs", label: "guide stars", min: 1, max: 12, step: 1, unit: "" },
+  { field: "lgs_altitude_m", label: "LGS altitude", min: 60000, max: 150000, step: 1000, unit: " km", shown: 1e-3 },
+  { field: "zenith_deg", label: "zenith angle", min: 0, max: 60, step: 1, unit: "°" },
+  { field: "outer_scale_m", label: "outer scale L0", min: 5, max: 100, step: 1, unit: " m" },
 ];
+const AS_BUILT_DEFAULTS = { zenith_deg: 0, outer_scale_m: 25, lgs_altitude_m: 90000 };
 
 const w = {
-  app: null,
-  hooks: null,
-  values: {},
-  ngs: false,
+  ready: false,
+  moving: false, // a slider is being dragged: samples only, no job
   inflight: false, // a sample request is on its way
-  pending: false, // the sliders moved since it was sent
+  pending: false, // the state moved since it was sent
   sampleSeq: 0,
-  job: null, // {controller, id, started}
-  exact: null, // {key, table, k} of the last whole-database answer
-  shown: null, // what is drawn: {kind: "sample"|"database", ...}
-  trackSeq: 0,
+  job: null, // {controller, key, id, started, reason}
+  cancelled: null, // key of a whole-database job the user cancelled (not restarted for it)
+  exact: null, // {key, table, dbId, want} of the last whole-database answer
+  shown: null, // what the two plots should show: {kind: "sample"|"database", key, ...}
+  drawn: null, // what they show
+  track: null, // {key, id, controller, started, result, timer}
+  trackCancelled: null,
+  trackDrawn: null,
+  profile: null, // the selection the plots were last brought to
 };
 
-function sliderValue(key) {
-  return Number($(`#wi-${key}`).value);
+const idOf = (field) => `wi-${field}`;
+
+/** Θ as a short number: 3.2 reads 3.2, not 3.20. */
+const short = (v, step) => String(Number(v.toFixed(step < 1 ? 2 : 0)));
+
+/** The bundle of the shown database as built: the sliders' "as built" values. */
+function built() {
+  return app.bundles.get(systemKey(app.baseDb, null)) ?? null;
 }
 
-/** The system overrides and Θ the sliders say. */
-function current() {
+/** Θ and system the state asks for, the database's own values filling what it leaves out. */
+function wanted() {
+  const b = built();
+  if (!b) return null;
+  const sys = b.summary?.system ?? {};
+  const ast = b.table.asterisms;
+  const wi = app.state.whatif;
+  const clamp = (v) => Math.min(6, Math.max(0.5, v));
+  const theta = clamp(wi?.asterism_arcmin ?? ast[Math.floor((ast.length - 1) / 2)] ?? 2);
+  const system = {};
+  for (const f of SYSTEM_FIELDS) {
+    const v = wi?.system?.[f];
+    if (v !== undefined) system[f] = v;
+    else if (f === "lgs_altitude_m") system[f] = sys[f] ?? null; // no altitude: natural guide stars
+    else system[f] = sys[f] ?? AS_BUILT_DEFAULTS[f];
+  }
+  return { theta, system };
+}
+
+function keyOf(want) {
+  return JSON.stringify([app.baseDb, want.system, want.theta]);
+}
+
+function describe(system, theta) {
+  const s = system;
+  const gs = s.lgs_altitude_m === null ? `${s.n_lgs} NGS` : `${s.n_lgs} LGS at ${fmt(s.lgs_altitude_m / 1000)} km`;
+  const ast = theta === undefined ? "" : `, Θ = ${short(theta, 0.01)}′`;
+  return `${gs}${ast}, noise ${s.noise_rad2} rad², z = ${s.zenith_deg}°, L0 = ${s.outer_scale_m} m`;
+}
+
+/** The state the sliders say (every field, so that a link reproduces it whatever is built). */
+function fromSliders() {
   const system = {};
   for (const s of SLIDERS) {
-    if (!s.field) continue;
-    if (s.key === "hlgs") {
-      system.lgs_altitude_m = w.ngs ? null : sliderValue("hlgs") * 1000;
-      continue;
-    }
-    system[s.field] = sliderValue(s.key) * (s.scale ?? 1);
+    if (s.field !== "asterism_arcmin") system[s.field] = Number($(`#${idOf(s.field)}`).value);
   }
-  return { system, theta: sliderValue("theta") };
-}
-
-function keyOf(c) {
-  return JSON.stringify([w.app.baseDb, c.system, c.theta]);
-}
-
-function describe(c) {
-  const s = c.system;
-  const gs = s.lgs_altitude_m === null ? `${s.n_lgs} NGS` : `${s.n_lgs} LGS at ${fmt(s.lgs_altitude_m / 1000)} km`;
-  return `${gs}, Θ = ${c.theta.toFixed(2)}′, noise ${s.noise_rad2} rad², z = ${s.zenith_deg}°, L0 = ${s.outer_scale_m} m`;
+  if ($("#wi-ngs").checked) system.lgs_altitude_m = null;
+  return { asterism_arcmin: Number($(`#${idOf("asterism_arcmin")}`).value), system };
 }
 
 function setOutputs() {
   for (const s of SLIDERS) {
-    const v = sliderValue(s.key);
-    $(`#wi-${s.key}-value`).textContent = `${v.toFixed(s.digits)}${s.unit}`;
+    const v = Number($(`#${idOf(s.field)}`).value) * (s.shown ?? 1);
+    $(`#${idOf(s.field)}-value`).textContent = `${short(v, s.step)}${s.unit}`;
   }
-  $("#wi-hlgs").disabled = w.ngs;
+  $(`#${idOf("lgs_altitude_m")}`).disabled = $("#wi-ngs").checked;
 }
 
-/** Build the controls into #whatif-controls and bind them. */
-export function initWhatIf(app, hooks) {
-  w.app = app;
-  w.hooks = hooks;
+/** The sliders at the state's values. */
+function setSliders(want) {
+  $(`#${idOf("asterism_arcmin")}`).value = String(want.theta);
+  for (const f of SYSTEM_FIELDS) {
+    const v = want.system[f];
+    if (f === "lgs_altitude_m" && v === null) continue; // the altitude slider keeps its place
+    $(`#${idOf(f)}`).value = String(v);
+  }
+  $("#wi-ngs").checked = want.system.lgs_altitude_m === null;
+  setOutputs();
+}
+
+/** Build the controls into #whatif-controls and bind them (once, before the first render). */
+export function initWhatIf() {
   const host = $("#whatif-controls");
   host.replaceChildren();
   for (const s of SLIDERS) {
     const label = document.createElement("label");
     label.className = "wi-slider";
-    label.innerHTML = `<span>${s.label} <output id="wi-${s.key}-value"></output></span>`;
+    label.innerHTML = `<span>${s.label} <output id="${idOf(s.field)}-value"></output></span>`;
     const input = document.createElement("input");
-    Object.assign(input, { type: "range", id: `wi-${s.key}`, min: s.min, max: s.max, step: s.step });
-    input.dataset.key = s.key;
+    Object.assign(input, { type: "range", id: idOf(s.field), min: s.min, max: s.max, step: s.step });
+    input.dataset.field = s.field;
     input.addEventListener("input", onMove);
     input.addEventListener("change", onRelease);
     label.append(input);
@@ -96,16 +138,12 @@ export function initWhatIf(app, hooks) {
   ngs.className = "check";
   ngs.innerHTML = '<input id="wi-ngs" type="checkbox"> natural guide stars';
   host.append(ngs);
-  $("#wi-ngs").addEventListener("change", (ev) => {
-    w.ngs = ev.target.checked;
-    onMove();
-    onRelease();
-  });
+  $("#wi-ngs").addEventListener("change", onRelease);
   const row = document.createElement("div");
   row.className = "row";
   row.innerHTML = '<button id="wi-cancel" type="button" hidden>Cancel</button>'
     + '<button id="wi-apply" type="button" disabled title="redraw every plot of the dashboard for this system">Show in every plot</button>'
-    + '<button id="wi-reset" type="button">As built</button>'
+    + '<button id="wi-reset" type="button" title="no what-if: the sliders back at the database\'s own system">As built</button>'
     + '<button id="wi-track" type="button" title="the selected profile\'s percentile over the whole database against the asterism diameter, 0.5′-6′">Percentile track</button>';
   host.append(row);
   const prog = document.createElement("div");
@@ -118,78 +156,85 @@ export function initWhatIf(app, hooks) {
   note.className = "hint";
   note.setAttribute("aria-live", "polite");
   host.append(note);
-  $("#wi-cancel").addEventListener("click", () => cancelRunning("cancelled"));
+  $("#wi-cancel").addEventListener("click", cancelWhole);
   $("#wi-apply").addEventListener("click", applyToDashboard);
-  $("#wi-reset").addEventListener("click", () => {
-    resetSliders();
-    onMove();
-    hooks.showSystem(null);
-  });
-  $("#wi-track").addEventListener("click", drawTrack);
-  resetSliders();
+  $("#wi-reset").addEventListener("click", () => commit({ whatif: null, system: null }));
+  $("#wi-track").addEventListener("click", askTrack);
+  $("#wi-track-cancel").addEventListener("click", cancelTrack);
+  w.ready = true;
   // after the dashboard's own plots, while the page is idle
   const idle = window.requestIdleCallback || ((fn) => setTimeout(fn, 200));
   idle(() => prewarm(), { timeout: 2000 });
 }
 
-/** The what-if's two plots drawn once out of sight, with a few made-up points, before the first
- * move: a plot's first drawing with a legend, axis titles and its traces costs ~200 ms more
- * than an update (the first sample after a move took 252-333 ms to be drawn, the later ones
- * 113-232 ms; 125 ms with this). The card is then hidden again until the first what-if. */
-async function prewarm() {
-  if (w.shown) return;
-  const card = $("#whatif-card");
-  const plots = $("#wi-plots");
-  card.classList.add("wi-prewarm");
-  card.style.width = `${$("#histograms").clientWidth || 1000}px`;
-  card.hidden = false;
-  plots.hidden = false;
-  try {
-    await Plotly.newPlot($("#wi-plot-hist"), [
-      { type: "bar", x: [100, 120, 140], y: [0.2, 0.5, 0.2], name: "profiles" },
-      { type: "scatter", mode: "lines", x: [120, 120], y: [0, 0.5], name: "selected" },
-    ], histLayout("Error distribution"), PLOT_CONFIG);
-    if (!w.shown) {
-      await Plotly.newPlot($("#wi-plot-density"), [
-        { type: w.app.gl ? "scattergl" : "scatter", mode: "markers", x: [10, 15, 20], y: [100, 130, 160], name: "profiles" },
-        { type: "scatter", mode: "markers", x: [15], y: [130], name: "selected" },
-      ], densityLayout("Error against r0"), PLOT_CONFIG);
-    }
-  } catch (err) {
-    console.warn("what-if plots not drawn ahead:", err);
-  } finally {
-    card.classList.remove("wi-prewarm");
-    card.style.width = "";
-    if (w.shown) draw(w.shown); // a what-if came meanwhile: its answer over the made-up points
-    else {
-      card.hidden = true;
-      plots.hidden = true;
-    }
-  }
-}
-
-/** Set the sliders to the shown database's system (and its middle asterism). */
-export function resetSliders() {
-  const b = w.app?.current;
-  const sys = b?.summary?.system;
-  if (!sys) return;
-  const ast = b.table.asterisms;
-  $("#wi-theta").value = String(Math.min(6, Math.max(0.5, ast[Math.floor((ast.length - 1) / 2)] ?? 2)));
-  $("#wi-noise").value = String(sys.noise_rad2);
-  $("#wi-nlgs").value = String(sys.n_lgs);
-  w.ngs = sys.lgs_altitude_m === null || sys.lgs_altitude_m === undefined;
-  $("#wi-ngs").checked = w.ngs;
-  if (!w.ngs) $("#wi-hlgs").value = String(sys.lgs_altitude_m / 1000);
-  $("#wi-zenith").value = String(sys.zenith_deg ?? 0);
-  $("#wi-l0").value = String(sys.outer_scale_m ?? 25);
-  setOutputs();
-}
-
-// -- while dragging: the sample -------------------------------------------------------------------
-
 function onMove() {
+  w.moving = true;
   setOutputs();
   document.body.dataset.whatifMoved = String(performance.now());
+  commit({ whatif: fromSliders() }, { history: "transient" });
+}
+
+function onRelease() {
+  w.moving = false;
+  w.cancelled = null; // a release asks again, even for a computation cancelled before
+  setOutputs();
+  commit({ whatif: fromSliders() });
+}
+
+// -- the render path's part: the card brought to the state --------------------------------------
+
+/** Bring the sliders, the what-if plots and the percentile track to `app.state`. */
+export function renderWhatIf() {
+  if (!w.ready) return;
+  const want = wanted();
+  if (!want) return;
+  if (!w.moving) setSliders(want);
+  if (app.state.profile !== w.profile) {
+    w.profile = app.state.profile;
+    selectionChanged();
+  }
+  const wi = app.state.whatif;
+  const card = $("#whatif-card");
+  if (!wi) {
+    if (w.job) stopJob("superseded");
+    w.shown = null;
+    w.drawn = null;
+    $("#wi-plots").hidden = true;
+  } else {
+    const key = keyOf(want);
+    if (w.moving) {
+      requestSample();
+    } else if (w.exact?.key === key) {
+      if (w.shown?.key !== key || w.shown.kind !== "database") showExact(w.exact);
+    } else if (w.job?.key !== key && w.cancelled !== key) {
+      if (w.job) stopJob("superseded");
+      if (w.shown?.key !== key) requestSample(); // an answer at once (a link, Back): then the whole
+      runWhole(want, key);
+    }
+  }
+  $("#wi-apply").disabled = !(wi && w.exact && w.exact.key === keyOf(want));
+  renderTrack(want);
+  const show = Boolean(wi || app.state.track);
+  if (card.classList.contains("wi-prewarm")) card.dataset.wanted = String(show);
+  else card.hidden = !show;
+  $("#whatif-label").hidden = !wi;
+  $("#whatif-status").hidden = !wi;
+  paint();
+}
+
+const visible = () => app.state.view === "distributions";
+
+/** Draw what the state asks for, if the card is in view (a hidden plot would be drawn 0 px wide). */
+function paint() {
+  if (!visible()) return;
+  if (w.shown && w.drawn !== w.shown) drawWhatIf(w.shown);
+  const t = w.track?.result;
+  if (t && w.trackDrawn !== w.track) drawTrack(w.track);
+}
+
+// -- while dragging: the sample ---------------------------------------------------------------------
+
+function requestSample() {
   if (w.inflight) {
     w.pending = true;
     return;
@@ -198,26 +243,31 @@ function onMove() {
 }
 
 async function sendSample() {
-  const c = current();
+  const want = wanted();
+  if (!want || !app.state.whatif) return;
+  const key = keyOf(want);
   const seq = ++w.sampleSeq;
   w.inflight = true;
   w.pending = false;
   const sentAt = performance.now();
   try {
-    const body = { system: c.system, asterism_arcmin: c.theta };
-    if (w.app.state.profile) body.profile = w.app.state.profile;
-    const s = await request(`/databases/${encodeURIComponent(w.app.baseDb)}/whatif/sample`, { json: body });
-    // an exact answer for these same sliders already shown stays
-    if (!(w.shown?.kind === "database" && w.shown.key === keyOf(c))) drawSample(s, c, sentAt, seq);
+    const body = { system: want.system, asterism_arcmin: want.theta };
+    if (app.state.profile) body.profile = app.state.profile;
+    const s = await request(`/databases/${encodeURIComponent(app.baseDb)}/whatif/sample`, { json: body });
+    // drawn unless the state has left it, or an exact answer for these same sliders is shown
+    const now = wanted();
+    if (app.state.whatif && now && keyOf(now) === key && !(w.shown?.kind === "database" && w.shown.key === key)) {
+      showSample(s, want, key, sentAt, seq);
+    }
   } catch (err) {
-    w.hooks.showError("what-if sample", err);
+    showError("what-if sample", err);
   } finally {
     w.inflight = false;
     if (w.pending) sendSample();
   }
 }
 
-function drawSample(s, c, sentAt, seq) {
+function showSample(s, want, key, sentAt, seq) {
   const sel = s.selected;
   const label = s.n_sample >= s.n_database
     ? `all ${s.n_database} profiles (the sample is the whole database)`
@@ -225,17 +275,19 @@ function drawSample(s, c, sentAt, seq) {
   const summary = sel
     ? `${sel.id}: ${sel.total_nm.toFixed(1)} nm, percentile ≈ ${sel.percentile.toFixed(1)} ± ${sel.percentile_se.toFixed(1)} (sample)`
     : "select a profile to see its percentile";
-  draw({
+  w.shown = {
     kind: "sample",
-    key: keyOf(c),
-    c,
+    key,
+    want,
     errors: s.total_nm,
     r0: s.r0_m,
+    ids: s.ids,
     label,
     median: `median ≈ ${s.median_nm.toFixed(1)} ± ${s.median_se_nm.toFixed(1)} nm (sample)`,
     selected: sel ? { id: sel.id, nm: sel.total_nm, r0: selectedR0(sel.id) } : null,
     summary,
-  });
+  };
+  paint();
   const el = $("#whatif-card");
   el.dataset.sampleSeq = String(seq);
   el.dataset.sampleMs = (performance.now() - sentAt).toFixed(0);
@@ -243,64 +295,53 @@ function drawSample(s, c, sentAt, seq) {
 }
 
 function selectedR0(id) {
-  const t = w.app.current?.table;
+  const t = built()?.table;
   const i = t?.index.get(id);
   return i === undefined ? NaN : t.r0_m[i];
 }
 
-// -- on release: the whole database -----------------------------------------------------------------
+// -- released: the whole database ---------------------------------------------------------------------
 
-function onRelease() {
-  const c = current();
-  const key = keyOf(c);
-  if (w.job?.key === key) return; // that computation is under way
-  cancelRunning("superseded");
-  if (w.exact?.key === key) {
-    drawExact(w.exact, c);
-    return;
-  }
-  runWhole(c, key);
-}
-
-function cancelRunning(reason) {
+function stopJob(reason) {
   if (!w.job) return;
   w.job.reason = reason;
   w.job.controller.abort();
   w.job = null;
-  if (reason === "cancelled") {
-    $("#wi-cancel").hidden = true;
-    hideProgress();
-  }
+  $("#wi-cancel").hidden = true;
+  hideProgress();
 }
 
-async function runWhole(c, key) {
+function cancelWhole() {
+  if (!w.job) return;
+  w.cancelled = w.job.key;
+  stopJob("cancelled");
+}
+
+async function runWhole(want, key) {
   const controller = new AbortController();
   const job = { controller, key, id: null, started: performance.now(), reason: null };
   w.job = job;
   $("#wi-cancel").hidden = false;
-  $("#wi-apply").disabled = true;
   $("#wi-note").textContent = "";
   showProgress(0, "queued", null);
   try {
     const dbId = await runJob(
-      { database: w.app.baseDb, system: c.system, asterisms_arcmin: [c.theta] },
+      { database: app.baseDb, system: want.system, asterisms_arcmin: [want.theta] },
       (fraction, status, eta) => { if (w.job === job) showProgress(fraction, status, eta); },
       { signal: controller.signal, onStart: (j) => { job.id = j.id; } },
     );
     const raw = await request(`/databases/${encodeURIComponent(dbId)}/table`);
     if (w.job !== job) return; // superseded while the table travelled
-    const table = adaptTable(raw);
-    w.exact = { key, table, dbId, c };
-    drawExact(w.exact, c);
-    const el = $("#whatif-card");
-    el.dataset.exactMs = (performance.now() - job.started).toFixed(0);
-    document.body.dataset.whatifExactAt = String(performance.now());
+    w.exact = { key, table: adaptTable(raw), dbId, want };
+    showExact(w.exact);
     $("#wi-apply").disabled = false;
+    $("#whatif-card").dataset.exactMs = (performance.now() - job.started).toFixed(0);
+    document.body.dataset.whatifExactAt = String(performance.now());
   } catch (err) {
     if (err?.name === "AbortError") {
       if (job.reason === "cancelled") $("#wi-note").textContent = "whole-database computation cancelled; the plots show the last answer";
     } else {
-      w.hooks.showError("what-if over the whole database", err);
+      showError("what-if over the whole database", err);
     }
   } finally {
     if (w.job === job) {
@@ -311,10 +352,10 @@ async function runWhole(c, key) {
   }
 }
 
-function drawExact(ex, c) {
+function showExact(ex) {
   const t = ex.table;
   const errors = t.total[0];
-  const sel = w.app.state.profile;
+  const sel = app.state.profile;
   const i = sel ? t.index.get(sel) : undefined;
   let summary = "select a profile to see its percentile";
   let selected = null;
@@ -330,17 +371,20 @@ function drawExact(ex, c) {
     summary = `${sel}: ${v.toFixed(1)} nm, percentile ${pct.toFixed(1)} (whole database)`;
     selected = { id: sel, nm: v, r0: t.r0_m[i] };
   }
-  draw({
+  w.shown = {
     kind: "database",
     key: ex.key,
-    c,
+    want: ex.want,
     errors,
     r0: t.r0_m,
+    ids: t.ids,
     label: `whole database, ${t.n} profiles (computed)`,
     median: `median ${quantile(errors, 0.5).toFixed(1)} nm`,
     selected,
     summary,
-  });
+    profile: sel,
+  };
+  paint();
 }
 
 function showProgress(fraction, status, eta) {
@@ -356,133 +400,259 @@ function hideProgress() {
   $("#wi-progress").hidden = true;
 }
 
-async function applyToDashboard() {
+function applyToDashboard() {
   const ex = w.exact;
   if (!ex) return;
-  const s = ex.c.system;
-  await w.hooks.showSystem({
-    asterisms_arcmin: [ex.c.theta],
-    n_lgs: s.n_lgs,
-    noise_rad2: s.noise_rad2,
-    lgs_altitude_m: s.lgs_altitude_m,
-    zenith_deg: s.zenith_deg,
-    outer_scale_m: s.outer_scale_m,
-  });
+  requestSystem({ asterisms_arcmin: [ex.want.theta], ...ex.want.system });
 }
 
 // -- drawing ------------------------------------------------------------------------------------------
 
-const PLOT_CONFIG = { displaylogo: false, responsive: true };
-
-/** Layout of the card's two plots (drawn ahead in prewarm, then by draw). */
+/** Layout of the card's two plots (drawn ahead in prewarm, then by drawWhatIf). */
 function cardLayout(title, x, y) {
   return {
     ...baseLayout(title),
-    xaxis: { title: { text: x } },
-    yaxis: { title: { text: y } },
+    xaxis: { title: { text: x }, automargin: true },
+    yaxis: { title: { text: y }, automargin: true },
     margin: { l: 60, r: 20, t: 40, b: 70 },
-    legend: { orientation: "h", y: -0.25 },
+    legend: { orientation: "h", x: 0, y: -0.25, font: { size: 11 } },
+    showlegend: true,
   };
 }
 
 function histLayout(title) {
-  return { ...cardLayout(title, "total tomographic error (nm)", "fraction of profiles"), showlegend: true };
+  return cardLayout(title, "total tomographic error (nm)", "fraction of profiles");
 }
 
+/** The r0 plot: its points may be WebGL, stacked under the SVG (the page's `.gl-under`), so its
+ * backgrounds are transparent and the selected profile's × (an SVG trace) lies above them. */
 function densityLayout(title) {
-  return cardLayout(title, "r0 at 500 nm (cm)", "total tomographic error (nm)");
+  const layout = cardLayout(title, "r0 at 500 nm (cm)", "total tomographic error (nm)");
+  return app.gl ? { ...layout, paper_bgcolor: "rgba(0,0,0,0)", plot_bgcolor: "rgba(0,0,0,0)" } : layout;
 }
 
-function draw(d) {
-  w.shown = d;
+/** The what-if's two plots drawn once out of sight, with a few made-up points, before the first
+ * move: a plot's first drawing with a legend, axis titles and its traces costs ~200 ms more
+ * than an update. The card is then hidden again until the first what-if. */
+async function prewarm() {
+  if (w.shown) return;
   const card = $("#whatif-card");
-  card.hidden = false; // shown from the first what-if on: until then the figures stay in view
+  const plots = $("#wi-plots");
+  card.dataset.wanted = String(!card.hidden);
+  card.classList.add("wi-prewarm");
+  card.style.width = `${$("#histograms").clientWidth || 1000}px`;
+  card.hidden = false;
+  const plotsHidden = plots.hidden;
+  plots.hidden = false;
+  try {
+    await draw($("#wi-plot-hist"), { data: [
+      { type: "bar", x: [100, 120, 140], y: [0.2, 0.5, 0.2], name: "profiles" },
+      { type: "scatter", mode: "lines", x: [120, 120], y: [0, 0.5], name: "selected" },
+    ], layout: histLayout("Error distribution") });
+    if (!w.shown) {
+      await draw($("#wi-plot-density"), { data: [
+        { type: app.gl ? "scattergl" : "scatter", mode: "markers", x: [10, 15, 20], y: [100, 130, 160], name: "profiles" },
+        { type: "scatter", mode: "markers", x: [15], y: [130], name: "selected" },
+      ], layout: densityLayout("Error against r0"), meta: { gl: app.gl } });
+    }
+  } catch (err) {
+    console.warn("what-if plots not drawn ahead:", err);
+  } finally {
+    card.classList.remove("wi-prewarm");
+    card.style.width = "";
+    card.hidden = card.dataset.wanted !== "true";
+    plots.hidden = plotsHidden;
+    w.drawn = null; // the made-up points: what the state asks for is drawn over them
+    paint();
+  }
+}
+
+function drawWhatIf(d) {
+  w.drawn = d;
+  const card = $("#whatif-card");
   card.dataset.kind = d.kind;
-  $("#whatif-label").textContent = `${d.label} · ${describe(d.c)}`;
+  $("#whatif-label").textContent = `${d.label} · ${describe(d.want.system, d.want.theta)}`;
   $("#whatif-label").className = d.kind === "sample" ? "wi-label sample" : "wi-label exact";
   $("#whatif-status").textContent = `${d.summary} · ${d.median}`;
   const finite = d.errors.filter(Number.isFinite);
   const h = histogram(finite, d.kind === "sample" ? 24 : 60);
   const sampleNote = d.kind === "sample" ? " (sample)" : "";
+  const theta = `Θ = ${short(d.want.theta, 0.01)}′`;
   const hist = {
     data: [{
       type: "bar", x: Array.from(h.centres), y: Array.from(h.counts, (n) => n / finite.length),
       width: h.edges.length > 1 ? h.edges[1] - h.edges[0] : undefined, name: `profiles${sampleNote}`, marker: { color: d.kind === "sample" ? "#9bb7d4" : COLOURS.points },
       hovertemplate: "%{x:.0f} nm: %{y:.3f}<extra></extra>",
     }],
-    layout: histLayout(`Error distribution${sampleNote}, Θ = ${d.c.theta.toFixed(2)}′`),
+    layout: histLayout(`Error distribution${sampleNote}, ${theta}`),
   };
   // One trace type for the sample and the whole database: a switch between SVG and WebGL
-  // rebuilds the plot (~350 ms in Chromium without a GPU), an update of the WebGL one takes
-  // ~110 ms for the 10 691 profiles of the default database and ~45 ms for a sample.
+  // rebuilds the plot (~350 ms in Chromium without a GPU).
   const dens = {
     data: [{
-      type: w.app.gl ? "scattergl" : "scatter", mode: "markers",
-      x: d.r0.map((r) => r * 100), y: d.errors, name: `profiles${sampleNote}`,
+      type: app.gl ? "scattergl" : "scatter", mode: "markers",
+      x: Array.from(d.r0, (r) => r * 100), y: Array.from(d.errors), customdata: d.ids, name: `profiles${sampleNote}`,
       marker: { size: d.kind === "sample" ? 5 : 3, color: COLOURS.points, opacity: d.kind === "sample" ? 0.8 : 0.35 },
-      hovertemplate: "r0 %{x:.1f} cm: %{y:.0f} nm<extra></extra>",
+      hovertemplate: "%{customdata}: r0 %{x:.1f} cm, %{y:.0f} nm<extra></extra>",
     }],
-    layout: densityLayout(`Error against r0${sampleNote}`),
+    layout: densityLayout(`Error against r0${sampleNote}, ${theta}`),
+    meta: { gl: app.gl, kind: "whatif" },
   };
   if (d.selected) {
     const top = Math.max(...hist.data[0].y, 0) * 1.05;
     hist.data.push({ type: "scatter", mode: "lines", x: [d.selected.nm, d.selected.nm], y: [0, top],
       name: `selected ${d.selected.id}`, line: { color: COLOURS.selected, width: 2 } });
     if (Number.isFinite(d.selected.r0)) {
+      // an SVG trace after the points: above them (the WebGL canvas is stacked under the SVG)
       dens.data.push({ type: "scatter", mode: "markers", x: [d.selected.r0 * 100], y: [d.selected.nm],
-        name: `selected ${d.selected.id}`, marker: { size: 12, symbol: "x", color: COLOURS.selected } });
+        name: `selected ${d.selected.id}`, customdata: [d.selected.id],
+        marker: { size: 13, symbol: "x", color: COLOURS.selected, line: { color: "#fff", width: 1 } },
+        hovertemplate: "%{customdata}: r0 %{x:.1f} cm, %{y:.0f} nm<extra></extra>" });
     }
   }
-  $("#wi-plots").hidden = false; // empty until the first sample or database (not for a track alone)
-  Plotly.react($("#wi-plot-hist"), hist.data, hist.layout, PLOT_CONFIG);
-  Plotly.react($("#wi-plot-density"), dens.data, dens.layout, PLOT_CONFIG);
+  $("#wi-plots").hidden = false;
+  for (const id of ["wi-plot-hist", "wi-plot-density"]) $(`#${id}`).dataset.kind = "whatif";
+  draw($("#wi-plot-hist"), hist).catch((err) => showError("what-if histogram", err));
+  draw($("#wi-plot-density"), dens).catch((err) => showError("what-if against r0", err));
   card.classList.remove("loading");
 }
 
-async function drawTrack() {
-  const id = w.app.state.profile;
-  const note = $("#wi-track-note");
-  $("#whatif-card").hidden = false;
+/** Another selection: the exact answer names the new profile; the sample is asked anew. */
+function selectionChanged() {
+  if (w.shown?.kind === "database" && w.exact?.key === w.shown.key) showExact(w.exact);
+  else if (w.shown?.kind === "sample" && app.state.whatif && !w.moving) requestSample();
+}
+
+// -- the percentile track ---------------------------------------------------------------------------
+
+function askTrack() {
+  const id = app.state.profile;
   if (!id) {
-    note.textContent = "select a profile first";
+    $("#wi-note").textContent = "select a profile first: the track is that of the selected profile";
     return;
   }
-  const c = current();
-  const seq = ++w.trackSeq;
-  const btn = $("#wi-track");
-  btn.disabled = true;
-  note.textContent = `computing ${id}'s percentile at 12 diameters over the whole database…`;
-  const t0 = performance.now();
+  w.trackCancelled = null;
+  commit({ track: id });
+}
+
+function trackKey(want) {
+  return JSON.stringify([app.baseDb, app.state.track, want.system]);
+}
+
+function renderTrack(want) {
+  const id = app.state.track;
+  const section = $("#wi-track-section");
+  if (!id) {
+    if (w.track && !w.track.result) abortTrack();
+    section.hidden = true;
+    return;
+  }
+  section.hidden = false;
+  if (w.moving) return; // the system is on the move: the track follows when it is released
+  const key = trackKey(want);
+  if (w.track?.key === key || w.trackCancelled === key) return;
+  if (w.track && !w.track.result) abortTrack();
+  startTrack(id, want, key);
+}
+
+function abortTrack() {
+  const tr = w.track;
+  if (!tr) return;
+  tr.controller.abort();
+  clearInterval(tr.timer);
+  $("#wi-track-progress").hidden = true;
+  $("#wi-track-cancel").hidden = true;
+}
+
+function cancelTrack() {
+  const tr = w.track;
+  if (!tr || tr.result) return;
+  w.trackCancelled = tr.key;
+  abortTrack();
+  w.track = null;
+  $("#wi-track-note").textContent = "";
+  $("#wi-note").textContent = `percentile track of ${tr.id} cancelled`;
+  // no track in the state any more (a reload does not start it again); no history entry
+  commit({ track: null }, { history: "replace" });
+}
+
+async function startTrack(id, want, key) {
+  const controller = new AbortController();
+  const n = built()?.table.n ?? 0;
+  const tr = { key, id, want, controller, started: performance.now(), result: null, timer: null };
+  w.track = tr;
+  $("#wi-track-title").textContent = `Percentile track of ${id} · ${describe(want.system)}`;
+  const prog = $("#wi-track-progress");
+  prog.hidden = false;
+  $("#wi-track-cancel").hidden = false;
+  const tick = () => {
+    const s = (performance.now() - tr.started) / 1000;
+    prog.querySelector("span").textContent = `computing ${n} profiles × 12 diameters over the whole database… ${s.toFixed(0)} s`;
+  };
+  tick();
+  tr.timer = setInterval(tick, 1000);
+  $("#wi-track-note").textContent = "";
+  const div = $("#wi-plot-track");
+  div.closest(".card").dataset.track = "computing";
   try {
-    const t = await request(`/databases/${encodeURIComponent(w.app.baseDb)}/whatif/track`,
-      { json: { profile: id, system: c.system } });
-    if (seq !== w.trackSeq) return;
-    const div = $("#wi-plot-track");
-    Plotly.react(div, [
-      { type: "scatter", mode: "lines+markers", x: t.diameters_arcmin, y: t.percentile, name: `${t.profile} percentile`,
-        line: { color: COLOURS.selected }, hovertemplate: "Θ = %{x:.2f}′: %{y:.1f} %<extra></extra>" },
-    ], {
-      ...baseLayout(`Percentile of ${t.profile} against asterism diameter (whole database, ${t.n_database} profiles)`, describe({ ...c, theta: NaN }).replace(/, Θ = NaN′/, "")),
-      xaxis: { title: { text: "asterism diameter Θ (arcmin)" } },
-      yaxis: { title: { text: "percentile of the error (%)" }, range: [0, 100] },
-      margin: { l: 60, r: 20, t: 58, b: 60 },
-      showlegend: false,
-    }, PLOT_CONFIG);
-    div.dataset.drawn = "true";
-    const moved = Math.max(...t.percentile) - Math.min(...t.percentile);
-    note.textContent = `from ${t.percentile[0].toFixed(0)} % at ${fmt(t.diameters_arcmin[0])}′ to ${t.percentile.at(-1).toFixed(0)} % at ${fmt(t.diameters_arcmin.at(-1))}′ (moves ${moved.toFixed(0)} points) · computed in ${((performance.now() - t0) / 1000).toFixed(1)} s`;
+    const t = await request(`/databases/${encodeURIComponent(app.baseDb)}/whatif/track`,
+      { json: { profile: id, system: want.system }, signal: controller.signal });
+    if (w.track !== tr) return;
+    tr.result = t;
+    tr.seconds = (performance.now() - tr.started) / 1000;
+    paint();
   } catch (err) {
-    if (seq === w.trackSeq) {
-      note.textContent = "";
-      w.hooks.showError("percentile track", err instanceof ApiError ? err : new ApiError(String(err)));
+    if (w.track === tr && !controller.signal.aborted) {
+      w.track = { ...tr, result: null, failed: true };
+      showError("percentile track", err);
     }
   } finally {
-    if (seq === w.trackSeq) btn.disabled = false;
+    clearInterval(tr.timer);
+    if (w.track === tr || w.track?.failed) {
+      prog.hidden = true;
+      $("#wi-track-cancel").hidden = true;
+      div.closest(".card").dataset.track = tr.result ? "drawn" : "none";
+    }
   }
 }
 
-/** The job in flight, for the page's own tests and the benchmark. */
-export function whatIfState() {
-  return { job: w.job?.id ?? null, shown: w.shown?.kind ?? null, key: w.shown?.key ?? null };
+function drawTrack(tr) {
+  w.trackDrawn = tr;
+  const t = tr.result;
+  const x = t.diameters_arcmin;
+  const hover = (what) => `Θ = %{x:.2f}′: ${what}<extra></extra>`;
+  const data = [
+    { type: "scatter", mode: "lines", x, y: t.database_p10_nm, name: "database p10", line: { color: "#9bb7d4", width: 1 },
+      legendgroup: "band", showlegend: false, hovertemplate: hover("p10 %{y:.0f} nm") },
+    { type: "scatter", mode: "lines", x, y: t.database_p90_nm, name: "database p10–p90", fill: "tonexty",
+      fillcolor: "rgba(59,110,168,0.15)", line: { color: "#9bb7d4", width: 1 }, legendgroup: "band",
+      hovertemplate: hover("p90 %{y:.0f} nm") },
+    { type: "scatter", mode: "lines", x, y: t.database_median_nm, name: "database median", line: { color: COLOURS.median, width: 1.5, dash: "dash" },
+      hovertemplate: hover("median %{y:.0f} nm") },
+    { type: "scatter", mode: "lines+markers", x, y: t.total_nm, name: `${t.profile} error`, line: { color: COLOURS.selected, width: 2 },
+      hovertemplate: hover(`${t.profile} %{y:.0f} nm`) },
+    { type: "scatter", mode: "lines+markers", x, y: t.percentile, yaxis: "y2", name: `${t.profile} percentile`,
+      line: { color: COLOURS.selected, width: 2, dash: "dot" }, marker: { symbol: "diamond" },
+      hovertemplate: hover(`${t.profile} at %{y:.1f} %`) },
+  ];
+  const layout = {
+    ...baseLayout(),
+    margin: { l: 64, r: 20, t: 10, b: 40 },
+    xaxis: { title: { text: "asterism diameter Θ (arcmin)" }, anchor: "y2", automargin: true },
+    yaxis: { title: { text: "total error (nm)" }, domain: [0.5, 1], automargin: true, rangemode: "tozero" },
+    yaxis2: { title: { text: "percentile (%)" }, domain: [0, 0.4], range: [0, 100], tickvals: [0, 10, 50, 90, 100], automargin: true },
+    showlegend: true,
+    legend: { orientation: "h", x: 0, y: -0.2, font: { size: 11 } },
+  };
+  const div = $("#wi-plot-track");
+  div.dataset.kind = "track";
+  draw(div, { data, layout, meta: { kind: "track" } }).catch((err) => showError("percentile track", err));
+  $("#wi-track-title").textContent = `Percentile track of ${t.profile} · ${describe(tr.want.system)} · whole database, ${t.n_database} profiles`;
+  const moved = Math.max(...t.percentile) - Math.min(...t.percentile);
+  $("#wi-track-note").textContent = `its percentile goes from ${t.percentile[0].toFixed(0)} % at ${fmt(x[0])}′ to ${t.percentile.at(-1).toFixed(0)} % at ${fmt(x.at(-1))}′ (moves ${moved.toFixed(0)} points); the band is the database's p10–p90 · computed in ${tr.seconds.toFixed(1)} s`;
 }
 
+/** The job in flight and what is drawn, for the page's own tests and the benchmark. */
+export function whatIfState() {
+  return { job: w.job?.id ?? null, shown: w.shown?.kind ?? null, key: w.shown?.key ?? null, track: w.track?.key ?? null };
+}

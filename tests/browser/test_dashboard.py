@@ -207,7 +207,7 @@ def test_changing_the_asterism_diameter_recomputes_for_the_new_system(page, tabl
     open_dashboard(page)
     before = page.evaluate("document.body.dataset.systemKey")
     # the what-if slider released at 3′, its whole-database answer, then every plot for it
-    page.evaluate("""() => { const s = document.querySelector('#wi-theta'); s.value = '3';
+    page.evaluate("""() => { const s = document.querySelector('#wi-asterism_arcmin'); s.value = '3';
         s.dispatchEvent(new Event('input')); s.dispatchEvent(new Event('change')); }""")
     page.wait_for_selector("#whatif-card[data-kind='database']", state="attached",
                            timeout=180_000)
@@ -238,7 +238,7 @@ def test_changing_the_asterism_diameter_recomputes_for_the_new_system(page, tabl
     e3 = np.array(new_table["total_nm"]["3"])
     e4 = np.array(table["total_nm"]["4"])
     assert np.all((e2 <= e3 * (1 + 1e-9)) & (e3 <= e4 * (1 + 1e-9)))
-    assert "ast=3" in page.evaluate("location.hash")
+    assert "asterisms_arcmin=3" in page.evaluate("location.hash")
     # one asterism: the percentile plot names nobody as having moved, and says why
     pct = page.locator("#plot-percentiles").evaluate(
         "d => ({moved: d.data.find(t => t.name === 'moved most').x.length,"

@@ -31,7 +31,7 @@ def _open(browser, server: str, size: dict, fragment: str = ""):  # noqa: ANN001
     pg.on("pageerror", lambda e: errors.append(f"uncaught: {e}"))
     pg.goto(server + "/" + fragment)
     pg.wait_for_selector(READY, state="attached")
-    pg.wait_for_function("!window.tomoscopeDashboard || document.body.dataset.busy !== 'true'")
+    pg.wait_for_function("document.body.dataset.busy !== 'true'")
     return ctx, pg, errors
 
 
@@ -245,13 +245,13 @@ def test_exported_pngs_hold_the_selection_and_a_key(browser, server, table, tmp_
         selected = _rgb("#e4572e")
         for name, card in cards.items():
             plot = pg.locator(f"{card} .plot").first
-            fig = plot.evaluate("d => window.tomoscopeDashboard.exportFigureOf(d)")
+            fig = plot.evaluate("async d => (await import('/js/app.js')).exportFigureOf(d)")
             names = [t.get("name", "") for t in fig["data"]]
             assert any(pid in n for n in names), (name, names)
             assert fig["layout"]["showlegend"] is True
             # rendered as SVG: the key names the selected profile, and the title is inside
             svg = plot.evaluate("""async d => { const f =
-              window.tomoscopeDashboard.exportFigureOf(d);
+              (await import('/js/app.js')).exportFigureOf(d);
               const url = await Plotly.toImage(f, {format: 'svg', width: 1100, height: 720});
               const text = decodeURIComponent(url.slice(url.indexOf(',') + 1));
               const host = document.createElement('div'); host.innerHTML = text;
@@ -283,7 +283,7 @@ def test_the_browsers_statistics_are_the_apis(browser, server, table):  # noqa: 
     try:
         asterisms = table["asterisms_arcmin"]
         # percentile ranks (mid-rank) against /percentiles
-        pct = pg.evaluate("(() => { const b = window.tomoscopeDashboard.app.current;"
+        pct = pg.evaluate("(async () => { const b = (await import('/js/app.js')).app.current;"
                           " return b.pct.map(c => Array.from(c)); })()")
         api = get_json(server + "/api/v1/databases/default/percentiles"
                        f"?a={asterisms[0]}&b={asterisms[-1]}")

@@ -9,9 +9,9 @@ from browser_helpers import READY, get_json, screenshot
 
 pytestmark = pytest.mark.browser
 
-MOVE = """(v) => { const s = document.querySelector('#wi-theta'); s.value = String(v);
+MOVE = """(v) => { const s = document.querySelector('#wi-asterism_arcmin'); s.value = String(v);
     s.dispatchEvent(new Event('input')); }"""
-RELEASE = """() => document.querySelector('#wi-theta').dispatchEvent(new Event('change'))"""
+RELEASE = """() => document.querySelector('#wi-asterism_arcmin').dispatchEvent(new Event('change'))"""
 
 
 def open_with_profile(page, pid: str) -> None:  # noqa: ANN001
@@ -41,7 +41,7 @@ def test_slider_sample_while_moving_and_the_whole_database_on_release(page, tabl
         "(s) => Number(document.querySelector('#whatif-card').dataset.sampleSeq || 0) > s",
         arg=seq0)
     page.wait_for_function("() => document.querySelector('#whatif-label').textContent"
-                           ".includes('Θ = 3.30′')")
+                           ".includes('Θ = 3.3′')")
     assert page.locator("#whatif-card").get_attribute("data-kind") == "sample"
     label = page.locator("#whatif-label").inner_text()
     n_sample = 384  # the default sample; the test database may be smaller than it
@@ -94,7 +94,7 @@ def test_a_newer_release_cancels_the_job_under_way_and_cancel_stops_it(page, tab
     deleted: list[str] = []
     page.on("request", lambda r: r.method == "DELETE" and deleted.append(r.url))
     # two releases in a row: the first job is superseded
-    page.evaluate("""() => { const s = document.querySelector('#wi-noise'); s.value = '3.15';
+    page.evaluate("""() => { const s = document.querySelector('#wi-noise_rad2'); s.value = '3.15';
         s.dispatchEvent(new Event('input')); s.dispatchEvent(new Event('change'));
         s.value = '3.4'; s.dispatchEvent(new Event('input'));
         s.dispatchEvent(new Event('change')); }""")
@@ -113,7 +113,7 @@ def test_a_newer_release_cancels_the_job_under_way_and_cancel_stops_it(page, tab
         assert first["status"] in ("cancelled", "done")  # done if it finished before the DELETE
     # the cancel button, pressed as soon as it shows, stops the job
     n_deleted = len(deleted)
-    page.evaluate("""() => { const s = document.querySelector('#wi-l0'); s.value = '61';
+    page.evaluate("""() => { const s = document.querySelector('#wi-outer_scale_m'); s.value = '61';
         s.dispatchEvent(new Event('input')); s.dispatchEvent(new Event('change'));
         const b = document.querySelector('#wi-cancel');
         if (b.hidden) throw new Error('no cancel button while the job runs');
@@ -144,7 +144,9 @@ def test_percentile_track_of_the_selected_profile(page, table) -> None:  # noqa:
     open_with_profile(page, pid)
     page.locator("#wi-track").click()
     page.wait_for_selector("#wi-plot-track[data-drawn]", state="attached", timeout=180_000)
-    trace = page.locator("#wi-plot-track").evaluate("d => ({x: d.data[0].x, y: d.data[0].y})")
+    trace = page.locator("#wi-plot-track").evaluate(
+        "d => { const t = d.data.find(t => (t.name || '').endsWith(' percentile'));"
+        " return {x: t.x, y: t.y}; }")
     assert len(trace["x"]) == 12 and trace["x"][0] == 0.5 and trace["x"][-1] == 6.0
     assert all(0 <= y <= 100 for y in trace["y"])
     # the built diameters of the database, where the table gives the rank directly
