@@ -38,6 +38,13 @@ def get_json(url: str) -> object:
         return json.loads(resp.read())
 
 
+def post_json(url: str, body: object) -> dict:
+    req = urllib.request.Request(url, data=json.dumps(body).encode(), method="POST",
+                                 headers={"Content-Type": "application/json"})
+    with urllib.request.urlopen(req, timeout=60) as resp:
+        return json.loads(resp.read())  # type: ignore[no-any-return]
+
+
 
 def screenshot(pg, name: str) -> Path:  # noqa: ANN001
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
