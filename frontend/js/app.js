@@ -455,7 +455,7 @@ function studyContext() {
   return { app, analysis, commit, showError, selectProfile, draw, systemTagText, selectedSpec };
 }
 
-function systemTagText(b) {
+export function systemTagText(b) {
   return `${b.tag} · database ${b.summary?.name ?? b.dbId}`;
 }
 
@@ -593,7 +593,7 @@ export async function selectProfile(id) {
 }
 
 /** Where the selected profile sits on a plot (data coordinates), or null. */
-function selectedSpec(div) {
+export function selectedSpec(div) {
   const b = app.current;
   const id = app.state.profile;
   const row = id ? b.table.index.get(id) : undefined;

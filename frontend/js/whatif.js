@@ -593,6 +593,10 @@ async function startTrack(id, want, key) {
   tr.timer = setInterval(tick, 1000);
   $("#wi-track-note").textContent = "";
   const div = $("#wi-plot-track");
+  if (w.trackDrawn?.key !== key) {
+    div.hidden = true; // no empty plot, nor another's track, while it is computed
+    delete div.dataset.drawn;
+  }
   div.closest(".card").dataset.track = "computing";
   try {
     const t = await request(`/databases/${encodeURIComponent(app.baseDb)}/whatif/track`,
@@ -640,16 +644,18 @@ function drawTrack(tr) {
     margin: { l: 64, r: 20, t: 10, b: 40 },
     xaxis: { title: { text: "asterism diameter Θ (arcmin)" }, anchor: "y2", automargin: true },
     yaxis: { title: { text: "total error (nm)" }, domain: [0.5, 1], automargin: true, rangemode: "tozero" },
-    yaxis2: { title: { text: "percentile (%)" }, domain: [0, 0.4], range: [0, 100], tickvals: [0, 10, 50, 90, 100], automargin: true },
+    // ticks at the band's edges and median: where the profile stands against them
+    yaxis2: { title: { text: "percentile (%)" }, domain: [0, 0.38], range: [0, 100], tickvals: [10, 50, 90], automargin: true },
     showlegend: true,
     legend: { orientation: "h", x: 0, y: -0.2, font: { size: 11 } },
   };
   const div = $("#wi-plot-track");
   div.dataset.kind = "track";
+  div.hidden = false;
   draw(div, { data, layout, meta: { kind: "track" } }).catch((err) => showError("percentile track", err));
-  $("#wi-track-title").textContent = `Percentile track of ${t.profile} · ${describe(tr.want.system)} · whole database, ${t.n_database} profiles`;
+  $("#wi-track-title").textContent = `Percentile track of ${t.profile} · ${describe(tr.want.system)}`;
   const moved = Math.max(...t.percentile) - Math.min(...t.percentile);
-  $("#wi-track-note").textContent = `its percentile goes from ${t.percentile[0].toFixed(0)} % at ${fmt(x[0])}′ to ${t.percentile.at(-1).toFixed(0)} % at ${fmt(x.at(-1))}′ (moves ${moved.toFixed(0)} points); the band is the database's p10–p90 · computed in ${tr.seconds.toFixed(1)} s`;
+  $("#wi-track-note").textContent = `over the whole database (${t.n_database} profiles) its percentile goes from ${t.percentile[0].toFixed(0)} % at ${fmt(x[0])}′ to ${t.percentile.at(-1).toFixed(0)} % at ${fmt(x.at(-1))}′ (moves ${moved.toFixed(0)} points); the band is the database's p10–p90 · computed in ${tr.seconds.toFixed(1)} s`;
 }
 
 /** The job in flight and what is drawn, for the page's own tests and the benchmark. */

@@ -80,7 +80,8 @@ def test_back_and_forward_walk_through_selection_tab_drag_and_system(page, table
     assert hash_field(system["hash"], "asterisms_arcmin") == "3.1"
 
     walk = [start, selected, tab, back_on_first, dragged, system]
-    assert all(a["hash"] != b["hash"] for a, b in zip(walk, walk[1:]))  # each step an address
+    # each step an address of its own
+    assert all(a["hash"] != b["hash"] for a, b in zip(walk, walk[1:], strict=False))
     jobs: list[str] = []
     page.on("request", lambda r: r.url.endswith("/api/v1/jobs") and jobs.append(r.url))
     # Back, step by step, to the first state: each shows what it showed then
@@ -139,7 +140,8 @@ def test_the_selected_cross_is_drawn_above_the_points(page, table) -> None:  # n
                            timeout=180_000)
     page.wait_for_timeout(500)
     div = page.locator("#wi-plot-density")
-    info = div.evaluate("""d => { const i = d.data.findIndex(t => (t.name || '').startsWith('selected'));
+    info = div.evaluate("""d => {
+        const i = d.data.findIndex(t => (t.name || '').startsWith('selected'));
         const fl = d._fullLayout, t = d.data[i];
         const gl = d.querySelector('.gl-container'), svg = d.querySelector('.main-svg');
         return {i, types: d.data.map(t => t.type), glUnder: d.classList.contains('gl-under'),
@@ -196,7 +198,7 @@ def test_the_percentile_track_has_a_title_progress_and_cancel(page, table) -> No
         assert traces[name]["y"][k] == pytest.approx(float(np.quantile(e2, q)), rel=1e-2), name
     assert traces[f"{pid} error"]["y"][k] == pytest.approx(e2[table["ids"].index(pid)], rel=1e-2)
     assert pid in page.locator("#wi-track-title").inner_text()
-    assert "whole database" in page.locator("#wi-track-title").inner_text()
+    assert "whole database" in page.locator("#wi-track-note").inner_text()
     assert page.locator("#wi-track-cancel").is_hidden()
     assert page.locator("#wi-track-progress").is_hidden()
     assert page.console.errors == []

@@ -11,7 +11,8 @@ pytestmark = pytest.mark.browser
 
 MOVE = """(v) => { const s = document.querySelector('#wi-asterism_arcmin'); s.value = String(v);
     s.dispatchEvent(new Event('input')); }"""
-RELEASE = """() => document.querySelector('#wi-asterism_arcmin').dispatchEvent(new Event('change'))"""
+RELEASE = """() => document.querySelector('#wi-asterism_arcmin')
+    .dispatchEvent(new Event('change'))"""
 
 
 def open_with_profile(page, pid: str) -> None:  # noqa: ANN001
