@@ -46,7 +46,10 @@ def drag(page, field: str, values: list[float]) -> None:  # noqa: ANN001
         s.dispatchEvent(new Event('change')); }""", [field, values])
 
 
-def test_back_and_forward_walk_through_selection_tab_drag_and_system(page, table) -> None:  # noqa: ANN001
+@pytest.mark.parametrize("size", [{"width": 1280, "height": 800}, {"width": 1600, "height": 1000}],
+                         ids=["1280", "1600"])
+def test_back_and_forward_walk_through_selection_tab_drag_and_system(page, table, size) -> None:  # noqa: ANN001
+    page.set_viewport_size(size)
     page.goto(page.base + "/")
     page.wait_for_selector(READY, state="attached")
     start = settled(page, page.evaluate("location.hash"))
