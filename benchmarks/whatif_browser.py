@@ -77,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
                     const s = document.querySelector('#wi-asterism_arcmin');
                     const t0 = performance.now();
                     s.value = String(v); s.dispatchEvent(new Event('input'));
-                    const want = 'Θ = ' + Number(s.value).toFixed(2) + '′';
+                    const want = 'Θ = ' + String(Number(Number(s.value).toFixed(2))) + '′';
                     const check = () => {
                       if (Number(card.dataset.sampleSeq || 0) > seq
                           && document.querySelector('#whatif-label').textContent.includes(want))
@@ -92,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
                 ms = page.evaluate("""(v) => new Promise((resolve) => {
                     const s = document.querySelector('#wi-asterism_arcmin');
                     s.value = String(v); s.dispatchEvent(new Event('input'));
-                    const want = 'Θ = ' + Number(s.value).toFixed(2) + '′';
+                    const want = 'Θ = ' + String(Number(Number(s.value).toFixed(2))) + '′';
                     const t0 = performance.now();
                     s.dispatchEvent(new Event('change'));
                     const check = () => {
