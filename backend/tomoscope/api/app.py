@@ -37,6 +37,7 @@ from tomoscope.api.routers import (
     jobs,
     profiles,
     studies,
+    tiptop,
     tomography,
     uploads,
     whatif,
@@ -96,7 +97,7 @@ TOKEN_OPERATIONS = frozenset({
     # engine work started by a request
     "tomography", "create_job", "upload_profiles",
     "asterism_scaling", "averaging_study", "compression_sweep", "get_median_profile",
-    "scaling_fit", "explain_profile", "whatif_sample", "percentile_track",
+    "scaling_fit", "explain_profile", "whatif_sample", "percentile_track", "tiptop_budget",
     # and the one that stops it
     "cancel_job",
 })
@@ -549,6 +550,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             job_manager.shutdown()
             engine_pool.shutdown()
+            if getattr(app.state, "tiptop_jobs", None) is not None:
+                app.state.tiptop_jobs.shutdown()
 
     app = TomoscopeApp(
         title="tomoscope",
@@ -567,7 +570,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     routers = [health.router, databases.router, profiles.router, tomography.router,
                jobs.router, uploads.router, studies.router, insight.router,
-               whatif.router]
+               whatif.router, tiptop.router]
     for r in routers:
         app.include_router(r, prefix=API_PREFIX)
     analyses_router = _add_analyses(app)

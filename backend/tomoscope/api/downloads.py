@@ -12,7 +12,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tomoscope.atmosphere import profile as prof
-from tomoscope.atmosphere.export_sim import P3_SEEING_COEF
 from tomoscope.fourier import SystemConfig
 
 MEDIA_TYPES = {
@@ -95,10 +94,6 @@ def profile_fits(
     return out.getvalue()
 
 
-def _arr(a: Any) -> str:
-    return "[" + ", ".join(repr(float(x)) for x in np.asarray(a, float).ravel()) + "]"
-
-
 def profile_ini(
     meta: dict[str, str],
     heights_m: NDArray[np.float64],
@@ -106,116 +101,50 @@ def profile_ini(
     system: SystemConfig,
     wind_speed_m_s: NDArray[np.float64] | None = None,
     asterisms_arcmin: list[float] | None = None,
+    *,
+    science_wavelength_m: float | None = None,
+    wind_direction_deg: NDArray[np.float64] | None = None,
+    errors: list[dict[str, Any]] | None = None,
 ) -> bytes:
-    """A complete TipTop parameter file (telescope, atmosphere, science and guide-star sources,
-    sensors, DM, RTC) for this profile and the system of the errors, HO part only.
+    """A complete TipTop parameter file for this profile and the system of the errors
+    (:func:`tomoscope.atmosphere.formats.tiptop_ini.tiptop_parameter_file`), HO part only.
 
-    TipTop/P3 takes a seeing at 500 nm (``Seeing`` = 0.976 λ / r0, its convention) and relative
-    layer weights summing to one, guide stars
-    in polar coordinates (zenith in arcsec, azimuth in degrees), the noise variance in rad² at
-    the *science* wavelength (converted here from the WFS wavelength), and reconstructs
-    ``NumberReconstructedLayers`` layers (set to the profile's layers, as tomoscope's MMSE uses
-    the true profile). The asterism written is the system's diameter if the database was built
-    at it, else the first one built; the others are named in a comment.
+    The asterism written is the system's diameter if the database was built at it, else the
+    first one built; the others are named in a comment. ``errors`` (the profile's errors per
+    asterism, as in its JSON) adds tomoscope's figures at that asterism as comments, the noise
+    also in TipTop's closed-loop convention, which is what TipTop reports for this file.
     """
-    h = np.asarray(heights_m, float)
-    j = np.asarray(cn2dh, float)
-    total = float(np.sum(j))
-    weights = j / total
-    # TipTop/P3 turn the seeing into r0 = 0.976 λ / seeing (tomoscope's seeing uses 0.98): the
-    # seeing written with TipTop's constant gives it this profile's r0 exactly.
-    seeing = float(P3_SEEING_COEF * prof.WAVELENGTH_REF_M / prof.r0_from_cn2dh(j)
-                   / prof.ARCSEC)
-    if wind_speed_m_s is None or not np.isfinite(wind_speed_m_s).all():
-        # P3 needs winds for its temporal terms only; a uniform 10 m/s keeps the file valid.
-        wind = np.full(h.shape, 10.0)
-    else:
-        wind = np.asarray(wind_speed_m_s, float)
+    from tomoscope.atmosphere.formats.tiptop_ini import tiptop_parameter_file
+    from tomoscope.fourier.system import p3_noise_gain
+
     built = [float(a) for a in (asterisms_arcmin or [system.asterism_diameter_arcmin])]
     theta = next((a for a in built if abs(a - system.asterism_diameter_arcmin) < 1e-9), built[0])
-    n = int(system.n_lgs)
-    radius_arcsec = theta / 2 * 60.0
-    lam = float(system.wavelength_m)
-    lam_wfs = float(system.noise_wavelength_m)
-    noise_sci = float(system.noise_rad2) * (lam_wfs / lam) ** 2
-    n_lenslets = max(1, int(round(system.telescope_diameter_m / system.subaperture_m)))
-    n_act = max(2, int(round(system.telescope_diameter_m / system.dm_pitch_m)) + 1)
-    height = 0.0 if system.lgs_altitude_m is None else float(system.lgs_altitude_m)
-    pixel_mas = lam / (2 * system.telescope_diameter_m) * 180 / np.pi * 3600e3
     others = ", ".join(f"{a:g}" for a in built if a != theta)
-    lines = [
+    header = [
         f"; TipTop parameter file written by tomoscope for profile {meta['id']}"
-        f" ({meta['time']}), night {meta['night']}",
-        f"; system: {n} {'NGS' if system.lgs_altitude_m is None else 'LGS'}, asterism diameter"
-        f" {theta:g} arcmin (radius {radius_arcsec:g} arcsec), one DM at 0 m, on-axis science",
+        + (f" ({meta['time']})" if meta.get("time") else "")
+        + (f", night {meta['night']}" if meta.get("night") else ""),
         *([f"; the database also holds Θ = {others} arcmin: Zenith in [sources_HO] is Θ/2"
            " in arcsec"] if others else []),
-        "; tomoscope reports only the tomographic error (with its propagated noise); TipTop adds"
+        "; tomoscope reports the tomographic error and its propagated noise; TipTop adds"
         " fitting, aliasing and temporal errors",
-        "[telescope]",
-        f"TelescopeDiameter = {float(system.telescope_diameter_m)!r}",
-        f"ZenithAngle = {float(system.zenith_deg)!r}",
-        "ObscurationRatio = 0.0",
-        "Resolution = 256",
-        "",
-        "[atmosphere]",
-        "Wavelength = 500e-9",
-        f"Seeing = {seeing!r}",
-        f"L0 = {float(system.outer_scale_m)!r}",
-        f"Cn2Weights = {_arr(weights)}",
-        f"Cn2Heights = {_arr(h)}",
-        f"WindSpeed = {_arr(wind)}",
-        f"WindDirection = {_arr(np.zeros(h.shape))}",
-        "",
-        "[sources_science]",
-        f"Wavelength = [{lam!r}]",
-        "Zenith = [0.0]",
-        "Azimuth = [0.0]",
-        "",
-        "[sources_HO]",
-        f"Wavelength = {lam_wfs!r}",
-        f"Zenith = {_arr(np.full(n, radius_arcsec))}",
-        f"Azimuth = {_arr(np.arange(n) * 360.0 / n)}",
-        f"Height = {height!r}",
-        "",
-        "[sensor_science]",
-        f"PixelScale = {float(pixel_mas)!r}",
-        "FieldOfView = 256",
-        "",
-        "[sensor_HO]",
-        "WfsType = 'Shack-Hartmann'",
-        "Modulation = None",
-        "PixelScale = 1000",
-        "FieldOfView = 200",
-        "Binning = 1",
-        f"NumberPhotons = {_arr(np.full(n, 500.0))}",
-        "SigmaRON = 0.0",
-        f"NumberLenslets = [{', '.join([str(n_lenslets)] * n)}]",
-        f"SizeLenslets = {_arr(np.full(n, float(system.subaperture_m)))}",
-        f"; {float(system.noise_rad2):g} rad² at {lam_wfs * 1e9:g} nm, scaled to {lam * 1e9:g} nm",
-        f"NoiseVariance = {_arr(np.full(n, noise_sci))}",
-        "Algorithm = 'wcog'",
-        "",
-        "[DM]",
-        f"NumberActuators = [{n_act}]",
-        f"DmPitchs = [{float(system.dm_pitch_m)!r}]",
-        "InfModel = 'gaussian'",
-        "InfCoupling = [0.2]",
-        "DmHeights = [0.0]",
-        "OptimizationZenith = [0.0]",
-        "OptimizationAzimuth = [0.0]",
-        "OptimizationWeight = [1.0]",
-        "OptimizationConditioning = 1.0e2",
-        f"NumberReconstructedLayers = {int(np.count_nonzero(j > 0))}",
-        "AoArea = 'square'",
-        "",
-        "[RTC]",
-        "LoopGain_HO = 0.5",
-        "SensorFrameRate_HO = 500.0",
-        "LoopDelaySteps_HO = 2",
-        "",
     ]
-    return "\n".join(lines).encode()
+    e = next((x for x in errors or [] if x.get("asterism_arcmin") is not None
+              and abs(float(x["asterism_arcmin"]) - theta) < 1e-9), None)
+    if e is not None and e.get("tomography_nm") is not None and e.get("noise_nm") is not None:
+        delay = system.noise_loop_delay_frames
+        loop = "open loop" if delay is None else f"closed loop, {delay:g} frames"
+        closed = float(e["noise_nm"]) * (p3_noise_gain(2.0 if delay is None else delay)
+                                         / system.noise_variance_gain) ** 0.5
+        header.append(f"; tomoscope at {theta:g} arcmin: tomography {float(e['tomography_nm']):.4g}"
+                      f" nm, noise {float(e['noise_nm']):.4g} nm ({loop}; "
+                      f"{closed:.4g} nm in TipTop's closed-loop convention for this file), in nm at"
+                      " any wavelength")
+    text = tiptop_parameter_file(
+        heights_m, cn2dh, system, wind_speed_m_s=wind_speed_m_s,
+        wind_direction_deg=wind_direction_deg, asterism_arcmin=theta,
+        science_wavelength_m=science_wavelength_m, header=header)
+    return text.encode()
 
 
 def profile_json(detail: dict[str, Any]) -> bytes:

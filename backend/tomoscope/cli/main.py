@@ -25,6 +25,7 @@ SUBCOMMAND_MODULES = [
     "tomoscope.cli.table",
     "tomoscope.cli.report",
     "tomoscope.cli.warmup",
+    "tomoscope.cli.tiptop",
 ]
 
 
@@ -38,6 +39,7 @@ COMMANDS = {
     "table": "tomoscope.cli.table",
     "report": "tomoscope.cli.report",
     "warm-up": "tomoscope.cli.warmup",
+    "tiptop": "tomoscope.cli.tiptop",
 }
 
 

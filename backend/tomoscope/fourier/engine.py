@@ -906,6 +906,7 @@ def tomographic_error(
 
     to_nm = system.wavelength_m * 1e9 / (2.0 * np.pi)
     var_t = np.maximum(var_t, 0.0)
+    var_n = var_n * system.noise_variance_gain  # closed-loop convention, if asked (system.py)
     shape = lead_shape + (ast.size,)
     return EngineResult(
         asterisms_arcmin=ast,

@@ -4,6 +4,10 @@ Defaults are the reference system of Farley et al. (2019, MNRAS 488, 213), DESIG
 a 39.3 m telescope, 0.5 m Shack-Hartmann subapertures and DM pitch, one DM at the ground, six
 sodium LGS at 90 km evenly spaced on a circle of *diameter* Θ, L0 = 25 m, 1 rad² of WFS noise
 per subaperture at 589 nm, science on axis at 500 nm.
+
+The propagated noise is open loop by default: the reconstructor's noise error, as one
+measurement gives it. ``noise_loop_delay_frames`` switches to the closed-loop convention of
+TipTop/P3 (:func:`p3_noise_gain`).
 """
 
 from __future__ import annotations
@@ -20,6 +24,22 @@ ARCMIN = math.pi / (180.0 * 60.0)
 MAX_ASTERISM_ARCMIN = 10.0
 """Largest asterism diameter the infinite-aperture Fourier model is trusted for on an ELT."""
 MAX_GUIDE_STARS = 24
+MAX_LOOP_DELAY_FRAMES = 100.0
+
+
+def p3_noise_gain(loop_delay_frames: float | None) -> float:
+    """Factor on the propagated noise *variance*: 1 in open loop (``None``), else P3's.
+
+    P3 (``p3.aoSystem.fourierModel.noisePSD``, the tomographic case that TipTop runs) multiplies
+    the noise PSD behind the tomographic reconstructor by ``min(0.8, 0.4 + 0.1333 d)²`` for a
+    loop delay of d frames (``[RTC] LoopDelaySteps_HO``): the noise transfer of an integrator of
+    gain 0.5, whose rms factor grows from 0.4 at no delay to 0.8 from 3 frames on. The
+    reconstructor itself is built with the noise as measured (P3's ``Wn``), so only the reported
+    noise changes. d = 2 (TipTop's default) gives 0.6666² = 0.444 (rms factor 0.667).
+    """
+    if loop_delay_frames is None:
+        return 1.0
+    return min(0.8, 0.4 + 0.1333 * float(loop_delay_frames)) ** 2
 
 
 class SystemConfigError(ValueError):
@@ -50,6 +70,11 @@ class SystemConfig:
     noise_wavelength_m : wavelength at which ``noise_rad2`` is given (the WFS wavelength).
     wavelength_m : science wavelength λ, at which errors are reported.
     zenith_deg : zenith angle γ of the line of sight.
+    noise_loop_delay_frames : ``None`` (the default): the propagated noise is reported open loop,
+        as the reconstructor propagates one measurement's noise. A number d ≥ 0 of frames: the
+        closed-loop convention of TipTop/P3 for ``[RTC] LoopDelaySteps_HO = d``, the noise
+        variance times :func:`p3_noise_gain` (0.444 for d = 2). The tomographic part and the
+        reconstructor do not change.
     """
 
     telescope_diameter_m: float = 39.3
@@ -63,6 +88,7 @@ class SystemConfig:
     noise_wavelength_m: float = 589e-9
     wavelength_m: float = 500e-9
     zenith_deg: float = 0.0
+    noise_loop_delay_frames: float | None = None
 
     def __post_init__(self) -> None:
         for name in (
@@ -100,6 +126,14 @@ class SystemConfig:
             raise SystemConfigError(
                 "zenith_deg", f"must be within [0, 70] deg, got {self.zenith_deg}"
             )
+        if self.noise_loop_delay_frames is not None:
+            _check_number("noise_loop_delay_frames", self.noise_loop_delay_frames)
+            if not 0 <= self.noise_loop_delay_frames <= MAX_LOOP_DELAY_FRAMES:
+                raise SystemConfigError(
+                    "noise_loop_delay_frames",
+                    f"must be within [0, {MAX_LOOP_DELAY_FRAMES:g}] frames, or null for open "
+                    f"loop, got {self.noise_loop_delay_frames}",
+                )
         if self.subaperture_m > self.telescope_diameter_m:
             raise SystemConfigError("subaperture_m", "is larger than the telescope")
 
@@ -117,6 +151,11 @@ class SystemConfig:
     def noise_rad2_at_science(self) -> float:
         """Noise variance per subaperture scaled to the science wavelength: σ² (λ_wfs/λ)²."""
         return self.noise_rad2 * (self.noise_wavelength_m / self.wavelength_m) ** 2
+
+    @property
+    def noise_variance_gain(self) -> float:
+        """Factor on the propagated noise variance: 1 open loop, P3's closed-loop gain else."""
+        return p3_noise_gain(self.noise_loop_delay_frames)
 
     @property
     def lgs_range_m(self) -> float | None:
@@ -164,7 +203,7 @@ class SystemConfig:
         ):
             values["n_lgs"] = int(values["n_lgs"])
         for key, v in values.items():
-            if key == "lgs_altitude_m" and v is None:
+            if key in ("lgs_altitude_m", "noise_loop_delay_frames") and v is None:
                 continue
             if key == "n_lgs":
                 continue

@@ -13,7 +13,7 @@ from typing import Annotated, Literal
 
 from pydantic import AliasChoices, BaseModel, ConfigDict, Field, StringConstraints
 
-from tomoscope.fourier.system import MAX_ASTERISM_ARCMIN, MAX_GUIDE_STARS
+from tomoscope.fourier.system import MAX_ASTERISM_ARCMIN, MAX_GUIDE_STARS, MAX_LOOP_DELAY_FRAMES
 
 # -- physical ranges ---------------------------------------------------------------------------
 MAX_HEIGHT_M = 1.0e6
@@ -80,6 +80,11 @@ class SystemIn(BaseModel):
     wavelength_m: Annotated[
         float, Field(ge=WAVELENGTH_RANGE_M[0], le=WAVELENGTH_RANGE_M[1])] | None = None
     zenith_deg: Annotated[float, Field(ge=0, le=MAX_ZENITH_DEG)] | None = None
+    noise_loop_delay_frames: Annotated[
+        float, Field(ge=0, le=MAX_LOOP_DELAY_FRAMES)] | None = Field(
+        default=None, description="null (the default): open-loop noise; a loop delay in frames: "
+        "TipTop/P3's closed-loop noise, the variance times min(0.8, 0.4 + 0.1333 d)² "
+        "(0.444 for TipTop's default of 2)")
 
 
 class TomographyRequest(BaseModel):
@@ -138,6 +143,7 @@ class SystemModel(BaseModel):
     noise_wavelength_m: float
     wavelength_m: float
     zenith_deg: float
+    noise_loop_delay_frames: float | None = None
 
 
 class TomographyResult(BaseModel):

@@ -70,8 +70,10 @@ def build_system(overrides: SystemIn | None, base: SystemConfig | None = None,
                  loc: Loc = ("system",)) -> SystemConfig:
     """The full system: ``base`` (the reference system) with the overrides given."""
     given = overrides.model_dump(exclude_unset=True) if overrides is not None else {}
-    # null means "the reference value", except for the LGS altitude, where it means NGS
-    given = {k: v for k, v in given.items() if v is not None or k == "lgs_altitude_m"}
+    # null means "the reference value", except for the LGS altitude (NGS) and the loop delay
+    # (open-loop noise)
+    given = {k: v for k, v in given.items()
+             if v is not None or k in ("lgs_altitude_m", "noise_loop_delay_frames")}
     # the items of a list mostly give the same overrides: the system is made once for them
     # (the type is in the key, so that 2 and 2.0 stay what they were given as)
     key = tuple(sorted((k, type(v).__name__, v) for k, v in given.items()))

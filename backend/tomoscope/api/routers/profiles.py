@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import pandas as pd
@@ -126,6 +126,32 @@ def get_profile(entry: EntryDep, profile_id: ProfileIdPath) -> Response:
     return _json(_detail(entry, _row(entry, profile_id)))
 
 
+def _comparison(entry: DatabaseEntry, profile_id: str) -> dict[str, Any] | None:
+    """A comparison profile of the database (ESO 35-layer, category mean, cluster), or an ESO
+    reference profile by name, as the download needs it; None if ``profile_id`` is neither."""
+    from tomoscope.api.routers.databases import list_comparisons
+    from tomoscope.atmosphere.reference import ESO35_NAMES, reference_profile
+
+    eso = {n.lower() for n in ESO35_NAMES}
+    found = next((c for c in list_comparisons(entry) if c.name == profile_id), None)
+    if found is None and profile_id.lower() not in eso:
+        return None
+    if found is not None:
+        out: dict[str, Any] = {"json": found.model_dump(), "errors":
+                               [e.model_dump() for e in found.errors],
+                               "heights": np.asarray(found.heights_m, float),
+                               "cn2dh": np.asarray(found.cn2dh, float), "wind": None}
+    else:
+        ref = reference_profile(profile_id)
+        out = {"heights": np.asarray(ref.heights_m, float), "cn2dh": np.asarray(ref.cn2dh, float),
+               "errors": [], "wind": None}
+        out["json"] = {"name": profile_id.lower(), "kind": "eso35",
+                       "heights_m": out["heights"].tolist(), "cn2dh": out["cn2dh"].tolist()}
+    if profile_id.lower() in eso:
+        out["wind"] = reference_profile(profile_id).wind_speed_m_s
+    return out
+
+
 @router.get(
     "/{profile_id}/download",
     operation_id="download_profile",
@@ -136,28 +162,50 @@ def download_profile(
     entry: EntryDep,
     profile_id: ProfileIdPath,
     format: Literal["json", "csv", "fits", "ini"] = "json",
+    band: Annotated[Literal["V", "J", "H", "K"] | None, Query(
+        description="ini only: the science band written in [sources_science] (V 500 nm, J 1.25,"
+        " H 1.65, K 2.2 µm); default: the system's wavelength")] = None,
 ) -> Response:
     """One profile as a file: JSON, CSV (wide), FITS table (system in the header) or a TipTop
-    parameter file of the profile and the system."""
-    i = _row(entry, profile_id)
-    d = _detail(entry, i)
-    meta = {"id": d.id, "time": d.time, "night": d.night}
-    h, j = entry.db.profiles.heights_m, entry.db.profiles.cn2dh[i]
+    parameter file of the profile and the system. ``profile_id`` may also name a comparison
+    profile of the database or an ESO reference profile (``eso35-median``, ``eso35-q1`` …)."""
+    from tomoscope.atmosphere.formats.tiptop_ini import SCIENCE_BANDS_M
+
+    try:
+        i: int | None = entry.db.index_of(profile_id)
+    except KeyError:
+        i = None
+    comp = None if i is not None else _comparison(entry, profile_id)
+    if i is None and comp is None:
+        raise HTTPException(404, f"unknown profile id {profile_id!r} in database {entry.id!r} "
+                            "(nor a comparison or ESO reference profile)")
+    if comp is not None:
+        meta = {"id": profile_id, "time": "", "night": ""}
+        h, j, errors, wind_i = comp["heights"], comp["cn2dh"], comp["errors"], comp["wind"]
+        detail = comp["json"]
+    else:
+        assert i is not None
+        d = _detail(entry, i)
+        meta = {"id": d.id, "time": d.time, "night": d.night}
+        h, j = entry.db.profiles.heights_m, entry.db.profiles.cn2dh[i]
+        errors = [e.model_dump() for e in d.errors]
+        wind = entry.db.profiles.wind_speed_m_s
+        wind_i = None if wind is None else wind[i]
+        detail = d.model_dump()
     if format == "json":
-        body = downloads.profile_json(d.model_dump())
+        body = downloads.profile_json(detail)
     elif format == "csv":
         body = downloads.profile_csv(meta, h, j)
     elif format == "fits":
-        body = downloads.profile_fits(meta, h, j, [e.model_dump() for e in d.errors],
-                                      entry.db.system)
+        body = downloads.profile_fits(meta, h, j, errors, entry.db.system)
     else:
-        wind = entry.db.profiles.wind_speed_m_s
         body = downloads.profile_ini(
-            meta, h, j, entry.db.system, None if wind is None else wind[i],
-            [e.asterism_arcmin for e in d.errors],
+            meta, h, j, entry.db.system, wind_i, [e["asterism_arcmin"] for e in errors],
+            science_wavelength_m=None if band is None else SCIENCE_BANDS_M[band],
+            errors=errors,
         )
     # The file name is built from the id with everything but safe characters replaced.
-    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in d.id)[:80] or "profile"
+    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in meta["id"])[:80] or "profile"
     return Response(
         body,
         media_type=downloads.MEDIA_TYPES[format],

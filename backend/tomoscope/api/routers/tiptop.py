@@ -1,0 +1,159 @@
+"""TipTop as a companion: the full error budget, Strehl and PSF of one profile, as a job.
+
+``GET /tiptop`` says whether the ``tiptop`` extra is installed. ``POST
+/databases/{db}/profiles/{profile_id}/tiptop`` queues TipTop's run on the profile's parameter
+file (the one ``.../download?format=ini`` gives, at the asterism and band asked) and answers the
+job (202; 200 when the same run is done already); ``GET /tiptop/jobs/{job_id}`` gives its status,
+progress and, once done, the budget; ``.../events`` streams its progress. Without the extra the
+POST answers 404 with the message saying which extra to install.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import AsyncIterator
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from fastapi import APIRouter, HTTPException, Path, Query, Request, Response
+from sse_starlette.sse import EventSourceResponse
+
+from tomoscope.api.deps import EntryDep, TokenDep, unprocessable
+from tomoscope.api.jobs import TERMINAL, Busy, TipTopJob, TipTopJobs
+from tomoscope.api.routers.profiles import ProfileIdPath, _comparison
+
+router = APIRouter(tags=["tiptop"])
+
+JobIdPath = Annotated[str, Path(pattern=r"^[0-9a-f]{1,64}$", description="TipTop job id")]
+EVENTS_MAX_SECONDS = 3600.0
+KEEPALIVE_SECONDS = 15.0
+_CREATE = threading.Lock()
+
+
+def _jobs(request: Request) -> TipTopJobs:
+    """The app's TipTop jobs, made at the first use (nothing to restore: kept in memory)."""
+    with _CREATE:
+        jobs = getattr(request.app.state, "tiptop_jobs", None)
+        if jobs is None:
+            jobs = request.app.state.tiptop_jobs = TipTopJobs()
+        return jobs  # type: ignore[no-any-return]
+
+
+def _job(request: Request, job_id: str) -> TipTopJob:
+    job = _jobs(request).get(job_id)
+    if job is None:
+        raise HTTPException(404, f"unknown TipTop job {job_id!r}")
+    return job
+
+
+@router.get("/tiptop", operation_id="tiptop_status")
+def tiptop_status() -> dict[str, Any]:
+    """Whether TipTop can run here (the ``tiptop`` extra), its version, and what to install."""
+    from tomoscope.service import tiptop
+
+    ok = tiptop.available()
+    return {"available": ok, "version": tiptop.version() if ok else None,
+            "message": None if ok else tiptop.EXTRA_MESSAGE}
+
+
+@router.post(
+    "/databases/{db}/profiles/{profile_id}/tiptop", operation_id="tiptop_budget",
+    status_code=202,
+    responses={404: {"description": "unknown profile, or TipTop not installed (the message "
+                                    "names the extra)"}},
+)
+def tiptop_budget(
+    request: Request,
+    response: Response,
+    entry: EntryDep,
+    profile_id: ProfileIdPath,
+    _: TokenDep,
+    asterism: Annotated[float | None, Query(
+        ge=0, le=10, description="Θ in arcmin (default: the database's system)")] = None,
+    band: Annotated[Literal["V", "J", "H", "K"], Query(
+        description="science band: V 500 nm, J 1.25, H 1.65, K 2.2 µm")] = "K",
+) -> dict[str, Any]:
+    """Queue TipTop's full budget (fitting, aliasing, spatio-temporal, servo-lag, tomography,
+    noise, total), Strehl and PSF metrics for one profile (also a comparison or ESO reference
+    profile) with the database's system; tomoscope's own figures come with the result."""
+    from tomoscope.atmosphere.formats.tiptop_ini import SCIENCE_BANDS_M
+    from tomoscope.service import tiptop
+
+    if not tiptop.available():
+        raise HTTPException(404, tiptop.EXTRA_MESSAGE)
+    db = entry.db
+    try:
+        i = db.index_of(profile_id)
+        h, j = db.profiles.heights_m, db.profiles.cn2dh[i]
+        wind = None if db.profiles.wind_speed_m_s is None else db.profiles.wind_speed_m_s[i]
+    except KeyError:
+        comp = _comparison(entry, profile_id)
+        if comp is None:
+            raise HTTPException(
+                404, f"unknown profile id {profile_id!r} in database {entry.id!r}") from None
+        h, j, wind = comp["heights"], comp["cn2dh"], comp["wind"]
+    theta = float(db.system.asterism_diameter_arcmin if asterism is None else asterism)
+    if theta > 10:
+        raise unprocessable(["query", "asterism"], "must be at most 10 arcmin")
+    lam = SCIENCE_BANDS_M[band]
+    jobs = _jobs(request)
+    jid = jobs.job_id(entry.id, profile_id, theta, lam, db.system.to_dict(),
+                      np.asarray(j).tolist(), tiptop.version())
+    heights, cn2dh, system = np.asarray(h, float), np.asarray(j, float), db.system
+
+    def work(progress: Any) -> dict[str, Any]:
+        return tiptop.profile_budget(
+            heights, cn2dh, system, asterism_arcmin=theta, science_wavelength_m=lam,
+            wind_speed_m_s=wind, name=f"profile {profile_id} of {entry.id}",
+            progress=progress).to_dict()
+
+    try:
+        job = jobs.submit(TipTopJob(jid, entry.id, profile_id, theta, lam), work)
+    except Busy as exc:
+        raise HTTPException(exc.status_code, str(exc),
+                            {"Retry-After": str(exc.retry_after)}) from None
+    if job.status == "done":
+        response.status_code = 200
+    return job.to_dict()
+
+
+@router.get("/tiptop/jobs/{job_id}", operation_id="get_tiptop_job")
+def get_tiptop_job(request: Request, job_id: JobIdPath) -> dict[str, Any]:
+    """Status (queued, running, done, failed), progress 0..1, and the budget once done."""
+    return _job(request, job_id).to_dict()
+
+
+def _event(job: TipTopJob) -> dict[str, Any]:
+    data = job.to_dict()
+    data["eta_s"] = job.eta_s()
+    return {"event": "progress", "data": json.dumps(data)}
+
+
+@router.get(
+    "/tiptop/jobs/{job_id}/events", operation_id="tiptop_job_events",
+    response_class=EventSourceResponse,
+    responses={200: {"content": {"text/event-stream": {}}, "description": "progress events"}},
+)
+async def tiptop_job_events(request: Request, job_id: JobIdPath) -> EventSourceResponse:
+    """Server-sent events: ``progress`` (the job, with ``eta_s``) at once and at each change,
+    then ``end`` with the final status."""
+    job = _job(request, job_id)
+
+    async def stream() -> AsyncIterator[dict[str, Any]]:
+        t0 = time.monotonic()
+        seen = job.changed.version
+        yield _event(job)
+        while job.status not in TERMINAL:
+            left = EVENTS_MAX_SECONDS - (time.monotonic() - t0)
+            if left <= 0:
+                return
+            version = await job.changed.wait(seen, timeout=min(left, KEEPALIVE_SECONDS))
+            if version != seen:
+                seen = version
+                yield _event(job)
+        yield {"event": "end", "data": json.dumps({"status": job.status})}
+
+    return EventSourceResponse(stream(), ping=int(KEEPALIVE_SECONDS), sep="\n",
+                               headers={"X-Accel-Buffering": "no"})
