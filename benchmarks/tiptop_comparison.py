@@ -9,7 +9,7 @@ servo-lag²), its noise ``wfeN``. tomoscope's figures are the engine's for the s
 the noise in TipTop's closed-loop convention (``noise_loop_delay_frames = 2``, the option that
 aligns them) and open loop (the default).
 
-Hypotheses for the residual tomography difference are tested on one profile, each changing one
+Hypotheses for the residual tomography difference are tested on two profiles, each changing one
 thing from the exported file (``--hypotheses``): no wind (TipTop's tomography is then its whole
 spatio-temporal term, no servo-lag cross terms), the DM projection over the whole controlled
 square (P3 masks it with a circle k ≤ kc even for ``AoArea = 'square'``; patched as in
@@ -51,7 +51,9 @@ TIPTOP_PROFILES = ("HarmoniLTAO_1", "HarmoniLTAO_2", "MUSE_LTAO")
 """Profiles from TipTop's own example files (``tiptop/perfTest/*.ini``), 10 layers each, with
 their wind speeds and directions."""
 ESO = ("eso35-median", "eso35-q1", "eso35-q2", "eso35-q3", "eso35-q4")
-HYPOTHESIS_PROFILE = "HarmoniLTAO_1"
+HYPOTHESIS_PROFILES = ("HarmoniLTAO_1", "eso35-median")
+"""A 10-layer profile with winds and directions, and a 35-layer one (where TipTop's default of
+10 reconstructed layers compresses the prior)."""
 
 
 def _profiles() -> dict[str, dict[str, Any]]:
@@ -196,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.cache is not None and args.cache.is_file():
         cache = json.loads(args.cache.read_text())
     profiles = _profiles()
-    names = list(profiles) if not args.quick else ["eso35-median", HYPOTHESIS_PROFILE]
+    names = list(profiles) if not args.quick else list(HYPOTHESIS_PROFILES)
 
     def run(name: str, theta: float, variant: str) -> dict[str, Any]:
         text, system, square = _case(profiles[name], theta, variant)
@@ -231,20 +233,22 @@ def main(argv: list[str] | None = None) -> int:
                 ("square", "DM projection over the square"), ("grid4", "PSD step 1/(4D)"),
                 ("layers10", "10 reconstructed layers"), ("ngs", "NGS, no cone (both tools)"),
                 ("wind0+square+grid4", "winds 0 + square + 1/(4D)")]
-    print(f"Hypotheses on {HYPOTHESIS_PROFILE} (one change at a time from the exported file):")
+    print("Hypotheses (one change at a time from the exported file, then three together):")
     print()
-    print("| change | Θ (′) | tomography nm (ts / TipTop) | diff | noise nm (ts / TipTop) | diff "
-          "| TipTop servo-lag nm | PSD step m⁻¹ |")
-    print("|---|---|---|---|---|---|---|---|")
-    for variant, label in variants:
-        for theta in ASTERISMS:
-            r = run(HYPOTHESIS_PROFILE, theta, variant)
-            ts, tt = r["tomoscope"], r["tiptop"]
-            print(f"| {label} | {theta:g} | {ts['tomography_nm']:.1f} / "
-                  f"{tt['tomography_nm']:.1f} | {_pct(ts['tomography_nm'], tt['tomography_nm'])}"
-                  f" | {ts['noise_nm']:.1f} / {tt['noise_nm']:.1f} | "
-                  f"{_pct(ts['noise_nm'], tt['noise_nm'])} | {tt['servo_lag_nm']:.1f} | "
-                  f"{tt['psd_step']:.5f} |")
+    print("| profile | change | Θ (′) | tomography nm (ts / TipTop) | diff "
+          "| noise nm (ts / TipTop) | diff | TipTop servo-lag nm | PSD step m⁻¹ |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name in HYPOTHESIS_PROFILES:
+        for variant, label in variants:
+            for theta in ASTERISMS:
+                r = run(name, theta, variant)
+                ts, tt = r["tomoscope"], r["tiptop"]
+                print(f"| {name} | {label} | {theta:g} | {ts['tomography_nm']:.1f} / "
+                      f"{tt['tomography_nm']:.1f} | "
+                      f"{_pct(ts['tomography_nm'], tt['tomography_nm'])} | "
+                      f"{ts['noise_nm']:.1f} / {tt['noise_nm']:.1f} | "
+                      f"{_pct(ts['noise_nm'], tt['noise_nm'])} | {tt['servo_lag_nm']:.1f} | "
+                      f"{tt['psd_step']:.5f} |")
     return 0
 
 

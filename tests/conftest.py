@@ -48,18 +48,38 @@ def p3_import_error() -> str | None:
     return None
 
 
-def pytest_runtest_setup(item: pytest.Item) -> None:
-    """Tests marked ``p3`` compare with astro-p3: without it they fail under ``CI=true`` (a
-    skipped comparison must not pass as a green run) and are skipped elsewhere."""
-    if item.get_closest_marker("p3") is None:
-        return
+@functools.cache
+def tiptop_import_error() -> str | None:
+    """Why astro-tiptop (the ``tiptop`` extra) cannot be imported, or None."""
     error = p3_import_error()
-    if error is None:
-        return
-    if running_in_ci():
-        pytest.fail(f"astro-p3 cannot be imported ({error}): under CI=true the comparisons "
-                    "with P3 must run (pip install -e '.[test]')", pytrace=False)
-    pytest.skip(f"astro-p3 cannot be imported: {error}")
+    if error is not None:
+        return error
+    try:
+        with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            importlib.import_module("tiptop.baseSimulation")
+    except ImportError as exc:
+        return str(exc)
+    return None
+
+
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    """Tests marked ``p3`` compare with astro-p3, tests marked ``tiptop`` run astro-tiptop:
+    without it they fail under ``CI=true`` (a skipped comparison must not pass as a green run)
+    and are skipped elsewhere."""
+    for marker, why, package, label in (("p3", p3_import_error, "astro-p3", "P3"),
+                                        ("tiptop", tiptop_import_error, "astro-tiptop",
+                                         "TipTop")):
+        if item.get_closest_marker(marker) is None:
+            continue
+        error = why()
+        if error is None:
+            continue
+        if running_in_ci():
+            pytest.fail(f"{package} cannot be imported ({error}): under CI=true the "
+                        f"comparisons with {label} must run (pip install -e '.[test]')",
+                        pytrace=False)
+        pytest.skip(f"{package} cannot be imported: {error}")
 
 
 SMALL_DB_PROFILES = 96

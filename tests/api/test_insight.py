@@ -84,10 +84,6 @@ def test_tiptop_file_describes_the_system(session_client, api_db):
     np.testing.assert_allclose(zen, theta / 2 * 60)  # radius in arcsec
     np.testing.assert_allclose(np.diff(az), 360 / sys.n_lgs)
     assert float(ho["Height"]) == sys.lgs_altitude_m
-    noise = np.array(eval(cp["sensor_HO"]["NoiseVariance"]))
-    # rad² at the WFS wavelength, converted to the science wavelength TipTop takes it at
-    ratio = sys.noise_wavelength_m / sys.wavelength_m
-    np.testing.assert_allclose(noise, sys.noise_rad2 * ratio**2)
     assert float(eval(cp["DM"]["DmPitchs"])[0]) == sys.dm_pitch_m
     n_layers = int(np.count_nonzero(api_db.profiles.cn2dh[1]))
     assert int(cp["DM"]["NumberReconstructedLayers"]) == n_layers
@@ -109,6 +105,14 @@ def test_p3_loads_the_tiptop_file(session_client, api_db, tmp_path, monkeypatch)
     assert s.atm.r0 == pytest.approx(float(prof.r0_from_cn2dh(j)), rel=1e-9)
     assert s.lgs.nSrc == sys.n_lgs and s.lgs.height[0] == pytest.approx(sys.lgs_altitude_m)
     assert s.dms.pitch[0] == pytest.approx(sys.dm_pitch_m)
+    # P3's own WFS noise model gives the system's noise at the WFS wavelength, and scales it to
+    # any science wavelength the user writes (the file holds no NoiseVariance, which P3 would
+    # take at the science wavelength whatever it is)
+    lam = sys.noise_wavelength_m
+    r0_wfs = s.atm.r0 * (lam / 500e-9) ** 1.2
+    np.testing.assert_allclose(s.wfs.NoiseVariance(r0_wfs, lam), sys.noise_rad2, rtol=1e-9)
+    at_k = s.wfs.computeNoiseVarianceAtWavelength(2.2e-6, lam, s.atm.r0)
+    np.testing.assert_allclose(at_k, sys.noise_rad2 * (lam / 2.2e-6) ** 2, rtol=1e-9)
 
 
 def test_fits_header_carries_the_system(session_client, api_db):
