@@ -14,6 +14,7 @@ import { formatHash, parseHash } from "./state.js";
 import { BANDS, inUnits, percentileRanks } from "./stats.js";
 import { drawExplain, drawStudy, STUDY_VIEWS } from "./views.js";
 import { initWhatIf } from "./whatif.js";
+import { tiptopSelection } from "./tiptop.js";
 
 const $ = (sel) => document.querySelector(sel);
 
@@ -686,6 +687,7 @@ function renderSelectionInfo() {
   for (const a of document.querySelectorAll("#sel-downloads a")) {
     a.href = `/api/v1/databases/${encodeURIComponent(b.dbId)}/profiles/${encodeURIComponent(id)}/download?format=${a.dataset.format}`;
   }
+  tiptopSelection(app, b, id);
 }
 
 export function rowOf(cells, tag = "td") {
