@@ -20,7 +20,7 @@ and grid together.
     PYTHONPATH=backend python benchmarks/tiptop_comparison.py [--cache results.json] [--quick]
 
 Each TipTop run is cached in the JSON file given (by its inputs), so printing the tables again
-is quick; without ``--cache`` everything is run (about 30 s per 35-layer run on 2 cores).
+is quick; without ``--cache`` everything is run (57 TipTop runs, tens of minutes on 2 cores).
 """
 
 from __future__ import annotations
