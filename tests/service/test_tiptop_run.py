@@ -1,7 +1,8 @@
 """TipTop itself on the parameter file tomoscope exports (the ``tiptop`` extra).
 
-One small TipTop run (an 8 m telescope, so P3's grid is small) shared by the module: the
-downloaded file with its science wavelength edited to K, as a user would for a K-band Strehl.
+One small TipTop run (an 8 m telescope, so P3's grid is small) shared by the module, through
+``tomoscope tiptop FILE --json``: the downloaded file with its science wavelength edited to K,
+as a user would for a K-band Strehl.
 TipTop's noise must stay what the file states tomoscope's is (nm do not depend on the science
 wavelength); a file giving the noise as a ``NoiseVariance`` would have P3 take it at K and
 report (2.2 / 0.5) times more.
@@ -9,13 +10,18 @@ report (2.2 / 0.5) times more.
 
 from __future__ import annotations
 
+import contextlib
+import io
+import json
 import re
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from tomoscope.api import downloads
+from tomoscope.cli.main import main
 from tomoscope.fourier import SystemConfig, tomographic_error
 
 pytestmark = pytest.mark.tiptop
@@ -37,8 +43,6 @@ def _to_k_band(text: str) -> str:
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, object]:
-    from tomoscope.service import tiptop
-
     r = tomographic_error(HEIGHTS, CN2DH, SYSTEM, [1.0])
     errors = [{"asterism_arcmin": 1.0, "tomography_nm": float(r.tomography_nm[0]),
                "noise_nm": float(r.noise_nm[0]), "total_nm": float(r.total_nm[0])}]
@@ -49,7 +53,12 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, object]:
     stated = {"tomography_nm": float(m.group(1)), "noise_nm": float(m.group(2))}
     path = Path(tmp_path_factory.mktemp("tiptop")) / "three.ini"
     path.write_text(_to_k_band(text))
-    return stated, tiptop.run_ini(path)
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+        assert main(["tiptop", str(path), "--json"]) == 0
+    answer = json.loads(out.getvalue())
+    assert answer["source"].endswith("(run as it is)")
+    return stated, SimpleNamespace(**answer)
 
 
 def test_noise_stays_what_tomoscope_stated_at_k(run) -> None:  # type: ignore[no-untyped-def]
