@@ -52,6 +52,9 @@ def system_cards(system: SystemConfig) -> list[tuple[str, object, str]]:
         ("NOISEWL", float(system.noise_wavelength_m), "[m] wavelength of WFSNOISE"),
         ("WAVELEN", float(system.wavelength_m), "[m] wavelength of the errors"),
         ("ZENITH", float(system.zenith_deg), "[deg] zenith angle"),
+        ("NOISELD", -1.0 if system.noise_loop_delay_frames is None
+         else float(system.noise_loop_delay_frames),
+         "[frames] closed-loop noise delay, -1: open"),
         ("RECON", "MMSE", "tomographic reconstructor (prior: this profile)"),
     ]
 
