@@ -74,6 +74,8 @@ def _engine_requests(api_db) -> dict[str, dict[str, object]]:  # type: ignore[no
                           "json": {"asterism_arcmin": 2.0, "sample": 16}},
         "percentile_track": {"method": "POST", "url": f"{db}/whatif/track",
                              "json": {"profile": pid, "diameters_arcmin": [1.0, 2.0]}},
+        # an unknown profile: past the token it is a 404, and no TipTop run starts
+        "tiptop_budget": {"method": "POST", "url": f"{db}/profiles/no-such-profile/tiptop"},
     }
 
 
@@ -92,7 +94,7 @@ def test_every_engine_operation_needs_the_token_off_loopback(public, api_db):
         before = engine._PLANS.hits + engine._PLANS.misses
         for op, req in requests.items():
             r = c.request(**req, headers=AUTH)  # type: ignore[arg-type]
-            expected = 404 if op == "cancel_job" else (200, 201, 202)
+            expected = 404 if op in ("cancel_job", "tiptop_budget") else (200, 201, 202)
             assert r.status_code in ((expected,) if isinstance(expected, int) else expected), \
                 (op, r.status_code, r.text)
         # with the token the work was done (the engine asked its plan cache)
