@@ -7,14 +7,13 @@ visible at a glance.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from tomoscope import atomic
 from tomoscope.atmosphere.io import read_profiles
 from tomoscope.atmosphere.profileset import ProfileSet
 from tomoscope.database import store
@@ -83,15 +82,5 @@ def read_profile_file(path: Path, fmt: str | None) -> tuple[ProfileSet, dict[str
 
 
 def write_json_atomic(path: Path, obj: Any) -> None:
-    """Write JSON to ``path`` atomically: temp file in the same folder, fsync, rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(obj, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write JSON to ``path`` atomically (:func:`tomoscope.atomic.write_json_atomic`)."""
+    atomic.write_json_atomic(path, obj)

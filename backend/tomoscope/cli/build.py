@@ -22,6 +22,7 @@ from pydantic import ValidationError
 from tomoscope.atmosphere import generator as gen
 from tomoscope.atmosphere.profileset import ProfileSet
 from tomoscope.cli.errors import CLIError
+from tomoscope.cli.files import check_out, read_json_input
 from tomoscope.database import build as dbbuild
 from tomoscope.database.store import DatabaseError, load_database, save_database
 from tomoscope.fourier.system import SystemConfig, SystemConfigError
@@ -67,12 +68,7 @@ def read_system(path: str | None) -> SystemConfig:
     if path is None:
         return SystemConfig()
     try:
-        with open(path, "rb") as fh:
-            data = decode_json(fh.read())
-    except FileNotFoundError:
-        raise CLIError(f"--system: no such file {path}") from None
-    except OSError as exc:
-        raise CLIError(f"--system: cannot read {path}: {exc.strerror or exc}") from None
+        data = decode_json(read_json_input(path, "--system"))
     except InvalidRequest as exc:
         raise CLIError(f"--system: {path}: not valid JSON: {exc.problems[0].msg}") from None
     if isinstance(data, dict) and isinstance(data.get("system"), dict) and len(data) == 1:
@@ -122,8 +118,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if not out.parent.is_dir() and str(out.parent):
         raise CLIError(f"--out: directory {out.parent} does not exist")
-    if out.is_dir():
-        raise CLIError(f"--out: {out} is a directory")
+    check_out(out, {"PROFILES": None if args.profiles == "default" else args.profiles,
+                    "--system": args.system})
     if args.workers is not None and args.workers < 1:
         raise CLIError(f"--workers: must be >= 1, got {args.workers}")
     if args.chunk_size < 1:

@@ -21,6 +21,7 @@ from tomoscope.atmosphere.io import (
     write_profiles,
 )
 from tomoscope.cli.errors import CLIError
+from tomoscope.cli.files import check_out
 
 _OUT_FORMATS = ("csv", *FORMATS)
 MODELS = ("paranal", "tiptop")
@@ -152,6 +153,8 @@ def _errors(profiles: Any) -> tuple[Any, Any]:
 def _generate(args: argparse.Namespace) -> int:
     if args.no_errors and not args.report:
         raise CLIError("--no-errors: only goes with --report")
+    if args.out is not None:
+        check_out(args.out, {}, folder_ok=True)
     profiles, layers, note = _sample(args)
     if args.report:
         from tomoscope.atmosphere import calibration
@@ -210,6 +213,7 @@ def _import(args: argparse.Namespace) -> int:
         raise CLIError(f"--max-nan-fraction: must be in [0, 1], got {args.max_nan_fraction}")
     if args.out is not None:
         _check_out(args.out)
+        check_out(args.out, {"FILE": args.file}, folder_ok=True)
     options = _image_options(args)
     with warnings.catch_warnings():
         # every problem of the file is in the report or in the one error line

@@ -10,6 +10,7 @@ from typing import Any
 
 from tomoscope.atomic import atomic_write
 from tomoscope.cli.errors import CLIError
+from tomoscope.cli.files import check_out
 from tomoscope.cli.table import load
 
 
@@ -35,6 +36,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if not out.parent.is_dir():
         raise CLIError(f"--out: directory {str(out.parent)!r} does not exist")
+    check_out(out, {"--db": args.db})
     if args.compression_sample < 0:
         raise CLIError("--compression-sample: must be >= 0")
     db = load(args.db)

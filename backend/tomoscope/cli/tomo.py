@@ -7,6 +7,7 @@ import json
 import sys
 
 from tomoscope.cli.errors import CLIError
+from tomoscope.cli.files import read_json_input
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -62,14 +63,7 @@ def run(args: argparse.Namespace) -> int:
     if args.max_seconds is not None:
         limits = dataclasses.replace(limits, max_request_seconds=args.max_seconds)
 
-    try:
-        if args.file == "-":
-            data = sys.stdin.buffer.read()
-        else:
-            with open(args.file, "rb") as fh:
-                data = fh.read()
-    except OSError as exc:
-        raise CLIError(f"cannot read {args.file}: {exc.strerror or exc}") from None
+    data = read_json_input(args.file, "FILE")
     try:
         parsed = tomography.parse(decode_json(data), limits)
         answer = tomography.answer(parsed, tomography.evaluate(parsed))

@@ -28,6 +28,7 @@ from tomoscope.atmosphere.formats.common import (
     TOMOSCOPE_FORMAT_VERSION,
     ImportReport,
     ProfileFormatError,
+    ReadLimits,
     atomic_open,
 )
 from tomoscope.atmosphere.formats.csv_tables import csv_wide_text
@@ -49,6 +50,7 @@ __all__ = [
     "ImageOptions",
     "ImportReport",
     "ProfileFormatError",
+    "ReadLimits",
     "atomic_open",
     "csv_wide_text",
     "detect_format",

@@ -35,6 +35,48 @@ MAX_NAN_FRACTION = 0.1
 SCIDAR_LEADING = ("time", "r0", "seeing", "tau0", "theta0", "scintillation index")
 SCIDAR_PER_BIN = ("altitude", "Cn2dh", "wind speed", "wind direction")
 
+MAX_PROFILE_FILE_BYTES = 256 * 2**20
+"""Largest profile text file (CSV, Stereo-SCIDAR, JSON) read: 256 MiB, as for FITS content."""
+
+
+@dataclass(frozen=True)
+class ReadLimits:
+    """How much one read may hold, checked while reading (each row, each header) before the
+    arrays are allocated: a file over a bound is refused with an error naming the file, the row
+    and the column where the bound was passed.
+
+    The defaults are the library's and the command line's (far above any real profile
+    database; they stop a hostile or mistaken file before it fills the memory); the web
+    service passes its own, smaller ones.
+    """
+
+    max_bytes: int = MAX_PROFILE_FILE_BYTES
+    max_profiles: int = 1_000_000
+    max_layers: int = 10_000
+    max_values: int = 50_000_000
+    """Profiles × layers (400 MB of J values)."""
+
+    def check_layers(self, n: int, path: Path, row: int | None = None,
+                     column: str | None = None, *, keyword: str | None = None,
+                     hdu: int | None = None) -> None:
+        if n > self.max_layers:
+            raise ProfileFormatError(f"{n} altitude bins, more than the limit of "
+                                     f"{self.max_layers}", path, row, column, keyword=keyword,
+                                     hdu=hdu)
+
+    def check_profiles(self, n: int, n_layers: int, path: Path, row: int | None = None,
+                       *, keyword: str | None = None, hdu: int | None = None) -> None:
+        if n > self.max_profiles:
+            raise ProfileFormatError(f"more than the limit of {self.max_profiles} profiles",
+                                     path, row, keyword=keyword, hdu=hdu)
+        if n * max(n_layers, 1) > self.max_values:
+            raise ProfileFormatError(
+                f"{n} profiles × {n_layers} altitude bins, more than the limit of "
+                f"{self.max_values} values", path, row, keyword=keyword, hdu=hdu)
+
+
+DEFAULT_READ_LIMITS = ReadLimits()
+
 _FITS_SUFFIXES = (".fits", ".fit", ".fts", ".fits.gz", ".fit.gz", ".fts.gz", ".fits.bz2")
 _META = ("time", "night", "source")
 

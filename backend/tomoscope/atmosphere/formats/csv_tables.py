@@ -10,10 +10,16 @@ from typing import IO, Any
 import numpy as np
 import pandas as pd
 
-from tomoscope.atmosphere.formats.common import _META, ProfileFormatError, _Raw
+from tomoscope.atmosphere.formats.common import (
+    _META,
+    DEFAULT_READ_LIMITS,
+    ProfileFormatError,
+    ReadLimits,
+    _Raw,
+)
 from tomoscope.atmosphere.formats.text import (
     _csv_rows,
-    _float_block,
+    _float_row,
     _fmt_height,
     _header,
     _night_of,
@@ -25,16 +31,20 @@ from tomoscope.atmosphere.formats.text import (
 from tomoscope.atmosphere.profileset import ProfileSet
 
 
-def _read_csv_wide(path: Path) -> _Raw:
-    rows = _csv_rows(path)
-    if not rows:
+def _read_csv_wide(path: Path, limits: ReadLimits = DEFAULT_READ_LIMITS) -> _Raw:
+    rows = _csv_rows(path, limits.max_bytes)
+    first = next(rows, None)
+    if first is None:
         raise ProfileFormatError("empty file: expected a header with id and altitudes", path, 1)
-    hline, header = rows[0][0], _header(rows[0][1])
+    hline, header = first[0], _header(first[1])
     names = [h.lower() for h in header]
     if "id" not in names:
         raise ProfileFormatError("header has no 'id' column", path, hline, header[0][:40])
     meta_cols = {n: i for i, n in enumerate(names) if n in ("id", *_META)}
     alt_idx = [i for i, n in enumerate(names) if n not in meta_cols]
+    if len(alt_idx) > limits.max_layers:
+        limits.check_layers(len(alt_idx), path, hline,
+                            header[alt_idx[limits.max_layers]][:40])
     for i in alt_idx:
         if not header[i]:
             raise ProfileFormatError("empty column name", path, hline, f"{i + 1}")
@@ -54,25 +64,27 @@ def _read_csv_wide(path: Path) -> _Raw:
     alt_idx = [alt_idx[k] for k in order]
     heights = heights[order]
     n_cols = len(header)
-    body = rows[1:]
+    columns = [header[i] for i in alt_idx]
     meta: dict[str, list[str]] = {"id": [], "time": [], "night": [], "source": []}
-    line_nums = np.empty(len(body), dtype=np.int64)
-    cells: list[list[str]] = []
-    for r, (line, fields) in enumerate(body):
-        line_nums[r] = line
+    lines: list[int] = []
+    values: list[np.ndarray] = []
+    for line, fields in rows:
         if len(fields) != n_cols:
             raise ProfileFormatError(
                 f"has {len(fields)} fields, the header has {n_cols}", path, line,
                 header[min(len(fields), n_cols - 1)])
+        limits.check_profiles(len(lines) + 1, heights.size, path, line)
         pid = fields[meta_cols["id"]].strip()
         if not pid:
             raise ProfileFormatError("empty profile id", path, line, "id")
         meta["id"].append(pid)
         for name in _META:
             meta[name].append(fields[meta_cols[name]].strip() if name in meta_cols else "")
-        cells.append([fields[i] for i in alt_idx])
-    columns = [header[i] for i in alt_idx]
-    j = _float_block(cells, len(alt_idx), path, line_nums, columns)
+        # each row to floats as it comes: 8 bytes a value are kept, not a string object
+        values.append(_float_row([fields[i] for i in alt_idx], path, line, columns))
+        lines.append(line)
+    line_nums = np.asarray(lines, dtype=np.int64)
+    j = np.vstack(values) if values else np.empty((0, len(alt_idx)))
     meta["time"] = _parse_times(meta["time"], path, line_nums, "time")
     meta["night"] = [n or _night_of(t) for n, t in zip(meta["night"], meta["time"], strict=True)]
     meta["source"] = [s or path.name for s in meta["source"]]
@@ -99,11 +111,12 @@ def _write_csv_wide(ps: ProfileSet, fh: IO[bytes]) -> None:
 # --- CSV long --------------------------------------------------------------------------------
 
 
-def _read_csv_long(path: Path) -> _Raw:
-    rows = _csv_rows(path)
-    if not rows:
+def _read_csv_long(path: Path, limits: ReadLimits = DEFAULT_READ_LIMITS) -> _Raw:
+    rows = _csv_rows(path, limits.max_bytes)
+    first = next(rows, None)
+    if first is None:
         raise ProfileFormatError("empty file: expected a header id,height_m,cn2dh", path, 1)
-    hline, header = rows[0][0], _header(rows[0][1])
+    hline, header = first[0], _header(first[1])
     names = [h.lower() for h in header]
     if "cn2dh" not in names and "cn2dh_m13" in names:
         names[names.index("cn2dh_m13")] = "cn2dh"  # the one-profile simulator export
@@ -113,7 +126,12 @@ def _read_csv_long(path: Path) -> _Raw:
     col = {n: i for i, n in enumerate(names)}
     single = "id" not in col  # one profile, one row per layer, named by the file
     profiles: dict[str, dict[str, Any]] = {}
-    for line, fields in rows[1:]:
+    n_rows = 0
+    for line, fields in rows:
+        n_rows += 1
+        if n_rows > limits.max_values:
+            raise ProfileFormatError(f"more than the limit of {limits.max_values} values "
+                                     "(rows)", path, line)
         if len(fields) != len(header):
             raise ProfileFormatError(f"has {len(fields)} fields, the header has {len(header)}",
                                      path, line)
@@ -128,6 +146,7 @@ def _read_csv_long(path: Path) -> _Raw:
               if "wind_speed_m_s" in col else np.nan)
         entry = profiles.get(pid)
         if entry is None:
+            limits.check_profiles(len(profiles) + 1, 1, path, line)
             time = _parse_time(fields[col["time"]], path, line, "time") if "time" in col else ""
             night = fields[col["night"]].strip() if "night" in col else ""
             entry = profiles[pid] = {"row": line, "time": time, "night": night or _night_of(time),
@@ -136,6 +155,8 @@ def _read_csv_long(path: Path) -> _Raw:
             raise ProfileFormatError(f"altitude {h:g} m repeated for profile {pid!r}", path,
                                      line, "height_m")
         entry["layers"][h] = (v, ws, line)
+        if len(entry["layers"]) > limits.max_layers:
+            limits.check_layers(len(entry["layers"]), path, line, "height_m")
     if not profiles:
         raise ProfileFormatError("no profiles after the header", path, hline)
     first = next(iter(profiles.values()))

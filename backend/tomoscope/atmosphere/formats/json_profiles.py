@@ -24,8 +24,14 @@ import numpy as np
 import pandas as pd
 
 from tomoscope.atmosphere import profile as prof
-from tomoscope.atmosphere.formats.common import TOMOSCOPE_FORMAT_NAME, ProfileFormatError, _Raw
-from tomoscope.atmosphere.formats.text import _night_of, _parse_time
+from tomoscope.atmosphere.formats.common import (
+    DEFAULT_READ_LIMITS,
+    TOMOSCOPE_FORMAT_NAME,
+    ProfileFormatError,
+    ReadLimits,
+    _Raw,
+)
+from tomoscope.atmosphere.formats.text import _night_of, _parse_time, _read_text
 from tomoscope.atmosphere.profileset import ProfileSet
 
 MAX_JSON_BYTES = 256 * 2**20
@@ -53,15 +59,11 @@ def _text(d: dict[str, Any], key: str) -> str:
     return "" if v is None else str(v)
 
 
-def read_json(path: Path) -> _Raw:
+def read_json(path: Path, limits: ReadLimits = DEFAULT_READ_LIMITS) -> _Raw:
+    # read within the bound (a device or a sparse file is refused at its first chunk)
+    text = _read_text(path, min(limits.max_bytes, MAX_JSON_BYTES))
     try:
-        size = path.stat().st_size
-        if size > MAX_JSON_BYTES:
-            raise ProfileFormatError(f"{size} bytes: larger than the {MAX_JSON_BYTES} bytes a "
-                                     "profile file may have", path)
-        doc = json.loads(path.read_bytes().decode("utf-8-sig"))
-    except UnicodeDecodeError as exc:
-        raise ProfileFormatError("not UTF-8 text", path) from exc
+        doc = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ProfileFormatError(f"not valid JSON ({exc.msg})", path, exc.lineno) from None
     except RecursionError:
@@ -72,6 +74,8 @@ def read_json(path: Path) -> _Raw:
         raise ProfileFormatError("must be a JSON object with heights_m", path)
     if "heights_m" not in doc:
         raise ProfileFormatError("no heights_m", path, keyword="heights_m")
+    if isinstance(doc["heights_m"], list):
+        limits.check_layers(len(doc["heights_m"]), path, keyword="heights_m")
     heights = _vec(doc["heights_m"], "heights_m", path)
     n = heights.size
     read: list[str] = []
@@ -83,6 +87,8 @@ def read_json(path: Path) -> _Raw:
     rows: list[np.ndarray] = []
     winds: list[np.ndarray | None] = []
     profiles = doc.get("profiles")
+    if isinstance(profiles, list | dict):
+        limits.check_profiles(len(profiles), n, path, keyword="profiles")
     if "cn2dh" in doc and profiles is None:
         pid = _text(doc, "id") or _text(doc, "name") or path.stem
         ids.append(pid)

@@ -14,6 +14,7 @@ from tomoscope.atmosphere.formats.common import (
     MAX_NAN_FRACTION,
     ImportReport,
     ProfileFormatError,
+    ReadLimits,
     _apply_policy,
     _Raw,
     atomic_open,
@@ -43,6 +44,7 @@ def read_profiles(
     *,
     max_nan_fraction: float = MAX_NAN_FRACTION,
     image: ImageOptions | None = None,
+    limits: ReadLimits | None = None,
 ) -> tuple[ProfileSet, ImportReport]:
     """Read a profile file (or a folder of Stereo-SCIDAR nights or of TipTop ini files).
 
@@ -60,6 +62,10 @@ def read_profiles(
     image : ImageOptions, optional
         Overrides of what the FITS image reader detects (altitude row or column and unit, kind
         of values, r0); only for ``fits-image`` files.
+    limits : ReadLimits, optional
+        Bounds of the file's size, profiles, altitude bins and values, checked while the text
+        formats are read (each header and row, before the arrays are made) and from the
+        declared sizes of FITS data; the defaults are :class:`ReadLimits`'.
 
     Returns
     -------
@@ -69,25 +75,26 @@ def read_profiles(
     ------
     ProfileFormatError
         Malformed content (unparsable or negative values, inconsistent altitudes, duplicate ids,
-        no usable profile, FITS headers declaring more data than allowed), naming file, HDU,
-        row, column and keyword.
+        no usable profile, FITS headers declaring more data than allowed, more profiles or
+        bins than ``limits``), naming file, HDU, row, column and keyword.
     """
     p = Path(path)
     fmt = detect_format(p) if format is None else _resolve_format(format, p)
     if image is not None and image.given and fmt != "fits-image":
         raise ValueError(f"image options (altitude row, column or unit, values, r0) apply to "
                          f"FITS images only; {p} is {fmt}")
+    lim = ReadLimits() if limits is None else limits
     if fmt == "scidar" and p.is_dir():
-        return _read_scidar_dir(p, max_nan_fraction)
+        return _read_scidar_dir(p, max_nan_fraction, lim)
     readers: dict[str, Callable[[Path], _Raw]] = {
-        "scidar": _read_scidar,
-        "csv-wide": _read_csv_wide,
-        "csv-long": _read_csv_long,
+        "scidar": lambda q: _read_scidar(q, lim),
+        "csv-wide": lambda q: _read_csv_wide(q, lim),
+        "csv-long": lambda q: _read_csv_long(q, lim),
         "fits-table": _read_fits_table,
         "fits-image": lambda q: read_fits_image(q, image),
         "tomoscope": _read_tomoscope,
-        "tiptop-ini": read_tiptop_ini,
-        "json": read_json,
+        "tiptop-ini": lambda q: read_tiptop_ini(q, lim),
+        "json": lambda q: read_json(q, lim),
     }
     if fmt not in _FITS_FORMATS:
         return _apply_policy(readers[fmt](p), p, fmt, max_nan_fraction)
@@ -103,6 +110,9 @@ def read_profiles(
             # a hostile file gets one line naming it, whatever astropy raises
             raise ProfileFormatError(f"not a readable FITS file ({type(exc).__name__}: "
                                      f"{str(exc)[:200]})", p) from exc
+        # FITS data is bounded in bytes before it is read (fits_safety); its counts here
+        lim.check_layers(raw.heights_m.size, p, hdu=raw.hdu)
+        lim.check_profiles(raw.cn2dh.shape[0], raw.heights_m.size, p, hdu=raw.hdu)
         ps, report = _apply_policy(raw, p, fmt, max_nan_fraction)
     for w in caught:
         text = f"warning while reading: {str(w.message).strip()[:200]}"

@@ -12,10 +12,12 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from tomoscope.atmosphere.formats.common import (
+    DEFAULT_READ_LIMITS,
     SCIDAR_LEADING,
     SCIDAR_PER_BIN,
     ImportReport,
     ProfileFormatError,
+    ReadLimits,
     _apply_policy,
     _Raw,
     atomic_open,
@@ -35,11 +37,8 @@ def _scidar_column(k: int) -> str:
 _NIGHT_IN_NAME = re.compile(r"(\d{4})-?(\d{2})-?(\d{2})")
 
 
-def _read_scidar(path: Path) -> _Raw:
-    text = _read_text(path)
-    if "\x00" in text:
-        raise ProfileFormatError("contains a NUL byte: not a text file", path,
-                                 text[: text.index("\x00")].count("\n") + 1)
+def _read_scidar(path: Path, limits: ReadLimits = DEFAULT_READ_LIMITS) -> _Raw:
+    text = _read_text(path, limits.max_bytes)
     lines = [(n + 1, ln) for n, ln in enumerate(text.splitlines())
              if ln.strip() and not ln.lstrip().startswith("#")]
     if lines and lines[0][1].strip().lower().startswith("time"):
@@ -57,6 +56,10 @@ def _read_scidar(path: Path) -> _Raw:
     for line, content in lines:
         fields = [f for f in re.split(r"[,\s]+", content.strip()) if f != ""]
         n_fields = len(fields)
+        if n_fields > n_lead + n_bin * limits.max_layers:
+            limits.check_layers((n_fields - n_lead) // n_bin, path, line,
+                                _scidar_column(n_lead + n_bin * limits.max_layers))
+        limits.check_profiles(len(line_nums) + 1, (n_fields - n_lead) // n_bin, path, line)
         if n_fields <= n_lead or (n_fields - n_lead) % n_bin:
             raise ProfileFormatError(
                 f"has {n_fields} fields; expected 6 leading fields then 4 per altitude bin "
@@ -98,15 +101,20 @@ def _read_scidar(path: Path) -> _Raw:
                 np.asarray(line_nums, dtype=np.int64), columns, np.vstack(w_rows))
 
 
-def _read_scidar_dir(path: Path, max_nan_fraction: float) -> tuple[ProfileSet, ImportReport]:
+def _read_scidar_dir(path: Path, max_nan_fraction: float,
+                     limits: ReadLimits = DEFAULT_READ_LIMITS) -> tuple[ProfileSet, ImportReport]:
     files = sorted(f for f in path.iterdir()
                    if f.is_file() and f.suffix.lower() in (".txt", ".dat"))
     if not files:
         raise ProfileFormatError("directory holds no Stereo-SCIDAR *.txt or *.dat file", path)
     report = ImportReport(file=str(path), format="scidar")
     sets: list[ProfileSet] = []
+    n_read = 0
     for f in files:
-        ps, rep = _apply_policy(_read_scidar(f), f, "scidar", max_nan_fraction)
+        raw = _read_scidar(f, limits)
+        n_read += raw.cn2dh.shape[0]
+        limits.check_profiles(n_read, raw.heights_m.size, f)
+        ps, rep = _apply_policy(raw, f, "scidar", max_nan_fraction)
         if sets and not np.array_equal(ps.heights_m, sets[0].heights_m):
             raise ProfileFormatError(f"altitude grid differs from that of {files[0].name}", f)
         sets.append(ps)

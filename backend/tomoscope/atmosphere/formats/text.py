@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import codecs
 import csv
 import io
+import os
 import re
+import stat
+from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
@@ -12,7 +16,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from tomoscope.atmosphere.formats.common import ProfileFormatError
+from tomoscope.atmosphere.formats.common import MAX_PROFILE_FILE_BYTES, ProfileFormatError
 
 _TIME_RE = re.compile(
     r"^\d{4}-\d{2}-\d{2}([T ]\d{2}:\d{2}(:\d{2}(\.\d*)?)?)?(Z|[+-]\d{2}:?\d{2})?$"
@@ -59,24 +63,17 @@ def _to_float(s: str, path: Path, row: int, column: str) -> float:
         raise ProfileFormatError(f"not a number: {t[:40]!r}", path, row, column) from None
 
 
-def _float_block(cells: list[list[str]], width: int, path: Path,
-                 line_nums: NDArray[np.int64], columns: list[str]) -> NDArray[np.float64]:
-    """Cells (rows x width strings) to floats; empty cells and NA words become NaN.
+def _float_row(cells: list[str], path: Path, line: int, columns: list[str]
+               ) -> NDArray[np.float64]:
+    """One row of cells to floats; empty cells and NA words become NaN.
 
-    numpy parses the whole block at once; only if that fails are the cells parsed one by one,
-    to name the row and column of the first bad one.
+    numpy parses the row at once; only if that fails are the cells parsed one by one, to name
+    the column of the first bad one.
     """
-    if not cells:
-        return np.empty((0, width))
     try:
-        return np.array(cells, dtype=float).reshape(len(cells), width)
+        return np.array(cells, dtype=float)
     except ValueError:
-        pass
-    out = np.empty((len(cells), width))
-    for r, row in enumerate(cells):
-        for c, v in enumerate(row):
-            out[r, c] = _to_float(v, path, int(line_nums[r]), columns[c])
-    return out
+        return np.array([_to_float(v, path, line, columns[c]) for c, v in enumerate(cells)])
 
 
 def _parse_times(values: list[str], path: Path, line_nums: NDArray[np.int64],
@@ -96,33 +93,61 @@ def _parse_times(values: list[str], path: Path, line_nums: NDArray[np.int64],
     return [str(v) for v in text]
 
 
-def _read_text(path: Path) -> str:
+_CHUNK = 1 << 20
+
+
+def _read_text(path: Path, max_bytes: int = MAX_PROFILE_FILE_BYTES) -> str:
+    """The UTF-8 text of a profile file, read in chunks: a file larger than ``max_bytes`` (by
+    its size, or while reading a device or a pipe), not UTF-8 or holding a NUL byte is refused
+    at the chunk where that shows, before the rest is read."""
     try:
-        with open(path, encoding="utf-8-sig", newline="") as fh:
-            return fh.read()
-    except UnicodeDecodeError as exc:
-        line = path.read_bytes()[: exc.start].count(b"\n") + 1
-        raise ProfileFormatError("not UTF-8 text", path, line) from exc
+        with open(path, "rb") as fh:
+            st = os.fstat(fh.fileno())
+            if stat.S_ISREG(st.st_mode) and st.st_size > max_bytes:
+                raise ProfileFormatError(f"{st.st_size} bytes: larger than the {max_bytes} "
+                                         "bytes a profile file may have", path)
+            decoder = codecs.getincrementaldecoder("utf-8-sig")()
+            parts: list[str] = []
+            size = 0
+            lines = 1
+            while True:
+                chunk = fh.read(_CHUNK)
+                size += len(chunk)
+                if size > max_bytes:
+                    raise ProfileFormatError(f"larger than the {max_bytes} bytes a profile "
+                                             "file may have", path)
+                nul = chunk.find(b"\x00")
+                if nul >= 0:
+                    raise ProfileFormatError("contains a NUL byte: not a text file", path,
+                                             lines + chunk[:nul].count(b"\n"))
+                try:
+                    parts.append(decoder.decode(chunk, final=not chunk))
+                except UnicodeDecodeError as exc:
+                    raise ProfileFormatError("not UTF-8 text", path,
+                                             lines + chunk[: max(exc.start, 0)].count(b"\n")
+                                             ) from None
+                if not chunk:
+                    break
+                lines += chunk.count(b"\n")
     except OSError as exc:
         raise ProfileFormatError(f"cannot be read ({exc.strerror})", path) from exc
+    # universal newlines, as text mode would read them (csv and splitlines need no more)
+    return "".join(parts)
 
 
-def _csv_rows(path: Path) -> list[tuple[int, list[str]]]:
-    """Rows of a CSV file with their 1-based line numbers; comments (#) and blank lines skipped."""
-    text = _read_text(path)
-    if "\x00" in text:
-        line = text[: text.index("\x00")].count("\n") + 1
-        raise ProfileFormatError("contains a NUL byte: not a text file", path, line)
+def _csv_rows(path: Path, max_bytes: int = MAX_PROFILE_FILE_BYTES
+              ) -> Iterator[tuple[int, list[str]]]:
+    """Rows of a CSV file with their 1-based line numbers; comments (#) and blank lines
+    skipped. A generator: the caller checks the header and each row as they come."""
+    text = _read_text(path, max_bytes)
     reader = csv.reader(io.StringIO(text))
-    out: list[tuple[int, list[str]]] = []
     try:
         for fields in reader:
             if not fields or all(not f.strip() for f in fields) or fields[0].startswith("#"):
                 continue
-            out.append((reader.line_num, fields))
+            yield reader.line_num, fields
     except csv.Error as exc:
         raise ProfileFormatError(f"malformed CSV ({exc})", path, reader.line_num) from exc
-    return out
 
 
 def _header(fields: list[str]) -> list[str]:

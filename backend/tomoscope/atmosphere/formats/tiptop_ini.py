@@ -26,7 +26,14 @@ import pandas as pd
 
 from tomoscope.atmosphere import profile as prof
 from tomoscope.atmosphere.export_sim import P3_SEEING_COEF, format_p3_ini
-from tomoscope.atmosphere.formats.common import ProfileFormatError, _Raw, atomic_open
+from tomoscope.atmosphere.formats.common import (
+    DEFAULT_READ_LIMITS,
+    ProfileFormatError,
+    ReadLimits,
+    _Raw,
+    atomic_open,
+)
+from tomoscope.atmosphere.formats.text import _read_text
 from tomoscope.atmosphere.profileset import ProfileSet
 
 MAX_INI_BYTES = 4 * 2**20
@@ -78,16 +85,7 @@ def _vector(value: str, key: str, path: Path) -> np.ndarray:
 
 
 def _section(path: Path) -> tuple[dict[str, tuple[str, str]], list[str]]:
-    try:
-        size = path.stat().st_size
-        if size > MAX_INI_BYTES:
-            raise ProfileFormatError(f"{size} bytes: larger than the {MAX_INI_BYTES} bytes a "
-                                     "parameter file may have", path)
-        text = path.read_bytes().decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise ProfileFormatError("not UTF-8 text", path) from exc
-    except OSError as exc:
-        raise ProfileFormatError(f"cannot be read ({exc.strerror})", path) from exc
+    text = _read_text(path, MAX_INI_BYTES)  # bounded while read (a device, a sparse file)
     cp = configparser.ConfigParser(interpolation=None, inline_comment_prefixes=(";", "#"),
                                    strict=True)
     cp.optionxform = str  # type: ignore[assignment,method-assign]
@@ -206,7 +204,7 @@ def _read_one(path: Path) -> tuple[dict[str, Any], list[str], list[str], list[st
     return {"heights": heights[order], "cn2dh": j, "wind": wind}, read, guessed, ignored
 
 
-def read_tiptop_ini(path: Path) -> _Raw:
+def read_tiptop_ini(path: Path, limits: ReadLimits = DEFAULT_READ_LIMITS) -> _Raw:
     """One ``.ini`` file, or every ``*.ini`` file of a folder (see the module docstring)."""
     files = [path]
     if path.is_dir():
@@ -215,12 +213,15 @@ def read_tiptop_ini(path: Path) -> _Raw:
             raise ProfileFormatError("folder holds no *.ini file", path)
         if len(files) > MAX_INI_FILES:
             raise ProfileFormatError(f"more than {MAX_INI_FILES} *.ini files", path)
+        limits.check_profiles(len(files), 1, path)
     read: list[str] = []
     guessed: list[str] = []
     ignored: list[str] = []
     rows: list[dict[str, Any]] = []
     for f in files:
         one, r, g, i = _read_one(f)
+        limits.check_layers(one["heights"].size, f, keyword="Cn2Heights")
+        limits.check_profiles(len(files), one["heights"].size, path)
         if rows and (one["heights"].shape != rows[0]["heights"].shape
                      or not np.allclose(one["heights"], rows[0]["heights"], rtol=0,
                                         atol=1e-6)):

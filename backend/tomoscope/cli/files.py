@@ -1,0 +1,83 @@
+"""What the commands check of the files they are given: a JSON input read within a bound, and an
+``--out`` that may be written without losing anything of the user's."""
+
+from __future__ import annotations
+
+import os
+import stat
+from pathlib import Path
+from typing import BinaryIO
+
+from tomoscope.atomic import same_file
+from tomoscope.cli.errors import CLIError
+
+MAX_JSON_INPUT_BYTES = 256 * 2**20
+"""Largest JSON request or system file a command reads (256 MiB)."""
+_CHUNK = 1 << 20
+
+
+def read_json_input(name: str, what: str, max_bytes: int = MAX_JSON_INPUT_BYTES) -> bytes:
+    """The bytes of the JSON file ``name`` (``-``: standard input), read in chunks: more than
+    ``max_bytes``, or a first character that cannot begin a JSON document (a device such as
+    ``/dev/zero``, a binary file), is refused after the first chunk, naming ``what``."""
+    try:
+        if name == "-":
+            return _read_stream(os.fdopen(os.dup(0), "rb"), name, what, max_bytes)
+        st = os.stat(name)
+        if stat.S_ISDIR(st.st_mode):
+            raise CLIError(f"{what}: {name} is a folder, not a JSON file")
+        if stat.S_ISREG(st.st_mode) and st.st_size > max_bytes:
+            raise CLIError(f"{what}: {name} has {st.st_size} bytes, more than the "
+                           f"{max_bytes} bytes a JSON input may have")
+        return _read_stream(open(name, "rb"), name, what, max_bytes)
+    except FileNotFoundError:
+        raise CLIError(f"{what}: no such file {name}") from None
+    except OSError as exc:
+        raise CLIError(f"{what}: cannot read {name}: {exc.strerror or exc}") from None
+
+
+def _read_stream(fh: BinaryIO, name: str, what: str, max_bytes: int) -> bytes:
+    parts: list[bytes] = []
+    size = 0
+    with fh:
+        while True:
+            chunk = fh.read(_CHUNK)
+            if not chunk:
+                break
+            if not parts:
+                first = chunk.lstrip(b" \t\r\n\xef\xbb\xbf")[:1]
+                if first and first not in b"{[":
+                    raise CLIError(f"{what}: {name} is not JSON (it begins with byte "
+                                   f"{first!r}; a JSON object or list begins with {{ or [)")
+            size += len(chunk)
+            if size > max_bytes:
+                raise CLIError(f"{what}: {name} holds more than the {max_bytes} bytes a JSON "
+                               "input may have")
+            parts.append(chunk)
+    return b"".join(parts)
+
+
+def check_out(out: str | os.PathLike[str], inputs: dict[str, str | None], *,
+              folder_ok: bool = False) -> None:
+    """Refuse an ``--out`` whose writing would lose something of the user's: one of the
+    ``inputs`` (option name -> path given, same file by device and inode, so hard links and
+    other spellings count), or an existing node that is not a regular file (a device such as
+    ``/dev/null``, a FIFO; a folder unless ``folder_ok``). Raises :class:`CLIError`."""
+    target = Path(out)
+    try:
+        st = os.stat(target)
+    except FileNotFoundError:
+        return
+    except OSError as exc:
+        raise CLIError(f"--out: cannot use {out}: {exc.strerror or exc}") from None
+    for option, given in inputs.items():
+        if given is not None and given != "-" and same_file(target, given):
+            raise CLIError(f"--out: {out} is the input {option} ({given}): writing it would "
+                           "replace what is read; choose another file")
+    if stat.S_ISDIR(st.st_mode):
+        if not folder_ok:
+            raise CLIError(f"--out: {out} is a folder")
+        return
+    if not stat.S_ISREG(st.st_mode):
+        raise CLIError(f"--out: {out} is not a regular file (a device, a FIFO or a socket): "
+                       "it is not replaced")
