@@ -22,13 +22,15 @@ from fastapi.middleware.gzip import GZipMiddleware
 from fastapi.responses import JSONResponse, Response
 from fastapi.routing import APIRoute
 from starlette.datastructures import Headers
+from starlette.requests import ClientDisconnect
 from starlette.routing import compile_path
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from tomoscope import __version__
 from tomoscope.api import services
 from tomoscope.api.deps import token_refusal
-from tomoscope.api.jobs import Busy, EnginePool, JobManager
+from tomoscope.api.edge import edge_protocol
+from tomoscope.api.jobs import STORAGE_FULL, Busy, EnginePool, JobManager
 from tomoscope.api.registry import DEFAULT_ID, DatabaseRegistry
 from tomoscope.api.routers import (
     databases,
@@ -194,6 +196,14 @@ class HostAllowList:
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] in ("http", "websocket"):
+            hosts = [v for k, v in scope.get("headers", ()) if k == b"host"]
+            if len(hosts) > 1:
+                # which one a proxy or a cache took is anyone's guess: neither is trusted
+                if scope["type"] == "http":
+                    await send_json(send, 400, f"{len(hosts)} Host headers: a request has one")
+                else:
+                    await send({"type": "websocket.close", "code": 1008})
+                return
             host = Headers(scope=scope).get("host")
             name = host_name(host)
             if name is None or not host_allowed(name, self.allowed):
@@ -249,6 +259,76 @@ class OriginCheck:
                 await send_json(send, 403, why)
                 return
         await self.app(scope, receive, send)
+
+
+class MethodTable:
+    """The methods of every route by path: HEAD is answered wherever GET is (as GET, its body
+    left out), and a method a path does not take gets 405 with the ``Allow`` header of that
+    path (the static files mounted at ``/`` would otherwise answer it, with their own)."""
+
+    def __init__(self, app: ASGIApp, routes: list[tuple[re.Pattern[str], frozenset[str]]],
+                 cors: bool) -> None:
+        self.app = app
+        self.routes = routes
+        self.cors = cors
+
+    def allowed(self, path: str) -> set[str] | None:
+        methods: set[str] = set()
+        for regex, m in self.routes:
+            if regex.match(path):
+                methods |= m
+        if not methods:
+            return None
+        if "GET" in methods:
+            methods.add("HEAD")
+        return methods
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        root = scope.get("root_path", "")
+        path = scope["path"][len(root):] if root and scope["path"].startswith(root) \
+            else scope["path"]
+        methods = self.allowed(path)
+        method = scope["method"]
+        if methods is None or method in methods - {"HEAD"}:
+            await self.app(scope, receive, send)
+            return
+        if method == "HEAD" and "GET" in methods:
+            await self.app({**scope, "method": "GET"}, receive, _bodiless(send))
+            return
+        if method == "OPTIONS" and self.cors:
+            await self.app(scope, receive, send)  # CORS preflight: the CORS middleware's
+            return
+        allow = ", ".join(sorted(methods))
+        await send_json(send, 405, f"method {method} not allowed here (allowed: {allow})",
+                        [("allow", allow)])
+
+
+def _bodiless(send: Send) -> Send:
+    """``send`` that passes the head of an answer (its Content-Length included) and no body."""
+
+    async def head_only(message: Message) -> None:
+        if message["type"] == "http.response.body":
+            message = {**message, "body": b""}
+        await send(message)
+
+    return head_only
+
+
+def route_methods(routers: Iterable[APIRouter], prefix: str, app: FastAPI
+                  ) -> list[tuple[re.Pattern[str], frozenset[str]]]:
+    """(path regex, methods) of the routes of ``routers`` mounted at ``prefix`` and of the
+    application's own routes (the dashboard's pages, the docs)."""
+    out = []
+    pairs = [(prefix, r) for router in routers for r in router.routes]
+    pairs += [("", r) for r in app.router.routes]
+    for pre, route in pairs:
+        if isinstance(route, APIRoute) and route.methods:
+            regex, _, _ = compile_path(pre + route.path)
+            out.append((regex, frozenset(route.methods)))
+    return out
 
 
 @dataclass(frozen=True)
@@ -496,12 +576,18 @@ def _resolver(jobs_: JobManager, uploads_: UploadStore):  # type: ignore[no-unty
 
 def server_config(app: FastAPI, settings: Settings, log_level: str = "info") -> Any:
     """The uvicorn configuration ``tomoscope serve`` runs ``app`` with: the settings' address
-    and keep-alive, no proxy headers (the token check must see the real peer)."""
+    and keep-alive, no proxy headers (the token check must see the real peer), the HTTP edge's
+    bounds (:mod:`tomoscope.api.edge`)."""
     import uvicorn
 
-    return uvicorn.Config(app, host=settings.host, port=settings.port, log_level=log_level,
-                          proxy_headers=False, timeout_keep_alive=settings.keep_alive_s,
-                          lifespan="on")
+    return uvicorn.Config(
+        app, host=settings.host, port=settings.port, log_level=log_level, proxy_headers=False,
+        timeout_keep_alive=settings.keep_alive_s, lifespan="on",
+        # the HTTP edge (tomoscope.api.edge): h11 always (httptools would ignore the bound on
+        # the head), its head bounded, a deadline for it and a bound on connections
+        http=edge_protocol(settings.head_timeout_s, settings.max_connections,
+                           settings.max_header_bytes),
+        h11_max_incomplete_event_size=settings.max_header_bytes)
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -534,6 +620,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         resumed = job_manager.restore()
+        upload_store.list_stored()
         if resumed:
             log.info("resumed %d unfinished job(s): %s", len(resumed), ", ".join(resumed))
         # Before the first request is accepted (~1 s with the shipped database): done in the
@@ -597,6 +684,25 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return JSONResponse({"detail": f"database file {exc.path.name}: {reason}"},
                             status_code=500)
 
+    @app.exception_handler(ClientDisconnect)
+    async def gone(request: Request, exc: ClientDisconnect) -> Response:
+        # the client closed the connection before its body was read: nothing to answer
+        log.info("client disconnected before its request was read: %s %s", request.method,
+                 request.url.path)
+        return Response(status_code=400)
+
+    @app.exception_handler(OSError)
+    async def storage(request: Request, exc: OSError) -> Response:
+        if exc.errno in STORAGE_FULL:
+            # the writers are atomic and the queue, store and registry change only after a
+            # write succeeded: nothing was kept of this request
+            log.warning("storage full on %s %s: %s", request.method, request.url.path,
+                        exc.strerror)
+            return JSONResponse({"detail": f"the server's storage is full ({exc.strerror}): "
+                                 "nothing was stored; retry once space is freed"},
+                                status_code=507)
+        return await internal(request, exc)
+
     @app.exception_handler(Exception)
     async def internal(request: Request, exc: Exception) -> JSONResponse:
         # Never a traceback to the client: it is in the server's log. The security headers
@@ -610,7 +716,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # Compresses what is not compressed already: the table and plotly.js carry their own gzip
     # form (built once), server-sent events are left alone. Level 6: level 9 costs about twice
     # the CPU for ~1 % smaller answers.
-    # Outermost last: the Host allow-list sees a request first, then the Origin check, CORS,
+    # Outermost last: the Host allow-list sees a request first, then the methods (HEAD, 405),
+    # the Origin check, CORS,
     # the body size limit, compression and the checks of the route the request goes to.
     # SecurityHeaders wraps all of them and the error middleware (TomoscopeApp).
     origins = OriginPolicy(settings.cors_origins)
@@ -625,6 +732,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             allow_headers=["Authorization", "Content-Type"],
         )
     app.add_middleware(OriginCheck, policy=origins)
+    app.add_middleware(MethodTable, routes=route_methods(routers, API_PREFIX, app),
+                       cors=bool(settings.cors_origins))
     app.add_middleware(HostAllowList, allowed=settings.served_hosts)
     return app
 

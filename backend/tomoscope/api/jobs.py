@@ -21,6 +21,7 @@ does with it (:meth:`JobManager.restore`):
 from __future__ import annotations
 
 import asyncio
+import errno
 import hashlib
 import json
 import logging
@@ -38,7 +39,7 @@ import numpy as np
 
 from tomoscope import __version__
 from tomoscope.api import services
-from tomoscope.api.registry import DatabaseEntry, DatabaseRegistry
+from tomoscope.api.registry import SERVED_NAME, DatabaseEntry, DatabaseRegistry
 from tomoscope.fourier import ENGINE_VERSION
 from tomoscope.fourier.system import SystemConfig
 
@@ -46,6 +47,8 @@ log = logging.getLogger("tomoscope.api")
 T = TypeVar("T")
 
 TERMINAL = ("done", "failed", "cancelled")
+STORAGE_FULL = (errno.ENOSPC, errno.EDQUOT)
+"""errno values of a write refused for want of space (answered 507 by the API)."""
 
 
 class Busy(Exception):
@@ -335,6 +338,16 @@ class JobManager:
     def _persist(self, job: Job) -> None:
         services.write_json_atomic(self.jobs_dir / f"{job.id}.json", job.to_dict())
 
+    def _persist_or_log(self, job: Job) -> None:
+        """:meth:`_persist` from the worker, where a failure (a full disk) must not leave the
+        job in a state no one changes: the record in memory is right, the one on disk is an
+        earlier state, which a restart resolves (an unfinished record runs again)."""
+        try:
+            self._persist(job)
+        except OSError as exc:
+            log.warning("job %s: its record could not be written (%s); kept in memory",
+                        job.id, exc.strerror or exc)
+
     # -- life cycle ------------------------------------------------------------------------------
     def restore(self) -> list[str]:
         """Read job records from the state folder; queue again the unfinished ones.
@@ -375,6 +388,11 @@ class JobManager:
                 log.info("job %s was unfinished at shutdown: queued again", job.id)
             else:
                 self._jobs[job.id] = job
+        for path in sorted(self.db_dir.glob(f"job-*{self._suffix}")):
+            # every stored result is listed by GET /databases, loaded when asked for
+            db_id = path.name[: -len(self._suffix)] if self._suffix else path.name
+            if self.resolve(db_id) is not None:
+                self.registry.list_stored(db_id, path, "job")
         for work in self.work_dir.iterdir():
             # Chunks of a job that is not running again would never be read: reclaim the space.
             if work.name in resumed:
@@ -478,13 +496,15 @@ class JobManager:
                     job.cached = True
                 return job
             job = Job(jid, entry.id, system, sorted(float(a) for a in asterisms))
+            # The record is written before the job is kept or queued: a write that fails (a
+            # full disk) raises to the client and leaves the queue as it was.
             if self.result_path(jid).is_file():
                 # Computed by an earlier run of the server: the same request is answered at once.
                 job.status, job.progress, job.cached = "done", 1.0, True
                 job.result_database = self.result_id(jid)
                 job.finished = time.time()
-                self._jobs[jid] = job
                 self._persist(job)
+                self._jobs[jid] = job
                 return job
             active = sum(1 for j in self._jobs.values() if j.status in ("queued", "running"))
             if active >= self.queue_length:
@@ -492,8 +512,8 @@ class JobManager:
                     f"job queue full ({active} of {self.queue_length} queued or running)",
                     retry_after=10,
                 )
-            self._jobs[jid] = job
             self._persist(job)
+            self._jobs[jid] = job
             job.future = self._executor.submit(self._run, job)
             return job
 
@@ -516,7 +536,7 @@ class JobManager:
 
     def _finish(self, job: Job, status: str, error: str | None = None) -> None:
         self._set(job, status=status, error=error, finished=time.time())
-        self._persist(job)
+        self._persist_or_log(job)
 
     def _run(self, job: Job) -> None:
         entry = self.registry.get(job.database)
@@ -527,7 +547,7 @@ class JobManager:
             self._finish(job, "cancelled")
             return
         self._set(job, status="running", started=time.time())
-        self._persist(job)
+        self._persist_or_log(job)
         try:
             if entry is None:
                 raise LookupError(f"database {job.database!r} is no longer available")
@@ -544,13 +564,23 @@ class JobManager:
             db = build_for_system(entry, job.system, job.asterisms_arcmin, progress, workdir)
             db.info.setdefault("derived_from", entry.id)
             db.info.setdefault("server_version", __version__)
+            name = f"{entry.name} / new system"
+            db.info[SERVED_NAME] = name
             path = self.result_path(job.id)
             # stored, not deflated: the user waits for it (1.2 s → 0.1 s for the default database)
-            services.save_database_file(db, path, compress=False)
-            self.registry.add(
-                DatabaseEntry(self.result_id(job.id), f"{entry.name} / new system", "job", db,
-                              path=path)
-            )
+            try:
+                services.save_database_file(db, path, compress=False)
+            except OSError as exc:
+                if exc.errno not in STORAGE_FULL:
+                    raise
+                # nothing half-written is left (the atomic writer removed its file); the
+                # chunks stay in the work folder, so submitting again resumes from them
+                log.warning("job %s: result not stored: %s", job.id, exc.strerror)
+                self._finish(job, "failed", f"the server's storage is full ({exc.strerror}): "
+                             "the result could not be stored; submit again once space is "
+                             "freed")
+                return
+            self.registry.add(DatabaseEntry(self.result_id(job.id), name, "job", db, path=path))
             shutil.rmtree(workdir, ignore_errors=True)
             self._set(job, progress=1.0, result_database=self.result_id(job.id))
             self._finish(job, "done")

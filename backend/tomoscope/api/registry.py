@@ -13,6 +13,7 @@ from __future__ import annotations
 import gzip
 import hashlib
 import itertools
+import logging
 import threading
 from collections import OrderedDict
 from collections.abc import Callable
@@ -28,11 +29,16 @@ from numpy.typing import NDArray
 
 from tomoscope.cache import CacheView, MemoryCache
 from tomoscope.database.model import ErrorDatabase
+from tomoscope.database.store import DatabaseError
+
+log = logging.getLogger("tomoscope.api")
 
 DEFAULT_ID = "default"
 DEFAULT_CACHE_BYTES = 256 * 1024 * 1024
 """Bound of the answers kept for the databases of one registry (``Settings.cache_max_bytes``)."""
 _SERIAL = itertools.count()
+SERVED_NAME = "served_name"
+"""Key of ``ErrorDatabase.info`` holding the name a stored database is listed under."""
 
 
 def _own_cache() -> CacheView:
@@ -237,7 +243,22 @@ class DatabaseRegistry:
 
     def add_file(self, db_id: str, path: Path, name: str, source: str) -> DatabaseEntry:
         db, stale = self._loader(path)
+        name = str(db.info.get(SERVED_NAME) or name)
         return self.add(DatabaseEntry(db_id, name, source, db, path=path, stale=stale))
+
+    def list_stored(self, db_id: str, path: Path, source: str) -> bool:
+        """List a stored database (a job result or an upload kept from an earlier run) in
+        :meth:`summaries` from its header, without loading it (it is loaded when asked for).
+        False, with a warning, for a file whose header does not read."""
+        try:
+            summary = stored_summary(db_id, path, source)
+        except (DatabaseError, OSError, KeyError, TypeError, ValueError) as exc:
+            log.warning("stored database %s not listed: %s", path.name,
+                        str(exc).replace(str(path), path.name))
+            return False
+        with self._lock:
+            self._summaries.setdefault(db_id, summary)
+        return True
 
     def get(self, db_id: str) -> DatabaseEntry | None:
         with self._lock:
@@ -272,3 +293,29 @@ class DatabaseRegistry:
             entry = self._entries.pop(others.pop(0), None)
             if entry is not None:
                 entry.cache.clear()
+
+
+def stored_summary(db_id: str, path: Path, source: str) -> dict[str, Any]:
+    """What :meth:`DatabaseEntry.summary` says of a database file, from its header and its
+    (small) asterism array, without reading the tables."""
+    from tomoscope.database import store
+    from tomoscope.fourier import ENGINE_VERSION
+
+    header = store.read_header(path)
+    shapes = header["arrays"]
+    with np.load(path, allow_pickle=False) as npz:
+        asterisms = np.asarray(npz["errors.asterisms_arcmin"], dtype=float).reshape(-1)
+    info = header.get("info") or {}
+    return {
+        "id": db_id,
+        "name": str(info.get(SERVED_NAME) or db_id),
+        "n_profiles": int(header["n_profiles"]),
+        "n_layers": int(shapes["profiles.heights_m"]["shape"][0]),
+        "asterisms_arcmin": asterisms.tolist(),
+        "system": dict(header["system"]),
+        "engine_version": str(header["engine_version"]),
+        "is_default": db_id == DEFAULT_ID,
+        "source": source,
+        "has_errors": asterisms.size > 0,
+        "stale": str(header["engine_version"]) != ENGINE_VERSION,
+    }

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from tomoscope import atomic
-from tomoscope.atmosphere.io import read_profiles
+from tomoscope.atmosphere.io import ReadLimits, read_profiles
 from tomoscope.atmosphere.profileset import ProfileSet
 from tomoscope.database import store
 from tomoscope.database.build import build_database
@@ -74,9 +74,11 @@ def build_error_database(
                           progress=chunks_done, workdir=workdir)
 
 
-def read_profile_file(path: Path, fmt: str | None) -> tuple[ProfileSet, dict[str, Any]]:
-    """Read an uploaded profile file with the package's readers; returns the set and its report."""
-    profiles, report = read_profiles(path, format=fmt)
+def read_profile_file(path: Path, fmt: str | None, limits: ReadLimits | None = None
+                      ) -> tuple[ProfileSet, dict[str, Any]]:
+    """Read an uploaded profile file with the package's readers, bounded by ``limits`` while
+    reading; returns the set and its report."""
+    profiles, report = read_profiles(path, format=fmt, limits=limits)
     # Only JSON-native values reach the client.
     return profiles, json.loads(json.dumps(report.to_dict(), default=str))
 

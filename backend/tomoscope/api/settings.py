@@ -92,6 +92,17 @@ class Settings(BaseSettings):
         description="Seconds an idle keep-alive connection stays open. Longer than clients and "
         "proxies keep theirs idle (httpx and aiohttp 5-15 s, nginx 60 s), so the server never "
         "closes a connection at the moment a client reuses it (the client would see a reset).")
+    max_header_bytes: int = Field(
+        default=32 * 1024, ge=1024,
+        description="Largest request head (request line and headers) -> 431.")
+    head_timeout_s: float = Field(
+        default=10.0, gt=0,
+        description="Seconds a connection may take to send a request's head, from its opening "
+        "or from the head's first byte; then it is closed (408 if part of a head came).")
+    max_connections: int = Field(
+        default=1000, ge=16,
+        description="Open connections at most (lowered to the descriptor limit less a "
+        "margin); past it the one waiting longest for a head is closed.")
 
     # Work bounds (tomoscope.service.limits): estimated before any allocation, 422 beyond.
     max_request_memory_bytes: int = Field(

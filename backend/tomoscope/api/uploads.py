@@ -23,10 +23,14 @@ from typing import Any
 import numpy as np
 
 from tomoscope.api import services
-from tomoscope.api.registry import DatabaseEntry, DatabaseRegistry
+from tomoscope.api.registry import SERVED_NAME, DatabaseEntry, DatabaseRegistry
+from tomoscope.atmosphere.io import ReadLimits
+from tomoscope.atmosphere.profileset import ProfileSet
 from tomoscope.database.model import ErrorDatabase, ErrorTable
 from tomoscope.fourier import ENGINE_VERSION
 from tomoscope.fourier.system import SystemConfig
+from tomoscope.service.errors import InvalidRequest
+from tomoscope.service.limits import Limits
 
 log = logging.getLogger("tomoscope.api")
 
@@ -36,10 +40,12 @@ FITS_MAGIC = b"SIMPLE  ="
 class UploadRejected(ValueError):
     """An upload the service refuses; ``row`` and ``column`` locate the problem in the file."""
 
-    def __init__(self, message: str, row: int | None = None, column: str | int | None = None):
+    def __init__(self, message: str, row: int | None = None, column: str | int | None = None,
+                 kind: str = "profile_file"):
         super().__init__(message)
         self.row = row
         self.column = column
+        self.kind = kind
 
 
 COMPRESSED_MAGIC = (b"\x1f\x8b", b"BZh")
@@ -103,6 +109,13 @@ class UploadStore:
                 log.warning("%s; moved aside to %s", str(exc).replace(str(path), path.name),
                             aside.name)
 
+    def list_stored(self) -> None:
+        """List every stored upload in ``GET /databases`` (loaded when asked for)."""
+        for path in sorted(self.dir.glob(f"upload-*{self._suffix}")):
+            db_id = path.name[: -len(self._suffix)] if self._suffix else path.name
+            if self.resolve(db_id) is not None:
+                self.registry.list_stored(db_id, path, "upload")
+
     def resolve(self, db_id: str) -> tuple[Path, str] | None:
         if not db_id.startswith("upload-") or not db_id[7:].isalnum():
             return None
@@ -122,15 +135,22 @@ class UploadStore:
         compute_up_to: int,
         system: SystemConfig,
         asterisms_arcmin: list[float],
+        max_bytes: int = ReadLimits.max_bytes,
+        limits: Limits | None = None,
     ) -> tuple[DatabaseEntry, dict[str, Any]]:
         """Read the file at ``path`` (removed afterwards) and register it as a new database.
 
-        Uploads of at most ``compute_up_to`` profiles get their errors at once for ``system``
-        at ``asterisms_arcmin``; larger ones are served as profiles only until a job runs.
+        The reader stops at ``max_profiles`` profiles, ``max_layers`` altitude bins or
+        ``max_bytes``, naming the row and column where it did. Uploads of at most
+        ``compute_up_to`` profiles get their errors at once for ``system`` at
+        ``asterisms_arcmin``, after the same work bound as a request of those profiles
+        (``limits``); larger ones are served as profiles only until a job runs.
         """
+        read_limits = ReadLimits(max_bytes=max_bytes, max_profiles=max_profiles,
+                                 max_layers=max_layers)
         try:
             try:
-                profiles, report = services.read_profile_file(path, fmt)
+                profiles, report = services.read_profile_file(path, fmt, read_limits)
             except ValueError as exc:
                 raise UploadRejected(
                     _scrub(str(exc), path), getattr(exc, "row", None),
@@ -139,14 +159,10 @@ class UploadStore:
         finally:
             path.unlink(missing_ok=True)
         report = _scrub_obj(report, path)
-        if len(profiles) > max_profiles:
-            raise UploadRejected(f"{len(profiles)} profiles, more than the limit of {max_profiles}")
-        if profiles.heights_m.size > max_layers:
-            raise UploadRejected(
-                f"{profiles.heights_m.size} layers, more than the limit of {max_layers}"
-            )
         db_id = f"upload-{uuid.uuid4().hex[:16]}"
         if len(profiles) <= compute_up_to:
+            if limits is not None:
+                _check_work(profiles, system, asterisms_arcmin, limits)
             db = services.build_error_database(profiles, system, asterisms_arcmin)
         else:
             empty = np.zeros((len(profiles), 0))
@@ -157,16 +173,15 @@ class UploadStore:
                 system=system,
                 engine_version=ENGINE_VERSION,
             )
+        name = f"upload {db_id[7:15]}"
         db.info["upload"] = {"format": fmt, "report": report}
+        db.info[SERVED_NAME] = name
         target = self.dir / f"{db_id}{self._suffix}"
-        try:
-            services.save_database_file(db, target)
-            saved: Path | None = target
-        except Exception:  # served from memory all the same, until the server stops
-            log.exception("upload %s could not be saved", db_id)
-            saved = None
-        entry = self.registry.add(DatabaseEntry(db_id, f"upload {db_id[7:15]}", "upload", db,
-                                                path=saved))
+        # Registered only once stored: an id answered is one a restart still serves. A write
+        # that fails (a full disk) leaves nothing behind (the atomic writer removes its file)
+        # and reaches the client as 507.
+        services.save_database_file(db, target)
+        entry = self.registry.add(DatabaseEntry(db_id, name, "upload", db, path=target))
         self._prune()
         return entry, report
 
@@ -178,6 +193,27 @@ class UploadStore:
             for old in files[: max(0, len(files) - self.max_uploads)]:
                 self.registry.remove(old.name[: -len(self._suffix)] if self._suffix else old.name)
                 old.unlink(missing_ok=True)
+
+
+def _check_work(profiles: ProfileSet, system: SystemConfig, asterisms_arcmin: list[float],
+                limits: Limits) -> None:
+    """Refuse, naming the altitude column that drives it, an upload whose errors computed at
+    once would exceed a request's work bound (a layer just below the LGS stretched by the cone
+    to a table of gigabytes, a 71-byte file among them)."""
+    from tomoscope.service import bounds
+
+    h = profiles.heights_m
+    est = bounds.estimate(h, system, np.asarray(asterisms_arcmin, dtype=float),
+                          n_profiles=len(profiles))
+    loc, why = bounds.blame(est, h, system, ("file",), ("system",))
+    try:
+        bounds.check(est, limits, loc, f"{why} (the errors of an upload of up to a few hundred "
+                     "profiles are computed at once, for the default database's system)")
+    except InvalidRequest as exc:
+        column = None
+        if len(loc) == 3 and loc[1] == "heights_m" and isinstance(loc[2], int):
+            column = f"{float(h[loc[2]]):g}"
+        raise UploadRejected(exc.problems[0].msg, None, column, exc.problems[0].type) from None
 
 
 def _scrub(text: str, path: Path) -> str:

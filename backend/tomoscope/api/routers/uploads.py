@@ -6,6 +6,7 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, File, HTTPException, Query, Request, UploadFile
 
+from tomoscope.api.contract import limits
 from tomoscope.api.deps import EnginePoolDep, RegistryDep, SettingsDep, TokenDep
 from tomoscope.api.models import UploadOut
 from tomoscope.api.registry import DEFAULT_ID
@@ -30,7 +31,9 @@ async def upload_profiles(
 
     Uploads of a few hundred profiles get their errors at once for the default database's system
     and asterisms; larger ones hold profiles only until a job computes their errors. 413 over the
-    size limit; 422 naming row and column for a malformed file.
+    size limit; 422 naming row and column for a malformed file, or one over the limits of
+    profiles, altitude bins or (for the errors computed at once) work; 507 when the server's
+    storage is full (nothing is stored then).
     """
     store: UploadStore = request.app.state.uploads
     head = await file.read(CHUNK)
@@ -54,6 +57,7 @@ async def upload_profiles(
         system, asterisms = default.db.system, default.db.errors.asterisms_arcmin.tolist()
     else:
         system, asterisms = SystemConfig(), [1.0, 2.0, 4.0]
+    work_limits = limits(request)
     try:
         entry, report = await pool.run(
             lambda: store.ingest(
@@ -63,11 +67,13 @@ async def upload_profiles(
                 compute_up_to=settings.small_upload_profiles,
                 system=system,
                 asterisms_arcmin=asterisms,
+                max_bytes=settings.max_body_bytes,
+                limits=work_limits,
             )
         )
     except UploadRejected as exc:
         raise HTTPException(422, [{
-            "loc": ["body", "file"], "msg": str(exc), "type": "profile_file",
+            "loc": ["body", "file"], "msg": str(exc), "type": exc.kind,
             "row": exc.row, "column": exc.column,
         }]) from None
     finally:

@@ -1,0 +1,140 @@
+"""The HTTP edge: what uvicorn is run with so that a client cannot hold the server by its
+connections, before any request reaches the application.
+
+uvicorn's own settings do most of it: its h11 protocol (chosen explicitly: httptools, if
+installed, would ignore the bound) with ``h11_max_incomplete_event_size`` bounds a request's
+head, and ``timeout_keep_alive`` closes a kept-alive connection idle between requests. What
+uvicorn has no setting for is in :class:`EdgeProtocol`, a small subclass of its h11 protocol:
+
+- the answer to an over-long head is 431 (uvicorn answers every refused head 400);
+- a deadline for a request's head: a connection that sends nothing after opening, or does not
+  finish a head it began within ``head_timeout_s``, is closed (408 when it had sent part of a
+  head), whatever the keep-alive;
+- a bound on open connections: past ``max_connections``, the connection that has waited longest
+  for a head is closed to make room (the newcomer if none is waiting), so that slow or idle
+  sockets never exhaust the process's file descriptors.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import resource
+import time
+from typing import Any
+
+import h11
+from uvicorn.protocols.http.h11_impl import H11Protocol
+
+log = logging.getLogger("tomoscope.api")
+
+DESCRIPTOR_MARGIN = 128
+"""File descriptors kept for what is not a client connection (database files, the state
+folder, the engine's threads, logging)."""
+
+
+def connection_bound(wanted: int) -> int:
+    """``wanted``, lowered to what the process's descriptor limit leaves after a margin."""
+    try:
+        soft, _ = resource.getrlimit(resource.RLIMIT_NOFILE)
+    except (OSError, ValueError):  # pragma: no cover - not on a POSIX system
+        return wanted
+    if soft == resource.RLIM_INFINITY:
+        return wanted
+    return max(16, min(wanted, int(soft) - DESCRIPTOR_MARGIN))
+
+
+class EdgeProtocol(H11Protocol):
+    """uvicorn's h11 protocol with a head deadline, a connection bound and 431 for a head over
+    the bound (see the module docstring). Configured by :func:`edge_protocol`."""
+
+    head_timeout_s: float = 10.0
+    max_connections: int = 1000
+    max_head_bytes: int = 32 * 1024
+
+    def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
+        super().connection_made(transport)
+        self._head_timer: asyncio.TimerHandle | None = None
+        self._waiting_since: float | None = time.monotonic()
+        self._arm_head_timer()
+        self._make_room()
+
+    # -- the head deadline -----------------------------------------------------------------------
+    def _arm_head_timer(self) -> None:
+        if self._head_timer is None:
+            self._head_timer = self.loop.call_later(self.head_timeout_s, self._head_timed_out)
+
+    def _disarm_head_timer(self) -> None:
+        if self._head_timer is not None:
+            self._head_timer.cancel()
+            self._head_timer = None
+
+    def data_received(self, data: bytes) -> None:
+        if self.conn.their_state is h11.IDLE:
+            self._arm_head_timer()  # a head begins (after a response: the next request's)
+        super().data_received(data)
+        if self.conn.their_state is not h11.IDLE:
+            self._disarm_head_timer()
+            self._waiting_since = None
+
+    def on_response_complete(self) -> None:
+        super().on_response_complete()
+        if self.conn.their_state is h11.IDLE:
+            # waiting for the next request: uvicorn's keep-alive timer bounds the idle time,
+            # the head timer starts again with the next head's first byte
+            self._disarm_head_timer()
+            self._waiting_since = time.monotonic()
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self._disarm_head_timer()
+        super().connection_lost(exc)
+
+    def _head_timed_out(self) -> None:
+        self._head_timer = None
+        if self.transport.is_closing() or self.conn.their_state is not h11.IDLE:
+            return
+        if self.conn.trailing_data[0]:
+            # part of a head came: say why the connection closes (h11 cannot: no request yet)
+            body = f"request head not received within {self.head_timeout_s:g} s\n".encode()
+            self.transport.write(
+                b"HTTP/1.1 408 Request Timeout\r\ncontent-type: text/plain; charset=utf-8\r\n"
+                b"connection: close\r\ncontent-length: " + str(len(body)).encode() + b"\r\n\r\n"
+                + body)
+        self.transport.close()
+
+    # -- the connection bound --------------------------------------------------------------------
+    def _make_room(self) -> None:
+        open_ = [c for c in self.connections
+                 if isinstance(c, EdgeProtocol) and not c.transport.is_closing()]
+        if len(open_) <= self.max_connections:
+            return
+        waiting = [c for c in open_ if c is not self and c._waiting_since is not None]
+        victim = min(waiting, key=lambda c: c._waiting_since or 0.0) if waiting else self
+        victim.transport.close()
+
+    # -- 431 ---------------------------------------------------------------------------------------
+    def send_400_response(self, msg: str) -> None:
+        if len(self.conn.trailing_data[0]) <= self.max_head_bytes:
+            super().send_400_response(msg)
+            return
+        text = f"request head larger than {self.max_head_bytes} bytes\n".encode()
+        headers = [(b"content-type", b"text/plain; charset=utf-8"), (b"connection", b"close")]
+        try:
+            self.transport.write(self.conn.send(h11.Response(
+                status_code=431, headers=headers, reason=b"Request Header Fields Too Large"))
+                or b"")
+            self.transport.write(self.conn.send(h11.Data(data=text)) or b"")
+            self.transport.write(self.conn.send(h11.EndOfMessage()) or b"")
+        except h11.LocalProtocolError:  # pragma: no cover - h11 refused to answer
+            pass
+        self.transport.close()
+
+
+def edge_protocol(head_timeout_s: float, max_connections: int, max_head_bytes: int
+                  ) -> type[EdgeProtocol]:
+    """An :class:`EdgeProtocol` class with these bounds (uvicorn instantiates it per
+    connection; the class carries the configuration)."""
+    attrs: dict[str, Any] = {"head_timeout_s": float(head_timeout_s),
+                             "max_connections": connection_bound(max_connections),
+                             "max_head_bytes": int(max_head_bytes)}
+    return type("TomoscopeEdgeProtocol", (EdgeProtocol,), attrs)
