@@ -16,12 +16,14 @@ from typing import Any
 from urllib.parse import urlsplit
 
 from fastapi import APIRouter, FastAPI, Request
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.middleware.gzip import GZipMiddleware
 from fastapi.responses import JSONResponse, Response
 from fastapi.routing import APIRoute
 from starlette.datastructures import Headers
+from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.requests import ClientDisconnect
 from starlette.routing import compile_path
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
@@ -690,6 +692,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         log.info("client disconnected before its request was read: %s %s", request.method,
                  request.url.path)
         return Response(status_code=400)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request: Request, exc: StarletteHTTPException) -> Response:
+        if isinstance(exc.__cause__, ClientDisconnect):  # FastAPI's 400 for a form cut short
+            return await gone(request, exc.__cause__)
+        return await http_exception_handler(request, exc)
 
     @app.exception_handler(OSError)
     async def storage(request: Request, exc: OSError) -> Response:

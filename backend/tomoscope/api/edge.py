@@ -72,6 +72,13 @@ class EdgeProtocol(H11Protocol):
     def data_received(self, data: bytes) -> None:
         if self.conn.their_state is h11.IDLE:
             self._arm_head_timer()  # a head begins (after a response: the next request's)
+            # h11 bounds only a head still incomplete: one that arrives whole in a chunk is
+            # measured here (what is buffered is at most the bound, so the copy is cheap)
+            pending = self.conn.trailing_data[0] + data
+            end = pending.find(b"\r\n\r\n")
+            if (len(pending) if end < 0 else end + 4) > self.max_head_bytes:
+                self._refuse_head()
+                return
         super().data_received(data)
         if self.conn.their_state is not h11.IDLE:
             self._disarm_head_timer()
@@ -94,13 +101,11 @@ class EdgeProtocol(H11Protocol):
         if self.transport.is_closing() or self.conn.their_state is not h11.IDLE:
             return
         if self.conn.trailing_data[0]:
-            # part of a head came: say why the connection closes (h11 cannot: no request yet)
-            body = f"request head not received within {self.head_timeout_s:g} s\n".encode()
-            self.transport.write(
-                b"HTTP/1.1 408 Request Timeout\r\ncontent-type: text/plain; charset=utf-8\r\n"
-                b"connection: close\r\ncontent-length: " + str(len(body)).encode() + b"\r\n\r\n"
-                + body)
-        self.transport.close()
+            # part of a head came: say why the connection closes
+            _close_with(self.transport, 408, "Request Timeout",
+                        f"request head not received within {self.head_timeout_s:g} s")
+        else:
+            self.transport.close()
 
     # -- the connection bound --------------------------------------------------------------------
     def _make_room(self) -> None:
@@ -114,20 +119,27 @@ class EdgeProtocol(H11Protocol):
 
     # -- 431 ---------------------------------------------------------------------------------------
     def send_400_response(self, msg: str) -> None:
-        if len(self.conn.trailing_data[0]) <= self.max_head_bytes:
-            super().send_400_response(msg)
+        if len(self.conn.trailing_data[0]) > self.max_head_bytes:
+            self._refuse_head()  # h11's own bound on an incomplete head
             return
-        text = f"request head larger than {self.max_head_bytes} bytes\n".encode()
-        headers = [(b"content-type", b"text/plain; charset=utf-8"), (b"connection", b"close")]
-        try:
-            self.transport.write(self.conn.send(h11.Response(
-                status_code=431, headers=headers, reason=b"Request Header Fields Too Large"))
-                or b"")
-            self.transport.write(self.conn.send(h11.Data(data=text)) or b"")
-            self.transport.write(self.conn.send(h11.EndOfMessage()) or b"")
-        except h11.LocalProtocolError:  # pragma: no cover - h11 refused to answer
-            pass
-        self.transport.close()
+        super().send_400_response(msg)
+
+    def _refuse_head(self) -> None:
+        if self.transport.is_closing():
+            return
+        log.warning("request head larger than %d bytes from %s: 431", self.max_head_bytes,
+                    self.client[0] if self.client else "?")
+        _close_with(self.transport, 431, "Request Header Fields Too Large",
+                    f"request head larger than {self.max_head_bytes} bytes")
+
+
+def _close_with(transport: asyncio.Transport, status: int, reason: str, text: str) -> None:
+    """A last answer written as it is (no request was parsed, so h11 has none to answer) and
+    the connection closed."""
+    body = (text + "\n").encode()
+    transport.write(f"HTTP/1.1 {status} {reason}\r\ncontent-type: text/plain; charset=utf-8\r\n"
+                    f"connection: close\r\ncontent-length: {len(body)}\r\n\r\n".encode() + body)
+    transport.close()
 
 
 def edge_protocol(head_timeout_s: float, max_connections: int, max_head_bytes: int
