@@ -32,7 +32,11 @@ from tomoscope.atmosphere.profileset import ProfileSet
 
 
 def _read_csv_wide(path: Path, limits: ReadLimits = DEFAULT_READ_LIMITS) -> _Raw:
-    rows = _csv_rows(path, limits.max_bytes)
+    # more columns than id, time, night, source and the altitude bins allowed: refused from
+    # the header line's length, before a million names are made
+    rows = _csv_rows(path, limits.max_bytes, max_fields=limits.max_layers + 1 + len(_META),
+                     fields_note=f" (id, {', '.join(_META)} and at most {limits.max_layers} "
+                     "altitude bins)")
     first = next(rows, None)
     if first is None:
         raise ProfileFormatError("empty file: expected a header with id and altitudes", path, 1)

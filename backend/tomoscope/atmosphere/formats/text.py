@@ -135,11 +135,30 @@ def _read_text(path: Path, max_bytes: int = MAX_PROFILE_FILE_BYTES) -> str:
     return "".join(parts)
 
 
-def _csv_rows(path: Path, max_bytes: int = MAX_PROFILE_FILE_BYTES
+def _csv_rows(path: Path, max_bytes: int = MAX_PROFILE_FILE_BYTES,
+              max_fields: int | None = None, fields_note: str = ""
               ) -> Iterator[tuple[int, list[str]]]:
     """Rows of a CSV file with their 1-based line numbers; comments (#) and blank lines
-    skipped. A generator: the caller checks the header and each row as they come."""
+    skipped. A generator: the caller checks the header and each row as they come.
+
+    With ``max_fields``, a first line of more separators than that is refused from the
+    count of its commas, before a field of it is made (a quoted comma counts too: it would
+    only make a header of names that are not altitudes look longer).
+    """
     text = _read_text(path, max_bytes)
+    if max_fields is not None:
+        start, line = 0, 1
+        while start < len(text):
+            end = text.find("\n", start)
+            end = len(text) if end < 0 else end
+            first = text[start:end].strip()
+            if first and not first.startswith("#"):
+                n = text.count(",", start, end) + 1
+                if n > max_fields:
+                    raise ProfileFormatError(f"{n} columns, more than the {max_fields} a "
+                                             f"header may have{fields_note}", path, line)
+                break
+            start, line = end + 1, line + 1
     reader = csv.reader(io.StringIO(text))
     try:
         for fields in reader:
