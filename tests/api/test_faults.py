@@ -8,6 +8,7 @@ the work whatever the engine's speed; the numbers are the real engine's.
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import signal
@@ -23,6 +24,7 @@ import httpx
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from tests.api.served import wait_job
 
 from tomoscope.api.app import create_app
 from tomoscope.api.jobs import job_id
@@ -528,3 +530,119 @@ def test_a_result_damaged_after_the_start_is_named_to_the_client(
         assert f"job-{jid}.npz" in detail and "internal server error" not in detail
         assert str(state) not in detail and str(tmp_path) not in detail
         assert c.get(f"{API}/health").status_code == 200  # the service itself keeps going
+
+
+# -- uploads bounded while read ----------------------------------------------------------------
+TOMOGRAPHY_BODY = {"profile": {"heights_m": [0.0, 8000.0], "cn2dh": [2e-13, 1e-13]}}
+
+
+def upload(c: TestClient, data: bytes, name: str = "p.csv") -> httpx.Response:
+    return c.post(f"{API}/uploads", files={"file": (name, data, "text/csv")})
+
+
+def test_uploads_over_a_bound_are_422_at_once_naming_the_column(client: TestClient) -> None:
+    n = 100_000  # 100 times the service's altitude bins, 1.3 MB
+    wide = ("id," + ",".join(str(10 * i) for i in range(n)) + "\np1,"
+            + ",".join(["1e-16"] * n) + "\n").encode()
+    high = b"id,0,89999\np1,1e-13,1e-13\n"  # a layer 1 m below the LGS
+    long_ = b"id,height_m,cn2dh\n" + b"".join(b"p1,%d,1e-16\n" % (10 * i) for i in range(1001))
+    for data, column, kind, words in (
+            (wide, None, "profile_file", "a header may have"),
+            (high, "89999", "work_limit", "below the LGS"),
+            (long_, "height_m", "profile_file", "more than the limit of 1000")):
+        t0 = time.monotonic()
+        r = upload(client, data)
+        elapsed = time.monotonic() - t0
+        assert r.status_code == 422, r.text
+        d = r.json()["detail"][0]
+        assert d["loc"] == ["body", "file"] and d["type"] == kind and d["column"] == column, d
+        assert words in d["msg"], d
+        assert elapsed < 1.0, f"refused after {elapsed:.2f} s: {d['msg']}"
+    assert [s["id"] for s in client.get(f"{API}/databases").json()] == ["default"]
+    assert client.post(f"{API}/tomography", json=TOMOGRAPHY_BODY).status_code == 200
+
+
+# -- a full disk: 507, and the queue, the store and the registry as they were -------------------
+@pytest.fixture
+def small_disk(tmp_path: Path) -> Iterator[Path]:
+    """A 4 MiB tmpfs of this test's own (root only): a disk that really fills up."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    if os.geteuid() != 0 or subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(disk)],
+            capture_output=True).returncode != 0:
+        pytest.skip("mounting a tmpfs needs root")
+    try:
+        yield disk
+    finally:
+        subprocess.run(["umount", "-l", str(disk)], check=False)
+
+
+def fill(disk: Path) -> Path:
+    """Fill the disk to its last byte; the filler file is returned, to be removed."""
+    filler = disk / "filler"
+    fd = os.open(filler, os.O_WRONLY | os.O_CREAT, 0o600)
+    try:
+        for size in (1 << 16, 1 << 12, 1):
+            while True:
+                try:
+                    os.write(fd, b"\0" * size)
+                except OSError as exc:
+                    assert exc.errno == errno.ENOSPC
+                    break
+    finally:
+        os.close(fd)
+    return filler
+
+
+def test_a_full_disk_is_507_and_leaves_queue_store_and_registry_as_they_were(
+        api_db_path: Path, small_disk: Path, fault_db: ErrorDatabase,
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from tomoscope.api import services
+
+    settings = Settings(db_path=api_db_path, state_dir=small_disk / "state", job_queue_length=1)
+    job = {"system": {"n_lgs": 4}, "asterisms_arcmin": [2.0]}
+    data = csv_of(fault_db, 3)
+
+    def listed(c: TestClient) -> set[str]:
+        return {s["id"] for s in c.get(f"{API}/databases").json()}
+
+    with TestClient(create_app(settings), raise_server_exceptions=False) as c:
+        filler = fill(small_disk)
+        for r in (c.post(f"{API}/jobs", json=job), upload(c, data)):
+            assert r.status_code == 507, r.text
+            assert "storage is full" in r.json()["detail"]
+        assert listed(c) == {"default"}
+        filler.unlink()
+        # the refused job was neither kept nor queued: the queue of one takes it, and it runs
+        r = c.post(f"{API}/jobs", json=job)
+        assert r.status_code in (200, 202), r.text
+        done = wait_job(c, r.json()["id"])
+        assert done["status"] == "done", done
+        # the disk fills between receiving an upload and storing its database
+        read = services.read_profile_file
+
+        def read_then_fill(*args, **kwargs):  # type: ignore[no-untyped-def]
+            out = read(*args, **kwargs)
+            fill(small_disk)
+            return out
+
+        monkeypatch.setattr(services, "read_profile_file", read_then_fill)
+        r = upload(c, data)
+        assert r.status_code == 507, r.text
+        assert listed(c) == {"default", done["result_database"]}
+        monkeypatch.undo()
+        (small_disk / "filler").unlink()
+        stored = [p.name for p in (small_disk / "state" / "uploads").iterdir() if p.is_file()]
+        assert stored == []  # nothing half-written left
+        r = upload(c, data)
+        assert r.status_code == 201, r.text
+        up = r.json()["id"]
+    # everything stored is listed after a restart, before anyone asks for it by id
+    with TestClient(create_app(settings), raise_server_exceptions=False) as c:
+        summaries = {s["id"]: s for s in c.get(f"{API}/databases").json()}
+        assert set(summaries) == {"default", done["result_database"], up}
+        assert summaries[up]["n_profiles"] == 3 and summaries[up]["source"] == "upload"
+        assert summaries[up]["name"] == f"upload {up[7:15]}"
+        assert c.get(f"{API}/databases/{up}").json() == summaries[up]
+        assert c.post(f"{API}/tomography", json=TOMOGRAPHY_BODY).status_code == 200
