@@ -117,10 +117,10 @@ def _write_csv_wide(ps: ProfileSet, fh: IO[bytes]) -> None:
 
 def _read_csv_long(path: Path, limits: ReadLimits = DEFAULT_READ_LIMITS) -> _Raw:
     rows = _csv_rows(path, limits.max_bytes)
-    first = next(rows, None)
-    if first is None:
+    head_row = next(rows, None)
+    if head_row is None:
         raise ProfileFormatError("empty file: expected a header id,height_m,cn2dh", path, 1)
-    hline, header = first[0], _header(first[1])
+    hline, header = head_row[0], _header(head_row[1])
     names = [h.lower() for h in header]
     if "cn2dh" not in names and "cn2dh_m13" in names:
         names[names.index("cn2dh_m13")] = "cn2dh"  # the one-profile simulator export
