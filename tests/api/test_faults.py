@@ -541,7 +541,7 @@ def upload(c: TestClient, data: bytes, name: str = "p.csv") -> httpx.Response:
 
 
 def test_uploads_over_a_bound_are_422_at_once_naming_the_column(client: TestClient) -> None:
-    n = 100_000  # 100 times the service's altitude bins, 1.3 MB
+    n = 20_000  # 20 times the service's altitude bins
     wide = ("id," + ",".join(str(10 * i) for i in range(n)) + "\np1,"
             + ",".join(["1e-16"] * n) + "\n").encode()
     high = b"id,0,89999\np1,1e-13,1e-13\n"  # a layer 1 m below the LGS

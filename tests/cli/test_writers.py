@@ -139,11 +139,11 @@ WIDE_REFUSAL = ("{wide}, row 1: 1000001 columns, more than the 10004 a header ma
 
 
 @pytest.mark.parametrize("args, message", [
-    (["tomo", "/dev/zero"], "FILE: /dev/zero is not JSON (it begins with byte b'\\x00'"),
+    (["tomo", "/dev/zero"], "FILE: /dev/zero: not valid JSON (it begins with byte b'\\x00'"),
     (["tomo", "{sparse_json}"], "FILE: {sparse_json} has 2147483648 bytes, more than the"),
     (["import", "/dev/zero"], "/dev/zero, row 1: contains a NUL byte: not a text file"),
     (["build", "{csv}", "--out", "{tmp}/db.npz", "--system", "/dev/zero"],
-     "--system: /dev/zero is not JSON (it begins with byte b'\\x00'"),
+     "--system: /dev/zero: not valid JSON (it begins with byte b'\\x00'"),
     (["import", "{sparse_csv}"], "{sparse_csv}: 2147483648 bytes: larger than the 268435456"),
     (["build", "{sparse_csv}", "--out", "{tmp}/db.npz"],
      "{sparse_csv}: 2147483648 bytes: larger than the 268435456"),

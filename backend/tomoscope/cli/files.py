@@ -47,7 +47,7 @@ def _read_stream(fh: BinaryIO, name: str, what: str, max_bytes: int) -> bytes:
             if not parts:
                 first = chunk.lstrip(b" \t\r\n\xef\xbb\xbf")[:1]
                 if first and first not in b"{[":
-                    raise CLIError(f"{what}: {name} is not JSON (it begins with byte "
+                    raise CLIError(f"{what}: {name}: not valid JSON (it begins with byte "
                                    f"{first!r}; a JSON object or list begins with {{ or [)")
             size += len(chunk)
             if size > max_bytes:
