@@ -14,12 +14,15 @@ from tomoscope.cli.errors import CLIError
 MAX_JSON_INPUT_BYTES = 256 * 2**20
 """Largest JSON request or system file a command reads (256 MiB)."""
 _CHUNK = 1 << 20
+_JSON_FIRST = b'{["-0123456789tfnNI'
+"""Bytes a JSON value can begin with (NaN and Infinity too: the decoder names them itself)."""
 
 
 def read_json_input(name: str, what: str, max_bytes: int = MAX_JSON_INPUT_BYTES) -> bytes:
     """The bytes of the JSON file ``name`` (``-``: standard input), read in chunks: more than
-    ``max_bytes``, or a first character that cannot begin a JSON document (a device such as
-    ``/dev/zero``, a binary file), is refused after the first chunk, naming ``what``."""
+    ``max_bytes``, or a first character that no JSON value begins with (a device such as
+    ``/dev/zero``, a binary file), is refused after the first chunk, naming ``what``; what is
+    JSON but not what the command wants is the decoder's and the models' to name."""
     try:
         if name == "-":
             return _read_stream(os.fdopen(os.dup(0), "rb"), name, what, max_bytes)
@@ -46,9 +49,9 @@ def _read_stream(fh: BinaryIO, name: str, what: str, max_bytes: int) -> bytes:
                 break
             if not parts:
                 first = chunk.lstrip(b" \t\r\n\xef\xbb\xbf")[:1]
-                if first and first not in b"{[":
+                if first and first not in _JSON_FIRST:
                     raise CLIError(f"{what}: {name}: not valid JSON (it begins with byte "
-                                   f"{first!r}; a JSON object or list begins with {{ or [)")
+                                   f"{first!r}, which no JSON value begins with)")
             size += len(chunk)
             if size > max_bytes:
                 raise CLIError(f"{what}: {name} holds more than the {max_bytes} bytes a JSON "
