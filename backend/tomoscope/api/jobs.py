@@ -418,7 +418,7 @@ class JobManager:
             if job.status == "done":
                 job.status, job.finished = "failed", job.finished or time.time()
                 job.error = f"result file {path.name} missing after restart; submit again"
-                self._persist(job)
+                self._persist_or_log(job)
             return
         try:
             if job.status == "done":
@@ -433,7 +433,7 @@ class JobManager:
             if job.status == "done":
                 job.status, job.result_database = "failed", None
                 job.error = f"{reason}; submit again to compute it anew"
-                self._persist(job)
+                self._persist_or_log(job)
             return
         if job.status in ("queued", "running") and not stale:
             # Stopped after the result was written but before the record said so: it is done.
@@ -443,7 +443,7 @@ class JobManager:
             job.result_database = self.result_id(job.id)
             job.finished = job.finished or time.time()
             shutil.rmtree(self.work_dir / job.id, ignore_errors=True)
-            self._persist(job)
+            self._persist_or_log(job)
 
     def start_warm_up(self) -> None:
         """Compile the engine's kernels in a background thread (``warm`` is set when done), so
