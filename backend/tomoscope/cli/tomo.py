@@ -25,10 +25,12 @@ from pathlib import Path
 from typing import Any
 
 from tomoscope.cli.errors import CLIError
+from tomoscope.cli.files import read_bounded
 
 # Files whose size makes the work worth a progress bar are evaluated in chunks of this many
 # (profile, asterism) pairs: one engine call per chunk and system.
 CHUNK = 1024
+_SNIFF_BYTES = 1 << 16
 _INI_SECTION = re.compile(rb"^\[[A-Za-z_][A-Za-z0-9_ ]*\]\s*$")
 
 
@@ -112,16 +114,27 @@ def _system_json(text: str) -> dict[str, Any]:
 
 
 def _read_input(name: str) -> bytes | None:
-    """The bytes of FILE or standard input; None for a folder."""
-    if name != "-" and os.path.isdir(name):
+    """The bytes to sort a request from a profile file by: standard input (read within the
+    bound of a JSON input), or FILE when it opens as JSON does; None for a folder or a file
+    that does not (the profile readers read it from its path, within their own bounds)."""
+    if name == "-":
+        return read_bounded(name, "FILE")
+    if os.path.isdir(name):
         return None
     try:
-        if name == "-":
-            return sys.stdin.buffer.read()
         with open(name, "rb") as fh:
-            return fh.read()
+            head = fh.read(_SNIFF_BYTES)
     except OSError as exc:
         raise CLIError(f"cannot read {name}: {exc.strerror or exc}") from None
+    if not _opens_as_json(head):
+        return None
+    return read_bounded(name, "FILE")
+
+
+def _opens_as_json(head: bytes) -> bool:
+    text = head.lstrip(b"\xef\xbb\xbf \t\r\n")
+    first_line = text.split(b"\n", 1)[0].strip()
+    return not text or (text[:1] in (b"{", b"[") and not _INI_SECTION.match(first_line))
 
 
 def is_request(data: bytes) -> tuple[bool, Any]:
@@ -139,11 +152,7 @@ def is_request(data: bytes) -> tuple[bool, Any]:
     try:
         value = decode_json(data)
     except InvalidRequest:
-        head = data.lstrip(b"\xef\xbb\xbf \t\r\n")
-        first_line = head.split(b"\n", 1)[0].strip()
-        if not head or (head[:1] in (b"{", b"[") and not _INI_SECTION.match(first_line)):
-            return True, None
-        return False, None
+        return _opens_as_json(data), None
     if isinstance(value, dict) and "heights_m" in value and "profile" not in value:
         return False, value
     return True, value
