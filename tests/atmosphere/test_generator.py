@@ -24,35 +24,36 @@ from tomoscope.atmosphere.generator import (
     paranal_sample,
 )
 
-# (quantity prefix) -> (kind, tolerance): "rel" relative to the target, "abs" absolute.
+# (quantity prefix) -> (kind, tolerance): "rel" relative to the target, "abs" absolute. Only the
+# targets the generator is fitted to are asserted; TipTop's per-profile ground fraction and
+# background share conflict with Osborn et al. (2018)'s median profile, which comes first, and
+# are reported only (docs/generator.md).
 MODEL_TOLERANCE = {
-    "median r0": ("rel", 0.03),
+    "median r0": ("rel", 0.01),
     "median seeing": ("rel", 0.03),
-    "median tau0": ("rel", 0.05),
-    "fraction below 1 km: median": ("abs", 0.015),
-    "fraction below 1 km: 1st": ("abs", 0.02),
-    "fraction below 1 km: 99th": ("abs", 0.01),
+    "median theta0": ("rel", 0.02),
+    "median tau0": ("rel", 0.02),
+    "below 0.6 km: median profile": ("abs", 0.01),
+    "below 2 km: median profile": ("abs", 0.01),
     "share of the below-1-km": ("abs", 0.02),
-    "background share": ("abs", 0.02),
-    "median altitude": ("rel", 0.03),
-    "median strength": ("rel", 0.10),
-    "95th pct strength": ("rel", 0.12),
+    "median altitude": ("rel", 0.04),
+    "median strength": ("rel", 0.05),
+    "95th pct strength": ("rel", 0.05),
 }
 DEFAULT_DB_TOLERANCE = {
-    "median r0": ("rel", 0.06),
-    "median seeing": ("rel", 0.06),
+    "median r0": ("rel", 0.03),
+    "median seeing": ("rel", 0.03),
+    "median theta0": ("rel", 0.07),
     "median tau0": ("rel", 0.10),
-    "fraction below 1 km: median": ("abs", 0.04),
-    "fraction below 1 km: 1st": ("abs", 0.08),
-    "fraction below 1 km: 99th": ("abs", 0.02),
+    "below 0.6 km: median profile": ("abs", 0.04),
+    "below 2 km: median profile": ("abs", 0.04),
     "share of the below-1-km": ("abs", 0.03),
-    "background share": ("abs", 0.07),
     "median altitude": ("rel", 0.08),
-    "median strength": ("rel", 0.42),
-    "95th pct strength": ("rel", 0.25),
+    "median strength": ("rel", 0.45),
+    "95th pct strength": ("rel", 0.35),
 }
-THETA0_RATIO_RANGE = {"model": (1.10, 1.25), "default": (1.05, 1.30)}
-"""The documented shortfall: with the published layer statistics θ0 comes out ~17 % high."""
+N_ASSERTED = 23
+"""4 medians, 2 median-profile shares, the lowest-bin share, 5 x 3 layer rows."""
 
 
 @pytest.fixture(scope="module")
@@ -62,42 +63,53 @@ def default_sample() -> gen.ParanalSample:
 
 @pytest.fixture(scope="module")
 def model_sample() -> gen.ParanalSample:
-    return paranal_sample(n_nights=4000, profiles_per_night=10, seed=11)
+    # the calibration sample of tools/calibrate.py: many short nights
+    from tomoscope.atmosphere import calibration as cal
+
+    return paranal_sample(n_nights=cal.CAL_NIGHTS, profiles_per_night=cal.CAL_PROFILES_PER_NIGHT,
+                          seed=cal.CAL_SEED)
 
 
-def _check(rows: list[gen.CalibrationRow], tol: dict[str, tuple[str, float]],
-           theta_range: tuple[float, float]) -> list[str]:
+def _check(rows: list[gen.CalibrationRow], tol: dict[str, tuple[str, float]]) -> list[str]:
     bad = []
     checked = 0
     for r in rows:
-        if r.target is None:
-            continue
-        if r.quantity.startswith("median theta0"):
-            lo, hi = theta_range
-            checked += 1
-            if not lo <= r.generated / r.target <= hi:
-                bad.append(f"{r.quantity}: {r.generated:.4g} vs {r.target}")
-            continue
         rule = next((v for k, v in tol.items() if k in r.quantity), None)
-        if rule is None:
-            continue  # the 600 m / 2 km mean- and median-profile figures are reported only
+        if r.target is None or rule is None:
+            continue
         checked += 1
         kind, t = rule
         dev = abs(r.generated - r.target) / (r.target if kind == "rel" else 1.0)
         if dev > t:
             bad.append(f"{r.quantity}: {r.generated:.4g} vs {r.target} ({kind} dev {dev:.3f})")
-    assert checked == 24  # 3 medians, θ0, 3 + 1 ground-layer rows, background, 5 x 3 layer rows
+    assert checked == N_ASSERTED
     return bad
 
 
 def test_model_is_calibrated(model_sample: gen.ParanalSample) -> None:
     rows = calibration_report(model_sample.profiles, model_sample.layers)
-    assert _check(rows, MODEL_TOLERANCE, THETA0_RATIO_RANGE["model"]) == []
+    assert _check(rows, MODEL_TOLERANCE) == []
+
+
+def test_shipped_constants_are_the_calibration_output(model_sample: gen.ParanalSample) -> None:
+    # tools/calibrate.py iterates calibration.calibration_step to a fixed point on the
+    # calibration sample; the shipped constants are that fixed point: one more step from them
+    # (on the same sample, so no new draw) moves nothing beyond the iteration's tolerance.
+    from tomoscope.atmosphere import calibration as cal
+
+    stats = cal.sample_statistics(model_sample)
+    step = cal._step(gen.FITTED, stats, cal.eso_quartile_targets())
+    assert cal.constants_change(step, gen.FITTED) < 2 * cal.TOLERANCE
+    # the closed-form and quadrature parts exactly
+    assert gen.J_TOTAL_MEDIAN == pytest.approx(float(prof.cn2dh_total_from_r0(0.157)), rel=1e-15)
+    eso = cal.eso_quartile_targets()
+    sg, sf = cal.fit_spreads(gen.F1_MEDIAN, gen.RHO_GL_FA, eso.total_ratio, eso.free_ratio)
+    assert (gen.LN_J_GL_SIGMA, gen.LN_J_FA_SIGMA) == pytest.approx((sg, sf), rel=2e-3)
 
 
 def test_default_database_is_calibrated(default_sample: gen.ParanalSample) -> None:
     rows = calibration_report(default_sample.profiles, default_sample.layers)
-    assert _check(rows, DEFAULT_DB_TOLERANCE, THETA0_RATIO_RANGE["default"]) == []
+    assert _check(rows, DEFAULT_DB_TOLERANCE) == []
 
 
 def test_report_without_layers_and_formatting(default_sample: gen.ParanalSample) -> None:
@@ -108,7 +120,7 @@ def test_report_without_layers_and_formatting(default_sample: gen.ParanalSample)
     assert "fraction below 2 km: median profile" in names
     # The report recomputes from the profiles: its fraction below 1 km is the data's.
     f1 = prof.ground_fraction(default_sample.profiles.cn2dh, default_sample.profiles.heights_m)
-    row = next(r for r in rows if r.quantity == "fraction below 1 km: median")
+    row = next(r for r in rows if r.quantity == "fraction below 1 km: per-profile median")
     assert row.generated == pytest.approx(np.median(f1))
     text = format_calibration_report(rows).splitlines()
     # An aligned table: header, rule and every row have the same width, one row per statistic.
@@ -142,7 +154,7 @@ def test_full_size_structure_and_speed() -> None:
     assert 100 <= counts.median() <= 160  # about 129 a night
     assert ps.meta["id"].str.fullmatch(r"N\d{2}-\d{4}").all()
     assert ps.meta["id"].iloc[0] == "N01-0001"
-    assert (ps.meta["source"] == "synthetic-paranal v2").all()
+    assert (ps.meta["source"] == "synthetic-paranal v3").all()
     assert ps.meta["time"].str.fullmatch(r"\d{4}-\d{2}-\d{2}T\d{2}:\d{2}:\d{2}Z").all()
     times = ps.meta["time"].str.rstrip("Z").astype("datetime64[s]")
     for _, idx in ps.meta.groupby("night").groups.items():
@@ -186,12 +198,12 @@ def test_ground_layer_structure(default_sample: gen.ParanalSample) -> None:
 
 def test_layers_in_their_windows(default_sample: gen.ParanalSample) -> None:
     layers = default_sample.layers
-    for i, (lo, hi) in enumerate(LAYER_WINDOWS_M):
-        assert np.all((layers.heights_m[:, i] >= lo) & (layers.heights_m[:, i] <= hi))
-    assert np.all((layers.fwhm_m >= 800.0) & (layers.fwhm_m <= 1600.0))
-    # FWHM uniform in 0.8-1.6 km: its quartiles near 1.0, 1.2 and 1.4 km.
-    q = np.percentile(layers.fwhm_m, [25, 50, 75])
-    assert q == pytest.approx([1000.0, 1200.0, 1400.0], abs=60.0)
+    win = layers.lives.window[layers.pair_layer]
+    lo, hi = np.asarray(LAYER_WINDOWS_M).T
+    assert np.all((layers.pair_height_m >= lo[win]) & (layers.pair_height_m <= hi[win]))
+    live = np.isfinite(layers.fwhm_m)
+    assert np.array_equal(live, layers.fraction > 0)
+    assert np.all((layers.fwhm_m[live] >= 800.0) & (layers.fwhm_m[live] <= 1600.0))
 
 
 def test_gaussian_layer_on_the_grid() -> None:
@@ -218,25 +230,105 @@ def _within_night_series(sample: gen.ParanalSample, values: np.ndarray) -> list[
     return [values[nights == n] for n in np.unique(nights)]
 
 
-def test_drifts_are_smooth_in_time(default_sample: gen.ParanalSample) -> None:
-    # Successive profiles (a few minutes apart) differ far less than a night's spread: the
-    # altitudes and strengths drift, they do not jump.
+def _life_tracks(sample: gen.ParanalSample, min_peak: float) -> list[np.ndarray]:
+    """Profile rows of each layer born and dissipated within the observed part of its night
+    whose peak strength reaches ``min_peak`` of Σ J (rows in time order)."""
+    layers = sample.layers
+    lives = layers.lives
+    order = np.argsort(layers.pair_layer, kind="stable")
+    e_sorted = layers.pair_layer[order]
+    cuts = np.flatnonzero(np.r_[True, e_sorted[1:] != e_sorted[:-1], True])
+    nights = sample.profiles.meta["night"].to_numpy()
+    first = {n: np.flatnonzero(nights == n)[[0, -1]] for n in np.unique(nights)}
+    out = []
+    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        pairs = order[a:b]
+        rows = layers.pair_profile[pairs]
+        lo, hi = first[nights[rows[0]]]
+        inside = lives.birth_s[e_sorted[a]] > 0 and rows[0] > lo and rows[-1] < hi
+        if inside and layers.pair_fraction[pairs].max() >= min_peak and rows.size >= 10:
+            out.append(pairs)
+    return out
+
+
+def test_layers_form_drift_and_dissipate(default_sample: gen.ParanalSample) -> None:
+    # Layers born and gone within a night: weak at both ends of their life, strong in between
+    # (the composition of the free atmosphere can keep a dominant layer strong to the end of its
+    # life: a few per cent of the lives), and seen in the profiles themselves (the J within
+    # 500 m of the layer's altitude at its peak is typically several times that at the same
+    # altitude when it formed); they drift by a few hundred metres over their life, in steps far
+    # smaller than a bin from one profile to the next.
+    ps, layers = default_sample.profiles, default_sample.layers
+    tracks = _life_tracks(default_sample, 0.05)
+    assert len(tracks) >= 100
+    h = ps.heights_m
+    ends, seen, drift, step = [], [], [], []
+    for pairs in tracks:
+        f = layers.pair_fraction[pairs]
+        alt = layers.pair_height_m[pairs]
+        rows = layers.pair_profile[pairs]
+        k = int(np.argmax(f))
+        ends.append(max(f[0], f[-1]) / f[k])
+        band = np.abs(h - alt[k]) <= 500.0
+        seen.append(ps.cn2dh[rows[k], band].sum() / ps.cn2dh[rows[0], band].sum())
+        drift.append(np.ptp(alt))
+        step.append(np.abs(np.diff(alt)).max())
+    assert np.mean(np.asarray(ends) < 0.25) > 0.9
+    assert np.median(seen) > 2.0
+    assert np.median(drift) > 150.0
+    assert np.percentile(step, 95) < 250.0
+
+
+def test_number_of_layers_varies(default_sample: gen.ParanalSample) -> None:
+    # The number of layers carrying >= 1 % of Σ J varies within nights and between them, and so
+    # does the number of layers a night sees (Poisson births: its variance about its mean).
     layers = default_sample.layers
-    for values in (layers.heights_m, np.log(layers.fraction)):
-        steps, spread = [], []
-        for s in _within_night_series(default_sample, values):
-            steps.append(np.diff(s, axis=0))
-            spread.append(s - s.mean(axis=0))
-        step_rms = np.sqrt(np.mean(np.concatenate(steps) ** 2, axis=0))
-        spread_rms = np.sqrt(np.mean(np.concatenate(spread) ** 2, axis=0))
-        assert np.all(step_rms < 0.35 * spread_rms)
-        # Lag-1 autocorrelation within nights: strongly positive.
-        x = np.concatenate([s[:-1] - s.mean(0) for s in _within_night_series(default_sample,
-                                                                               values)])
-        y = np.concatenate([s[1:] - s.mean(0) for s in _within_night_series(default_sample,
-                                                                              values)])
-        rho = (x * y).sum(0) / np.sqrt((x * x).sum(0) * (y * y).sum(0))
-        assert np.all(rho > 0.85)
+    nights = default_sample.profiles.meta["night"].to_numpy()
+    distinct = [np.unique(layers.n_layers[nights == n]).size for n in np.unique(nights)]
+    assert np.mean(np.asarray(distinct) >= 3) > 0.9
+    assert np.ptp(layers.n_layers) >= 4
+    strong = layers.pair_fraction >= gen.LAYER_VISIBLE_FRACTION
+    per_night = np.bincount(layers.lives.night[np.unique(layers.pair_layer[strong])],
+                            minlength=83)
+    assert per_night.std() > 0.5 * np.sqrt(per_night.mean())
+    # A window is empty where no layer lives: P = exp(-occupancy) (Poisson), measured.
+    empty = (layers.fraction == 0).mean()
+    assert empty == pytest.approx(np.exp(-gen.LAYER_OCCUPANCY), abs=0.05)
+
+
+def _increment_var(values: np.ndarray, night_idx: np.ndarray) -> float:
+    same = night_idx[1:] == night_idx[:-1]
+    return float(np.mean(np.diff(values)[same] ** 2))
+
+
+def test_ground_layer_has_a_fast_component(default_sample: gen.ParanalSample) -> None:
+    # From one profile to the next (a few minutes) the ground layer changes more than the free
+    # atmosphere: the mean squared step of its standardised log matches the latent model's
+    # closed form 2 Σ_k share_k (1 - exp(-Δt/τ_k)) for its slow and fast parts, and exceeds the
+    # free atmosphere's.
+    ps = default_sample.profiles
+    h, j = ps.heights_m, ps.cn2dh
+    nights = ps.meta["night"].to_numpy()
+    idx = np.unique(nights, return_inverse=True)[1]
+    t = ps.meta["time"].str.rstrip("Z").astype("datetime64[s]").to_numpy().astype(float)
+    dt = np.diff(t)[idx[1:] == idx[:-1]]
+    c = gen.FITTED
+    zg = np.log(j[:, h < 1000.0].sum(axis=1) / c.j_gl_median) / c.ln_j_gl_sigma
+    zf = np.log(j[:, h >= 1000.0].sum(axis=1) / c.j_fa_median) / c.ln_j_fa_sigma
+    lat = {x.name: x for x in gen._LATENTS}
+    slow, fast, free = lat["ln_jg"], lat["ln_jg_fast"], lat["ln_jf"]
+
+    def ou(x: gen._Latent) -> np.ndarray:
+        return 2.0 * (1.0 - x.night_share) * (1.0 - np.exp(-dt / x.tau_s))
+
+    phi = gen.GL_FAST_SHARE
+    tie2 = gen.RHO_GL_FA**2 / (1.0 - phi)
+    expect_g = np.mean((1.0 - phi) * ou(slow) + phi * ou(fast))
+    expect_f = np.mean(tie2 * ou(slow) + (1.0 - tie2) * ou(free))
+    assert _increment_var(zg, idx) == pytest.approx(expect_g, rel=0.1)
+    assert _increment_var(zf, idx) == pytest.approx(expect_f, rel=0.15)
+    assert _increment_var(zg * c.ln_j_gl_sigma, idx) > 3.0 * _increment_var(
+        zf * c.ln_j_fa_sigma, idx)
 
 
 def test_nights_differ(default_sample: gen.ParanalSample) -> None:
@@ -253,19 +345,23 @@ def test_weak_layer_correlations_and_variety(default_sample: gen.ParanalSample) 
     frac = default_sample.layers.fraction
     ps = default_sample.profiles
     off = ~np.eye(5, dtype=bool)
-    # As fractions of Σ J the layers share the free-atmosphere factor (1 - ground fraction);
-    # as fractions of the free atmosphere they are nearly independent.
+    # As fractions of Σ J the windows share the free-atmosphere factor (1 - ground fraction);
+    # as fractions of the free atmosphere, windows of different parts are nearly independent
+    # (TipTop's R_p: -0.07 to 0.24), windows of one part compete within its composition (-0.5
+    # at most: docs/generator.md).
     assert np.all(np.abs(spearmanr(frac).statistic[off]) < 0.5)
     free = 1.0 - prof.ground_fraction(ps.cn2dh, ps.heights_m)
-    assert np.all(np.abs(spearmanr(frac / free[:, None]).statistic[off]) < 0.35)
-    # ... and with the layers' own ln-strengths only weakly tied (TipTop's R_p: -0.07 to 0.24)
-    assert np.all(np.abs(spearmanr(np.log(frac)).statistic[off]) < 0.5)
-    # Per-profile variety: in some profiles one thin layer carries most of the free
-    # atmosphere, in others the turbulence is spread out (what makes tomographic error differ
-    # between profiles of equal r0).
+    rho = spearmanr(frac / free[:, None]).statistic
+    upper = np.isin(np.arange(5), gen.UPPER_LAYERS)
+    across = upper[:, None] != upper[None, :]
+    assert np.all(np.abs(rho[across]) < 0.15)
+    assert np.all(rho[off & ~across] > -0.55)
+    # Per-profile variety: in some profiles one window carries most of the free atmosphere, in
+    # others the turbulence is spread out (what makes tomographic error differ between
+    # profiles of equal r0).
     top = frac.max(axis=1) / (frac.sum(axis=1) / (1 - default_sample.layers.background_fraction))
     assert np.percentile(top, 5) < 0.25
-    assert np.percentile(top, 95) > 0.6
+    assert np.percentile(top, 95) > 0.5
 
 
 def test_winds_have_a_jet_and_give_tau0(default_sample: gen.ParanalSample) -> None:
@@ -284,7 +380,7 @@ def test_custom_grid() -> None:
     ps = generate_paranal(n_nights=20, n_profiles=2000, seed=3, heights_m=h)
     assert ps.cn2dh.shape == (2000, 50)
     f1 = prof.ground_fraction(ps.cn2dh, h)
-    assert np.median(f1) == pytest.approx(0.625, abs=0.08)
+    assert np.median(f1) == pytest.approx(gen.F1_MEDIAN, abs=0.08)
     assert np.median(prof.r0_from_cn2dh(ps.cn2dh)) == pytest.approx(0.157, rel=0.1)
 
 
@@ -327,34 +423,34 @@ def _quartile_means(ps: object) -> tuple[np.ndarray, np.ndarray]:
 @pytest.mark.parametrize("which", ["model", "default"])
 def test_seeing_quartiles_have_paranals_structure(which: str, model_sample: gen.ParanalSample,
                                                   default_sample: gen.ParanalSample) -> None:
+    # ESO-258292's trends, as ratios of the seeing-quartile mean profiles: the share below 1 km
+    # rises with seeing, the free atmosphere grows 2-3.5x and J above 10 km 1.2-2x, less.
     ps = (model_sample if which == "model" else default_sample).profiles
     means, h = _quartile_means(ps)
     f1 = prof.ground_fraction(means, h, 1000.0)
-    # Bad seeing is mostly a strong ground layer: the share below 1 km rises with seeing.
     assert np.all(np.diff(f1) > 0)
-    assert f1[3] - f1[0] > 0.1
     free = means[:, h >= 1000.0].sum(axis=1)
     high = means[:, h >= 10000.0].sum(axis=1)
     total = means.sum(axis=1)
-    tol = 0.15 if which == "model" else 0.25
-    assert free[3] / free[0] == pytest.approx(ESO_Q4_OVER_Q1["free-atmosphere J"], rel=tol)
+    tol = 0.05 if which == "model" else 0.2
     assert total[3] / total[0] == pytest.approx(ESO_Q4_OVER_Q1["total"], rel=tol)
-    # The turbulence above 10 km grows at most about 2x from Q1 to Q4, less than the free
-    # atmosphere as a whole.
-    assert 1.0 < high[3] / high[0] < 2.0
+    assert 2.0 < free[3] / free[0] < 3.5
+    assert 1.2 < high[3] / high[0] < 2.0
     assert high[3] / high[0] < free[3] / free[0]
 
 
 @pytest.mark.parametrize("which", ["model", "default"])
-def test_ground_layer_varies_more_than_free_atmosphere(
+def test_ground_layer_varies_more_and_brings_free_atmosphere(
         which: str, model_sample: gen.ParanalSample, default_sample: gen.ParanalSample) -> None:
+    # The ground layer is the more variable part, and bad seeing brings a stronger free
+    # atmosphere: the logs of the two are correlated by RHO_GL_FA (up to 83 nights' sampling).
     ps = (model_sample if which == "model" else default_sample).profiles
     h, j = ps.heights_m, ps.cn2dh
     ln_gl = np.log(j[:, h < 1000.0].sum(axis=1))
     ln_fa = np.log(j[:, h >= 1000.0].sum(axis=1))
-    assert ln_gl.std() > 1.1 * ln_fa.std()
-    # ... and the two are nearly independent (correlation of their logs small)
-    assert abs(np.corrcoef(ln_gl, ln_fa)[0, 1]) < 0.25
+    assert ln_gl.std() > 1.4 * ln_fa.std()
+    tol = 0.03 if which == "model" else 0.15
+    assert np.corrcoef(ln_gl, ln_fa)[0, 1] == pytest.approx(gen.RHO_GL_FA, abs=tol)
 
 
 @pytest.mark.parametrize("which", ["model", "default"])
@@ -369,29 +465,20 @@ def test_theta0_has_no_long_tail(which: str, model_sample: gen.ParanalSample,
     assert (ps.parameters()["theta0_arcsec"] > 4.0).mean() < 0.05
 
 
-def test_f1_percentiles_from_the_profiles(model_sample: gen.ParanalSample) -> None:
-    ps = model_sample.profiles
-    f1 = prof.ground_fraction(ps.cn2dh, ps.heights_m, 1000.0)
-    p1, p50, p99 = np.percentile(f1, [1, 50, 99])
-    assert p50 == pytest.approx(0.625, abs=0.015)
-    assert p1 == pytest.approx(0.13, abs=0.02)
-    assert p99 == pytest.approx(0.94, abs=0.01)
-    assert np.median(prof.r0_from_cn2dh(ps.cn2dh)) == pytest.approx(0.157, rel=0.03)
-
-
 def test_fa_median_solves_the_total_median() -> None:
     # J_FA_MEDIAN is solved by quadrature; a large independent Monte-Carlo draw of the two
-    # log-normals gives the same median Σ J.
+    # log-normals gives the same median Σ J, the one of r0 = 0.157 m.
     rng = np.random.default_rng(0)
     zg = rng.standard_normal(2_000_000)
     zf = gen.RHO_GL_FA * zg + np.sqrt(1 - gen.RHO_GL_FA**2) * rng.standard_normal(zg.size)
     total = (gen.J_GL_MEDIAN * np.exp(gen.LN_J_GL_SIGMA * zg)
              + gen.J_FA_MEDIAN * np.exp(gen.LN_J_FA_SIGMA * zf))
     assert np.median(total) == pytest.approx(gen.J_TOTAL_MEDIAN, rel=2e-3)
-    # and logit f1 has the spread that puts f1's 1st/99th percentiles at 0.14 / 0.945
-    sd = np.sqrt(gen.LN_J_GL_SIGMA**2 + gen.LN_J_FA_SIGMA**2
-                 - 2 * gen.RHO_GL_FA * gen.LN_J_GL_SIGMA * gen.LN_J_FA_SIGMA)
-    assert sd == pytest.approx(gen.F1_LOGIT_SIGMA, rel=1e-12)
+    assert prof.r0_from_cn2dh(gen.J_TOTAL_MEDIAN) == pytest.approx(0.157, rel=1e-12)
+    # logit f1 = ln J_gl - ln J_fa is normal with the variance of the difference
+    sd = np.std(np.log(gen.J_GL_MEDIAN / gen.J_FA_MEDIAN) + gen.LN_J_GL_SIGMA * zg
+                - gen.LN_J_FA_SIGMA * zf)
+    assert sd == pytest.approx(gen.F1_LOGIT_SIGMA, rel=2e-3)
 
 
 @pytest.mark.slow

@@ -64,3 +64,18 @@ def test_database_from_the_model() -> None:
     assert np.array_equal(again.cn2dh, ps.cn2dh)
     with pytest.raises(ValueError, match="heights_m"):
         tt.generate_tiptop(n_nights=1, n_profiles=2, heights_m=np.arange(50) * 500.0)
+
+
+def test_joint_law_constants_are_the_calibration_output() -> None:
+    # tools/calibrate.py derives the (r0, θ0) law fed to the model from its published targets:
+    # the shipped constants are its output (to their printed digits).
+    from tomoscope.atmosphere.calibration import tiptop_constants
+
+    for name, value in tiptop_constants().items():
+        assert getattr(tt, name) == pytest.approx(value, rel=5e-4), name
+    # an independent check of the closed form for σ: a log-normal Σ J with σ = LN_R0_SIGMA / 0.6
+    # has ESO's Q4/Q1 ratio of the quartile-mean Σ J, (0.234 / 0.097)^(5/3)
+    x = np.exp(tt.LN_R0_SIGMA / 0.6 * np.random.default_rng(3).standard_normal(2_000_000))
+    q1, q3 = np.percentile(x, [25, 75])
+    assert x[x >= q3].mean() / x[x <= q1].mean() == pytest.approx((0.234 / 0.097) ** (5 / 3),
+                                                                  rel=0.01)

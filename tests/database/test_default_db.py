@@ -65,7 +65,7 @@ def test_profiles_regenerate_exactly(default_db) -> None:
 
 
 def test_errors_of_a_random_sample_regenerate(default_db) -> None:
-    rng = np.random.default_rng()  # a different sample every run: the whole file is covered
+    rng = np.random.default_rng(20190213)  # a fixed sample: a failure can be reproduced
     rows = np.sort(rng.choice(len(default_db), SAMPLE, replace=False))
     fresh = tomographic_error(default_db.profiles.heights_m, default_db.profiles.cn2dh[rows],
                               default_db.system, default_db.asterisms_arcmin)
@@ -101,6 +101,21 @@ def test_error_is_decided_by_shape_not_theta0(default_db) -> None:
     # the spread of the error over the database is moderate (IQR / median at 2')
     iqr = (s.quartiles_nm[2] - s.quartiles_nm[0]) / s.quartiles_nm[1]
     assert np.all(iqr < 0.45)
+
+
+def test_r0_tells_about_the_error_beyond_theta0(default_db) -> None:
+    # In Paranal's turbulence bad seeing brings a stronger free atmosphere, so at fixed θ0 a
+    # smaller r0 (more turbulence, more of it low down, where the tomographic error per unit
+    # Cn² dh is already near its high-altitude value but θ0's weight h^(5/3) is small) means
+    # a larger error: in ln(error) = c + a ln θ0 + b ln r0, b is clearly negative. For one
+    # profile shape scaled in strength a + b = -5/6; the data's mix of shapes lowers |a + b|.
+    from tomoscope.atmosphere.calibration import log_error_fit
+
+    par = default_db.parameters
+    fit = log_error_fit(default_db.errors.column(2.0), par["theta0_arcsec"], par["r0_m"])
+    assert fit["b_r0"] < -0.1
+    assert fit["b_r0"] < -10 * fit["se_r0"]
+    assert -5.0 / 6.0 < fit["a_theta0"] + fit["b_r0"] < 0.0
 
 
 def test_averaged_eso_profile_is_pessimistic(default_db) -> None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -144,7 +145,9 @@ class ErrorStructure:
     correlation of the error at ``asterism_arcmin`` with each parameter; ``near_median_*``: the
     errors of the profiles whose r0 and θ0 both lie within ``tolerance`` (relative) of the
     database medians; ``eso35_percentiles`` (5, A): percentile of the ESO 35-layer profiles'
-    errors (median, Q1-Q4) in the database's distribution, if given.
+    errors (median, Q1-Q4) in the database's distribution, if given; ``log_fit``: least-squares
+    fit ln(error) = c + a ln θ0 + b ln r0 at ``asterism_arcmin`` (keys ``a_theta0``, ``b_r0``,
+    their standard errors ``se_theta0``, ``se_r0``, and ``r2``).
     """
 
     asterisms_arcmin: tuple[float, ...]
@@ -154,6 +157,7 @@ class ErrorStructure:
     tolerance: float
     near_median_errors_nm: NDArray[np.float64]
     eso35_percentiles: NDArray[np.float64] | None
+    log_fit: dict[str, float]
 
     @property
     def near_median_spread(self) -> dict[str, float]:
@@ -213,7 +217,28 @@ def error_structure(
         eso_pct = np.stack([100.0 * (e[:, a][None, :] < eso[:, a][:, None]).mean(axis=1)
                             for a in range(ast.size)], axis=1)
     return ErrorStructure(tuple(float(a) for a in ast), np.percentile(e, [25, 50, 75], axis=0),
-                          float(asterism_arcmin), rho, float(tolerance), e2[near], eso_pct)
+                          float(asterism_arcmin), rho, float(tolerance), e2[near], eso_pct,
+                          log_error_fit(e2, th, r0))
+
+
+def log_error_fit(errors_nm: ArrayLike, theta0_arcsec: ArrayLike, r0_m: ArrayLike
+                  ) -> dict[str, float]:
+    """Least-squares fit ln(error) = c + a ln θ0 + b ln r0, with standard errors and R².
+
+    For profiles of one shape scaled in strength, θ0 and r0 both go as (Σ J)^(-3/5) and the
+    error as (Σ J)^(1/2), so a + b = -5/6; at fixed θ0, b < 0 says that a smaller r0 (more
+    turbulence at the same θ0, hence more of it low down) brings more tomographic error.
+    """
+    y = np.log(np.asarray(errors_nm, dtype=float))
+    x = np.column_stack([np.ones_like(y), np.log(np.asarray(theta0_arcsec, dtype=float)),
+                         np.log(np.asarray(r0_m, dtype=float))])
+    coef, *_ = np.linalg.lstsq(x, y, rcond=None)
+    res = y - x @ coef
+    dof = max(y.size - 3, 1)
+    cov = np.linalg.inv(x.T @ x) * float(res @ res) / dof
+    return {"a_theta0": float(coef[1]), "b_r0": float(coef[2]),
+            "se_theta0": float(np.sqrt(cov[1, 1])), "se_r0": float(np.sqrt(cov[2, 2])),
+            "r2": float(1.0 - np.var(res) / np.var(y))}
 
 
 def format_error_structure(s: ErrorStructure) -> str:
@@ -231,6 +256,11 @@ def format_error_structure(s: ErrorStructure) -> str:
     lines.append(f"Spearman rank correlation with the {s.asterism_arcmin:g}' error")
     for name, label in PARAMETER_LABELS.items():
         lines.append(f"  {label:<25} {s.spearman[name]:+.3f}")
+    f = s.log_fit
+    lines.append(f"fit ln(error at {s.asterism_arcmin:g}') = c + a ln theta0 + b ln r0: "
+                 f"a = {f['a_theta0']:+.3f} (±{f['se_theta0']:.3f}), "
+                 f"b = {f['b_r0']:+.3f} (±{f['se_r0']:.3f}), R² {f['r2']:.3f}; "
+                 f"a + b = {f['a_theta0'] + f['b_r0']:+.3f} (-5/6 for one shape scaled)")
     sp = s.near_median_spread
     pct = 100.0 * s.tolerance
     if sp["n"] == 0:
@@ -242,3 +272,215 @@ def format_error_structure(s: ErrorStructure) -> str:
             f"(median {sp['median_nm']:.1f}), range/median {sp['range_over_median']:.2f}, "
             f"sigma/mean {sp['cv']:.3f}")
     return "\n".join(lines)
+
+
+# --- Re-deriving the generators' fitted constants from their published targets -----------------
+# Used by tools/calibrate.py and `tomoscope generate --calibrate`; docs/generator.md describes
+# each fit. The published targets are the generator's (tomoscope.atmosphere.generator) and
+# ESO-258292's quartile profiles (data/eso35.json).
+
+CAL_NIGHTS = 2000
+CAL_PROFILES_PER_NIGHT = 10
+CAL_SEED = 11
+"""The calibration sample: many short nights, so that night-to-night sampling noise is small."""
+SPREAD_SAMPLES = 200_000
+SPREAD_SEED = 1
+MAX_ITERATIONS = 60
+SIGMA_FLOOR = 0.05
+TOLERANCE = 2e-3
+"""Largest relative change of a fitted constant (absolute, in logit units, for shares) at which
+the fixed-point iteration has converged."""
+
+
+@dataclass(frozen=True)
+class EsoTargets:
+    """ESO-258292's seeing-quartile profiles: Q4/Q1 ratios and the quartiles' r0 and θ0."""
+
+    total_ratio: float
+    free_ratio: float
+    high_ratio: float
+    r0_m: tuple[float, float]
+    theta0_arcsec: tuple[float, float]
+
+
+def eso_quartile_targets() -> EsoTargets:
+    """Q4/Q1 of Σ J, of J at and above 1 km and of J above 10 km, and Q1/Q4 r0 and θ0."""
+    q1, q4 = reference_profile(ESO35_NAMES[1]), reference_profile(ESO35_NAMES[4])
+
+    def parts(p: ProfileSet) -> tuple[float, float, float]:
+        h, j = p.heights_m, p.cn2dh.ravel()
+        return float(j.sum()), float(j[h >= GROUND_BOUNDARY_M].sum()), \
+            float(j[h >= HIGH_ALTITUDE_M].sum())
+
+    a, b = parts(q1), parts(q4)
+    return EsoTargets(b[0] / a[0], b[1] / a[1], b[2] / a[2],
+                      (float(prof.r0_from_cn2dh(q1.cn2dh.ravel())),
+                       float(prof.r0_from_cn2dh(q4.cn2dh.ravel()))),
+                      (float(prof.theta0_arcsec(q1.cn2dh.ravel(), q1.heights_m)),
+                       float(prof.theta0_arcsec(q4.cn2dh.ravel(), q4.heights_m))))
+
+
+def _quartile_ratios(total: NDArray[np.float64], *parts: NDArray[np.float64]) -> list[float]:
+    """Q4/Q1 of the bin means of ``total`` and of each part, binned by quartiles of ``total``."""
+    q = np.searchsorted(np.percentile(total, [25.0, 50.0, 75.0]), total)
+    lo, hi = q == 0, q == 3
+    return [float(x[hi].mean() / x[lo].mean()) for x in (total, *parts)]
+
+
+def fit_spreads(f1_median: float, rho: float, total_ratio: float, free_ratio: float
+                ) -> tuple[float, float]:
+    """σ of ln J_gl and ln J_fa for which the seeing quartiles of the two log-normals (median
+    ratio f1 / (1 - f1), correlation ρ) have the given Q4/Q1 ratios of Σ J and of J_fa.
+
+    Seeing quartiles are quartiles of Σ J; the ratios depend on nothing else of the generator.
+    Solved on a fixed Monte-Carlo sample, so the answer is deterministic.
+    """
+    from scipy.optimize import least_squares
+
+    rng = np.random.default_rng(SPREAD_SEED)
+    za, zb = rng.standard_normal((2, SPREAD_SAMPLES))
+    zf = rho * za + np.sqrt(1.0 - rho**2) * zb
+    odds = f1_median / (1.0 - f1_median)
+
+    def resid(x: NDArray[np.float64]) -> NDArray[np.float64]:
+        gl, fa = odds * np.exp(x[0] * za), np.exp(x[1] * zf)
+        t, f = _quartile_ratios(gl + fa, fa)
+        return np.log([t / total_ratio, f / free_ratio])
+
+    sol = least_squares(resid, [0.8, 0.5], bounds=([0.05, 0.05], [3.0, 3.0]), xtol=1e-12,
+                        ftol=1e-12)
+    return float(sol.x[0]), float(sol.x[1])
+
+
+@dataclass(frozen=True)
+class SampleStatistics:
+    """What the fixed-point iteration compares with its targets."""
+
+    r0_m: float
+    theta0_arcsec: float
+    tau0_ms: float
+    median_profile_shares: tuple[float, ...]
+    high_ratio: float
+    free_ratio: float
+    total_ratio: float
+    layer_median: NDArray[np.float64]
+    layer_p95: NDArray[np.float64]
+
+
+def sample_statistics(sample: Any) -> SampleStatistics:
+    """The calibration statistics of a :class:`~tomoscope.atmosphere.generator.ParanalSample`."""
+    from tomoscope.atmosphere import generator as gen
+
+    ps = sample.profiles
+    par = ps.parameters()
+    h, j = ps.heights_m, ps.cn2dh
+    med = np.median(j, axis=0)
+    shares = tuple(float(prof.ground_fraction(med, h, a)) for a, _ in gen.MEDIAN_PROFILE_SHARES)
+    total = j.sum(axis=1)
+    t, f, hi = _quartile_ratios(total, j[:, h >= GROUND_BOUNDARY_M].sum(axis=1),
+                                j[:, h >= HIGH_ALTITUDE_M].sum(axis=1))
+    frac = sample.layers.fraction
+    return SampleStatistics(
+        float(np.median(par["r0_m"])), float(np.median(par["theta0_arcsec"])),
+        float(np.nanmedian(par["tau0_ms"])), shares, hi, f, t,
+        np.median(frac, axis=0), np.percentile(frac, 95, axis=0))
+
+
+def _step(c: Any, s: SampleStatistics, eso: EsoTargets) -> Any:
+    """One fixed-point update of every fitted constant from the statistics of its sample."""
+    from dataclasses import replace
+
+    from scipy.special import expit, logit
+
+    from tomoscope.atmosphere import generator as gen
+
+    (_, share600), _ = gen.MEDIAN_PROFILE_SHARES
+    f1 = float(expit(logit(c.f1_median) + logit(share600) - logit(s.median_profile_shares[0])))
+    sg, sf = fit_spreads(f1, gen.RHO_GL_FA, eso.total_ratio, eso.free_ratio)
+    # θ0 falls as the upper share grows (θ0 ∝ (Σ J h^(5/3))^(-3/5)).
+    up = float(expit(logit(c.upper_share_median)
+                     + 3.0 * (np.log(s.theta0_arcsec) - np.log(gen.THETA0_MEDIAN_ARCSEC))))
+    t_med = np.asarray(gen.PUBLISHED_LAYER_MEDIAN_PERCENT) / 100.0
+    t_p95 = np.asarray(gen.PUBLISHED_LAYER_P95_PERCENT) / 100.0
+    mu = np.asarray(c.layer_logw_mu) + np.log(t_med / s.layer_median)
+    sigma = np.asarray(c.layer_logw_sigma) * (np.log(t_p95 / t_med)
+                                              / np.log(s.layer_p95 / s.layer_median))
+    # the layers' lives and the compositions spread the strengths by themselves: a σ below
+    # SIGMA_FLOOR means the target spread is out of reach, and the fit stops there
+    sigma = np.maximum(sigma, SIGMA_FLOOR)
+    # τ0 = 0.314 r0 / v̄: slower jets, longer τ0 (the ground wind dilutes the effect).
+    jet = c.wind_jet_median_m_s * float((s.tau0_ms / gen.TAU0_MEDIAN_MS) ** 1.5)
+    return replace(c, f1_median=f1, ln_j_gl_sigma=sg, ln_j_fa_sigma=sf, upper_share_median=up,
+
+                   layer_logw_mu=tuple(float(v) for v in mu),
+                   layer_logw_sigma=tuple(float(v) for v in sigma), wind_jet_median_m_s=jet)
+
+
+def constants_change(a: Any, b: Any) -> float:
+    """Largest change between two sets of fitted constants (shares in logit units, spreads and
+    scales relative, correlations absolute, ln-weights absolute)."""
+    from scipy.special import logit
+
+    d = [abs(logit(a.f1_median) - logit(b.f1_median)),
+         abs(logit(a.upper_share_median) - logit(b.upper_share_median))]
+    for name in ("ln_j_gl_sigma", "ln_j_fa_sigma", "wind_jet_median_m_s"):
+        d.append(abs(getattr(a, name) / getattr(b, name) - 1.0))
+    d += list(np.abs(np.subtract(a.layer_logw_mu, b.layer_logw_mu)))
+    d += list(np.abs(np.divide(a.layer_logw_sigma, b.layer_logw_sigma) - 1.0))
+    return float(max(d))
+
+
+def calibration_step(c: Any) -> tuple[Any, SampleStatistics]:
+    """Generate the calibration sample with constants ``c``; return the updated constants."""
+    from tomoscope.atmosphere import generator as gen
+
+    sample = gen.paranal_sample(n_nights=CAL_NIGHTS, profiles_per_night=CAL_PROFILES_PER_NIGHT,
+                                seed=CAL_SEED, fitted=c)
+    stats_ = sample_statistics(sample)
+    return _step(c, stats_, eso_quartile_targets()), stats_
+
+
+def fit_generator(start: Any = None, progress: Any = None) -> tuple[Any, int, float]:
+    """Fixed-point iteration of the Paranal generator's fitted constants.
+
+    Returns the constants, the number of iterations and the last change; starts from the
+    shipped constants unless ``start`` is given. ``progress(i, change)`` is called per step.
+    """
+    from tomoscope.atmosphere import generator as gen
+
+    c = gen.FITTED if start is None else start
+    change = np.inf
+    for i in range(1, MAX_ITERATIONS + 1):
+        new, _ = calibration_step(c)
+        change = constants_change(new, c)
+        c = new
+        if progress is not None:
+            progress(i, change)
+        if change < TOLERANCE:
+            return c, i, change
+    return c, MAX_ITERATIONS, change
+
+
+def tiptop_constants() -> dict[str, float]:
+    """The joint (r0, θ0) law fed to TipTop's model, from its published targets.
+
+    ``LN_R0_SIGMA``: σ of ln r0 = 3/5 σ of ln Σ J, where a log-normal Σ J with that σ has
+    ESO-258292's Q4/Q1 ratio of the quartile-mean Σ J ((r0 Q1 / r0 Q4)^(5/3)); closed form
+    E[X | top quartile] / E[X | bottom quartile] = (1 - Φ(z₇₅ - σ)) / Φ(z₂₅ - σ).
+    ``THETA0_R0_SLOPE``: d ln θ0 / d ln r0 between ESO's Q1 and Q4 profiles.
+    ``THETA0_MEDIAN_ARCSEC``: Osborn et al. (2018)'s median θ0, first in priority.
+    """
+    from scipy.optimize import brentq
+    from scipy.special import ndtr, ndtri
+
+    from tomoscope.atmosphere import generator as gen
+
+    eso = eso_quartile_targets()
+    ratio = (eso.r0_m[0] / eso.r0_m[1]) ** (5.0 / 3.0)
+    z25, z75 = ndtri(0.25), ndtri(0.75)
+    sigma_j = brentq(lambda s: (1.0 - ndtr(z75 - s)) / ndtr(z25 - s) - ratio, 1e-3, 5.0,
+                     xtol=1e-14)
+    slope = np.log(eso.theta0_arcsec[0] / eso.theta0_arcsec[1]) / np.log(eso.r0_m[0]
+                                                                         / eso.r0_m[1])
+    return {"LN_R0_SIGMA": 0.6 * float(sigma_j), "THETA0_R0_SLOPE": float(slope),
+            "THETA0_MEDIAN_ARCSEC": gen.THETA0_MEDIAN_ARCSEC}

@@ -2,22 +2,24 @@
 
 The real Stereo-SCIDAR database of ESO Paranal (Osborn et al. 2018, MNRAS 478, 825) is not public,
 so tomoscope generates a stand-in that has its published statistics and, more importantly, its
-physics: a strong ground layer, a smooth weak free-atmosphere background, and about five thin
-free-atmosphere layers whose altitudes and strengths drift smoothly during a night, with
-log-normal strengths that vary from profile to profile (the property that makes tomographic error
-differ between profiles of equal r0, Farley et al. 2019, MNRAS 488, 213).
+physics: a strong ground layer with a fast component, a smooth free-atmosphere background, and
+thin free-atmosphere layers that form, drift in altitude and dissipate within a night, their
+number varying from profile to profile, with log-normal strengths (the property that makes
+tomographic error differ between profiles of equal r0, Farley et al. 2019, MNRAS 488, 213).
 
 The joint structure follows Paranal's: the ground layer (Σ J below 1 km) and the free atmosphere
-are drawn as two log-normals with their own spreads, the ground layer the more variable, nearly
-independent, so that bad seeing is mostly a strong ground layer (ESO-258292's seeing quartiles);
-the upper free atmosphere (layers above 5 km and the tropopause part of the background) has its
-own share of the free atmosphere, which is what θ0 follows, without a long tail.
+are two correlated log-normals, the ground layer the more variable, and bad seeing brings a
+stronger free atmosphere, mostly low down (ESO-258292's seeing quartiles), so that r0 tells
+something about the tomographic error beyond θ0; the upper free atmosphere (layers above 5 km and
+the tropopause part of the background) has its own share of the free atmosphere, which is what θ0
+follows, without a long tail.
 
-Every random quantity is a Gaussian latent variable mapped to its physical range. A latent is the
-sum of a per-night offset and an Ornstein-Uhlenbeck process in time within the night, so values
-drift smoothly from one profile to the next and nights differ. The model and the origin of every
-constant are documented in ``docs/generator.md``; the statistics it is calibrated against
-(DESIGN.md section 4) are compared with the generated ones by :func:`calibration_report`.
+Every continuous random quantity is a Gaussian latent variable mapped to its physical range. A
+latent is the sum of a per-night offset and an Ornstein-Uhlenbeck process in time within the
+night, so values drift smoothly from one profile to the next and nights differ. The model, the
+priority of the published sources and the origin of every constant are documented in
+``docs/generator.md``; ``tools/calibrate.py`` re-derives the fitted constants and
+:func:`calibration_report` compares the published statistics with the generated ones.
 """
 
 from __future__ import annotations
@@ -28,12 +30,12 @@ from typing import NamedTuple
 import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import expit, logit, ndtr
+from scipy.special import expit, logit, ndtr, ndtri
 
 from tomoscope.atmosphere import profile as prof
 from tomoscope.atmosphere.profileset import ProfileSet
 
-GENERATOR_VERSION = "2"
+GENERATOR_VERSION = "3"
 SOURCE_LABEL = f"synthetic-paranal v{GENERATOR_VERSION}"
 DEFAULT_SEED = 20190213
 """Seed of the shipped default database (the date of Farley et al. 2019's acceptance is as good a
@@ -50,60 +52,43 @@ def default_heights_m() -> NDArray[np.float64]:
 
 
 # --- Calibration constants (see docs/generator.md for where each comes from) -----------------
+# Published targets, in the order of priority of docs/generator.md: the Stereo-SCIDAR data at
+# Paranal (Osborn et al. 2018) first, TipTop's model of the 2016-2021 Stereo-SCIDAR data second,
+# ESO-258292's seeing-quartile trends, as ratios, third.
+
+R0_MEDIAN_M = 0.157
+"""Median r0 at 500 nm (Osborn et al. 2018: median seeing 0.64″)."""
+THETA0_MEDIAN_ARCSEC = 1.75
+TAU0_MEDIAN_MS = 4.18
+"""Median θ0 and τ0 (Osborn et al. 2018)."""
+MEDIAN_PROFILE_SHARES = ((600.0, 0.40), (2000.0, 0.50))
+"""(altitude in m, share of Σ J below it) of the bin-wise median profile (Osborn et al. 2018:
+40 % below 600 m, 50 % below 2 km, read off the median profile's cumulative distribution)."""
 
 GL_BOUNDARY_M = 1000.0
 """Altitude separating the ground layer from the free atmosphere (TipTop's statistical model)."""
+J_TOTAL_MEDIAN = float(prof.cn2dh_total_from_r0(R0_MEDIAN_M))
+"""Median Σ J in m^(1/3): the one of r0 = 0.157 m at 500 nm (3.276e-13)."""
 
 # Ground layer and free atmosphere: two correlated log-normals, J_gl (Σ J below 1 km) and
-# J_fa (Σ J at or above 1 km). f1 = J_gl / (J_gl + J_fa), so logit f1 = ln J_gl - ln J_fa is
-# normal with median ln(J_GL_MEDIAN / J_FA_MEDIAN) and variance
-# LN_J_GL_SIGMA² + LN_J_FA_SIGMA² - 2 RHO_GL_FA LN_J_GL_SIGMA LN_J_FA_SIGMA = F1_LOGIT_SIGMA².
-F1_MEDIAN = 0.625
-F1_LOGIT_SIGMA = 1.0
-"""With F1_MEDIAN this puts the 1st and 99th percentiles of f1 at expit(logit(0.625) ∓ 2.326 σ)
-= 0.140 and 0.945, the compromise between the published 0.13 (σ = 1.04) and 0.94 (σ = 0.96)."""
-LN_J_GL_SIGMA = 0.80
-"""σ of ln J_gl: the ground layer is the more variable part (bad seeing at Paranal is mostly a
-strong ground layer). Set with LN_J_FA_SIGMA so that the seeing quartiles of a generated database
-have ESO-258292's structure: Q4/Q1 total 4.4×, free atmosphere 2.8× (docs/generator.md)."""
-LN_J_FA_SIGMA = 0.66
-"""σ of ln J_fa, the free atmosphere at and above 1 km."""
-RHO_GL_FA = float(
-    (LN_J_GL_SIGMA**2 + LN_J_FA_SIGMA**2 - F1_LOGIT_SIGMA**2) / (2 * LN_J_GL_SIGMA * LN_J_FA_SIGMA)
-)
-"""Correlation of ln J_gl with ln J_fa, fixed by the two spreads and the spread of logit f1."""
-J_TOTAL_MEDIAN = 3.3e-13
-"""Target median Σ J in m^(1/3): r0 = 0.157 m at 500 nm (Osborn et al. 2018; DESIGN.md §1)."""
-
-
-def _fa_median(total_median: float) -> float:
-    """Median of J_fa for which Σ J = J_gl + J_fa has the median ``total_median``.
-
-    With J_fa = m e^(σ_f z_f), J_gl = m (F1_MEDIAN / (1 - F1_MEDIAN)) e^(σ_g z_g), Σ J / m has a
-    fixed law; its median x solves P(Σ J / m ≤ x) = 1/2, computed by Gauss-Hermite quadrature
-    over z_g (z_f given z_g is normal), then m = total_median / x.
-    """
-    z, w = np.polynomial.hermite_e.hermegauss(160)
-    w = w / w.sum()
-    gl = F1_MEDIAN / (1.0 - F1_MEDIAN) * np.exp(LN_J_GL_SIGMA * z)
-    sd = np.sqrt(1.0 - RHO_GL_FA**2)
-
-    def cdf(x: float) -> float:
-        rest = x - gl
-        ok = rest > 0
-        arg = (np.log(rest[ok]) / LN_J_FA_SIGMA - RHO_GL_FA * z[ok]) / sd
-        return float(w[ok] @ ndtr(arg))
-
-    lo, hi = 1e-3, 1e3
-    for _ in range(200):  # bisection in log space, to far below float precision
-        mid = np.sqrt(lo * hi)
-        lo, hi = (mid, hi) if cdf(mid) < 0.5 else (lo, mid)
-    return total_median / float(np.sqrt(lo * hi))
-
-
-J_FA_MEDIAN = _fa_median(J_TOTAL_MEDIAN)
-"""Median J_fa in m^(1/3), so that the median of Σ J is J_TOTAL_MEDIAN (1.125e-13)."""
-J_GL_MEDIAN = J_FA_MEDIAN * F1_MEDIAN / (1.0 - F1_MEDIAN)
+# J_fa (Σ J at or above 1 km); f1 = J_gl / (J_gl + J_fa), logit f1 = ln J_gl - ln J_fa.
+RHO_GL_FA = 0.5
+"""Correlation of ln J_gl with ln J_fa. Bad seeing brings a stronger free atmosphere: with the
+two nearly independent (0.07 in generator v2) the seeing is mostly the ground layer and r0 tells
+little about the free atmosphere beyond θ0. A modelling choice (the scan is in docs/generator.md);
+the two spreads are then fitted to ESO-258292's seeing-quartile ratios."""
+F1_MEDIAN = 0.37651
+"""Median of the fraction below 1 km; fitted so that the bin-wise median profile has 40 % of its
+Σ J below 600 m (Osborn et al. 2018; tools/calibrate.py)."""
+LN_J_GL_SIGMA = 0.91499
+LN_J_FA_SIGMA = 0.47566
+"""σ of ln J_gl and ln J_fa, fitted (with RHO_GL_FA and F1_MEDIAN) so that the seeing quartiles
+of the two log-normals have ESO-258292's Q4/Q1 ratios: Σ J 4.34×, free atmosphere 2.81×."""
+GL_FAST_SHARE = 0.3
+GL_FAST_TAU_S = 600.0
+"""Share of the variance of ln J_gl in a fast component (correlation time 10 min): the ground
+layer changes faster than the free atmosphere (Osborn et al. 2018's sequences). The free
+atmosphere is tied to the slow part only. Modelling choices."""
 # Share of the below-1-km turbulence in the lowest bin: logit-normal.
 G0_MEDIAN = 0.70
 G0_LOGIT_SIGMA = 0.5
@@ -111,7 +96,7 @@ GL_SCALE_HEIGHT_MEDIAN_M = 300.0
 """e-folding height of the rest of the ground layer over the bins between the lowest and 1 km."""
 GL_SCALE_HEIGHT_LN_SIGMA = 0.3
 
-# Free atmosphere: background + five thin layers as a log-normal composition.
+# Free atmosphere: a smooth background and thin layers that form, drift and dissipate.
 LAYER_WINDOWS_M = (
     (1000.0, 4000.0),
     (3000.0, 7000.0),
@@ -121,48 +106,58 @@ LAYER_WINDOWS_M = (
 )
 LAYER_ALTITUDE_MEDIAN_M = (1600.0, 3500.0, 6900.0, 13000.0, 17900.0)
 LAYER_ALTITUDE_LOGIT_SIGMA = 1.0
-"""Spread of a layer's altitude inside its window (in logit units: a layer spends most of its
-time in the middle half of the window but visits the edges). Not published: a modelling choice."""
+"""Spread of a layer's birth altitude inside its window, in logit units about the published
+median altitude (TipTop's model). Not published: a modelling choice."""
+LAYER_DRIFT_LOGIT_PER_H = 0.25
+"""σ of a layer's altitude drift in logit units per hour (about 0.3-0.5 km/h mid-window):
+Stereo-SCIDAR sequences show layers rising and sinking by kilometres over a night."""
 LAYER_FWHM_RANGE_M = (800.0, 1600.0)
 """Thin-layer FWHM, uniform in this range (TipTop's statistical model)."""
-LAYER_LOGW_MU = (-1.579, -1.734, -4.656, -4.271, -6.519)
-LAYER_LOGW_SIGMA = (2.453, 1.429, 2.095, 1.618, 1.178)
-"""ln-weights of the thin layers in the composition of their part of the free atmosphere; fitted
-so that the layer strengths as fractions of Σ J have the published medians (3.0, 2.4, 3.0, 4.3,
-0.4 %) and 95th percentiles (26, 20, 21, 21, 2.8 %); see docs/generator.md for the fit."""
+LAYER_LIFETIME_MEDIAN_H = 2.0
+LAYER_LIFETIME_LN_SIGMA = 0.5
+"""A layer's life: log-normal, median 2 h. Its strength rises and falls as sin²(π t / life)."""
+LAYER_OCCUPANCY = 2.0
+"""Mean number of live layers per window at any time; layers are born at random (Poisson)
+times at the rate that gives it, so the number of layers varies from profile to profile and
+night to night (a window is empty e^-2 = 14 % of the time). A modelling choice."""
+LAYER_LOGW_MU = (-4.2801, -4.3402, -4.8570, -4.3314, -6.5753)
+LAYER_LOGW_SIGMA = (1.6877, 1.3454, 1.5879, 1.0155, 0.37620)
+"""ln of a layer's peak weight in the composition of its part of the free atmosphere; fitted
+(tools/calibrate.py) so that the strength of each window (the sum of its live layers) as a
+fraction of Σ J has TipTop's medians (3.0, 2.4, 3.0, 4.3, 0.4 %) and 95th percentiles
+(26, 20, 21, 21, 2.8 %)."""
+LAYER_VISIBLE_FRACTION = 0.01
+"""A layer carrying at least 1 % of Σ J is counted as present (``ThinLayers.n_layers``)."""
 BACKGROUND_LOGW_MU = (-2.3, -3.768)
 BACKGROUND_LOGW_SIGMA = 0.5
 """ln-weights of the smooth background's lower part (exponential decay above 1 km, in the lower
-composition) and of its tropopause bump (in the upper one). The lower part is a modelling choice
-(the ESO 35-layer profiles hold their smooth free-atmosphere turbulence at the tropopause); the
-bump is fitted with the layers to a median background share of 31 % of the free atmosphere."""
+composition) and of its tropopause bump (in the upper one): the reference weights of the two
+compositions, against which the layer weights are fitted."""
 UPPER_LAYERS = (2, 3, 4)
-"""Thin layers (0-based) in the upper part of the free atmosphere: 5-10, 10-17, 17-25 km."""
-UPPER_SHARE_MEDIAN = 0.70
-UPPER_SHARE_LOGIT_SIGMA = 0.9
-"""Share of J_fa in the upper part (layers 3-5 and the tropopause bump): logit-normal. Drawn for
-itself rather than left to the composition, so that a strong low layer does not empty the upper
-atmosphere (which gave θ0 a long tail); see docs/generator.md."""
-UPPER_VS_FA = 0.95
+"""Thin-layer windows (0-based) in the upper part of the free atmosphere: 5-10, 10-17, 17-25 km."""
+UPPER_SHARE_MEDIAN = 0.39759
+"""Median share of J_fa in the upper part (layers 3-5 and the tropopause bump), logit-normal;
+fitted to the median θ0 of 1.75″ (Osborn et al. 2018)."""
+UPPER_SHARE_LOGIT_SIGMA = 0.6
+UPPER_VS_FA = 0.9
 """Correlation of logit(upper share) with -ln J_fa: when the free atmosphere is strong it is
-strong mostly low down, so J above 10 km varies less than J_fa (ESO-258292: from Q1 to Q4 J above
-10 km grows 1.4× while J_fa grows 2.8×). The upper atmosphere follows the synoptic weather, the
-lower free atmosphere the boundary layer."""
-RHO_LAYERS = 0.4
-"""Correlation between the latent ln-weights of any two thin layers. The composition's
-normalisation makes the layers of one part compete (negative correlation); 0.4 leaves the
-observed correlations of the layer strengths weak (|ρ| < 0.3), as in the data (TipTop's R_p:
--0.07 to 0.24)."""
+strong mostly low down, so J above 10 km grows less than J_fa from the best to the worst seeing
+quartile (ESO-258292: 1.42× against 2.8×). A modelling choice: ESO's 1.42× is out of this
+model's reach (1.6× at 0.98), 0.9 keeps it within 1.2-2× (docs/generator.md)."""
 
 # Shape of the smooth background above 1 km: exponential decay plus a broad tropopause bump.
-BG_SCALE_HEIGHT_MEDIAN_M = 2500.0
+BG_SCALE_HEIGHT_MEDIAN_M = 4000.0
+"""Median e-folding height of the lower background above 1 km. A modelling choice that puts the
+bin-wise median profile's share below 2 km near Osborn et al. (2018)'s 50 %: fitted as well, it
+and the upper share trade off along a valley (θ0 and both shares unchanged) and the iteration
+drifts (docs/generator.md)."""
 BG_SCALE_HEIGHT_LN_SIGMA = 0.3
 BG_TROPOPAUSE_WIDTH_M = 3000.0
 
 # Winds: Bufton (1973, Appl. Opt. 12, 1785) profile v(h) = v_g + v_j exp(-((h - h_j)/T)²).
 WIND_GROUND_MEDIAN_M_S = 6.0
 WIND_GROUND_LN_SIGMA = 0.4
-WIND_JET_MEDIAN_M_S = 23.5
+WIND_JET_MEDIAN_M_S = 19.585
 """Jet-stream peak speed: fitted to the median τ0 of 4.18 ms (Osborn et al. 2018)."""
 WIND_JET_LN_SIGMA = 0.35
 WIND_JET_ALTITUDE_M = 12000.0
@@ -182,6 +177,68 @@ NIGHT_START_UTC_HOURS = (23.0, 24.5)
 
 
 @dataclass(frozen=True)
+class Fitted:
+    """The constants :mod:`tools/calibrate.py` fits to their published targets.
+
+    The module constants of the same names are the shipped values; the calibration evaluates
+    the generator with trial values through ``paranal_sample(..., fitted=...)``.
+    """
+
+    f1_median: float = F1_MEDIAN
+    ln_j_gl_sigma: float = LN_J_GL_SIGMA
+    ln_j_fa_sigma: float = LN_J_FA_SIGMA
+    upper_share_median: float = UPPER_SHARE_MEDIAN
+    layer_logw_mu: tuple[float, ...] = LAYER_LOGW_MU
+    layer_logw_sigma: tuple[float, ...] = LAYER_LOGW_SIGMA
+    wind_jet_median_m_s: float = WIND_JET_MEDIAN_M_S
+
+    @property
+    def j_fa_median(self) -> float:
+        """Median J_fa for which the median Σ J is J_TOTAL_MEDIAN (:func:`fa_median`)."""
+        return fa_median(J_TOTAL_MEDIAN, self.f1_median, self.ln_j_gl_sigma,
+                         self.ln_j_fa_sigma, RHO_GL_FA)
+
+    @property
+    def j_gl_median(self) -> float:
+        return self.j_fa_median * self.f1_median / (1.0 - self.f1_median)
+
+
+def fa_median(total_median: float, f1_median: float, sigma_gl: float, sigma_fa: float,
+              rho: float) -> float:
+    """Median of J_fa for which Σ J = J_gl + J_fa has the median ``total_median``.
+
+    With J_fa = m e^(σ_f z_f), J_gl = m (f1 / (1 - f1)) e^(σ_g z_g), corr(z_g, z_f) = ρ, Σ J / m
+    has a fixed law; its median x solves P(Σ J / m ≤ x) = 1/2, computed by Gauss-Hermite
+    quadrature over z_g (z_f given z_g is normal), then m = total_median / x.
+    """
+    z, w = np.polynomial.hermite_e.hermegauss(160)
+    w = w / w.sum()
+    gl = f1_median / (1.0 - f1_median) * np.exp(sigma_gl * z)
+    sd = np.sqrt(1.0 - rho**2)
+
+    def cdf(x: float) -> float:
+        rest = x - gl
+        ok = rest > 0
+        arg = (np.log(rest[ok]) / sigma_fa - rho * z[ok]) / sd
+        return float(w[ok] @ ndtr(arg))
+
+    lo, hi = 1e-3, 1e3
+    for _ in range(200):  # bisection in log space, to far below float precision
+        mid = np.sqrt(lo * hi)
+        lo, hi = (mid, hi) if cdf(mid) < 0.5 else (lo, mid)
+    return total_median / float(np.sqrt(lo * hi))
+
+
+FITTED = Fitted()
+J_FA_MEDIAN = FITTED.j_fa_median
+"""Median J_fa in m^(1/3), so that the median of Σ J is J_TOTAL_MEDIAN."""
+J_GL_MEDIAN = FITTED.j_gl_median
+F1_LOGIT_SIGMA = float(np.sqrt(LN_J_GL_SIGMA**2 + LN_J_FA_SIGMA**2
+                               - 2.0 * RHO_GL_FA * LN_J_GL_SIGMA * LN_J_FA_SIGMA))
+"""σ of logit f1, which follows from the two spreads and their correlation."""
+
+
+@dataclass(frozen=True)
 class _Latent:
     """One family of latent Gaussian processes: correlation time and share of nightly variance."""
 
@@ -196,14 +253,12 @@ class _Latent:
 # (Osborn et al. 2018 show hour-long drifts of layers); the values are modelling choices.
 _LATENTS = (
     _Latent("ln_jg", 1, 5400.0, 0.5),
+    _Latent("ln_jg_fast", 1, GL_FAST_TAU_S, 0.0),
     _Latent("ln_jf", 1, 7200.0, 0.6),
-    _Latent("g0", 1, 3600.0, 0.5),
+    _Latent("g0", 1, 1800.0, 0.5),
     _Latent("gl_height", 1, 7200.0, 0.5),
     _Latent("bg_w", 2, 3600.0, 0.5),
     _Latent("upper", 1, 5400.0, 0.5),
-    _Latent("layer_w", 5, 7200.0, 0.3),
-    _Latent("layer_h", 5, 10800.0, 0.6),
-    _Latent("layer_fwhm", 5, 10800.0, 0.6),
     _Latent("bg_height", 1, 10800.0, 0.8),
     _Latent("wind_g", 1, 7200.0, 0.7),
     _Latent("wind_j", 1, 10800.0, 0.8),
@@ -212,21 +267,48 @@ _LATENTS = (
 
 
 @dataclass(frozen=True)
+class LayerLives:
+    """Every thin layer's life: one entry per layer (episode) drawn.
+
+    ``night`` (E,) night index, ``window`` (E,) 0-4, ``birth_s`` and ``life_s`` (E,) its birth
+    (seconds from the night's first profile; negative: born before it) and duration,
+    ``peak_weight`` (E,) its peak ln-weight latent (standard normal).
+    """
+
+    night: NDArray[np.int64]
+    window: NDArray[np.int64]
+    birth_s: NDArray[np.float64]
+    life_s: NDArray[np.float64]
+    peak_weight: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
 class ThinLayers:
     """The generator's thin free-atmosphere layers (truth, for calibration and tests).
 
     Attributes
     ----------
-    heights_m : (n_profiles, 5) centre altitude of each layer in metres.
-    fwhm_m : (n_profiles, 5) full width at half maximum in metres.
-    fraction : (n_profiles, 5) layer strength as a fraction of the profile's Σ J.
+    heights_m : (n_profiles, 5) Σ J-weighted altitude of the live layers of each window in
+        metres, NaN where none lives.
+    fwhm_m : (n_profiles, 5) their Σ J-weighted FWHM in metres, NaN where none lives.
+    fraction : (n_profiles, 5) strength of each window's live layers as a fraction of Σ J.
     background_fraction : (n_profiles,) share of the free-atmosphere Σ J in the smooth background.
+    n_layers : (n_profiles,) number of live layers carrying at least LAYER_VISIBLE_FRACTION of Σ J.
+    lives : every layer drawn (:class:`LayerLives`).
+    pair_profile, pair_layer, pair_fraction, pair_height_m : (N,) every (profile, live layer)
+        pair: the layer's strength as a fraction of the profile's Σ J and its altitude.
     """
 
     heights_m: NDArray[np.float64]
     fwhm_m: NDArray[np.float64]
     fraction: NDArray[np.float64]
     background_fraction: NDArray[np.float64]
+    n_layers: NDArray[np.int64]
+    lives: LayerLives
+    pair_profile: NDArray[np.int64]
+    pair_layer: NDArray[np.int64]
+    pair_fraction: NDArray[np.float64]
+    pair_height_m: NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -267,7 +349,7 @@ def generate_paranal(
     ProfileSet
         ``cn2dh`` (P, L) in m^(1/3), wind speeds (P, L) in m/s, meta with ids ``Nnn-kkkk``,
         ISO-8601 UTC times, night labels ``YYYY-MM-DD`` (local date of the evening) and source
-        ``synthetic-paranal v2``.
+        ``synthetic-paranal v3``.
     """
     return paranal_sample(n_nights, profiles_per_night, n_profiles, seed, heights_m).profiles
 
@@ -278,12 +360,18 @@ def paranal_sample(
     n_profiles: int | None = None,
     seed: int = DEFAULT_SEED,
     heights_m: ArrayLike | None = None,
+    fitted: Fitted = FITTED,
 ) -> ParanalSample:
-    """As :func:`generate_paranal`, also returning the thin-layer parameters drawn."""
+    """As :func:`generate_paranal`, also returning the thin layers drawn.
+
+    ``fitted`` replaces the fitted constants (the calibration's trial values); the random draws
+    do not depend on it, so one seed gives the same weather for any constants.
+    """
     h = default_heights_m() if heights_m is None else np.asarray(heights_m, dtype=float)
     _check_grid(h)
     counts = _check_counts(n_nights, profiles_per_night, n_profiles)
     rng = np.random.Generator(np.random.PCG64(seed))
+    c = fitted
 
     # Night structure: lengths, counts, cadence, dates, start times.
     night_hours = rng.uniform(*NIGHT_HOURS_RANGE, size=n_nights)
@@ -296,18 +384,24 @@ def paranal_sample(
     night_idx = np.repeat(np.arange(n_nights), counts)
     step_idx = np.concatenate([np.arange(c) for c in counts])
     z = _latent_processes(rng, counts, cadence_s, night_idx, step_idx)
+    lives, life_draws = _layer_lives(rng, counts, cadence_s)
 
-    # Ground layer and free atmosphere, separate log-normals correlated by RHO_GL_FA.
-    z_g = z["ln_jg"][:, 0]
-    z_f = RHO_GL_FA * z_g + np.sqrt(1.0 - RHO_GL_FA**2) * z["ln_jf"][:, 0]
-    j_low = J_GL_MEDIAN * np.exp(LN_J_GL_SIGMA * z_g)
-    j_free = J_FA_MEDIAN * np.exp(LN_J_FA_SIGMA * z_f)
+    # Ground layer (a slow and a fast part) and free atmosphere (tied to the slow part), two
+    # log-normals correlated by RHO_GL_FA.
+    z_slow = z["ln_jg"][:, 0]
+    z_g = np.sqrt(1.0 - GL_FAST_SHARE) * z_slow + np.sqrt(GL_FAST_SHARE) * z["ln_jg_fast"][:, 0]
+    tie = RHO_GL_FA / np.sqrt(1.0 - GL_FAST_SHARE)
+    z_f = tie * z_slow + np.sqrt(1.0 - tie**2) * z["ln_jf"][:, 0]
+    j_fa_median = c.j_fa_median
+    j_low = j_fa_median * c.f1_median / (1.0 - c.f1_median) * np.exp(c.ln_j_gl_sigma * z_g)
+    j_free = j_fa_median * np.exp(c.ln_j_fa_sigma * z_f)
     j_total = j_low + j_free
     g0 = expit(logit(G0_MEDIAN) + G0_LOGIT_SIGMA * z["g0"][:, 0])
     gl_height = GL_SCALE_HEIGHT_MEDIAN_M * np.exp(GL_SCALE_HEIGHT_LN_SIGMA * z["gl_height"][:, 0])
 
     low = h < GL_BOUNDARY_M
-    cn2dh = np.zeros((len(night_idx), h.size))
+    n = len(night_idx)
+    cn2dh = np.zeros((n, h.size))
     rest = np.flatnonzero(low)[1:]
     if rest.size:
         shape = np.exp(-(h[rest][None, :] - h[0]) / gl_height[:, None])
@@ -317,33 +411,30 @@ def paranal_sample(
     else:
         cn2dh[:, 0] = j_low
 
-    # Free atmosphere: an upper part (layers 3-5 and the tropopause bump of the background) with
-    # a logit-normal share of J_fa, and a lower part (layers 1-2 and the lower background); each
-    # a log-normal composition of its components.
+    # The live layers of every profile: (profile, layer) pairs, the layer's weight in its part's
+    # composition at that time, its altitude and width.
+    p_i, p_e, env, age_s = _live_pairs(lives, night_idx, step_idx, cadence_s)
+    win = lives.window[p_e]
+    w_pair = env * np.exp(np.asarray(c.layer_logw_mu)[win]
+                          + np.asarray(c.layer_logw_sigma)[win] * lives.peak_weight[p_e])
+    lo_w, hi_w = np.asarray(LAYER_WINDOWS_M).T
+    x = life_draws["x0"][p_e] + life_draws["drift_per_s"][p_e] * age_s
+    pair_h = lo_w[win] + (hi_w - lo_w)[win] * expit(x)
+    pair_fwhm = life_draws["fwhm_m"][p_e]
+
+    # Free atmosphere: an upper part (layers of windows 3-5 and the tropopause bump of the
+    # background) with a logit-normal share of J_fa, and a lower part (layers of windows 1-2 and
+    # the lower background); each a composition of its components.
     up_logit = -UPPER_VS_FA * z_f + np.sqrt(1.0 - UPPER_VS_FA**2) * z["upper"][:, 0]
-    s_up = expit(logit(UPPER_SHARE_MEDIAN) + UPPER_SHARE_LOGIT_SIGMA * up_logit)
-    mix = _equicorrelated_cholesky(5, RHO_LAYERS)
-    z_w = z["layer_w"] @ mix.T
-    w_layers = np.exp(np.asarray(LAYER_LOGW_MU) + np.asarray(LAYER_LOGW_SIGMA) * z_w)
+    s_up = expit(logit(c.upper_share_median) + UPPER_SHARE_LOGIT_SIGMA * up_logit)
     w_bg = np.exp(np.asarray(BACKGROUND_LOGW_MU) + BACKGROUND_LOGW_SIGMA * z["bg_w"])
-    upper = np.zeros(5, dtype=bool)
-    upper[list(UPPER_LAYERS)] = True
-    w_lo = w_bg[:, 0] + w_layers[:, ~upper].sum(axis=1)
-    w_up = w_bg[:, 1] + w_layers[:, upper].sum(axis=1)
-    part = np.where(upper[None, :], (j_free * s_up / w_up)[:, None],
-                    (j_free * (1.0 - s_up) / w_lo)[:, None])
-    layer_j = part * w_layers
+    is_up = np.isin(win, UPPER_LAYERS)
+    w_up = w_bg[:, 1] + np.bincount(p_i[is_up], w_pair[is_up], minlength=n)
+    w_lo = w_bg[:, 0] + np.bincount(p_i[~is_up], w_pair[~is_up], minlength=n)
+    part = np.where(is_up, (j_free * s_up / w_up)[p_i], (j_free * (1.0 - s_up) / w_lo)[p_i])
+    pair_j = part * w_pair
     bg_lo_j = j_free * (1.0 - s_up) * w_bg[:, 0] / w_lo
     bg_up_j = j_free * s_up * w_bg[:, 1] / w_up
-    bg_share = (bg_lo_j + bg_up_j) / j_free
-
-    lo, hi = np.asarray(LAYER_WINDOWS_M).T
-    med = np.asarray(LAYER_ALTITUDE_MEDIAN_M)
-    layer_h = lo + (hi - lo) * expit(
-        logit((med - lo) / (hi - lo)) + LAYER_ALTITUDE_LOGIT_SIGMA * z["layer_h"]
-    )
-    fw_lo, fw_hi = LAYER_FWHM_RANGE_M
-    layer_fwhm = fw_lo + (fw_hi - fw_lo) * ndtr(z["layer_fwhm"])
 
     free = ~low
     hf = h[free]
@@ -356,18 +447,105 @@ def paranal_sample(
     bg_lo /= bg_lo.sum(axis=1, keepdims=True)
     bg_up /= bg_up.sum(axis=1, keepdims=True)
     cn2dh[:, free] = bg_lo_j[:, None] * bg_lo + bg_up_j[:, None] * bg_up
-    cn2dh[:, free] += _gaussian_layers(layer_h, layer_fwhm, layer_j, edges)
+    layer_bins = _gaussian_layers(pair_h[:, None], pair_fwhm[:, None], pair_j[:, None], edges)
+    # pairs are ordered by profile: sum each profile's layers in one pass
+    starts = np.flatnonzero(np.r_[True, p_i[1:] != p_i[:-1]]) if p_i.size else p_i
+    if p_i.size:
+        cn2dh[np.ix_(p_i[starts], np.flatnonzero(free))] += np.add.reduceat(layer_bins, starts)
 
-    wind = _winds(h, z, jet_h)
+    wind = _winds(h, z, jet_h, c.wind_jet_median_m_s)
     meta = _meta(dates, start_h, cadence_s, counts, night_idx, step_idx)
     profiles = ProfileSet(h, cn2dh, meta, wind)
-    layers = ThinLayers(
-        heights_m=layer_h,
-        fwhm_m=layer_fwhm,
-        fraction=layer_j / j_total[:, None],
-        background_fraction=bg_share,
-    )
-    return ParanalSample(profiles, layers)
+    return ParanalSample(profiles, _thin_layers(n, p_i, p_e, win, pair_j, pair_h, pair_fwhm,
+                                                j_total, (bg_lo_j + bg_up_j) / j_free, lives))
+
+
+def _layer_lives(
+    rng: np.random.Generator, counts: NDArray[np.int64], cadence_s: NDArray[np.float64]
+) -> tuple[LayerLives, dict[str, NDArray[np.float64]]]:
+    """Draw every layer of every night: Poisson births, log-normal lives, altitude and drift.
+
+    Births are uniform over the night's span extended back by PAD (a layer born before the
+    first profile may still be alive), at the rate LAYER_OCCUPANCY / E[life] per window, so the
+    number of live layers in a window at any time is Poisson with mean LAYER_OCCUPANCY.
+    """
+    mean_life_s = LAYER_LIFETIME_MEDIAN_H * 3600.0 * np.exp(0.5 * LAYER_LIFETIME_LN_SIGMA**2)
+    rate = LAYER_OCCUPANCY / mean_life_s
+    pad_s = LAYER_LIFETIME_MEDIAN_H * 3600.0 * np.exp(4.0 * LAYER_LIFETIME_LN_SIGMA)
+    span_s = counts * cadence_s + pad_s
+    n_win = len(LAYER_WINDOWS_M)
+    k = rng.poisson(rate * span_s[:, None] * np.ones(n_win))  # (nights, windows)
+    total = int(k.sum())
+    night = np.repeat(np.repeat(np.arange(counts.size), n_win), k.ravel())
+    window = np.repeat(np.tile(np.arange(n_win), counts.size), k.ravel())
+    birth = rng.uniform(size=total) * span_s[night] - pad_s
+    life = LAYER_LIFETIME_MEDIAN_H * 3600.0 * np.exp(
+        LAYER_LIFETIME_LN_SIGMA * rng.standard_normal(total))
+    peak = rng.standard_normal(total)
+    lo, hi = np.asarray(LAYER_WINDOWS_M).T
+    med = np.asarray(LAYER_ALTITUDE_MEDIAN_M)
+    x0 = logit((med - lo) / (hi - lo))[window] + LAYER_ALTITUDE_LOGIT_SIGMA * rng.standard_normal(
+        total)
+    drift = LAYER_DRIFT_LOGIT_PER_H / 3600.0 * rng.standard_normal(total)
+    fw_lo, fw_hi = LAYER_FWHM_RANGE_M
+    fwhm = rng.uniform(fw_lo, fw_hi, size=total)
+    lives = LayerLives(night.astype(np.int64), window.astype(np.int64), birth, life, peak)
+    return lives, {"x0": x0, "drift_per_s": drift, "fwhm_m": fwhm}
+
+
+def _live_pairs(
+    lives: LayerLives, night_idx: NDArray[np.intp], step_idx: NDArray[np.intp],
+    cadence_s: NDArray[np.float64],
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+    """(profile, layer) pairs of every layer alive at a profile's time, ordered by profile.
+
+    Returns the profile and layer indices, the life envelope sin²(π age / life) and the age in s.
+    """
+    order = np.argsort(lives.night, kind="stable")
+    bounds = np.searchsorted(lives.night[order], np.arange(cadence_s.size + 1))
+    first = np.searchsorted(night_idx, np.arange(cadence_s.size + 1))
+    out_i, out_e, out_env, out_age = [], [], [], []
+    for night in range(cadence_s.size):
+        eps = order[bounds[night]:bounds[night + 1]]
+        rows = np.arange(first[night], first[night + 1])
+        if eps.size == 0 or rows.size == 0:
+            continue
+        t = step_idx[rows] * cadence_s[night]
+        age = t[:, None] - lives.birth_s[eps][None, :]
+        u = age / lives.life_s[eps][None, :]
+        r, e = np.nonzero((u > 0.0) & (u < 1.0))
+        out_i.append(rows[r])
+        out_e.append(eps[e])
+        out_env.append(np.sin(np.pi * u[r, e]) ** 2)
+        out_age.append(age[r, e])
+    if not out_i:
+        empty = np.zeros(0)
+        return empty.astype(np.int64), empty.astype(np.int64), empty, empty
+    return (np.concatenate(out_i).astype(np.int64), np.concatenate(out_e).astype(np.int64),
+            np.concatenate(out_env), np.concatenate(out_age))
+
+
+def _thin_layers(
+    n: int, p_i: NDArray[np.int64], p_e: NDArray[np.int64], win: NDArray[np.int64],
+    pair_j: NDArray[np.float64], pair_h: NDArray[np.float64], pair_fwhm: NDArray[np.float64],
+    j_total: NDArray[np.float64], background_fraction: NDArray[np.float64], lives: LayerLives,
+) -> ThinLayers:
+    """Per-window summaries of the live layers of every profile."""
+    n_win = len(LAYER_WINDOWS_M)
+    cell = p_i * n_win + win
+    size = n * n_win
+    jw = np.bincount(cell, pair_j, minlength=size).reshape(n, n_win)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        hw = np.bincount(cell, pair_j * pair_h, minlength=size).reshape(n, n_win) / jw
+        fw = np.bincount(cell, pair_j * pair_fwhm, minlength=size).reshape(n, n_win) / jw
+    hw[jw <= 0] = np.nan
+    fw[jw <= 0] = np.nan
+    frac = pair_j / j_total[p_i]
+    visible = np.bincount(p_i[frac >= LAYER_VISIBLE_FRACTION], minlength=n)
+    return ThinLayers(heights_m=hw, fwhm_m=fw, fraction=jw / j_total[:, None],
+                      background_fraction=background_fraction, n_layers=visible.astype(np.int64),
+                      lives=lives, pair_profile=p_i, pair_layer=p_e, pair_fraction=frac,
+                      pair_height_m=pair_h)
 
 
 def _check_grid(h: NDArray[np.float64]) -> None:
@@ -442,7 +620,12 @@ def _latent_processes(
     k = sum(sizes)
     tau = np.repeat([lat.tau_s for lat in latents], sizes)
     share = np.repeat([lat.night_share for lat in latents], sizes)
-    night = rng.standard_normal((n_nights, k))
+    # Per-night offsets stratified over the nights (each latent's offsets are one draw from
+    # each of n equal-probability strata, in random order): a database of n nights covers the
+    # climatology evenly, as a campaign spread over all seasons does, and its medians scatter
+    # less about the model's than n independent nights would.
+    strata = rng.permuted(np.tile(np.arange(n_nights), (k, 1)), axis=1).T
+    night = ndtri((strata + rng.uniform(size=(n_nights, k))) / n_nights)
     eps = rng.standard_normal((n_steps, n_nights, k))
     rho = np.exp(-cadence_s[:, None] / tau[None, :])
     kick = np.sqrt(1.0 - rho**2)
@@ -491,11 +674,12 @@ def _gaussian_layers(
 
 
 def _winds(
-    h: NDArray[np.float64], z: dict[str, NDArray[np.float64]], jet_h: NDArray[np.float64]
+    h: NDArray[np.float64], z: dict[str, NDArray[np.float64]], jet_h: NDArray[np.float64],
+    jet_median_m_s: float = WIND_JET_MEDIAN_M_S,
 ) -> NDArray[np.float64]:
     """Bufton wind profile v(h) = v_g + v_j exp(-((h - h_j)/T)²) in m/s, per profile."""
     v_g = WIND_GROUND_MEDIAN_M_S * np.exp(WIND_GROUND_LN_SIGMA * z["wind_g"][:, 0])
-    v_j = WIND_JET_MEDIAN_M_S * np.exp(WIND_JET_LN_SIGMA * z["wind_j"][:, 0])
+    v_j = jet_median_m_s * np.exp(WIND_JET_LN_SIGMA * z["wind_j"][:, 0])
     shape = np.exp(-(((h[None, :] - jet_h[:, None]) / WIND_JET_THICKNESS_M) ** 2))
     return np.asarray(v_g[:, None] + v_j[:, None] * shape)
 
@@ -535,12 +719,17 @@ class CalibrationRow(NamedTuple):
     quantity: str
     target: float | None
     generated: float
+    source: str = ""
+
+
+OSBORN = "Osborn 2018"
+TIPTOP = "TipTop 2016-21"
 
 
 def calibration_report(
     profiles: ProfileSet, layers: ThinLayers | None = None
 ) -> list[CalibrationRow]:
-    """Published Paranal statistics (DESIGN.md section 4) beside those of ``profiles``.
+    """Published Paranal statistics beside those of ``profiles``.
 
     Parameters
     ----------
@@ -560,13 +749,16 @@ def calibration_report(
     par = profiles.parameters()
     j, h = profiles.cn2dh, profiles.heights_m
     rows = [
-        CalibrationRow("median r0 [m]", 0.157, float(np.median(par["r0_m"]))),
-        CalibrationRow("median seeing [arcsec]", 0.64, float(np.median(par["seeing_arcsec"]))),
-        CalibrationRow("median theta0 [arcsec]", 1.75, float(np.median(par["theta0_arcsec"]))),
+        CalibrationRow("median r0 [m]", R0_MEDIAN_M, float(np.median(par["r0_m"])), OSBORN),
+        CalibrationRow("median seeing [arcsec]", 0.64, float(np.median(par["seeing_arcsec"])),
+                       OSBORN),
+        CalibrationRow("median theta0 [arcsec]", THETA0_MEDIAN_ARCSEC,
+                       float(np.median(par["theta0_arcsec"])), OSBORN),
     ]
     tau = par["tau0_ms"].to_numpy()
     if np.isfinite(tau).any():
-        rows.append(CalibrationRow("median tau0 [ms]", 4.18, float(np.nanmedian(tau))))
+        rows.append(CalibrationRow("median tau0 [ms]", TAU0_MEDIAN_MS, float(np.nanmedian(tau)),
+                                   OSBORN))
     for name, col in (("r0 [m]", "r0_m"), ("theta0 [arcsec]", "theta0_arcsec"),
                       ("tau0 [ms]", "tau0_ms")):
         v = par[col].to_numpy()
@@ -577,39 +769,45 @@ def calibration_report(
     f1 = prof.ground_fraction(j, h, 1000.0)
     p1, p50, p99 = np.percentile(f1, [1, 50, 99])
     rows += [
-        CalibrationRow("fraction below 1 km: median", 0.625, float(p50)),
-        CalibrationRow("fraction below 1 km: 1st percentile", 0.13, float(p1)),
-        CalibrationRow("fraction below 1 km: 99th percentile", 0.94, float(p99)),
+        CalibrationRow("fraction below 1 km: per-profile median", 0.625, float(p50), TIPTOP),
+        CalibrationRow("fraction below 1 km: 1st percentile", 0.13, float(p1), TIPTOP),
+        CalibrationRow("fraction below 1 km: 99th percentile", 0.94, float(p99), TIPTOP),
     ]
     low = j[:, h < 1000.0].sum(axis=1)
     rows.append(CalibrationRow("share of the below-1-km turbulence in the lowest bin: median",
-                               0.70, float(np.median(j[:, 0] / low))))
+                               0.70, float(np.median(j[:, 0] / low)), TIPTOP))
+    # Osborn's shares are read off the bin-wise median profile; the Σ J-weighted mean profile
+    # and the per-profile median are other statistics of the same data, reported beside them.
     mean_profile = j.mean(axis=0)
     median_profile = np.median(j, axis=0)
-    for below, target in ((600.0, 0.40), (2000.0, 0.50)):
+    for below, target in MEDIAN_PROFILE_SHARES:
         label = f"fraction below {below / 1000:g} km"
         rows += [
-            CalibrationRow(f"{label}: mean profile", target,
-                           float(prof.ground_fraction(mean_profile, h, below))),
             CalibrationRow(f"{label}: median profile", target,
-                           float(prof.ground_fraction(median_profile, h, below))),
+                           float(prof.ground_fraction(median_profile, h, below)), OSBORN),
+            CalibrationRow(f"{label}: mean profile", None,
+                           float(prof.ground_fraction(mean_profile, h, below))),
             CalibrationRow(f"{label}: per-profile median", None,
                            float(np.median(prof.ground_fraction(j, h, below)))),
         ]
     if layers is not None:
         rows.append(CalibrationRow("background share of the free atmosphere: median", 0.31,
-                                   float(np.median(layers.background_fraction))))
+                                   float(np.median(layers.background_fraction)), TIPTOP))
+        n5, n50, n95 = np.percentile(layers.n_layers, [5, 50, 95])
+        rows += [CalibrationRow(f"layers carrying >= 1 % of Sigma J: {label}", None, float(v))
+                 for label, v in (("5th percentile", n5), ("median", n50),
+                                  ("95th percentile", n95))]
         for i in range(5):
             lo, hi = LAYER_WINDOWS_M[i]
             tag = f"layer {i + 1} ({lo / 1000:g}-{hi / 1000:g} km)"
             frac = layers.fraction[:, i] * 100.0
             rows += [
                 CalibrationRow(f"{tag}: median altitude [km]", PUBLISHED_LAYER_ALTITUDE_KM[i],
-                               float(np.median(layers.heights_m[:, i])) / 1000.0),
+                               float(np.nanmedian(layers.heights_m[:, i])) / 1000.0, TIPTOP),
                 CalibrationRow(f"{tag}: median strength [%]", PUBLISHED_LAYER_MEDIAN_PERCENT[i],
-                               float(np.median(frac))),
+                               float(np.median(frac)), TIPTOP),
                 CalibrationRow(f"{tag}: 95th pct strength [%]", PUBLISHED_LAYER_P95_PERCENT[i],
-                               float(np.percentile(frac, 95))),
+                               float(np.percentile(frac, 95)), TIPTOP),
             ]
     return rows
 
@@ -617,16 +815,19 @@ def calibration_report(
 PUBLISHED_LAYER_ALTITUDE_KM = (1.6, 3.5, 6.9, 13.0, 17.9)
 PUBLISHED_LAYER_MEDIAN_PERCENT = (3.0, 2.4, 3.0, 4.3, 0.4)
 PUBLISHED_LAYER_P95_PERCENT = (26.0, 20.0, 21.0, 21.0, 2.8)
-"""TipTop's statistical model of the 2016-2021 Stereo-SCIDAR data (DESIGN.md section 4)."""
+"""TipTop's statistical model of the 2016-2021 Stereo-SCIDAR data."""
 
 
 def format_calibration_report(rows: list[CalibrationRow]) -> str:
     """The report as an aligned text table: quantity, target, generated, generated/target."""
     width = max(len(r.quantity) for r in rows)
-    lines = [f"{'quantity':<{width}}  {'target':>9}  {'generated':>9}  {'ratio':>6}"]
+    src = max(len("source"), *(len(r.source) for r in rows))
+    lines = [f"{'quantity':<{width}}  {'target':>9}  {'generated':>9}  {'ratio':>6}  "
+             f"{'source':<{src}}"]
     lines.append("-" * len(lines[0]))
     for r in rows:
         target = "-" if r.target is None else f"{r.target:.4g}"
         ratio = "" if r.target is None or r.target == 0 else f"{r.generated / r.target:.3f}"
-        lines.append(f"{r.quantity:<{width}}  {target:>9}  {r.generated:>9.4g}  {ratio:>6}")
+        lines.append(f"{r.quantity:<{width}}  {target:>9}  {r.generated:>9.4g}  {ratio:>6}  "
+                     f"{r.source:<{src}}")
     return "\n".join(lines)

@@ -39,29 +39,30 @@ from tomoscope.atmosphere import generator as gen
 from tomoscope.atmosphere import profile as prof
 from tomoscope.atmosphere.profileset import ProfileSet
 
-TIPTOP_MODEL_VERSION = "1"
+TIPTOP_MODEL_VERSION = "2"
 SOURCE_LABEL = f"synthetic-tiptop v{TIPTOP_MODEL_VERSION}"
 RAD2ARCSEC = 180.0 / np.pi * 3600.0
 
 # --- The joint (r0, θ0) distribution fed to the model (docs/generator.md) ----------------------
-R0_MEDIAN_M = 0.157
-"""Median r0 at 500 nm (Osborn et al. 2018; DESIGN.md section 1)."""
-LN_R0_SIGMA = 0.348
-"""σ of ln r0: 3/5 of the main generator's 0.58 for ln Σ J, from the ESO-258292 seeing quartiles
-(mean r0 0.234 m in Q1, 0.097 m in Q4)."""
-THETA0_MEDIAN_ARCSEC = 2.10
-"""Median θ0 at 500 nm: that of TipTop's own median profile (median bumps, f = 0.625) at the
-median r0, 2.10″. Osborn et al. (2018)'s 1.75″ (2016-2017 data) is out of this model's reach at
-its median ground fraction: fed with a median of 1.75″ it solves for a median f of 0.48 instead
-of the 0.625 of the 2016-2021 data its constants come from (docs/generator.md)."""
-THETA0_R0_SLOPE = 0.30
-"""d ln θ0 / d ln r0: ESO-258292's quartile profiles have θ0 2.80″ at r0 0.234 m (Q1) and
-2.15″ at 0.097 m (Q4), ln(2.80/2.15)/ln(0.234/0.097) = 0.30. Most of the θ0 spread is
-independent of r0 (it is set by the high free atmosphere, not the ground layer)."""
+R0_MEDIAN_M = gen.R0_MEDIAN_M
+"""Median r0 at 500 nm (Osborn et al. 2018)."""
+LN_R0_SIGMA = 0.3442
+"""σ of ln r0: 3/5 of the σ of ln Σ J for which a log-normal Σ J has ESO-258292's ratio of the
+best and worst seeing quartiles' mean Σ J ((0.234 / 0.097)^(5/3) = 4.34); derived in closed form
+by ``tools/calibrate.py`` (:func:`tomoscope.atmosphere.calibration.tiptop_constants`)."""
+THETA0_MEDIAN_ARCSEC = gen.THETA0_MEDIAN_ARCSEC
+"""Median θ0 fed to the model: Osborn et al. (2018)'s 1.75″, first in priority. TipTop's own
+median profile (median bumps, f = 0.625) has 2.10″ at the median r0; fed with 1.75″ the model
+solves for a median ground fraction near 0.48, which is the stronger free atmosphere of
+Osborn's median profile (40 % below 600 m; docs/generator.md)."""
+THETA0_R0_SLOPE = 0.3011
+"""d ln θ0 / d ln r0 between ESO-258292's Q1 and Q4 profiles (θ0 2.81″ at r0 0.234 m, 2.15″ at
+0.097 m), derived by ``tools/calibrate.py``. Most of the θ0 spread is independent of r0 (it is
+set by the high free atmosphere, not the ground layer)."""
 LN_THETA0_SIGMA = 0.25
 """Total σ of ln θ0 (slope part and independent part). TipTop's model at fixed r0 and f spreads
 θ0 by σ_ln = 0.20 from its bump draws alone; 0.25 leaves room for the spread of f and puts the
-95th percentile at 2.10″ · exp(1.645 · 0.25) = 3.2″, below the 4″ of a site without a long
+95th percentile at 1.75″ · exp(1.645 · 0.25) = 2.6″, below the 4″ of a site without a long
 tail. A modelling choice."""
 MAX_TRIES = 100
 """Redraws of the bumps for an (r0, θ0) the model cannot reach (TipTop's ``maxTries``)."""

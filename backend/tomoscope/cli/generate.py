@@ -55,6 +55,9 @@ def register(subparsers: Any) -> None:
                      "tomographic error (reference system, 1/2/4 arcmin)")
     gen.add_argument("--no-errors", action="store_true",
                      help="with --report: leave out the tomographic-error part (no engine run)")
+    gen.add_argument("--calibrate", action="store_true",
+                     help="re-derive every fitted constant of the generators from its published "
+                     "targets and print them beside the shipped values (about a minute)")
     gen.set_defaults(func=_generate)
 
     imp = subparsers.add_parser(
@@ -152,6 +155,8 @@ def _errors(profiles: Any) -> tuple[Any, Any]:
 def _generate(args: argparse.Namespace) -> int:
     if args.no_errors and not args.report:
         raise CLIError("--no-errors: only goes with --report")
+    if args.calibrate:
+        return print_calibration()
     profiles, layers, note = _sample(args)
     if args.report:
         from tomoscope.atmosphere import calibration
@@ -162,16 +167,88 @@ def _generate(args: argparse.Namespace) -> int:
         print(generator.format_calibration_report(rows))
         print()
         print(calibration.format_seeing_quartiles(calibration.seeing_quartiles(profiles)))
+        structure = None
         if not args.no_errors:
             errors, eso = _errors(profiles)
             structure = calibration.error_structure(profiles, errors, REPORT_ASTERISMS_ARCMIN,
                                                     eso35_errors_nm=eso)
             print()
             print(calibration.format_error_structure(structure))
+        if args.model == "paranal":
+            print()
+            print(_side_by_side(args, profiles, structure))
         if args.out is None:
             return 0
     _write(profiles, args.out, args.format)
     return 0
+
+
+def _summary(profiles: Any, structure: Any) -> dict[str, float]:
+    """The statistics the side-by-side comparison of the two generators shows."""
+    import numpy as np
+
+    from tomoscope.atmosphere import calibration
+    from tomoscope.atmosphere import profile as prof
+
+    par = profiles.parameters()
+    h, j = profiles.heights_m, profiles.cn2dh
+    med = np.median(j, axis=0)
+    th = par["theta0_arcsec"].to_numpy()
+    quart = {r.quantity: r for r in calibration.seeing_quartiles(profiles)}
+    out = {
+        "median r0 [m]": float(np.median(par["r0_m"])),
+        "median theta0 [arcsec]": float(np.median(th)),
+        "theta0 95th percentile [arcsec]": float(np.percentile(th, 95)),
+        "median tau0 [ms]": float(np.nanmedian(par["tau0_ms"])),
+        "median profile: fraction below 600 m": float(prof.ground_fraction(med, h, 600.0)),
+        "median profile: fraction below 2 km": float(prof.ground_fraction(med, h, 2000.0)),
+        "fraction below 1 km: per-profile median": float(np.median(
+            prof.ground_fraction(j, h, 1000.0))),
+        "seeing Q4/Q1: share below 1 km": quart["share below 1 km"].generated_ratio,
+        "seeing Q4/Q1: free-atmosphere J": quart["free-atmosphere J [1e-13 m^1/3]"]
+        .generated_ratio,
+        "seeing Q4/Q1: J above 10 km": quart["J above 10 km [1e-13 m^1/3]"].generated_ratio,
+    }
+    if structure is not None:
+        k = structure.asterisms_arcmin.index(structure.asterism_arcmin)
+        q = structure.quartiles_nm[:, k]
+        sp = structure.near_median_spread
+        out.update({
+            f"{structure.asterism_arcmin:g}' error median [nm]": float(q[1]),
+            f"{structure.asterism_arcmin:g}' error IQR / median": float((q[2] - q[0]) / q[1]),
+            "fit ln error: a (ln theta0)": structure.log_fit["a_theta0"],
+            "fit ln error: b (ln r0)": structure.log_fit["b_r0"],
+            "fit ln error: R^2": structure.log_fit["r2"],
+            "Spearman(error, r0)": structure.spearman["r0_m"],
+            "Spearman(error, theta0)": structure.spearman["theta0_arcsec"],
+            "r0, theta0 within ±2 %: profiles": sp["n"],
+            "r0, theta0 within ±2 %: range / median": sp.get("range_over_median", float("nan")),
+        })
+    return out
+
+
+def _side_by_side(args: argparse.Namespace, profiles: Any, structure: Any) -> str:
+    """The Paranal generator beside TipTop's parametric model, same nights and seed."""
+    from tomoscope.atmosphere import calibration, tiptop_model
+
+    try:
+        tip = tiptop_model.tiptop_sample(n_nights=args.nights,
+                                         profiles_per_night=args.profiles_per_night,
+                                         n_profiles=args.profiles, seed=args.seed)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from exc
+    tip_structure = None
+    if structure is not None:
+        errors, eso = _errors(tip.profiles)
+        tip_structure = calibration.error_structure(tip.profiles, errors,
+                                                    REPORT_ASTERISMS_ARCMIN,
+                                                    eso35_errors_nm=eso)
+    a, b = _summary(profiles, structure), _summary(tip.profiles, tip_structure)
+    width = max(len(k) for k in a)
+    head = f"{'generators side by side':<{width}}  {'Paranal':>9}  {'TipTop':>9}"
+    lines = [head, "-" * len(head)]
+    lines += [f"{k:<{width}}  {a[k]:>9.4g}  {b[k]:>9.4g}" for k in a]
+    return "\n".join(lines)
 
 
 def _image_options(args: argparse.Namespace) -> ImageOptions:
@@ -224,3 +301,41 @@ def _import(args: argparse.Namespace) -> int:
     if args.out is not None:
         _write(profiles, args.out, args.format)
     return 0
+
+
+def print_calibration(start: Any = None) -> int:
+    """Re-derive the generators' fitted constants and print them beside the shipped ones."""
+    from tomoscope.atmosphere import calibration, tiptop_model
+
+    def progress(i: int, change: float) -> None:
+        print(f"  iteration {i}: largest change {change:.2e}", file=sys.stderr)
+
+    print(f"Paranal generator v{generator.GENERATOR_VERSION}: fixed-point iteration on "
+          f"{calibration.CAL_NIGHTS} nights x {calibration.CAL_PROFILES_PER_NIGHT} profiles, "
+          f"seed {calibration.CAL_SEED}", file=sys.stderr)
+    fitted, iterations, change = calibration.fit_generator(start, progress)
+    shipped = generator.FITTED
+    print(f"converged in {iterations} iterations (largest change {change:.1e}, tolerance "
+          f"{calibration.TOLERANCE:g})" if change < calibration.TOLERANCE else
+          f"NOT converged after {iterations} iterations (largest change {change:.1e})")
+    print(f"J_TOTAL_MEDIAN = {generator.J_TOTAL_MEDIAN:.6e}  "
+          f"(cn2dh_total_from_r0({generator.R0_MEDIAN_M}))")
+    print(f"J_FA_MEDIAN = {fitted.j_fa_median:.6e}  (quadrature; shipped "
+          f"{generator.J_FA_MEDIAN:.6e})")
+    names = {"f1_median": "F1_MEDIAN", "ln_j_gl_sigma": "LN_J_GL_SIGMA",
+             "ln_j_fa_sigma": "LN_J_FA_SIGMA", "upper_share_median": "UPPER_SHARE_MEDIAN",
+"layer_logw_mu": "LAYER_LOGW_MU", "layer_logw_sigma": "LAYER_LOGW_SIGMA",
+             "wind_jet_median_m_s": "WIND_JET_MEDIAN_M_S"}
+    for field, name in names.items():
+        print(f"{name} = {_fmt(getattr(fitted, field))}  (shipped "
+              f"{_fmt(getattr(shipped, field))})")
+    print("TipTop model:")
+    for name, value in calibration.tiptop_constants().items():
+        print(f"{name} = {value:.4g}  (shipped {getattr(tiptop_model, name):.4g})")
+    return 0
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, tuple):
+        return "(" + ", ".join(f"{x:.4g}" for x in v) + ")"
+    return f"{v:.4g}"
