@@ -38,8 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     if rows.size == 0:
         print(f"--night: {night} is not in the database", file=sys.stderr)
         return 2
-    times = ps.meta["time"].to_numpy()[rows].astype("datetime64[s]")
-    hours = (times - times[0].astype("datetime64[D]")).astype(float) / 3600.0
+    times = ps.meta["time"].str.rstrip("Z").to_numpy()[rows].astype("datetime64[s]")
+    hours = (times - times[0]).astype(float) / 3600.0
     j = ps.cn2dh[rows]
     h_km = ps.heights_m / 1000.0
     dh = float(np.diff(ps.heights_m).mean())
@@ -49,11 +49,12 @@ def main(argv: list[str] | None = None) -> int:
     h_edges = np.concatenate([h_km - dh / 2000.0, [h_km[-1] + dh / 2000.0]])
     h_edges[0] = max(h_edges[0], 0.0)
     positive = j[j > 0]
-    norm = LogNorm(vmin=max(positive.min(), np.percentile(positive, 1)), vmax=positive.max())
+    norm = LogNorm(vmin=np.percentile(positive, 5), vmax=positive.max())
     mesh = ax.pcolormesh(t_edges, h_edges, np.where(j > 0, j, np.nan).T, norm=norm,
                          cmap="viridis", shading="flat")
     fig.colorbar(mesh, ax=ax, label=r"$C_n^2\,\mathrm{d}h$ per 250 m bin [m$^{1/3}$]")
-    ax.set_xlabel("time [h UTC from midnight of the night's date]")
+    start = str(times[0])[:16].replace("T", " ")
+    ax.set_xlabel(f"time since the first profile [h] (first profile {start} UTC)")
     ax.set_ylabel("altitude above the telescope [km]")
     ax.set_title(f"Default database, night {night}: {rows.size} profiles "
                  f"({ps.meta['source'].iloc[rows[0]]})")

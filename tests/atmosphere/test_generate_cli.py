@@ -57,15 +57,26 @@ def _sections(text: str) -> list[list[str]]:
 def test_generate_report_is_an_aligned_table(capsys: pytest.CaptureFixture[str]) -> None:
     assert run(["generate", "--nights", "5", "--profiles", "400", "--report", "--no-errors"]) == 0
     sections = _sections(capsys.readouterr().out)
-    assert len(sections) == 2  # no error section without the engine
+    assert len(sections) == 3  # no error section without the engine
     lines = sections[0]
     assert lines[0].startswith("400 profiles, 5 nights")
     table = lines[1:]
-    assert table[0].split() == ["quantity", "target", "generated", "ratio"]
+    assert table[0].split() == ["quantity", "target", "generated", "ratio", "source"]
     assert len({len(line) for line in table}) == 1
     r0 = next(line for line in table if line.startswith("median r0 [m]"))
     assert r0.split()[3] == "0.157"
     assert any(line.startswith("layer 4 (10-17 km): median altitude") for line in table)
+    # the two generators side by side, each column from its own generator's profiles
+    from tomoscope.atmosphere.tiptop_model import generate_tiptop
+
+    side = sections[2]
+    assert side[0].split()[-2:] == ["Paranal", "TipTop"]
+    assert len({len(line) for line in side}) == 1
+    row = next(line for line in side if line.startswith("median theta0 [arcsec]")).split()
+    for value, ps in zip(row[-2:], (generate_paranal(n_nights=5, n_profiles=400),
+                                    generate_tiptop(n_nights=5, n_profiles=400)), strict=True):
+        assert float(value) == pytest.approx(np.median(ps.parameters()["theta0_arcsec"]),
+                                             rel=1e-3)
 
 
 def test_generate_report_seeing_quartiles_beside_eso(capsys: pytest.CaptureFixture[str]) -> None:

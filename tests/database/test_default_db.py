@@ -118,9 +118,15 @@ def test_r0_tells_about_the_error_beyond_theta0(default_db) -> None:
     assert -5.0 / 6.0 < fit["a_theta0"] + fit["b_r0"] < 0.0
 
 
-def test_averaged_eso_profile_is_pessimistic(default_db) -> None:
-    # Farley et al. 2019: the ESO 35-layer median profile (an average of many measurements)
-    # gives a tomographic error above the median of single profiles.
-    eso = next(c for c in default_db.comparisons if c.name == "eso35-median")
-    median = np.median(default_db.errors.total_nm, axis=0)
-    assert np.all(eso.errors.total_nm[0] > median)
+def test_averaged_profiles_are_pessimistic(default_db) -> None:
+    # Farley et al. 2019: averaging profiles spreads their layers out, and spread-out turbulence
+    # is reconstructed worse: the mean of the 50 profiles nearest the joint median of r0, θ0 and
+    # error gives a larger error than the median of their own errors, at every asterism.
+    from tomoscope.analysis.averaging import averaging_study
+
+    par = default_db.parameters
+    for k, ast in enumerate(default_db.asterisms_arcmin):
+        study = averaging_study(default_db.profiles.heights_m, default_db.profiles.cn2dh,
+                                default_db.errors.total_nm[:, k], float(ast), par["r0_m"],
+                                par["theta0_arcsec"], system=default_db.system)
+        assert study.stats["mean"]["error_nm"][-1] > 1.02 * study.member_median_error_nm[-1]

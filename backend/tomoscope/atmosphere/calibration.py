@@ -286,10 +286,12 @@ CAL_SEED = 11
 SPREAD_SAMPLES = 200_000
 SPREAD_SEED = 1
 MAX_ITERATIONS = 60
-SIGMA_FLOOR = 0.05
-TOLERANCE = 2e-3
-"""Largest relative change of a fitted constant (absolute, in logit units, for shares) at which
-the fixed-point iteration has converged."""
+SIGMA_RANGE = (0.05, 2.5)
+TOLERANCE = {"median": 0.005, "share": 0.005, "layer": 0.04}
+"""Convergence: every fitted statistic of the calibration sample within its tolerance of its
+target (relative for the medians of r0, θ0, τ0 and for the layer strengths, absolute for the
+median-profile share below 600 m). A layer's 95th percentile is not asked for where its σ sits at
+an end of SIGMA_RANGE (the target is out of the model's reach)."""
 
 
 @dataclass(frozen=True)
@@ -365,6 +367,8 @@ class SampleStatistics:
     total_ratio: float
     layer_median: NDArray[np.float64]
     layer_p95: NDArray[np.float64]
+    """Median and 95th percentile of each window's strength as a fraction of the profile's
+    free atmosphere (Σ J at and above 1 km)."""
 
 
 def sample_statistics(sample: Any) -> SampleStatistics:
@@ -379,7 +383,7 @@ def sample_statistics(sample: Any) -> SampleStatistics:
     total = j.sum(axis=1)
     t, f, hi = _quartile_ratios(total, j[:, h >= GROUND_BOUNDARY_M].sum(axis=1),
                                 j[:, h >= HIGH_ALTITUDE_M].sum(axis=1))
-    frac = sample.layers.fraction
+    frac = sample.layers.fraction / (1.0 - prof.ground_fraction(j, h, GROUND_BOUNDARY_M))[:, None]
     return SampleStatistics(
         float(np.median(par["r0_m"])), float(np.median(par["theta0_arcsec"])),
         float(np.nanmedian(par["tau0_ms"])), shares, hi, f, t,
@@ -400,14 +404,14 @@ def _step(c: Any, s: SampleStatistics, eso: EsoTargets) -> Any:
     # θ0 falls as the upper share grows (θ0 ∝ (Σ J h^(5/3))^(-3/5)).
     up = float(expit(logit(c.upper_share_median)
                      + 3.0 * (np.log(s.theta0_arcsec) - np.log(gen.THETA0_MEDIAN_ARCSEC))))
-    t_med = np.asarray(gen.PUBLISHED_LAYER_MEDIAN_PERCENT) / 100.0
-    t_p95 = np.asarray(gen.PUBLISHED_LAYER_P95_PERCENT) / 100.0
+    t_med, t_p95 = gen.layer_targets_of_free_atmosphere()
     mu = np.asarray(c.layer_logw_mu) + np.log(t_med / s.layer_median)
     sigma = np.asarray(c.layer_logw_sigma) * (np.log(t_p95 / t_med)
                                               / np.log(s.layer_p95 / s.layer_median))
-    # the layers' lives and the compositions spread the strengths by themselves: a σ below
-    # SIGMA_FLOOR means the target spread is out of reach, and the fit stops there
-    sigma = np.maximum(sigma, SIGMA_FLOOR)
+    # The layers' lives and the compositions spread the strengths by themselves, and a window
+    # cannot hold more than its part of the free atmosphere: a σ at SIGMA_RANGE's ends means
+    # the target spread is out of reach, and the fit stops there.
+    sigma = np.clip(sigma, *SIGMA_RANGE)
     # τ0 = 0.314 r0 / v̄: slower jets, longer τ0 (the ground wind dilutes the effect).
     jet = c.wind_jet_median_m_s * float((s.tau0_ms / gen.TAU0_MEDIAN_MS) ** 1.5)
     return replace(c, f1_median=f1, ln_j_gl_sigma=sg, ln_j_fa_sigma=sf, upper_share_median=up,
@@ -416,22 +420,33 @@ def _step(c: Any, s: SampleStatistics, eso: EsoTargets) -> Any:
                    layer_logw_sigma=tuple(float(v) for v in sigma), wind_jet_median_m_s=jet)
 
 
-def constants_change(a: Any, b: Any) -> float:
-    """Largest change between two sets of fitted constants (shares in logit units, spreads and
-    scales relative, correlations absolute, ln-weights absolute)."""
-    from scipy.special import logit
+def misfits(c: Any, s: SampleStatistics) -> dict[str, float]:
+    """Misfit of every fitted statistic of a calibration sample, in units of its tolerance
+    (≤ 1: met). The spreads are solved exactly for each f1 and are not listed."""
+    from tomoscope.atmosphere import generator as gen
 
-    d = [abs(logit(a.f1_median) - logit(b.f1_median)),
-         abs(logit(a.upper_share_median) - logit(b.upper_share_median))]
-    for name in ("ln_j_gl_sigma", "ln_j_fa_sigma", "wind_jet_median_m_s"):
-        d.append(abs(getattr(a, name) / getattr(b, name) - 1.0))
-    d += list(np.abs(np.subtract(a.layer_logw_mu, b.layer_logw_mu)))
-    d += list(np.abs(np.divide(a.layer_logw_sigma, b.layer_logw_sigma) - 1.0))
-    return float(max(d))
+    t_med, t_p95 = gen.layer_targets_of_free_atmosphere()
+    out = {
+        "median r0": abs(s.r0_m / gen.R0_MEDIAN_M - 1.0) / TOLERANCE["median"],
+        "median theta0": abs(s.theta0_arcsec / gen.THETA0_MEDIAN_ARCSEC - 1.0)
+        / TOLERANCE["median"],
+        "median tau0": abs(s.tau0_ms / gen.TAU0_MEDIAN_MS - 1.0) / TOLERANCE["median"],
+        "median-profile share below 600 m": abs(s.median_profile_shares[0]
+                                                - gen.MEDIAN_PROFILE_SHARES[0][1])
+        / TOLERANCE["share"],
+    }
+    lo, hi = SIGMA_RANGE
+    for i in range(t_med.size):
+        out[f"layer {i + 1} median"] = abs(s.layer_median[i] / t_med[i] - 1.0) / TOLERANCE["layer"]
+        if lo < c.layer_logw_sigma[i] < hi:
+            out[f"layer {i + 1} 95th percentile"] = (abs(s.layer_p95[i] / t_p95[i] - 1.0)
+                                                     / TOLERANCE["layer"])
+    return out
 
 
 def calibration_step(c: Any) -> tuple[Any, SampleStatistics]:
-    """Generate the calibration sample with constants ``c``; return the updated constants."""
+    """Generate the calibration sample with constants ``c``; return the updated constants and
+    the sample's statistics."""
     from tomoscope.atmosphere import generator as gen
 
     sample = gen.paranal_sample(n_nights=CAL_NIGHTS, profiles_per_night=CAL_PROFILES_PER_NIGHT,
@@ -443,22 +458,24 @@ def calibration_step(c: Any) -> tuple[Any, SampleStatistics]:
 def fit_generator(start: Any = None, progress: Any = None) -> tuple[Any, int, float]:
     """Fixed-point iteration of the Paranal generator's fitted constants.
 
-    Returns the constants, the number of iterations and the last change; starts from the
-    shipped constants unless ``start`` is given. ``progress(i, change)`` is called per step.
+    Starts from the shipped constants unless ``start`` is given and stops at the first
+    constants whose calibration sample meets every target (:func:`misfits` ≤ 1). Returns
+    those constants, the number of samples drawn and their largest misfit;
+    ``progress(i, misfit)`` is called per sample.
     """
     from tomoscope.atmosphere import generator as gen
 
     c = gen.FITTED if start is None else start
-    change = np.inf
+    worst = np.inf
     for i in range(1, MAX_ITERATIONS + 1):
-        new, _ = calibration_step(c)
-        change = constants_change(new, c)
-        c = new
+        new, stats_ = calibration_step(c)
+        worst = max(misfits(c, stats_).values())
         if progress is not None:
-            progress(i, change)
-        if change < TOLERANCE:
-            return c, i, change
-    return c, MAX_ITERATIONS, change
+            progress(i, worst)
+        if worst <= 1.0:
+            return c, i, worst
+        c = new
+    return c, MAX_ITERATIONS, worst
 
 
 def tiptop_constants() -> dict[str, float]:

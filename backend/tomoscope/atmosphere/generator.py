@@ -77,11 +77,11 @@ RHO_GL_FA = 0.5
 two nearly independent (0.07 in generator v2) the seeing is mostly the ground layer and r0 tells
 little about the free atmosphere beyond θ0. A modelling choice (the scan is in docs/generator.md);
 the two spreads are then fitted to ESO-258292's seeing-quartile ratios."""
-F1_MEDIAN = 0.37651
+F1_MEDIAN = 0.31123
 """Median of the fraction below 1 km; fitted so that the bin-wise median profile has 40 % of its
 Σ J below 600 m (Osborn et al. 2018; tools/calibrate.py)."""
-LN_J_GL_SIGMA = 0.91499
-LN_J_FA_SIGMA = 0.47566
+LN_J_GL_SIGMA = 1.00179
+LN_J_FA_SIGMA = 0.46482
 """σ of ln J_gl and ln J_fa, fitted (with RHO_GL_FA and F1_MEDIAN) so that the seeing quartiles
 of the two log-normals have ESO-258292's Q4/Q1 ratios: Σ J 4.34×, free atmosphere 2.81×."""
 GL_FAST_SHARE = 0.3
@@ -120,12 +120,13 @@ LAYER_OCCUPANCY = 2.0
 """Mean number of live layers per window at any time; layers are born at random (Poisson)
 times at the rate that gives it, so the number of layers varies from profile to profile and
 night to night (a window is empty e^-2 = 14 % of the time). A modelling choice."""
-LAYER_LOGW_MU = (-4.2801, -4.3402, -4.8570, -4.3314, -6.5753)
-LAYER_LOGW_SIGMA = (1.6877, 1.3454, 1.5879, 1.0155, 0.37620)
+LAYER_LOGW_MU = (-3.7172, -3.6259, -1.7405, -1.3636, -2.6438)
+LAYER_LOGW_SIGMA = (2.5, 1.9447, 2.5, 2.5, 0.05)
 """ln of a layer's peak weight in the composition of its part of the free atmosphere; fitted
 (tools/calibrate.py) so that the strength of each window (the sum of its live layers) as a
-fraction of Σ J has TipTop's medians (3.0, 2.4, 3.0, 4.3, 0.4 %) and 95th percentiles
-(26, 20, 21, 21, 2.8 %)."""
+fraction of the free atmosphere has TipTop's medians and 95th percentiles (3.0, 2.4, 3.0, 4.3,
+0.4 % and 26, 20, 21, 21, 2.8 % of Σ J at TipTop's median ground fraction 0.625, i.e. 8.0, 6.4,
+8.0, 11.5, 1.1 % and 69, 53, 56, 56, 7.5 % of the free atmosphere)."""
 LAYER_VISIBLE_FRACTION = 0.01
 """A layer carrying at least 1 % of Σ J is counted as present (``ThinLayers.n_layers``)."""
 BACKGROUND_LOGW_MU = (-2.3, -3.768)
@@ -135,7 +136,7 @@ composition) and of its tropopause bump (in the upper one): the reference weight
 compositions, against which the layer weights are fitted."""
 UPPER_LAYERS = (2, 3, 4)
 """Thin-layer windows (0-based) in the upper part of the free atmosphere: 5-10, 10-17, 17-25 km."""
-UPPER_SHARE_MEDIAN = 0.39759
+UPPER_SHARE_MEDIAN = 0.35883
 """Median share of J_fa in the upper part (layers 3-5 and the tropopause bump), logit-normal;
 fitted to the median θ0 of 1.75″ (Osborn et al. 2018)."""
 UPPER_SHARE_LOGIT_SIGMA = 0.6
@@ -157,7 +158,7 @@ BG_TROPOPAUSE_WIDTH_M = 3000.0
 # Winds: Bufton (1973, Appl. Opt. 12, 1785) profile v(h) = v_g + v_j exp(-((h - h_j)/T)²).
 WIND_GROUND_MEDIAN_M_S = 6.0
 WIND_GROUND_LN_SIGMA = 0.4
-WIND_JET_MEDIAN_M_S = 19.585
+WIND_JET_MEDIAN_M_S = 22.210
 """Jet-stream peak speed: fitted to the median τ0 of 4.18 ms (Osborn et al. 2018)."""
 WIND_JET_LN_SIGMA = 0.35
 WIND_JET_ALTITUDE_M = 12000.0
@@ -797,17 +798,21 @@ def calibration_report(
         rows += [CalibrationRow(f"layers carrying >= 1 % of Sigma J: {label}", None, float(v))
                  for label, v in (("5th percentile", n5), ("median", n50),
                                   ("95th percentile", n95))]
+        t_med, t_p95 = layer_targets_of_free_atmosphere()
+        free = 1.0 - f1
         for i in range(5):
             lo, hi = LAYER_WINDOWS_M[i]
             tag = f"layer {i + 1} ({lo / 1000:g}-{hi / 1000:g} km)"
-            frac = layers.fraction[:, i] * 100.0
+            frac = layers.fraction[:, i] / free * 100.0
             rows += [
                 CalibrationRow(f"{tag}: median altitude [km]", PUBLISHED_LAYER_ALTITUDE_KM[i],
                                float(np.nanmedian(layers.heights_m[:, i])) / 1000.0, TIPTOP),
-                CalibrationRow(f"{tag}: median strength [%]", PUBLISHED_LAYER_MEDIAN_PERCENT[i],
+                CalibrationRow(f"{tag}: median strength [% of FA]", 100.0 * t_med[i],
                                float(np.median(frac)), TIPTOP),
-                CalibrationRow(f"{tag}: 95th pct strength [%]", PUBLISHED_LAYER_P95_PERCENT[i],
+                CalibrationRow(f"{tag}: 95th pct strength [% of FA]", 100.0 * t_p95[i],
                                float(np.percentile(frac, 95)), TIPTOP),
+                CalibrationRow(f"{tag}: median strength [% of Sigma J]", None,
+                               float(np.median(layers.fraction[:, i] * 100.0))),
             ]
     return rows
 
@@ -815,7 +820,20 @@ def calibration_report(
 PUBLISHED_LAYER_ALTITUDE_KM = (1.6, 3.5, 6.9, 13.0, 17.9)
 PUBLISHED_LAYER_MEDIAN_PERCENT = (3.0, 2.4, 3.0, 4.3, 0.4)
 PUBLISHED_LAYER_P95_PERCENT = (26.0, 20.0, 21.0, 21.0, 2.8)
-"""TipTop's statistical model of the 2016-2021 Stereo-SCIDAR data."""
+"""TipTop's statistical model of the 2016-2021 Stereo-SCIDAR data, in % of Σ J at its median
+ground fraction TIPTOP_F1_MEDIAN."""
+TIPTOP_F1_MEDIAN = 0.625
+"""The median fraction below 1 km at which TipTop's layer strengths are quoted. In TipTop's model
+the layers share a fixed part of the free atmosphere (its background carries 31 % of it), so the
+statistic that carries over to a stronger free atmosphere is the strength as a fraction of the
+free atmosphere: the published % of Σ J divided by 1 - 0.625."""
+
+
+def layer_targets_of_free_atmosphere() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """TipTop's layer medians and 95th percentiles as fractions of the free atmosphere."""
+    scale = 100.0 * (1.0 - TIPTOP_F1_MEDIAN)
+    return (np.asarray(PUBLISHED_LAYER_MEDIAN_PERCENT) / scale,
+            np.asarray(PUBLISHED_LAYER_P95_PERCENT) / scale)
 
 
 def format_calibration_report(rows: list[CalibrationRow]) -> str:

@@ -307,17 +307,17 @@ def print_calibration(start: Any = None) -> int:
     """Re-derive the generators' fitted constants and print them beside the shipped ones."""
     from tomoscope.atmosphere import calibration, tiptop_model
 
-    def progress(i: int, change: float) -> None:
-        print(f"  iteration {i}: largest change {change:.2e}", file=sys.stderr)
+    def progress(i: int, misfit: float) -> None:
+        print(f"  sample {i}: largest misfit {misfit:.2f} tolerances", file=sys.stderr)
 
     print(f"Paranal generator v{generator.GENERATOR_VERSION}: fixed-point iteration on "
           f"{calibration.CAL_NIGHTS} nights x {calibration.CAL_PROFILES_PER_NIGHT} profiles, "
           f"seed {calibration.CAL_SEED}", file=sys.stderr)
-    fitted, iterations, change = calibration.fit_generator(start, progress)
+    fitted, iterations, misfit = calibration.fit_generator(start, progress)
     shipped = generator.FITTED
-    print(f"converged in {iterations} iterations (largest change {change:.1e}, tolerance "
-          f"{calibration.TOLERANCE:g})" if change < calibration.TOLERANCE else
-          f"NOT converged after {iterations} iterations (largest change {change:.1e})")
+    print(f"every target met after {iterations} calibration samples (largest misfit "
+          f"{misfit:.2f} of its tolerance)" if misfit <= 1.0 else
+          f"NOT converged after {iterations} samples (largest misfit {misfit:.2f})")
     print(f"J_TOTAL_MEDIAN = {generator.J_TOTAL_MEDIAN:.6e}  "
           f"(cn2dh_total_from_r0({generator.R0_MEDIAN_M}))")
     print(f"J_FA_MEDIAN = {fitted.j_fa_median:.6e}  (quadrature; shipped "
