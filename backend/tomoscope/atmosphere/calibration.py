@@ -309,7 +309,7 @@ def eso_quartile_targets() -> EsoTargets:
     """Q4/Q1 of Σ J, of J at and above 1 km and of J above 10 km, and Q1/Q4 r0 and θ0."""
     q1, q4 = reference_profile(ESO35_NAMES[1]), reference_profile(ESO35_NAMES[4])
 
-    def parts(p: ProfileSet) -> tuple[float, float, float]:
+    def parts(p: Any) -> tuple[float, float, float]:
         h, j = p.heights_m, p.cn2dh.ravel()
         return float(j.sum()), float(j[h >= GROUND_BOUNDARY_M].sum()), \
             float(j[h >= HIGH_ALTITUDE_M].sum())
