@@ -643,11 +643,6 @@ def _latent_processes(
     return out
 
 
-def _equicorrelated_cholesky(n: int, rho: float) -> NDArray[np.float64]:
-    c = np.full((n, n), rho) + (1.0 - rho) * np.eye(n)
-    return np.asarray(np.linalg.cholesky(c), dtype=np.float64)
-
-
 def _bin_edges(h: NDArray[np.float64]) -> NDArray[np.float64]:
     """Edges of the bins centred on the grid altitudes (half spacing beyond the ends)."""
     mid = 0.5 * (h[1:] + h[:-1])
