@@ -206,3 +206,17 @@ def test_registered_in_the_tomoscope_command(capsys: pytest.CaptureFixture[str])
     with pytest.raises(SystemExit):
         parser.parse_args(["generate", "--help"])
     assert "--report" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_generate_calibrate_prints_the_shipped_constants(capsys: pytest.CaptureFixture[str]
+                                                         ) -> None:
+    # The full calibration from the shipped constants: every target met on the first sample,
+    # and every printed constant is the shipped one.
+    assert run(["generate", "--calibrate"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("every target met after 1 calibration samples")
+    pairs = [line.split("  (shipped ") for line in lines if "(shipped " in line]
+    assert len(pairs) == 10  # 7 Paranal constants, 3 of TipTop's law
+    for fitted, shipped in pairs:
+        assert fitted.split(" = ")[1] == shipped.removesuffix(")"), fitted
