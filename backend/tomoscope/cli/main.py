@@ -54,6 +54,7 @@ SUMMARIES = {
     "table": "print the comparison table (database quartiles and comparison sets)",
     "report": "write a self-contained HTML report of all analyses",
     "warm-up": "compile the engine's kernels into numba's on-disk cache (run once after install)",
+    "tiptop": "TipTop's full error budget, Strehl and PSF of a profile (the 'tiptop' extra)",
 }
 """The one-line help of each command, for the command list of ``tomoscope --help``."""
 
