@@ -8,7 +8,7 @@ import { ApiError, adaptComparisons, adaptTable, request } from "./api.js";
 import { runJob } from "./jobs.js";
 import { setMarker } from "./marker.js";
 import {
-  COLOURS, DENSITY_PARAMS, densityFigure, exportFigure, fmt, histogramFigure, percentileFigure, profileFigure,
+  COLOURS, DENSITY_PARAMS, STREHL_NOTE, densityFigure, exportFigure, fmt, histogramFigure, percentileFigure, profileFigure, relabel,
 } from "./plots.js";
 import { formatHash, parseHash } from "./state.js";
 import { BANDS, inUnits, percentileRanks } from "./stats.js";
@@ -105,7 +105,12 @@ function plotConfig() {
 async function draw(div, fig) {
   div.classList.toggle("gl-under", Boolean(fig.meta?.gl));
   await Plotly.react(div, fig.data, fig.layout, plotConfig());
+  // a graph drawn while its card was laid out at another width (the number of cards changed
+  // with the system) takes the card's width now, not the stale one plotly measured
+  const svg = div.querySelector(".main-svg");
+  if (svg && Math.abs(svg.getBoundingClientRect().width - div.clientWidth) > 2) await Plotly.Plots.resize(div);
   div._meta = fig.meta;
+  div._fig = fig;
   div.dataset.drawn = "true";
   div.closest(".card")?.classList.remove("loading");
 }
@@ -460,6 +465,9 @@ async function renderHistograms() {
     cards.push(card);
   });
   while (holder.children.length > t.asterisms.length) holder.lastElementChild.remove();
+  const strehl = $("#strehl-note");
+  strehl.hidden = !(app.state.units in BANDS);
+  strehl.textContent = STREHL_NOTE;
   // The log-normal fits come after the first paint; the bars do not wait for them.
   const fits = app.firstPaintDone ? await distributions(b).catch(() => null) : null;
   await Promise.all(cards.map((card, k) => {
@@ -493,6 +501,7 @@ async function renderDensity() {
   div.dataset.kind = "density";
   const par = DENSITY_PARAMS[s.x];
   $("#density-title").textContent = `Error vs ${{ r0: "r0", theta0: "θ0", heff: "h̄", gl: "ground fraction" }[s.x]}`;
+  $("#density-title").title = $("#density-title").textContent;
   const [w, h] = size(div);
   const key = JSON.stringify([b.key, k, s.x, s.units, w, h]);
   await part(div, key, async () => {
@@ -575,8 +584,24 @@ function selectedSpec(div) {
 function placeMarkers() {
   for (const div of document.querySelectorAll("#view-distributions .plot[data-drawn], #plot-cumulative[data-drawn]")) {
     if (div.dataset.kind === "profile" || div.dataset.kind === "explain") continue;
-    setMarker(div, selectedSpec(div));
+    const spec = selectedSpec(div);
+    if (div.dataset.kind === "density") keepLabelsClear(div, spec);
+    setMarker(div, spec);
   }
+}
+
+/**
+ * The density's labels placed again clear of the selected profile's ring (only the annotations
+ * are redrawn, not the points), or back where they were drawn when nothing is selected.
+ */
+function keepLabelsClear(div, spec) {
+  const fig = div._fig;
+  if (!fig?.meta?.labels) return;
+  const key = JSON.stringify([app.drawn.get(div.id), spec?.x, spec?.y]);
+  if (div._labelKey === key) return;
+  div._labelKey = key;
+  const annotations = relabel(fig, spec) ?? fig.meta.labels.annotations;
+  Plotly.relayout(div, { annotations });
 }
 
 async function profileDetail(dbId, id) {

@@ -45,8 +45,15 @@ export function shortName(name) {
 
 /** Axis title of an error axis in the units shown. */
 export function errorAxisTitle(units, what = "total tomographic error") {
-  return units in BANDS ? `Strehl ratio in ${units} (${BANDS[units] / 1000} µm, Maréchal)` : `${what} (nm)`;
+  // The Strehl ratio of the tomographic error alone (Maréchal): short enough for a narrow card;
+  // STREHL_NOTE says what it leaves out.
+  return units in BANDS ? `Strehl in ${units}, tomography only` : `${what} (nm)`;
 }
+
+/** What a Strehl ratio of this dashboard is, and the error-budget terms it leaves out. */
+export const STREHL_NOTE = "Strehl ratios are exp(−(2π σ/λ)²) (Maréchal) of the tomographic error σ alone "
+  + "(its WFS-noise propagation included); fitting, aliasing, temporal (servo-lag) and the other "
+  + "terms of an AO error budget are not in it, so a real system's Strehl is lower.";
 
 /**
  * Layout of a plot whose points are WebGL (scattergl) drawn *under* its SVG layers: plotly puts
@@ -195,7 +202,6 @@ export function histogramFigure(t, k, comparisons, opt) {
   const lanes = laneLabels(items, LABEL_SIZE);
   const nLanes = labels.length ? Math.max(...lanes) + 1 : 0;
   layout.margin = { ...m, t: 8 + nLanes * LANE_PX };
-  const plotH = Math.max(40, (opt.height || 300) - layout.margin.t - layout.margin.b);
   labels.forEach((l, i) => {
     const lift = lanes[i] * LANE_PX;
     layout.annotations.push({
@@ -204,8 +210,12 @@ export function histogramFigure(t, k, comparisons, opt) {
       captureevents: false, name: `label:${l.text}`,
     });
     if (lift > 0) {
-      // the line carried up to its label
-      layout.shapes.push({ type: "line", xref: "x", yref: "paper", x0: l.x, x1: l.x, y0: 1, y1: 1 + (lift + 2) / plotH, line: { color: COLOURS[l.kind], width: 1 }, layer: "above" });
+      // the line carried up to its label: sized in pixels above the plot's top, so that it ends
+      // at the label's foot at any figure size (an exported PNG is taller than the card)
+      layout.shapes.push({
+        type: "line", xref: "x", yref: "paper", ysizemode: "pixel", yanchor: 1, x0: l.x, x1: l.x, y0: 0, y1: lift,
+        line: { color: COLOURS[l.kind], width: 1 }, layer: "above", name: `leader:${l.text}`,
+      });
     }
   });
   layout.xaxis = { title: { text: errorAxisTitle(units), standoff: 4 }, zeroline: false, range };
@@ -263,7 +273,16 @@ export function densityFigure(t, k, comparisons, dens, opt) {
     hovertemplate: `%{hovertext}<br>${par.title.split(" (")[0]} %{x:${par.fmt}} ${par.unit}<br>%{y:${fy}}<extra></extra>`,
   }];
   const layout = baseLayout();
-  layout.margin = { ...layout.margin, t: 12 };
+  // the key of the marker shapes at the foot of the figure, clear of the x-axis title
+  layout.showlegend = true;
+  // (three entries a row; the rows are counted below, before the plot area is known)
+  const nKeys = 2 + (dens ? 2 : 0) + new Set(comparisons.map((c) => c.kind)).size;
+  const keyRows = Math.ceil(nKeys / 3);
+  layout.legend = {
+    orientation: "h", yref: "container", y: 0, yanchor: "bottom", x: 0, font: { size: 10 },
+    entrywidth: 0.33, entrywidthmode: "fraction", tracegroupgap: 0,
+  };
+  layout.margin = { ...layout.margin, t: 12, b: 52 + keyRows * 19 };
   const comps = comparisons.map((c) => ({ c, x: c[par.column] * par.scale, y: inUnits(c.total[k], units) }))
     .filter((p) => Number.isFinite(p.x) && Number.isFinite(p.y));
   const [xlo, xhi] = minMax([...x, ...comps.map((p) => p.x)]);
@@ -291,12 +310,18 @@ export function densityFigure(t, k, comparisons, dens, opt) {
       const [wdt, dash] = styles[f] ?? [1.3, "solid"];
       data.push({
         type: "scatter", mode: "lines", name: `${pct} % of profiles (highest density)`, legendgroup: "contours",
-        x: line.x, y: ly, line: { color: "#222", width: wdt, dash }, hoverinfo: "skip",
+        x: line.x, y: ly, line: { color: "#222", width: wdt, dash }, hoverinfo: "skip", showlegend: false,
       });
       // label at the line's rightmost point
       let best = -1;
       line.x.forEach((v, i) => { if (v !== null && (best < 0 || v > line.x[best])) best = i; });
       if (best >= 0) contourLabels.push({ x: line.x[best], y: ly[best], text: `${pct} %` });
+    }
+    // one key entry for the three contours (their labels tell them apart)
+    const firstContour = data.findIndex((tr) => tr.legendgroup === "contours");
+    if (firstContour > 0) {
+      data[firstContour].showlegend = true;
+      data[firstContour].name = "contours: 25, 50, 75 % of profiles";
     }
     data.push({
       type: "scatter", mode: "markers", name: "database medians", x: [dens.x_median * par.scale], y: [inUnits(dens.y_median_nm, units)],
@@ -328,12 +353,53 @@ export function densityFigure(t, k, comparisons, dens, opt) {
       for (const p of pts) avoid.push({ x0: map.px(p.x) - 5, y0: map.py(p.y) - 5, x1: map.px(p.x) + 5, y1: map.py(p.y) + 5 });
     }
   }
+  if (opt.colourScale && dens) {
+    // the API's smoothed density as a colour scale: each point coloured by the density of its cell
+    const ix = (v) => binIndex(dens.x_edges, v / par.scale);
+    const iy = (v) => binIndex(dens.y_edges_nm, v);
+    data[0].marker = {
+      ...data[0].marker, opacity: 0.8, size: 5,
+      color: x.map((xv, i) => { const a = ix(xv); const b = iy(t.total[k][i]); return a < 0 || b < 0 ? 0 : dens.density[a][b]; }),
+      colorscale: "Viridis", showscale: true,
+      colorbar: { title: { text: "smoothed density<br>(profiles per bin)", side: "right" }, thickness: 12, len: 0.9 },
+    };
+    layout.margin.r = 90;
+  }
   // the contour labels first: nearest their line's right end
   const contourAnchors = contourLabels.map((l) => ({ ...l, px: map.px(l.x), py: map.py(l.y), colour: "#222" }));
-  layout.annotations.push(...labelAnnotations([...contourAnchors, ...anchors], w, h, avoid));
+  const labelled = [...contourAnchors, ...anchors];
+  layout.annotations.push(...labelAnnotations(labelled, w, h, avoid));
   layout.xaxis = { title: { text: par.title, standoff: 4 }, zeroline: false, range: xr };
   layout.yaxis = { title: { text: errorAxisTitle(units) }, zeroline: false, range: yr };
-  return { data, layout: glUnder(layout, opt.gl), meta: { kind: "density", k, x: par, gl: Boolean(opt.gl) } };
+  // what relabel() needs to place the labels again clear of the selected profile's ring
+  const labels = { anchors: labelled, w, h, avoid, xr, yr, annotations: JSON.parse(JSON.stringify(layout.annotations)) };
+  return { data, layout: glUnder(layout, opt.gl), meta: { kind: "density", k, x: par, gl: Boolean(opt.gl), labels } };
+}
+
+function binIndex(edges, v) {
+  if (!(v >= edges[0] && v <= edges[edges.length - 1])) return -1;
+  let lo = 0;
+  let hi = edges.length - 1;
+  while (hi - lo > 1) { const mid = (lo + hi) >> 1; if (edges[mid] <= v) lo = mid; else hi = mid; }
+  return lo;
+}
+
+/**
+ * The annotations of a figure with its marker labels placed again so that none sits under the
+ * selected profile's ring (the ring is HTML over the plot: a label under it could not be read).
+ * @param {object} fig  {layout, meta} of a figure with meta.labels (densityFigure)
+ * @param {{x: number, y: number}|null} sel  the selected profile in data coordinates
+ * @returns {object[]|null} the new annotations, or null when nothing needs to move
+ */
+export function relabel(fig, sel) {
+  const L = fig.meta?.labels;
+  if (!L || !sel || !Number.isFinite(sel.x) || !Number.isFinite(sel.y)) return null;
+  const map = mapper(L.xr, L.yr, L.w, L.h);
+  const px = map.px(sel.x);
+  const py = map.py(sel.y);
+  const ring = { x0: px - 14, y0: py - 14, x1: px + 14, y1: py + 14 };
+  const others = L.annotations.filter((a) => !String(a.name ?? "").startsWith("label:"));
+  return [...others, ...labelAnnotations(L.anchors, L.w, L.h, [...L.avoid, ring])];
 }
 
 /**
@@ -373,44 +439,65 @@ export function percentileFigure(t, shift, opt) {
   layout.xaxis = { title: { text: `percentile of error at Θ = ${fmt(a)}′`, standoff: 4 }, range: [-2, 102], constrain: "domain", zeroline: false };
   layout.yaxis = { title: { text: `percentile of error at Θ = ${fmt(b)}′` }, range: [-2, 102], scaleanchor: "x", scaleratio: 1, constrain: "domain", zeroline: false };
   if (Math.abs(a - b) < 1e-9) {
-    const why = opt.nAsterisms > 1 ? "choose two different asterisms to compare" : "this system has one asterism: nothing to compare";
-    layout.annotations.push({ text: `Same asterism on both axes: ${why}`, x: 50, y: 8, showarrow: false, font: { size: 12, color: "#555" }, bgcolor: "rgba(255,255,255,0.9)", name: "note" });
+    const why = opt.nAsterisms > 1 ? "choose two different asterisms to compare" : "this system has one asterism:<br>nothing to compare";
+    layout.annotations.push({ text: `Same asterism on both axes:<br>${why}`, x: 50, y: 8, showarrow: false, font: { size: 12, color: "#555" }, bgcolor: "rgba(255,255,255,0.9)", name: "note" });
   } else if (!named.length) {
-    layout.annotations.push({ text: "no profile moves by half a percentile point or more", x: 50, y: 8, showarrow: false, font: { size: 12, color: "#555" }, name: "note" });
+    layout.annotations.push({ text: "no profile moves by half<br>a percentile point or more", x: 50, y: 8, showarrow: false, font: { size: 12, color: "#555" }, name: "note" });
   }
   return { data, layout: glUnder(layout, opt.gl), meta: { kind: "percentiles", gl: Boolean(opt.gl) } };
 }
 
 /**
- * Cn²dh against altitude (log x) of the selected profile, with optional overlays.
+ * Thickness of each layer of a profile: half the distance to its neighbours (one neighbour at
+ * either end). A profile of 35 layers and one of 100 have layers of different thickness, so their
+ * Cn²dh cannot be compared: their Cn² per unit altitude, Cn²dh / Δh, can.
+ */
+export function layerThickness(heights) {
+  const n = heights.length;
+  if (n < 2) return heights.map(() => NaN);
+  return heights.map((h, i) => {
+    const lo = i > 0 ? heights[i - 1] : h - (heights[1] - h);
+    const hi = i < n - 1 ? heights[i + 1] : h + (h - heights[n - 2]);
+    return Math.abs(hi - lo) / 2;
+  });
+}
+
+/**
+ * Cn² per unit altitude (Cn²dh over each layer's thickness, log x) against altitude of the
+ * selected profile, with optional overlays on their own layer grids.
  * @param {{label: string, heights_m: number[], cn2dh: number[], colour: string, dash?: string}[]} profiles
  */
 export function profileFigure(profiles) {
-  const data = profiles.map((p) => ({
+  const perMetre = profiles.map((p) => {
+    const dh = layerThickness(p.heights_m);
+    return p.cn2dh.map((v, i) => (v > 0 && dh[i] > 0 ? v / dh[i] : null));
+  });
+  const data = profiles.map((p, k) => ({
     type: "scatter",
     mode: "lines+markers",
-    name: p.label,
+    name: `${p.label} (${p.heights_m.length} layers)`,
     // Empty bins cannot sit on a log axis: leave gaps rather than invent a floor.
-    x: p.cn2dh.map((v) => (v > 0 ? v : null)),
+    x: perMetre[k],
     y: p.heights_m.map((h) => h / 1000),
+    customdata: p.cn2dh,
     line: { color: p.colour, width: p.width ?? 2, dash: p.dash ?? "solid", shape: "linear" },
     marker: { size: p.markerSize ?? 4, color: p.colour },
     connectgaps: false,
-    hovertemplate: "%{y:2f} km: %{x:.2e} m^1/3<extra>" + p.label + "</extra>",
+    hovertemplate: "%{y:.2f} km: Cn² %{x:.2e} m^-2/3 (Cn²dh %{customdata:.2e} m^1/3)<extra>" + p.label + "</extra>",
   }));
   const layout = baseLayout();
   layout.showlegend = true;
-  layout.legend = { orientation: "h", yanchor: "top", y: -0.14, x: 0, font: { size: 11 } };
-  layout.margin = { ...layout.margin, b: 70 };
+  layout.legend = { orientation: "h", yref: "container", y: 0, yanchor: "bottom", x: 0, font: { size: 11 } };
+  layout.margin = { ...layout.margin, b: 84 };
   // Every layer of the shown profiles on the axis, down to nine decades below the strongest
   // (weaker bins carry nothing that matters for the error).
-  const positive = profiles.flatMap((p) => p.cn2dh.filter((v) => v > 0));
+  const positive = perMetre.flatMap((v) => v.filter((x) => x > 0));
   const peak = Math.max(0, ...positive);
   const floor = positive.length ? Math.max(Math.min(...positive), peak * 1e-9) : 0;
   // With nothing to draw yet, the span of a typical measured profile rather than plotly's
   // default of seven empty decades.
-  const range = peak > 0 ? [Math.log10(floor) - 0.3, Math.log10(peak) + 0.3] : [-17, -12];
-  layout.xaxis = { type: "log", title: { text: "Cn²dh (m^1/3)", standoff: 4 }, exponentformat: "power", range };
+  const range = peak > 0 ? [Math.log10(floor) - 0.3, Math.log10(peak) + 0.3] : [-20, -15];
+  layout.xaxis = { type: "log", title: { text: "Cn² per unit altitude, Cn²dh / Δh (m^-2/3)", standoff: 4 }, exponentformat: "power", range };
   layout.yaxis = { title: { text: "altitude above the telescope (km)" }, rangemode: "tozero", range: peak > 0 ? undefined : [0, 25] };
   layout.uirevision = undefined;
   return { data, layout, meta: { kind: "profile" } };
@@ -446,12 +533,16 @@ export function cumulativeFigure(t, comparisons, fits, opt) {
       hovertemplate: `Θ = ${fmt(a)}′: %{y:.1f} % at or below %{x:${units === "nm" ? ".0f" : ".3f"}}<extra></extra>`,
     });
     const f = fits?.[k];
-    if (f && units === "nm" && Number.isFinite(f.mu)) {
+    if (f && Number.isFinite(f.mu) && n > 1) {
       const xs = Array.from({ length: 100 }, (_, i) => v[0] + ((v[n - 1] - v[0]) * i) / 99);
+      const cdfNm = (e) => 50 * (1 + erf((Math.log(e) - f.mu) / (f.sigma * Math.SQRT2)));
+      // in Strehl units the share at or below S is the share of errors at or above σ(S)
+      const lam = BANDS[units];
+      const y = units === "nm" ? xs.map(cdfNm)
+        : xs.map((st) => (st > 0 && st < 1 ? 100 - cdfNm((lam / (2 * Math.PI)) * Math.sqrt(-Math.log(st))) : null));
       data.push({
-        type: "scatter", mode: "lines", name: `log-normal fit, Θ = ${fmt(a)}′`, legendgroup: `a${k}`, showlegend: k === 0,
-        x: xs, y: xs.map((x) => 50 * (1 + erf((Math.log(x) - f.mu) / (f.sigma * Math.SQRT2)))),
-        line: { color: colour, width: 1.2, dash: "dash" }, hoverinfo: "skip",
+        type: "scatter", mode: "lines", name: "log-normal fits (dashed)", legendgroup: `a${k}`, showlegend: k === 0,
+        x: xs, y, line: { color: colour, width: 1.2, dash: "dash" }, hoverinfo: "skip",
       });
     }
     for (const [kind, list] of groupByKind(comparisons.filter((c) => LABELLED.has(c.kind)))) {
@@ -480,14 +571,15 @@ export function cumulativeFigure(t, comparisons, fits, opt) {
 }
 
 /**
- * The figure of a drawn plot as a PNG wants it: the card's title and system line as a title with
- * room above it, a key, and the selected profile as a trace (on screen it is an HTML marker).
- * @param {HTMLElement} div  a drawn graph div
- * @param {{title: string, subtitle: string, selected?: {kind: string, x: number, y?: number, label: string}}} what
+ * A figure as a PNG or the report wants it: the title and system line as a plotly title with
+ * room above the plot, a key of every trace at the foot of the figure, and the selected profile
+ * as a trace (on screen it is an HTML marker).
+ * @param {{data: object[], layout: object}} fig
+ * @param {{title: string, subtitle?: string, selected?: {kind: string, x: number, y?: number, label: string}}} what
  */
-export function exportFigure(div, what) {
-  const data = div.data.map((tr) => ({ ...tr }));
-  const layout = JSON.parse(JSON.stringify(div.layout));
+export function titledFigure(fig, what) {
+  const data = fig.data.map((tr) => ({ ...tr }));
+  const layout = JSON.parse(JSON.stringify(fig.layout));
   const s = what.selected;
   if (s && Number.isFinite(s.x)) {
     if (s.kind === "line") {
@@ -501,12 +593,196 @@ export function exportFigure(div, what) {
   layout.plot_bgcolor = "#fbfbfd";
   const extraTop = 66;
   // the title's top 14 px below the image's edge (two lines: plotly anchors the first baseline)
-  layout.title = { text: `${what.title}<br><sup>${what.subtitle}</sup>`, x: 0.01, xanchor: "left", y: 1, yanchor: "top", yref: "container", pad: { t: 32 }, font: { size: 15 } };
-  layout.margin = { ...(layout.margin ?? {}), t: (layout.margin?.t ?? 10) + extraTop, b: Math.max(layout.margin?.b ?? 46, 46) + 80 };
+  const sub = what.subtitle ? `<br><sup>${what.subtitle}</sup>` : "";
+  layout.title = { text: `${what.title}${sub}`, x: 0.01, xanchor: "left", y: 1, yanchor: "top", yref: "container", pad: { t: 32 }, font: { size: 15 } };
+  layout.margin = { ...(layout.margin ?? {}), t: (layout.margin?.t ?? 10) + extraTop, b: Math.max(layout.margin?.b ?? 46, 46) + 40 };
   layout.showlegend = true;
-  layout.legend = { orientation: "h", yanchor: "top", y: -0.16, yref: "paper", x: 0, font: { size: 11 } };
-  // Vertical-line groups: the first segment of each group carries its key entry.
+  // the key at the foot of the image, below the x-axis title
+  layout.legend = { orientation: "h", yref: "container", y: 0, yanchor: "bottom", x: 0.01, font: { size: 11 } };
   return { data, layout };
+}
+
+/** The figure of a drawn graph div as a PNG wants it (see titledFigure). */
+export function exportFigure(div, what) {
+  return titledFigure({ data: div.data, layout: div.layout }, what);
+}
+
+// -- the study views' figures, from the API's answers (the report draws them too) --------------
+
+/** Pairs of similar r0 and θ0: the two errors of each pair at its mean r0 (GET /pairs). */
+export function pairsFigure(r, a) {
+  const x = [];
+  const y = [];
+  r.i.forEach((_, k) => {
+    const r0 = 50 * (r.r0_i_m[k] + r.r0_j_m[k]);
+    x.push(r0, r0, null);
+    y.push(r.error_i_nm[k], r.error_j_nm[k], null);
+  });
+  const data = [
+    { type: "scatter", mode: "lines", name: "pair (at their mean r0)", x, y, line: { color: "#999", width: 1.5 }, hoverinfo: "skip" },
+    { type: "scatter", mode: "markers", name: "profile A (higher error)", x: r.i.map((_, k) => 100 * r.r0_i_m[k]), y: r.error_i_nm, text: r.ids_i, customdata: r.ids_i, marker: { color: COLOURS.selected, size: 8 }, hovertemplate: "%{text}<br>r0 %{x:.1f} cm<br>%{y:.0f} nm<extra></extra>" },
+    { type: "scatter", mode: "markers", name: "profile B (lower error)", x: r.j.map((_, k) => 100 * r.r0_j_m[k]), y: r.error_j_nm, text: r.ids_j, customdata: r.ids_j, marker: { color: COLOURS.points, size: 8 }, hovertemplate: "%{text}<br>r0 %{x:.1f} cm<br>%{y:.0f} nm<extra></extra>" },
+  ];
+  const layout = baseLayout();
+  layout.showlegend = true;
+  layout.margin = { ...layout.margin, b: 80 };
+  layout.legend = { orientation: "h", yref: "container", y: 0, yanchor: "bottom", x: 0 };
+  layout.xaxis = { title: { text: "r0 at 500 nm (cm)", standoff: 4 } };
+  layout.yaxis = { title: { text: `total tomographic error at Θ = ${fmt(a)}′ (nm)` } };
+  return { data, layout, meta: { kind: "pairs" } };
+}
+
+const SCALING_PALETTE = ["#1b9e77", "#7b3294", "#66a61e", "#a6761d", "#666666", "#3b6ea8"];
+
+/**
+ * Error against asterism diameter with the fitted σ² = α Θ^β + σ0² dotted (GET /scaling-fit),
+ * and the database's quartiles at the diameters it was built at.
+ * @param {{selected?: string|null, quartiles?: {asterisms: number[], q: number[][]}}} opt
+ *   q[k] = [Q1, median, Q3] at asterisms[k]
+ */
+export function scalingFigure(r, opt = {}) {
+  const x = r.asterisms_arcmin;
+  const data = [];
+  const q = opt.quartiles;
+  if (q && q.asterisms.length) {
+    data.push({
+      type: "scatter", mode: "markers", name: "database median and quartiles (Θ built)",
+      x: q.asterisms, y: q.q.map((v) => v[1]),
+      error_y: { type: "data", symmetric: false, array: q.q.map((v) => v[2] - v[1]), arrayminus: q.q.map((v) => v[1] - v[0]), color: "#222", thickness: 1.5, width: 6 },
+      marker: { symbol: "line-ew-open", size: 14, color: "#222", line: { width: 2, color: "#222" } },
+      hovertemplate: "database at %{x}′: median %{y:.0f} nm<extra></extra>",
+    });
+  }
+  r.items.forEach((s, i) => {
+    const colour = s.id === opt.selected ? COLOURS.selected : s.kind === "eso35" ? COLOURS.eso35 : SCALING_PALETTE[i % SCALING_PALETTE.length];
+    const name = s.kind === "profile" ? `profile ${s.name}` : shortName(s.name);
+    data.push({ type: "scatter", mode: "markers", name, legendgroup: s.id, x, y: s.total_nm, marker: { color: colour, size: 6 }, hovertemplate: `${name}: %{y:.0f} nm at %{x}′<extra></extra>` });
+    data.push({ type: "scatter", mode: "lines", name: `${name} fit`, legendgroup: s.id, showlegend: false, x, y: s.model_nm, line: { color: colour, dash: "dot", width: 1.5 }, hoverinfo: "skip" });
+  });
+  // one key entry for the dotted lines of every profile
+  data.push({ type: "scatter", mode: "lines", name: "dotted: fit σ² = α Θ^β + σ0²", x: [null], y: [null], line: { color: "#555", dash: "dot", width: 1.5 }, hoverinfo: "skip" });
+  const layout = baseLayout();
+  layout.showlegend = true;
+  layout.margin = { ...layout.margin, b: 96 };
+  layout.legend = { orientation: "h", yref: "container", y: 0, yanchor: "bottom", x: 0 };
+  layout.xaxis = { title: { text: "asterism diameter Θ (arcmin)", standoff: 4 } };
+  layout.yaxis = { title: { text: "total tomographic error (nm)" } };
+  return { data, layout, meta: { kind: "scaling" } };
+}
+
+/** The averaging study (GET /averaging): four panels against the number of profiles averaged. */
+export function averagingFigure(r) {
+  const panels = [
+    ["total_nm", "total error (nm)", 1, ".0f"],
+    ["r0_m", "r0 at 500 nm (cm)", 100, ".2f"],
+    ["theta0_arcsec", "θ0 at 500 nm (″)", 1, ".2f"],
+    ["gl_fraction", "ground fraction (< 1 km)", 1, ".2f"],
+  ];
+  const data = [];
+  panels.forEach(([key, , scale, f], i) => {
+    const ax = i === 0 ? "" : String(i + 1);
+    for (const [which, colour] of [["mean", COLOURS.eso35], ["median", COLOURS.category]]) {
+      data.push({
+        type: "scatter", mode: "lines+markers", name: `${which} profile of the N nearest`, legendgroup: which, showlegend: i === 0,
+        x: r.n, y: r[which][key].map((v) => (v == null ? null : v * scale)), xaxis: `x${ax}`, yaxis: `y${ax}`,
+        line: { color: colour }, marker: { size: 3, color: colour },
+        hovertemplate: `N = %{x}: %{y:${f}}<extra>${which}</extra>`,
+      });
+    }
+  });
+  data.push({
+    type: "scatter", mode: "lines", name: "median of the members' own errors", x: r.n, y: r.member_median_error_nm,
+    xaxis: "x", yaxis: "y", line: { color: "#999", dash: "dash" }, hovertemplate: "N = %{x}: %{y:.0f} nm<extra>members</extra>",
+  });
+  const layout = baseLayout();
+  layout.showlegend = true;
+  layout.grid = { rows: 2, columns: 2, pattern: "independent", xgap: 0.15, ygap: 0.3 };
+  layout.margin = { ...layout.margin, b: 80 };
+  layout.legend = { orientation: "h", yref: "container", y: 0, yanchor: "bottom", x: 0 };
+  panels.forEach(([, label], i) => {
+    const ax = i === 0 ? "" : String(i + 1);
+    layout[`xaxis${ax}`] = { title: { text: "profiles averaged N", standoff: 4 } };
+    layout[`yaxis${ax}`] = { title: { text: label } };
+  });
+  return { data, layout, meta: { kind: "averaging" } };
+}
+
+/**
+ * Error percentiles of a sample compressed to N equivalent layers (GET /compression), the
+ * uncompressed percentiles dashed, and the selected profile's own error when the answer has it.
+ */
+export function compressionFigure(r) {
+  const n = r.n_layers;
+  const pct = r.percentiles_nm ?? {};
+  const shades = ["#6baed6", "#2171b5", "#08306b"];
+  const keys = Object.keys(pct);
+  const data = keys.map((q, i) => ({
+    type: "scatter", mode: "lines+markers", name: `${q} % of the sample, compressed`, legendgroup: q, x: n, y: pct[q],
+    line: { color: shades[i % 3], width: 2 }, marker: { size: 6 },
+  }));
+  (r.full_nm ?? []).forEach((v, i) => data.push({
+    type: "scatter", mode: "lines", name: `${keys[i] ?? ""} % uncompressed`, legendgroup: keys[i], x: [Math.min(...n), Math.max(...n)], y: [v, v],
+    line: { color: shades[i % 3], dash: "dash", width: 1.2 }, hovertemplate: `uncompressed ${keys[i]} %: %{y:.0f} nm<extra></extra>`,
+  }));
+  if (r.profile) {
+    const p = r.profile;
+    data.push({
+      type: "scatter", mode: "lines+markers", name: `profile ${p.id}, compressed`, x: n, y: p.error_nm,
+      line: { color: COLOURS.selected, width: 2.5 }, marker: { size: 7, color: COLOURS.selected },
+      hovertemplate: `${p.id}, N = %{x}: %{y:.0f} nm<extra></extra>`,
+    });
+    data.push({
+      type: "scatter", mode: "lines", name: `profile ${p.id}, uncompressed`, x: [Math.min(...n), Math.max(...n)], y: [p.full_nm, p.full_nm],
+      line: { color: COLOURS.selected, dash: "dash", width: 1.2 }, hovertemplate: `${p.id} uncompressed: %{y:.0f} nm<extra></extra>`,
+    });
+  }
+  const layout = baseLayout();
+  layout.showlegend = true;
+  layout.margin = { ...layout.margin, b: 96 };
+  layout.legend = { orientation: "h", yref: "container", y: 0, yanchor: "bottom", x: 0 };
+  // N on a log axis, ticked at the N computed
+  layout.xaxis = {
+    title: { text: "number of equivalent layers N", standoff: 4 }, type: "log", tickvals: n, ticktext: n.map(String),
+    range: [Math.log10(Math.min(...n)) - 0.05, Math.log10(Math.max(...n)) + 0.05],
+  };
+  layout.yaxis = { title: { text: "total tomographic error (nm)" } };
+  return { data, layout, meta: { kind: "compression" } };
+}
+
+/**
+ * What each altitude range costs a profile (GET /profiles/{id}/explain): bars of σ² lost without
+ * the range, the range's share of the Cn², ground at the bottom whatever the answer's order.
+ */
+export function explainFigure(r) {
+  // the ranges from the ground up, by their lowest altitude
+  const groups = [...r.groups].sort((g, h) => lowest(g) - lowest(h));
+  const labels = groups.map((g) => g.label);
+  const data = r.asterisms_arcmin.map((a, k) => ({
+    type: "bar", orientation: "h", name: `Θ = ${fmt(a)}′`,
+    y: labels,
+    x: groups.map((g) => (g.cost_nm2[k] === null ? null : (100 * g.cost_nm2[k]) / r.full_nm[k] ** 2)),
+    customdata: groups.map((g) => [g.without_nm[k], g.alone_nm[k], 100 * g.cn2_share]),
+    hovertemplate: `Θ = ${fmt(a)}′, %{y}: %{x:.0f} % of σ²<br>without it %{customdata[0]:.0f} nm, alone %{customdata[1]:.0f} nm<br>%{customdata[2]:.0f} % of the Cn²<extra></extra>`,
+    marker: { color: ["#9ecae1", "#3b6ea8", "#08306b", "#666"][k % 4] },
+  }));
+  data.push({
+    type: "scatter", mode: "markers", name: "share of the Cn² (%)", y: labels, x: groups.map((g) => 100 * g.cn2_share),
+    marker: { symbol: "line-ns-open", size: 18, line: { width: 2.5, color: COLOURS.selected } }, hovertemplate: "%{y}: %{x:.0f} % of the Cn²<extra></extra>",
+  });
+  const layout = baseLayout();
+  layout.showlegend = true;
+  layout.barmode = "group";
+  layout.margin = { l: 78, r: 14, t: 10, b: 84 };
+  layout.legend = { orientation: "h", yref: "container", y: 0, yanchor: "bottom", x: 0 };
+  layout.xaxis = { title: { text: "σ² lost without the range, % of σ²(full)", standoff: 4 }, zeroline: true };
+  // categories in this order, the ground at the bottom, on every redraw
+  layout.yaxis = { title: { text: "altitude range" }, type: "category", categoryorder: "array", categoryarray: labels, autorange: false, range: [-0.5, labels.length - 0.5] };
+  layout.uirevision = undefined;
+  return { data, layout, meta: { kind: "explain" } };
+}
+
+function lowest(g) {
+  return Number.isFinite(g.lo_m) ? g.lo_m : 0;
 }
 
 export function fmt(a) {

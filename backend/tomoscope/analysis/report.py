@@ -1,9 +1,12 @@
 """One self-contained, offline HTML report of every analysis of an error database.
 
-Tables are plain HTML; figures are plotly.js charts whose data are embedded as JSON, with
-plotly.js itself inlined from the plotly wheel (``plotly/package_data/plotly.min.js``), so the
-file opens anywhere without a network. Analyses that need new engine evaluations (asterism
-scaling, averaging, compression) run with the database's own system.
+Tables are plain HTML. Figures are drawn by the dashboard's own figure builders
+(``frontend/js/plots.js`` and the modules it imports, inlined as ES modules) from the same JSON
+answers the REST API gives the dashboard (computed here by the API's own functions on an
+in-memory entry), with the dashboard's plotly.js bundle inlined: the report and the dashboard
+cannot draw a figure differently, and the file opens anywhere without a network. Analyses that
+need new engine evaluations (asterism scaling, averaging, compression, the altitude ranges of a
+profile) run with the database's own system.
 """
 
 from __future__ import annotations
@@ -13,37 +16,45 @@ import json
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from importlib import resources
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from tomoscope.analysis._engine import Evaluator, engine_evaluator
 from tomoscope.analysis._serialize import to_json
-from tomoscope.analysis.averaging import averaging_study
 from tomoscope.analysis.comparison import ComparisonTable, comparison_table
-from tomoscope.analysis.compression import compression_sweep
 from tomoscope.analysis.correlation import PARAMETERS, error_vs_parameters
 from tomoscope.analysis.distribution import error_distribution
 from tomoscope.analysis.pairs import similar_pairs
 from tomoscope.analysis.percentiles import percentile_shift
-from tomoscope.analysis.scaling import asterism_scaling
 from tomoscope.analysis.selection import select_profiles
 
 _LABELS = {"r0_m": "r0 (m)", "theta0_arcsec": "θ0 (arcsec)", "heff_m": "h̄ (m)",
            "gl_fraction": "ground-layer fraction (< 1 km)"}
-_COLOURS = {"eso35": "#d62728", "category": "#2ca02c", "cluster-mean": "#9467bd",
-            "cluster-medoid": "#8c564b"}
+
+FRONTEND = Path(__file__).resolve().parents[1] / "frontend"
+"""The dashboard (the package's link to the top-level frontend/)."""
+MODULES = ("stats.js", "layout.js", "api.js", "plots.js", "report.js")
+"""The dashboard's ES modules the report inlines, each after those it imports."""
+FIG_W, FIG_H = 1040, 420
+"""Size of a figure as its builder lays it out (px)."""
+TITLE_AND_KEY = 106
+"""Height titledFigure() adds for the title (66 px) and the key (40 px): the builder's plot area
+stays the one it placed its labels in."""
+REFERENCE_PROFILES = ("eso35-median", "category-good", "category-high", "category-low",
+                      "category-all")
+"""The reference profiles of the scaling figure, as on the dashboard."""
 
 
 @dataclass
 class ReportOptions:
     """What the report computes beyond the stored table.
 
-    ``engine``: run the analyses that need new evaluations (scaling, averaging, compression);
-    ``compression_sample``: profiles in the compression sweep (0 leaves it out);
-    ``compression_layers``: its N values; ``seed`` for every random choice.
+    ``engine``: run the analyses that need new evaluations (scaling, averaging, compression,
+    the altitude ranges of a representative profile); ``compression_sample``: profiles in the
+    compression sweep (0 leaves it out); ``compression_layers``: its N values; ``seed`` for every
+    random choice.
     """
 
     engine: bool = True
@@ -54,14 +65,33 @@ class ReportOptions:
 
 
 def plotly_js() -> str:
-    """The plotly.js bundle shipped in the plotly wheel."""
-    return (resources.files("plotly") / "package_data" / "plotly.min.js").read_text("utf-8")
+    """The dashboard's plotly.js bundle (``frontend/vendor``), inlined in the report."""
+    return (FRONTEND / "vendor" / "plotly-tomoscope.min.js").read_text("utf-8")
+
+
+def frontend_modules() -> dict[str, str]:
+    """The sources of the dashboard's figure builders and what they import."""
+    return {name: (FRONTEND / "js" / name).read_text("utf-8") for name in MODULES}
+
+
+# The page's one module script: the inlined modules loaded from blob URLs, each module's relative
+# imports rewritten to the blobs of those loaded before it; report.js then draws every figure.
+_BOOT = """
+const src = JSON.parse(document.getElementById("tomoscope-modules").textContent);
+const url = {};
+for (const name of %(modules)s) {
+  const code = src[name].replace(/from\\s+"\\.\\/([\\w-]+\\.js)"/g,
+    (m, dep) => `from "${url[dep]}"`);
+  url[name] = URL.createObjectURL(new Blob([code], { type: "text/javascript" }));
+}
+await import(url["report.js"]);
+"""
 
 
 class _Doc:
     def __init__(self) -> None:
         self.parts: list[str] = []
-        self.n_fig = 0
+        self.figures: list[dict[str, Any]] = []
 
     def h(self, level: int, text: str) -> None:
         self.parts.append(f"<h{level}>{html.escape(text)}</h{level}>")
@@ -80,24 +110,36 @@ class _Doc:
                        for r in rows)
         self.parts.append(f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>")
 
-    def figure(self, data: list[dict[str, Any]], layout: dict[str, Any]) -> None:
-        self.n_fig += 1
-        fid = f"fig{self.n_fig}"
-        spec = json.dumps({"data": to_json(data), "layout": to_json(layout)}, allow_nan=False)
-        spec = spec.replace("</", "<\\/")  # keep "</script>" out of the inline script
-        self.parts.append(
-            f'<div id="{fid}" class="fig"></div><script>(function(){{var s={spec};'
-            f'Plotly.newPlot("{fid}", s.data, s.layout, {{responsive: true}});}})();</script>')
+    def figure(self, builder: str, title: str, **args: Any) -> None:
+        """A figure drawn in the page by the dashboard's builder ``builder`` from ``args``."""
+        fid = f"fig{len(self.figures) + 1}"
+        self.figures.append({"id": fid, "builder": builder, "title": title, **args})
+        self.parts.append(f'<div id="{fid}" class="fig" data-builder="{builder}"></div>')
 
-    def render(self, title: str) -> str:
+    def render(self, title: str, data: dict[str, Any]) -> str:
         css = ("body{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em;}"
                "table{border-collapse:collapse;margin:0.5em 0;font-size:0.9em}"
                "td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}"
-               "th{background:#f2f2f2}.fig{height:420px}")
+               "th{background:#f2f2f2}.fig{margin:0.8em 0}")
+
+        def inline_json(obj: Any) -> str:
+            text = json.dumps(to_json(obj), allow_nan=False)
+            return text.replace("</", "<\\/")  # keep "</script>" out of the inline script
+
+        boot = _BOOT % {"modules": json.dumps(list(MODULES))}
         return ("<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\">"
-                f"<title>{html.escape(title)}</title><style>{css}</style>"
-                f"<script>{plotly_js()}</script></head><body>"
-                + "\n".join(self.parts) + "</body></html>\n")
+                f"<title>{html.escape(title)}</title><style>{css}</style></head><body>"
+                # in the body: the bundle adds its style sheet to the document when it loads
+                f"<script>{plotly_js()}</script>"
+                + "\n".join(self.parts)
+                + '<script type="application/json" id="tomoscope-modules">'
+                + inline_json(frontend_modules()) + "</script>"
+                + '<script type="application/json" id="tomoscope-data">'
+                + inline_json({**data, "figures": self.figures,
+                               "size": {"width": FIG_W, "height": FIG_H},
+                               "title_and_key": TITLE_AND_KEY}) + "</script>"
+                + f'<script type="module">{boot}</script>'
+                + "</body></html>\n")
 
 
 def _comparison_section(doc: _Doc, t: ComparisonTable) -> None:
@@ -117,26 +159,37 @@ def _comparison_section(doc: _Doc, t: ComparisonTable) -> None:
     doc.table(header, rows)
 
 
+def _api_entry(db: Any) -> Any:
+    """The database as the REST API serves it: the report's figures get the API's own answers."""
+    from tomoscope.api.registry import DatabaseEntry
+
+    return DatabaseEntry(id="report", name="report", source="default", db=db)
+
+
+def _dump(model: Any) -> Any:
+    return model.model_dump(mode="json")
+
+
 def build_report(
     db: Any,
     options: ReportOptions | None = None,
-    evaluate: Evaluator | None = None,
     log: Callable[[str], None] | None = None,
 ) -> str:
     """The HTML report of an ``ErrorDatabase`` as one string.
 
-    ``evaluate`` overrides the engine (default: the Fourier engine with ``db.system``); ``log``
-    receives one line per analysis with its wall time.
+    ``log`` receives one line per analysis with its wall time.
     """
+    from tomoscope.api.routers import analyses, insight, studies
+    from tomoscope.api.routers.databases import comparisons_bytes
+
     opt = options or ReportOptions()
     say = log or (lambda _m: None)
-    ev = evaluate or engine_evaluator(db.system)
     ast = np.asarray(db.asterisms_arcmin, dtype=float)
     errors: NDArray[np.float64] = np.asarray(db.errors.total_nm, dtype=float)
     params = db.parameters
     ids = [str(i) for i in db.profiles.ids]
     h = np.asarray(db.profiles.heights_m, dtype=float)
-    j = np.asarray(db.profiles.cn2dh, dtype=float)
+    entry = _api_entry(db)
     doc = _Doc()
 
     def timed(name: str, fn: Callable[[], Any]) -> Any:
@@ -147,9 +200,14 @@ def build_report(
 
     doc.h(1, "tomoscope report")
     doc.p(f"{len(ids)} profiles on {h.size} altitudes; asterism diameters "
-          f"{', '.join(f'{a:g}' for a in ast)} arcmin; engine {db.engine_version}.")
+          f"{', '.join(f'{a:g}' for a in ast)} arcmin; engine {db.engine_version}. Every error "
+          "is the tomographic error of the model (WFS-noise propagation included); the fitting, "
+          "aliasing and temporal (servo-lag) terms of an AO error budget are not in it.")
     sysd = db.system.to_dict()
     doc.table(["system parameter", "value"], [[k, v] for k, v in sysd.items()])
+    mid = len(ast) // 2
+    subtitle = (f"{db.system.n_lgs} guide stars · noise {db.system.noise_rad2:g} rad² · "
+                f"D {db.system.telescope_diameter_m:g} m · {len(ids)} profiles")
 
     table = timed("comparison table", lambda: comparison_table(errors, ast, db.comparisons))
     _comparison_section(doc, table)
@@ -157,6 +215,8 @@ def build_report(
     # 1. distributions ------------------------------------------------------------------
     dists = timed("distributions", lambda: error_distribution(errors, ast, bins=60,
                                                               seed=opt.seed))
+    api_dist = timed("distribution (API)", lambda: _dump(analyses.distribution(
+        entry, asterism=None, bins=40, kind="total")))["distributions"]
     doc.h(2, "Distribution of the tomographic error")
     doc.table(["asterism", "Q1 (nm)", "median (nm)", "Q3 (nm)", "median 95 % CI",
                "log-normal μ", "σ", "KS statistic"],
@@ -164,29 +224,11 @@ def build_report(
                 d.quartiles_nm[2],
                 f"{d.quartile_ci_nm[1, 0]:.1f}-{d.quartile_ci_nm[1, 1]:.1f}",
                 d.lognormal.mu, d.lognormal.sigma, d.lognormal.ks_statistic] for d in dists])
-    for i, d in enumerate(dists):
-        hist = d.histogram
-        centres = 0.5 * (hist.edges[1:] + hist.edges[:-1])
-        data: list[dict[str, Any]] = [
-            {"type": "bar", "x": centres, "y": hist.density, "name": "database",
-             "marker": {"color": "#1f77b4"}, "opacity": 0.6},
-            {"type": "scatter", "x": centres, "y": hist.lognormal_density, "mode": "lines",
-             "name": "log-normal fit"},
-        ]
-        top = float(np.max(hist.density)) if hist.density.size else 1.0
-        for c in db.comparisons:
-            col = np.flatnonzero(np.isclose(c.errors.asterisms_arcmin, ast[i]))
-            if col.size == 0:
-                continue
-            v = float(np.asarray(c.errors.total_nm).reshape(-1)[col[0]])
-            data.append({"type": "scatter", "x": [v, v], "y": [0, top], "mode": "lines",
-                         "name": c.name, "line": {"color": _COLOURS.get(c.kind, "#7f7f7f"),
-                                                  "width": 1},
-                         "legendgroup": c.kind, "showlegend": False,
-                         "hovertext": c.name})
-        doc.figure(data, {"title": f"Θ = {ast[i]:g}′ (vertical lines: comparison profiles)",
-                          "xaxis": {"title": "tomographic error (nm)"},
-                          "yaxis": {"title": "density (1/nm)"}, "bargap": 0})
+    for i, a in enumerate(ast):
+        doc.figure("histogram", f"Total tomographic error at Θ = {a:g}′", k=i,
+                   fit=api_dist[i]["lognormal"])
+    doc.figure("cumulative", "Cumulative distribution of the error",
+               fits=[d["lognormal"] for d in api_dist])
 
     # 3. percentile vs percentile ---------------------------------------------------------
     if ast.size >= 2:
@@ -197,38 +239,27 @@ def build_report(
         doc.table(["id", f"pct at {ast[0]:g}′", f"pct at {ast[-1]:g}′", "shift"],
                   [[ids[k], ps.percentile_a[k], ps.percentile_b[k], ps.shift[k]]
                    for k in ps.movers])
-        doc.figure([{"type": "scattergl", "x": ps.percentile_a, "y": ps.percentile_b,
-                     "mode": "markers", "marker": {"size": 3, "opacity": 0.4},
-                     "text": ids, "name": "profiles"}],
-                   {"xaxis": {"title": f"percentile at {ast[0]:g}′"},
-                    "yaxis": {"title": f"percentile at {ast[-1]:g}′"}})
+        shift = _dump(analyses.percentiles(entry, a=float(ast[0]), b=float(ast[-1]), n_named=5))
+        doc.figure("percentiles", f"Percentile shift: Θ = {ast[0]:g}′ against {ast[-1]:g}′",
+                   shift=shift)
 
     # 4. error vs parameters --------------------------------------------------------------
     doc.h(2, "Error against integrated parameters")
     corr_rows = []
-    for i, a in enumerate(ast):
+    for a in ast:
         t0 = time.perf_counter()
-        res = error_vs_parameters(errors[:, i], params, PARAMETERS, float(a), bins=50)
+        res = error_vs_parameters(errors[:, list(ast).index(a)], params, PARAMETERS, float(a),
+                                  bins=50)
         say(f"correlations {a:g}': {time.perf_counter() - t0:.2f} s")
         for c in res.correlations:
             corr_rows.append([f"{a:g}′", _LABELS[c.parameter], c.pearson_r, c.spearman_rho])
-        if i == ast.size - 1 or a == 2.0:
-            d0 = res.densities[0]
-            xc = 0.5 * (d0.x_edges[1:] + d0.x_edges[:-1])
-            yc = 0.5 * (d0.y_edges_nm[1:] + d0.y_edges_nm[:-1])
-            levels = sorted(d0.levels.values())
-            doc.figure([
-                {"type": "heatmap", "x": xc, "y": yc, "z": d0.density.T,
-                 "colorscale": "Greys", "showscale": False},
-                {"type": "contour", "x": xc, "y": yc, "z": d0.density.T,
-                 "contours": {"coloring": "none", "start": levels[0], "end": levels[-1],
-                              "size": (levels[-1] - levels[0]) / 2 or 1},
-                 "line": {"color": "#d62728"}, "showscale": False,
-                 "name": "75/50/25 % highest-density contours"},
-            ], {"title": f"error against r0 at {a:g}′ (contours enclose 75, 50, 25 % of the "
-                         f"profiles; medians r0 {d0.x_median:.3f} m, error "
-                         f"{d0.y_median_nm:.1f} nm)",
-                "xaxis": {"title": "r0 (m)"}, "yaxis": {"title": "tomographic error (nm)"}})
+    bins = max(12, min(64, round(np.sqrt(len(ids)) / 1.6)))  # as the dashboard asks
+    for x, name in (("r0", "r0"), ("theta0", "θ0")):
+        dens = _dump(analyses.density(entry, asterism=float(ast[mid]),
+                                      x="r0_m" if x == "r0" else "theta0_arcsec", bins=bins,
+                                      log_x=False))
+        doc.figure("density", f"Error against {name} at Θ = {ast[mid]:g}′", k=mid, x=x,
+                   density=dens["density"])
     doc.table(["asterism", "parameter", "Pearson r", "Spearman ρ"], corr_rows)
 
     # 6. selection ------------------------------------------------------------------------
@@ -248,7 +279,7 @@ def build_report(
                                  else s.index[m], s.values["error"][m], s.values["r0"][m],
                                  s.values["theta0"][m], s.percentiles["error"][m],
                                  s.distance[m]])
-            if s.asterisms_arcmin[0] == ast[len(ast) // 2]:
+            if s.asterisms_arcmin[0] == ast[mid]:
                 chosen.append(int(s.index[0]))
     doc.p("A high error percentile goes with a low r0 and θ0 percentile (strong, high "
           "turbulence), so the r0 and θ0 targets are 100 minus the error target.")
@@ -263,77 +294,74 @@ def build_report(
               [[ids[a], ids[b], pairs.error_i_nm[k], pairs.error_j_nm[k], pairs.r0_i_m[k],
                 pairs.r0_j_m[k], pairs.theta0_i_arcsec[k], pairs.theta0_j_arcsec[k]]
                for k, (a, b) in enumerate(zip(pairs.i, pairs.j, strict=True))])
+    if pairs.i.size:
+        api_pairs = _dump(analyses.pairs(entry, asterism=float(ast[-1]), r0_rtol=0.02,
+                                         theta0_rtol=0.02, n_pairs=10))
+        doc.figure("pairs", f"Pairs of nearly equal r0 and θ0 with different errors "
+                   f"(Θ = {ast[-1]:g}′)", pairs=api_pairs, asterism=float(ast[-1]))
 
+    data = {"table": json.loads(entry.table_bytes(False)),
+            "comparisons": json.loads(comparisons_bytes(entry)[0]), "subtitle": subtitle}
     if not opt.engine:
         doc.p("Scaling, averaging and compression were not computed (engine analyses off).")
-        return doc.render("tomoscope report")
+        return doc.render("tomoscope report", data)
 
     # 2. scaling ----------------------------------------------------------------------------
     if chosen:
-        fit = timed("scaling", lambda: asterism_scaling(h, j[chosen], evaluate=ev))
+        known = {c.name for c in db.comparisons}
+        targets = ([(ids[c], ids[c], "profile") for c in dict.fromkeys(chosen)]
+                   + [(n, n, next(c.kind for c in db.comparisons if c.name == n))
+                      for n in REFERENCE_PROFILES if n in known])[:studies.MAX_SCALING_IDS]
+        raw = timed("scaling", lambda: studies._scaling(entry, targets))
+        fit = insight.paper_fit(entry, raw, 0.0, 4.0)
         doc.h(2, "Scaling with asterism diameter")
-        doc.p("σ² = α Θ^β + σ0² fitted to errors at 0 … 4′ for the representative profiles "
-              f"picked at {ast[len(ast) // 2]:g}′; a fit is flagged when a residual exceeds "
-              f"{100 * fit.threshold:g} %.")
-        doc.table(["id", "α (nm² / arcmin^β)", "β", "σ0 (nm)", "max |residual|", "flag"],
-                  [[ids[c], fit.alpha[k], fit.beta[k], fit.sigma0_nm[k],
-                    fit.max_abs_residual[k], bool(fit.flag[k])] for k, c in enumerate(chosen)])
-        tt = np.linspace(0, fit.diameters_arcmin.max(), 81)
-        model = fit.model_nm(tt)
-        data = []
-        for k, c in enumerate(chosen):
-            data.append({"type": "scatter", "x": fit.diameters_arcmin, "y": fit.errors_nm[k],
-                         "mode": "markers", "name": ids[c]})
-            data.append({"type": "scatter", "x": tt, "y": model[k], "mode": "lines",
-                         "name": f"fit {ids[c]}", "showlegend": False})
-        doc.figure(data, {"xaxis": {"title": "asterism diameter (arcmin)"},
-                          "yaxis": {"title": "tomographic error (nm)"}})
+        doc.p("σ² = α Θ^β + σ0² fitted the paper's way (σ0² = σ²(Θ = 0), α and β by least squares "
+              "in nm² over 0 … 4′) for the representative profiles picked at "
+              f"{ast[mid]:g}′ and the reference profiles; a fit is said to fail when its largest "
+              f"misfit exceeds {100 * fit.tolerance:g} % of σ² at 4′.")
+        doc.table(["profile", "α (nm² / arcmin^β)", "β", "σ0² (nm²)", "largest misfit",
+                   "fails"],
+                  [[it.name, it.alpha, it.beta, it.sigma0_nm2, it.misfit, it.fails]
+                   for it in fit.items])
+        quartiles = {"asterisms": ast.tolist(),
+                     "q": [d["quartiles_nm"] for d in api_dist]}
+        doc.figure("scaling", "Error against asterism diameter", fit=_dump(fit),
+                   selected=ids[chosen[0]], quartiles=quartiles)
 
     # 5. averaging ------------------------------------------------------------------------
-    mid = len(ast) // 2
-    av = timed("averaging", lambda: averaging_study(h, j, errors[:, mid], float(ast[mid]),
-                                                    r0, th, 50, evaluate=ev, ids=ids))
+    av = timed("averaging", lambda: studies._averaging(entry, mid, min(50, len(ids))))
     doc.h(2, f"Averaging study ({ast[mid]:g}′)")
-    n = av.n
-    doc.p(f"The {n.size} profiles nearest to the joint medians of r0, θ0 and error, averaged "
-          f"cumulatively. With all {n.size}: mean profile "
-          f"{av.stats['mean']['error_nm'][-1]:.1f} nm, normalised median profile "
-          f"{av.stats['median']['error_nm'][-1]:.1f} nm, against a median of "
+    doc.p(f"The {len(av.n)} profiles nearest to the joint medians of r0, θ0 and error, averaged "
+          f"cumulatively. With all {len(av.n)}: mean profile {av.mean.total_nm[-1]:.1f} nm, "
+          f"normalised median profile {av.median.total_nm[-1]:.1f} nm, against a median of "
           f"{av.member_median_error_nm[-1]:.1f} nm for the profiles themselves.")
-    doc.figure([
-        {"type": "scatter", "x": n, "y": av.stats["mean"]["error_nm"], "name": "mean profile"},
-        {"type": "scatter", "x": n, "y": av.stats["median"]["error_nm"],
-         "name": "normalised median profile"},
-        {"type": "scatter", "x": n, "y": av.member_median_error_nm,
-         "name": "median of the members' errors", "line": {"dash": "dot"}},
-    ], {"xaxis": {"title": "N profiles averaged"}, "yaxis": {"title": "tomographic error (nm)"}})
-    doc.table(["N", "r0 mean (m)", "θ0 mean (″)", "GL mean", "error mean (nm)",
-               "r0 median (m)", "θ0 median (″)", "GL median", "error median (nm)"],
-              [[int(m), av.stats["mean"]["r0_m"][m - 1], av.stats["mean"]["theta0_arcsec"][m - 1],
-                av.stats["mean"]["gl_fraction"][m - 1], av.stats["mean"]["error_nm"][m - 1],
-                av.stats["median"]["r0_m"][m - 1],
-                av.stats["median"]["theta0_arcsec"][m - 1],
-                av.stats["median"]["gl_fraction"][m - 1], av.stats["median"]["error_nm"][m - 1]]
-               for m in (1, 2, 5, 10, 20, 50) if m <= n.size])
+    doc.figure("averaging", f"Averaging the profiles nearest the medians (Θ = {ast[mid]:g}′)",
+               averaging=_dump(av))
 
     # 7. compression ----------------------------------------------------------------------
     if opt.compression_sample > 0:
-        cs = timed("compression", lambda: compression_sweep(
-            h, j, ast, opt.compression_layers, opt.compression_sample, opt.seed, evaluate=ev))
+        ns = sorted({int(n) for n in opt.compression_layers if 1 <= n <= h.size}) or [1]
+        pid = ids[chosen[0]] if chosen else None
+        cs = timed("compression", lambda: studies._compression(
+            entry, float(ast[mid]), ns, min(opt.compression_sample, len(ids)), opt.seed,
+            "equal-height", pid))
         doc.h(2, "Equivalent-layer compression")
-        doc.p(f"{cs.sample_index.size} profiles (seeded random sample of {cs.n_database}) "
-              f"compressed to N equal-height equivalent layers (r0 and θ0 kept exact); "
-              f"{cs.elapsed_s:.1f} s.")
-        data = []
-        for a_i, a in enumerate(ast):
-            for q_i, q in enumerate(cs.percentiles):
-                data.append({"type": "scatter", "x": cs.n_layers,
-                             "y": cs.ratio_percentiles[:, q_i, a_i],
-                             "name": f"{a:g}′ {q:g} %", "legendgroup": f"{a:g}",
-                             "line": {"dash": "solid" if q == 50 else "dot"}})
-        doc.figure(data, {"xaxis": {"title": "N equivalent layers", "type": "log"},
-                          "yaxis": {"title": "error(N) / error(full profile)"}})
-        doc.table(["N"] + [f"{a:g}′ median ratio" for a in ast],
-                  [[int(nv)] + [cs.ratio_percentiles[k, 1, a_i] for a_i in range(ast.size)]
+        doc.p(f"{cs.sample_size} profiles (seeded random sample of {cs.n_database}) "
+              f"compressed to N equal-height equivalent layers (r0 and θ0 kept exact), and the "
+              f"representative profile {pid} compressed the same way; {cs.elapsed_s:.1f} s.")
+        doc.figure("compression", f"Error against the number of equivalent layers "
+                   f"(Θ = {ast[mid]:g}′)", compression=_dump(cs))
+        doc.table(["N"] + [f"{q} % (nm)" for q in cs.percentiles_nm],
+                  [[int(nv)] + [cs.percentiles_nm[q][k] for q in cs.percentiles_nm]
                    for k, nv in enumerate(cs.n_layers)])
-    return doc.render("tomoscope report")
+
+    # the altitude ranges of the median representative profile ----------------------------
+    if chosen:
+        ex = timed("altitude ranges", lambda: insight._explain(entry, chosen[0]))
+        doc.h(2, f"What each altitude range costs profile {ids[chosen[0]]}")
+        doc.p("σ² of the full profile minus σ² with the range removed (the reconstructor knows "
+              "the profile that is left), as a share of σ²; tomography couples the layers, so "
+              "the costs need not add up to 100 %.")
+        doc.figure("explain", f"What each altitude range costs profile {ids[chosen[0]]}",
+                   explain=_dump(ex))
+    return doc.render("tomoscope report", data)

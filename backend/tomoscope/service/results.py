@@ -210,6 +210,12 @@ class AveragingResult(_Out):
     reference_total_cn2dh: float = Field(description="Σ J the median profiles are scaled to")
 
 
+class CompressedProfile(_Out):
+    id: str
+    error_nm: list[float | None] = Field(description="the profile's error compressed to each N")
+    full_nm: float | None = Field(description="its error uncompressed")
+
+
 class CompressionResult(_Out):
     database: str
     asterism_arcmin: float
@@ -224,6 +230,8 @@ class CompressionResult(_Out):
     n_database: int
     seed: int
     elapsed_s: float
+    profile: CompressedProfile | None = Field(
+        default=None, description="the profile asked for with ``profile``, compressed the same way")
 
 
 class LayerGroupCost(_Out):

@@ -15,7 +15,12 @@ from fastapi import APIRouter, HTTPException, Path, Query
 from tomoscope.api.deps import EnginePoolDep, EntryDep, unprocessable
 from tomoscope.api.registry import DatabaseEntry
 from tomoscope.api.routers import studies
-from tomoscope.service.results import ExplainResult, PaperFitItem, PaperScalingFitResult
+from tomoscope.service.results import (
+    ExplainResult,
+    PaperFitItem,
+    PaperScalingFitResult,
+    ScalingResult,
+)
 
 router = APIRouter(prefix="/databases/{db}", tags=["analyses"])
 
@@ -62,13 +67,19 @@ async def scaling_fit(
     """The errors of ``/scaling`` (Θ = 0 … 4′) fitted the paper's way: σ0² = σ²(Θ = 0), α and β
     by least squares in nm² over [lo, hi]; ``fails`` where the largest misfit over that range
     exceeds ``tolerance`` × σ² at its widest Θ."""
-    from tomoscope.analysis.contribution import paper_scaling_fit
-
     if hi <= lo:
         raise unprocessable(["query", "hi"], "must be larger than lo")
     targets = studies._scaling_targets(entry, ids)
     key = ("scaling", tuple(t[0] for t in targets))
     raw = await studies._cached(pool, entry, key, lambda: studies._scaling(entry, targets))
+    return paper_fit(entry, raw, lo, hi)
+
+
+def paper_fit(entry: DatabaseEntry, raw: ScalingResult, lo: float, hi: float,
+              ) -> PaperScalingFitResult:
+    """The answer of ``/scaling-fit`` from that of ``/scaling`` (the report draws it too)."""
+    from tomoscope.analysis.contribution import paper_scaling_fit
+
     theta = np.asarray(raw.asterisms_arcmin, dtype=float)
     errors = np.array([[np.nan if v is None else v for v in it.total_nm] for it in raw.items])
     try:

@@ -25,6 +25,7 @@ from tomoscope.service.limits import Limits
 from tomoscope.service.results import (
     AveragedStats,
     AveragingResult,
+    CompressedProfile,
     CompressionResult,
     ScalingFitOut,
     ScalingItem,
@@ -257,14 +258,22 @@ def _n_layers(text: str | None, n_input: int) -> list[int]:
 
 
 def _compression(entry: DatabaseEntry, asterism: float, ns: list[int], sample: int, seed: int,
-                 method: str) -> CompressionResult:
+                 method: str, profile: str | None = None) -> CompressionResult:
     from tomoscope.analysis._engine import engine_evaluator
     from tomoscope.analysis.compression import compression_sweep
 
     db = entry.db
+    ev = engine_evaluator(db.system, rtol=COMPRESSION_RTOL)
     s = compression_sweep(db.profiles.heights_m, db.profiles.cn2dh, [asterism], n_layers=ns,
-                          sample=sample, seed=seed, method=method,
-                          evaluate=engine_evaluator(db.system, rtol=COMPRESSION_RTOL))
+                          sample=sample, seed=seed, method=method, evaluate=ev)
+    one = None
+    if profile is not None:
+        # the one profile compressed the same way (its percentiles are its own error)
+        row = db.index_of(profile)
+        p = compression_sweep(db.profiles.heights_m, db.profiles.cn2dh[[row]], [asterism],
+                              n_layers=ns, sample=None, method=method, evaluate=ev)
+        one = CompressedProfile(id=profile, error_nm=_list(p.error_percentiles_nm[:, 1, 0]),
+                                full_nm=_num(p.reference_percentiles_nm[1, 0]))
     keys = [f"{q:g}" for q in s.percentiles]
     return CompressionResult(
         database=entry.id, asterism_arcmin=asterism, method=s.method,
@@ -273,7 +282,7 @@ def _compression(entry: DatabaseEntry, asterism: float, ns: list[int], sample: i
         ratio_percentiles={k: _list(s.ratio_percentiles[:, i, 0]) for i, k in enumerate(keys)},
         full_nm=_list(s.reference_percentiles_nm[:, 0]),
         sample_size=int(s.sample_index.size), n_database=s.n_database, seed=seed,
-        elapsed_s=s.elapsed_s,
+        elapsed_s=s.elapsed_s, profile=one,
     )
 
 
@@ -316,6 +325,8 @@ async def compression(
                       ] = COMPRESSION_SAMPLE,
     seed: Annotated[int, Query(ge=0, le=2**32 - 1)] = 0,
     method: Literal["equal-height", "equal-turbulence"] = "equal-height",
+    profile: Annotated[str | None, Query(
+        max_length=200, description="a profile id: its own error compressed the same way")] = None,
 ) -> CompressionResult:
     """10/50/90 % of the error of a seeded random sample of profiles, each compressed to N
     equivalent layers (Fusco et al. 1999; r0 and θ0 kept exact), against N (engine accuracy
@@ -325,8 +336,16 @@ async def compression(
                             f"must be in 0 … {settings.max_asterism_arcmin:g} arcmin")
     ns = _n_layers(n_layers, int(entry.db.profiles.heights_m.size))
     sample = min(sample, len(entry.db))
-    _bound(lambda: _bound_compression(entry, float(asterism), ns, sample,
+    if profile is not None:
+        try:
+            entry.db.index_of(profile)
+        except KeyError:
+            raise HTTPException(
+                404, f"unknown profile id {profile!r} in database {entry.id!r}") from None
+    n_bound = sample + (1 if profile is not None else 0)
+    _bound(lambda: _bound_compression(entry, float(asterism), ns, n_bound,
                                       contract.limits(request)))
-    key = ("compression", float(asterism), tuple(ns), sample, seed, method)
+    key = ("compression", float(asterism), tuple(ns), sample, seed, method, profile)
     return await _cached(pool, entry, key,  # type: ignore[no-any-return]
-                         lambda: _compression(entry, float(asterism), ns, sample, seed, method))
+                         lambda: _compression(entry, float(asterism), ns, sample, seed, method,
+                                              profile))
