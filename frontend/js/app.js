@@ -500,8 +500,8 @@ async function renderDensity() {
   const div = $("#plot-density");
   div.dataset.kind = "density";
   const par = DENSITY_PARAMS[s.x];
-  $("#density-title").textContent = `Error vs ${{ r0: "r0", theta0: "θ0", heff: "h̄", gl: "ground fraction" }[s.x]}`;
-  $("#density-title").title = $("#density-title").textContent;
+  // on screen the title reads on into its selector ("Error vs [ground fraction]"); a PNG says it whole
+  div.closest(".card").dataset.title = `Error vs ${{ r0: "r0", theta0: "θ0", heff: "h̄", gl: "ground fraction" }[s.x]}`;
   const [w, h] = size(div);
   const key = JSON.stringify([b.key, k, s.x, s.units, w, h]);
   await part(div, key, async () => {
@@ -851,7 +851,7 @@ function onPlotClick(div, ev) {
 /** The figure of a card as a PNG: title, system, key and the selected profile in the image. */
 export function exportPng(div, name) {
   const card = div.closest(".card");
-  const title = card.querySelector("h2")?.textContent ?? name;
+  const title = cardTitle(card) || name;
   const fig = exportFigure(div, { title, subtitle: systemTagText(app.current), selected: selectedSpec(div) });
   return Plotly.downloadImage(fig, { format: "png", filename: `tomoscope-${name}`, width: 1100, height: 720, scale: 2 });
 }
@@ -859,7 +859,12 @@ export function exportPng(div, name) {
 /** The export figure of a plot, for tests and other formats. */
 export function exportFigureOf(div) {
   const card = div.closest(".card");
-  return exportFigure(div, { title: card.querySelector("h2")?.textContent ?? "", subtitle: systemTagText(app.current), selected: selectedSpec(div) });
+  return exportFigure(div, { title: cardTitle(card), subtitle: systemTagText(app.current), selected: selectedSpec(div) });
+}
+
+/** A card's title: its heading, or the whole title where the heading reads on into a selector. */
+function cardTitle(card) {
+  return card.dataset.title ?? card.querySelector("h2")?.textContent ?? "";
 }
 
 // -- wiring -----------------------------------------------------------------------------------------

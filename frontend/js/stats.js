@@ -1,7 +1,8 @@
 // What the browser computes itself from the columnar table, for speed: percentile ranks, the
 // histograms' bins and the quantiles drawn with them. The densities, the percentile comparison,
 // the representative-profile search and the log-normal fits come from the API (/density,
-// /percentiles, /select, /distribution); the browser tests check these against the API's numbers.
+// /percentiles, /select, /distribution). tests/browser/test_figures.py checks the percentile
+// ranks, quantiles, histogram counts and bin count against the API's numbers (and numpy's).
 
 /**
  * The finite values of a column, sorted ascending, as a Float64Array. Typed-array sort is native

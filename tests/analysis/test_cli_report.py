@@ -45,7 +45,8 @@ def test_report_is_self_contained(built_db_path, tmp_path, capsys):
     html = out.read_text("utf-8")
     assert plotly_js()[:2000] in html  # plotly.js inlined
     assert not re.search(r"<script[^>]+src=", html)  # nothing fetched from a network
-    assert html.count("Plotly.newPlot(") >= 4
+    assert html.count('class="fig"') >= 4  # figures drawn in the page by the dashboard's builders
+    assert 'id="tomoscope-modules"' in html and "export function histogramFigure" in html
     for title in ("Comparison table", "Distribution of the tomographic error",
                   "Percentile at 1′ against 4′", "Error against integrated parameters",
                   "Representative profiles", "Pairs with r0"):

@@ -304,7 +304,26 @@ def test_the_browsers_statistics_are_the_apis(browser, server, table):  # noqa: 
             pairs = zip(bars["y"], d["histogram"]["counts"], strict=True)
             assert sum(abs(x - y) for x, y in pairs) <= 2
             assert bars["med"] == pytest.approx(d["quartiles_nm"][1], rel=1e-9)
-        # the density's contours are the API's levels (the lines come from its grid)
+        # stats.js itself against the API: quartiles, the counts of any number of bins, and the
+        # Freedman-Diaconis bin count against numpy's
+        mod = "import('/js/stats.js')"
+        for a in asterisms:
+            values = table["total_nm"][f"{a:g}"]
+            d = get_json(server + f"/api/v1/databases/default/distribution?asterism={a}")
+            got = pg.evaluate(f"""async (v) => {{ const S = await {mod};
+              return [0.25, 0.5, 0.75].map(q => S.quantile(v, q)); }}""", values)
+            np.testing.assert_allclose(got, d["distributions"][0]["quartiles_nm"], rtol=1e-12)
+            for nb in (7, 23, 40):
+                api = get_json(server + "/api/v1/databases/default/distribution"
+                               f"?asterism={a}&bins={nb}")["distributions"][0]["histogram"]
+                counts = pg.evaluate(f"""async ([v, nb]) => {{ const S = await {mod};
+                  return Array.from(S.histogram(v, nb).counts); }}""", [values, nb])
+                assert len(counts) == nb and sum(counts) == sum(api["counts"])
+                assert sum(abs(x - y) for x, y in zip(counts, api["counts"], strict=True)) <= 2
+            v = np.sort(np.asarray(values, dtype=float))
+            iqr = np.subtract(*np.percentile(v, [75, 25]))
+            fd = int(np.clip(np.round((v[-1] - v[0]) / (2 * iqr / np.cbrt(v.size))), 10, 80))
+            assert pg.evaluate(f"async (v) => (await {mod}).binCount(v)", values) == fd
         assert errors == []
     finally:
         ctx.close()
