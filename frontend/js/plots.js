@@ -275,14 +275,18 @@ export function densityFigure(t, k, comparisons, dens, opt) {
   const layout = baseLayout();
   // the key of the marker shapes at the foot of the figure, clear of the x-axis title
   layout.showlegend = true;
-  // (three entries a row; the rows are counted below, before the plot area is known)
-  const nKeys = 2 + (dens ? 2 : 0) + new Set(comparisons.map((c) => c.kind)).size;
-  const keyRows = Math.ceil(nKeys / 3);
+  // In columns of equal width (two, or three where the plot is wide), the rows counted here:
+  // the points, the contours and medians, one entry per kind of comparison profile.
+  const nKeys = 1 + (dens ? 2 : 0) + new Set(comparisons.map((c) => c.kind)).size;
+  const keyW = Math.max(60, (opt.width || 600) - layout.margin.l - layout.margin.r);
+  const cols = keyW >= 480 ? 3 : 2;
+  const keyRows = Math.ceil(nKeys / cols);
   layout.legend = {
     orientation: "h", yref: "container", y: 0, yanchor: "bottom", x: 0, font: { size: 10 },
-    entrywidth: 0.33, entrywidthmode: "fraction", tracegroupgap: 0,
+    // plotly adds the symbol (40 px) and a gap to entrywidth
+    entrywidth: Math.floor(keyW / cols) - 48, entrywidthmode: "pixels", tracegroupgap: 0,
   };
-  layout.margin = { ...layout.margin, t: 12, b: 52 + keyRows * 19 };
+  layout.margin = { ...layout.margin, t: 12, b: 50 + keyRows * 20 };
   const comps = comparisons.map((c) => ({ c, x: c[par.column] * par.scale, y: inUnits(c.total[k], units) }))
     .filter((p) => Number.isFinite(p.x) && Number.isFinite(p.y));
   const [xlo, xhi] = minMax([...x, ...comps.map((p) => p.x)]);
@@ -321,7 +325,7 @@ export function densityFigure(t, k, comparisons, dens, opt) {
     const firstContour = data.findIndex((tr) => tr.legendgroup === "contours");
     if (firstContour > 0) {
       data[firstContour].showlegend = true;
-      data[firstContour].name = "contours: 25, 50, 75 % of profiles";
+      data[firstContour].name = "contours 25/50/75 %";
     }
     data.push({
       type: "scatter", mode: "markers", name: "database medians", x: [dens.x_median * par.scale], y: [inUnits(dens.y_median_nm, units)],

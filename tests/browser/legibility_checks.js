@@ -30,6 +30,16 @@
         if (!inside(R(e), box)) out.push(`${d.id}: "${e.textContent}" outside its graph`);
         if (!inside(R(e), R(c))) out.push(`${d.id}: "${e.textContent}" outside its card`);
       }
+      // the key's entries, the axis titles and the tick labels overlap none of each other
+      const key = [...d.querySelectorAll('.legendtext, .xtitle, .ytitle, .xtick text')].filter(e => R(e).width > 0);
+      for (let i = 0; i < key.length; i += 1) {
+        for (const b of key.slice(i + 1)) {
+          const a = R(key[i]), r = R(b);
+          const w = Math.min(a.right, r.right) - Math.max(a.left, r.left);
+          const h = Math.min(a.bottom, r.bottom) - Math.max(a.top, r.top);
+          if (w > 0.5 && h > 0.5) out.push(`${d.id}: "${key[i].textContent}" and "${b.textContent}" overlap`);
+        }
+      }
       const labels = [...d.querySelectorAll('.annotation-text-g')].map(e => ({t: e.textContent, r: R(e)}));
       const m = c.querySelector('.selection-marker:not([hidden]) span');
       if (m && R(m).width > 0 && d.dataset.kind !== 'histogram') labels.push({t: 'selected ' + m.textContent, r: R(m)});

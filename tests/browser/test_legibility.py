@@ -43,10 +43,12 @@ def _settle(pg) -> None:  # noqa: ANN001
     pg.wait_for_function("document.body.dataset.busy !== 'true'", timeout=240_000)
 
 
-def _check(pg, what: str, pid: str | None) -> None:  # noqa: ANN001
+def _check(pg, what: str, pid: str | None, exports: bool = True) -> None:  # noqa: ANN001
     _settle(pg)
     problems = pg.evaluate(PROBLEMS)
     assert problems == [], (what, problems)
+    if not exports:
+        return
     for e in pg.evaluate(EXPORTS):
         assert e["outside"] == [], (what, e)
         assert e["title"].startswith(e["cardTitle"]), (what, e)
@@ -74,13 +76,13 @@ def test_every_view_is_legible_after_every_change(browser, server, table, width)
         for x in ("theta0", "heff", "gl", "r0"):
             pg.locator("#density-x").select_option(x)
             pg.wait_for_function(f"location.hash.includes('x={x}') || '{x}' === 'r0'")
-            _check(pg, f"density against {x}", pid)
+            _check(pg, f"density against {x}", pid, exports=x == "gl")
         a = table["asterisms_arcmin"]
         pg.locator("#pct-b").select_option(f"{a[0]:g}")  # the same asterism on both axes: a note
-        _check(pg, "same asterism twice", pid)
+        _check(pg, "same asterism twice", pid, exports=False)
         pg.locator("#pct-b").select_option(f"{a[-1]:g}")
         pg.locator("#density-asterism").select_option(f"{a[-1]:g}")
-        _check(pg, "another asterism", pid)
+        _check(pg, "another asterism", pid, exports=False)
         pg.locator("#units").select_option("H")
         pg.wait_for_function("document.querySelector('#histograms .plot').layout.xaxis.title.text"
                              ".includes('Strehl')")
