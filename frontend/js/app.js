@@ -109,6 +109,12 @@ async function draw(div, fig) {
   // with the system) takes the card's width now, not the stale one plotly measured
   const svg = div.querySelector(".main-svg");
   if (svg && Math.abs(svg.getBoundingClientRect().width - div.clientWidth) > 2) await Plotly.Plots.resize(div);
+  // a key at the foot that came out taller than the room its builder counted: more room
+  const key = div.querySelector(".legend")?.getBoundingClientRect();
+  const xtitle = div.querySelector(".xtitle")?.getBoundingClientRect();
+  if (key && xtitle && fig.layout.legend?.yref === "container" && key.top < xtitle.bottom + 2) {
+    await Plotly.relayout(div, { "margin.b": (div.layout.margin?.b ?? 46) + Math.ceil(xtitle.bottom + 4 - key.top) });
+  }
   div._meta = fig.meta;
   div._fig = fig;
   div.dataset.drawn = "true";
@@ -667,7 +673,7 @@ async function renderProfile() {
   traces.sort((p, q) => p.order - q.order);
   $("#profile-title").textContent = title;
   $("#profile-when").textContent = when;
-  await draw(div, profileFigure(traces));
+  await draw(div, profileFigure(traces, { width: div.clientWidth }));
   app.drawn.set(div.id, key);
 }
 

@@ -81,6 +81,30 @@ export function baseLayout() {
   };
 }
 
+/**
+ * A key at the foot of the figure (below the x-axis title) with the room it needs: its entries
+ * packed into rows as plotly packs them (symbol, text and gap), counted from the names shown.
+ * @param {number} width  the figure's width in px
+ */
+function keyBelow(layout, data, width, size = 11) {
+  const names = data.filter((t) => t.showlegend !== false && t.name).map((t) => String(t.name));
+  const avail = Math.max(120, (width || 700) - (layout.margin?.l ?? 58) - 10);
+  let rows = names.length ? 1 : 0;
+  let x = 0;
+  for (const n of names) {
+    // plotly's entry: a 40 px symbol, the text (wider than textBox's label estimate) and a gap
+    const w = 56 + Math.ceil(n.length * size * 0.75);
+    if (x > 0 && x + w > avail) {
+      rows += 1;
+      x = 0;
+    }
+    x += w;
+  }
+  layout.showlegend = true;
+  layout.legend = { orientation: "h", yref: "container", y: 0, yanchor: "bottom", x: 0, font: { size } };
+  layout.margin = { ...layout.margin, b: 52 + rows * 21 };
+}
+
 function groupByKind(comparisons) {
   const order = ["eso35", "category", "cluster-mean", "cluster-medoid"];
   const m = new Map();
@@ -471,7 +495,7 @@ export function layerThickness(heights) {
  * selected profile, with optional overlays on their own layer grids.
  * @param {{label: string, heights_m: number[], cn2dh: number[], colour: string, dash?: string}[]} profiles
  */
-export function profileFigure(profiles) {
+export function profileFigure(profiles, opt = {}) {
   const perMetre = profiles.map((p) => {
     const dh = layerThickness(p.heights_m);
     return p.cn2dh.map((v, i) => (v > 0 && dh[i] > 0 ? v / dh[i] : null));
@@ -490,9 +514,7 @@ export function profileFigure(profiles) {
     hovertemplate: "%{y:.2f} km: Cn² %{x:.2e} m^-2/3 (Cn²dh %{customdata:.2e} m^1/3)<extra>" + p.label + "</extra>",
   }));
   const layout = baseLayout();
-  layout.showlegend = true;
-  layout.legend = { orientation: "h", yref: "container", y: 0, yanchor: "bottom", x: 0, font: { size: 11 } };
-  layout.margin = { ...layout.margin, b: 84 };
+  keyBelow(layout, data, opt.width);
   // Every layer of the shown profiles on the axis, down to nine decades below the strongest
   // (weaker bins carry nothing that matters for the error).
   const positive = perMetre.flatMap((v) => v.filter((x) => x > 0));
@@ -566,9 +588,7 @@ export function cumulativeFigure(t, comparisons, fits, opt) {
     }
   });
   const layout = baseLayout();
-  layout.showlegend = true;
-  layout.margin = { ...layout.margin, b: 96 };
-  layout.legend = { orientation: "h", yanchor: "top", y: -0.16, x: 0, font: { size: 11 } };
+  keyBelow(layout, data, opt.width);
   layout.xaxis = { title: { text: errorAxisTitle(units), standoff: 4 }, zeroline: false };
   layout.yaxis = { title: { text: "profiles at or below (%)" }, range: [0, 100] };
   return { data, layout, meta: { kind: "cumulative" } };
@@ -579,7 +599,7 @@ export function cumulativeFigure(t, comparisons, fits, opt) {
  * room above the plot, a key of every trace at the foot of the figure, and the selected profile
  * as a trace (on screen it is an HTML marker).
  * @param {{data: object[], layout: object}} fig
- * @param {{title: string, subtitle?: string, selected?: {kind: string, x: number, y?: number, label: string}}} what
+ * @param {{title: string, subtitle?: string, width?: number, selected?: {kind: string, x: number, y?: number, label: string}}} what  width: of the image (1100 px)
  */
 export function titledFigure(fig, what) {
   const data = fig.data.map((tr) => ({ ...tr }));
@@ -599,10 +619,9 @@ export function titledFigure(fig, what) {
   // the title's top 14 px below the image's edge (two lines: plotly anchors the first baseline)
   const sub = what.subtitle ? `<br><sup>${what.subtitle}</sup>` : "";
   layout.title = { text: `${what.title}${sub}`, x: 0.01, xanchor: "left", y: 1, yanchor: "top", yref: "container", pad: { t: 32 }, font: { size: 15 } };
-  layout.margin = { ...(layout.margin ?? {}), t: (layout.margin?.t ?? 10) + extraTop, b: Math.max(layout.margin?.b ?? 46, 46) + 40 };
-  layout.showlegend = true;
-  // the key at the foot of the image, below the x-axis title
-  layout.legend = { orientation: "h", yref: "container", y: 0, yanchor: "bottom", x: 0.01, font: { size: 11 } };
+  layout.margin = { ...(layout.margin ?? {}), t: (layout.margin?.t ?? 10) + extraTop };
+  // the key at the foot of the image, below the x-axis title, for the image's width
+  keyBelow(layout, data, what.width ?? 1100);
   return { data, layout };
 }
 
@@ -614,7 +633,7 @@ export function exportFigure(div, what) {
 // -- the study views' figures, from the API's answers (the report draws them too) --------------
 
 /** Pairs of similar r0 and θ0: the two errors of each pair at its mean r0 (GET /pairs). */
-export function pairsFigure(r, a) {
+export function pairsFigure(r, a, opt = {}) {
   const x = [];
   const y = [];
   r.i.forEach((_, k) => {
@@ -628,11 +647,9 @@ export function pairsFigure(r, a) {
     { type: "scatter", mode: "markers", name: "profile B (lower error)", x: r.j.map((_, k) => 100 * r.r0_j_m[k]), y: r.error_j_nm, text: r.ids_j, customdata: r.ids_j, marker: { color: COLOURS.points, size: 8 }, hovertemplate: "%{text}<br>r0 %{x:.1f} cm<br>%{y:.0f} nm<extra></extra>" },
   ];
   const layout = baseLayout();
-  layout.showlegend = true;
-  layout.margin = { ...layout.margin, b: 80 };
-  layout.legend = { orientation: "h", yref: "container", y: 0, yanchor: "bottom", x: 0 };
   layout.xaxis = { title: { text: "r0 at 500 nm (cm)", standoff: 4 } };
   layout.yaxis = { title: { text: `total tomographic error at Θ = ${fmt(a)}′ (nm)` } };
+  keyBelow(layout, data, opt.width);
   return { data, layout, meta: { kind: "pairs" } };
 }
 
@@ -666,16 +683,14 @@ export function scalingFigure(r, opt = {}) {
   // one key entry for the dotted lines of every profile
   data.push({ type: "scatter", mode: "lines", name: "dotted: fit σ² = α Θ^β + σ0²", x: [null], y: [null], line: { color: "#555", dash: "dot", width: 1.5 }, hoverinfo: "skip" });
   const layout = baseLayout();
-  layout.showlegend = true;
-  layout.margin = { ...layout.margin, b: 96 };
-  layout.legend = { orientation: "h", yref: "container", y: 0, yanchor: "bottom", x: 0 };
   layout.xaxis = { title: { text: "asterism diameter Θ (arcmin)", standoff: 4 } };
   layout.yaxis = { title: { text: "total tomographic error (nm)" } };
+  keyBelow(layout, data, opt.width);
   return { data, layout, meta: { kind: "scaling" } };
 }
 
 /** The averaging study (GET /averaging): four panels against the number of profiles averaged. */
-export function averagingFigure(r) {
+export function averagingFigure(r, opt = {}) {
   const panels = [
     ["total_nm", "total error (nm)", 1, ".0f"],
     ["r0_m", "r0 at 500 nm (cm)", 100, ".2f"],
@@ -699,15 +714,13 @@ export function averagingFigure(r) {
     xaxis: "x", yaxis: "y", line: { color: "#999", dash: "dash" }, hovertemplate: "N = %{x}: %{y:.0f} nm<extra>members</extra>",
   });
   const layout = baseLayout();
-  layout.showlegend = true;
   layout.grid = { rows: 2, columns: 2, pattern: "independent", xgap: 0.15, ygap: 0.3 };
-  layout.margin = { ...layout.margin, b: 80 };
-  layout.legend = { orientation: "h", yref: "container", y: 0, yanchor: "bottom", x: 0 };
   panels.forEach(([, label], i) => {
     const ax = i === 0 ? "" : String(i + 1);
     layout[`xaxis${ax}`] = { title: { text: "profiles averaged N", standoff: 4 } };
     layout[`yaxis${ax}`] = { title: { text: label } };
   });
+  keyBelow(layout, data, opt.width);
   return { data, layout, meta: { kind: "averaging" } };
 }
 
@@ -715,7 +728,7 @@ export function averagingFigure(r) {
  * Error percentiles of a sample compressed to N equivalent layers (GET /compression), the
  * uncompressed percentiles dashed, and the selected profile's own error when the answer has it.
  */
-export function compressionFigure(r) {
+export function compressionFigure(r, opt = {}) {
   const n = r.n_layers;
   const pct = r.percentiles_nm ?? {};
   const shades = ["#6baed6", "#2171b5", "#08306b"];
@@ -741,15 +754,13 @@ export function compressionFigure(r) {
     });
   }
   const layout = baseLayout();
-  layout.showlegend = true;
-  layout.margin = { ...layout.margin, b: 96 };
-  layout.legend = { orientation: "h", yref: "container", y: 0, yanchor: "bottom", x: 0 };
   // N on a log axis, ticked at the N computed
   layout.xaxis = {
     title: { text: "number of equivalent layers N", standoff: 4 }, type: "log", tickvals: n, ticktext: n.map(String),
     range: [Math.log10(Math.min(...n)) - 0.05, Math.log10(Math.max(...n)) + 0.05],
   };
   layout.yaxis = { title: { text: "total tomographic error (nm)" } };
+  keyBelow(layout, data, opt.width);
   return { data, layout, meta: { kind: "compression" } };
 }
 
@@ -757,7 +768,7 @@ export function compressionFigure(r) {
  * What each altitude range costs a profile (GET /profiles/{id}/explain): bars of σ² lost without
  * the range, the range's share of the Cn², ground at the bottom whatever the answer's order.
  */
-export function explainFigure(r) {
+export function explainFigure(r, opt = {}) {
   // the ranges from the ground up, by their lowest altitude
   const groups = [...r.groups].sort((g, h) => lowest(g) - lowest(h));
   const labels = groups.map((g) => g.label);
@@ -774,14 +785,13 @@ export function explainFigure(r) {
     marker: { symbol: "line-ns-open", size: 18, line: { width: 2.5, color: COLOURS.selected } }, hovertemplate: "%{y}: %{x:.0f} % of the Cn²<extra></extra>",
   });
   const layout = baseLayout();
-  layout.showlegend = true;
   layout.barmode = "group";
-  layout.margin = { l: 78, r: 14, t: 10, b: 84 };
-  layout.legend = { orientation: "h", yref: "container", y: 0, yanchor: "bottom", x: 0 };
+  layout.margin = { l: 78, r: 14, t: 10, b: 46 };
   layout.xaxis = { title: { text: "σ² lost without the range, % of σ²(full)", standoff: 4 }, zeroline: true };
   // categories in this order, the ground at the bottom, on every redraw
   layout.yaxis = { title: { text: "altitude range" }, type: "category", categoryorder: "array", categoryarray: labels, autorange: false, range: [-0.5, labels.length - 0.5] };
   layout.uirevision = undefined;
+  keyBelow(layout, data, opt.width);
   return { data, layout, meta: { kind: "explain" } };
 }
 

@@ -15,23 +15,26 @@ const size = D.size;
 
 const build = {
   histogram: (f) => histogramFigure(t, f.k, comps, { units: "nm", ...size, fit: f.fit }),
-  cumulative: (f) => cumulativeFigure(t, comps, f.fits, { units: "nm" }),
+  cumulative: (f) => cumulativeFigure(t, comps, f.fits, { units: "nm", ...size }),
   density: (f) => densityFigure(t, f.k, comps, f.density, { units: "nm", x: f.x, ...size, gl: false, colourScale: true }),
   percentiles: (f) => percentileFigure(t, f.shift, { ...size, nAsterisms: t.asterisms.length, gl: false }),
-  pairs: (f) => pairsFigure(f.pairs, f.asterism),
-  scaling: (f) => scalingFigure(f.fit, { selected: f.selected, quartiles: f.quartiles }),
-  averaging: (f) => averagingFigure(f.averaging),
-  compression: (f) => compressionFigure(f.compression),
-  explain: (f) => explainFigure(f.explain),
+  pairs: (f) => pairsFigure(f.pairs, f.asterism, size),
+  scaling: (f) => scalingFigure(f.fit, { selected: f.selected, quartiles: f.quartiles, ...size }),
+  averaging: (f) => averagingFigure(f.averaging, size),
+  compression: (f) => compressionFigure(f.compression, size),
+  explain: (f) => explainFigure(f.explain, size),
 };
 
 for (const f of D.figures) {
   const div = document.getElementById(f.id);
   try {
-    const fig = titledFigure(build[f.builder](f), { title: f.title, subtitle: D.subtitle });
+    const raw = build[f.builder](f);
+    const fig = titledFigure(raw, { title: f.title, subtitle: D.subtitle, width: size.width });
     // the plot area the builder placed its labels in, with the title and the key around it
+    const m0 = raw.layout.margin;
+    const m1 = fig.layout.margin;
     fig.layout.width = size.width;
-    fig.layout.height = size.height + D.title_and_key;
+    fig.layout.height = size.height + (m1.t + m1.b) - (m0.t + m0.b);
     fig.layout.autosize = false;
     // eslint-disable-next-line no-await-in-loop
     await Plotly.newPlot(div, fig.data, fig.layout, { displaylogo: false, responsive: false });

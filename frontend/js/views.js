@@ -89,7 +89,7 @@ async function drawCumulative(ctx) {
   const div = document.getElementById("plot-cumulative");
   div.dataset.kind = "cumulative";
   const units = app.state.units;
-  await ctx.draw(div, cumulativeFigure(b.table, b.comparisons, fits, { units }));
+  await ctx.draw(div, cumulativeFigure(b.table, b.comparisons, fits, { units, width: div.clientWidth }));
   document.getElementById("cumulative-note").textContent = units in BANDS
     ? `Share of the profiles at or below each Strehl ratio in ${units}, per asterism, with the log-normal fits of the error (dashed, mapped to Strehl) and the ESO 35-layer and category profiles at their percentiles. ${STREHL_NOTE}`
     : "Share of the profiles at or below each error, per asterism, with the log-normal fits (dashed) and the ESO 35-layer and category profiles at their percentiles.";
@@ -179,7 +179,7 @@ async function drawPairs(ctx) {
   table(document.getElementById("pairs-table"), ["#", "profile A", "r0", "θ0", "error nm", "profile B", "r0", "θ0", "error nm", "difference nm", ""], rows);
   const div = document.getElementById("plot-pairs");
   div.dataset.kind = "pairs";
-  await ctx.draw(div, pairsFigure(r, a));
+  await ctx.draw(div, pairsFigure(r, a, { width: div.clientWidth }));
 }
 
 // -- asterism scaling, fitted the paper's way -----------------------------------------------------
@@ -200,7 +200,7 @@ async function drawScaling(ctx) {
   const rows = r.items.map((s) => [s.kind === "profile" ? `profile ${s.name}` : shortName(s.name), num(s.alpha), num(s.beta), num(s.sigma0_nm2), `${(100 * s.misfit).toFixed(1)} %`, s.fails ? "no" : "yes"]);
   const div = document.getElementById("plot-scaling");
   div.dataset.kind = "scaling";
-  await ctx.draw(div, scalingFigure(r, { selected: app.state.profile, quartiles }));
+  await ctx.draw(div, scalingFigure(r, { selected: app.state.profile, quartiles, width: div.clientWidth }));
   table(document.getElementById("scaling-table"), ["profile", "α (nm² arcmin^-β)", "β", "σ0² (nm²)", "largest misfit", "model describes it"], rows);
   const [lo, hi] = r.fit_range_arcmin;
   document.getElementById("scaling-note").textContent = `σ²(Θ) = α Θ^β + σ0² in nm², as Farley et al. (2019, §4.1) fit it: σ0² is the error at Θ = 0 (all guide stars on axis: the propagated noise alone), α and β are fitted by least squares in nm² over ${fmt(lo)}–${fmt(hi)}′. The largest misfit is max |σ²_data − σ²_model| over that range as a share of σ² at ${fmt(hi)}′; the model is said not to describe a profile when it exceeds ${(100 * r.tolerance).toFixed(0)} %. Shown: the selected profile (if any), reference profiles, and the database's median with its quartiles (bars) at the diameters it was built at.`;
@@ -215,7 +215,7 @@ async function drawAveraging(ctx) {
   // profile of the N nearest profiles in each, N on every x axis.
   const div = document.getElementById("plot-averaging");
   div.dataset.kind = "averaging";
-  await ctx.draw(div, averagingFigure(r));
+  await ctx.draw(div, averagingFigure(r, { width: div.clientWidth }));
   document.getElementById("averaging-note").textContent = `The ${r.ids.length} profiles nearest the joint medians of r0, θ0 and error at Θ = ${fmt(r.asterism_arcmin)}′, averaged cumulatively: the mean profile of the first N, and the median of the first N each normalised by its own ΣJ (rescaled to ΣJ = ${r.reference_total_cn2dh.toExponential(2)} m^1/3).`;
 }
 
@@ -225,7 +225,7 @@ async function drawCompression(ctx) {
   const r = await ctx.analysis(`/databases/${enc(app.current.dbId)}/compression?asterism=${app.state.a}${id ? `&profile=${enc(id)}` : ""}`);
   const div = document.getElementById("plot-compression");
   div.dataset.kind = "compression";
-  await ctx.draw(div, compressionFigure(r));
+  await ctx.draw(div, compressionFigure(r, { width: div.clientWidth }));
   document.getElementById("compression-note").textContent = `10, 50 and 90 % of the error at Θ = ${fmt(r.asterism_arcmin)}′ over a seeded random sample of ${r.sample_size} of the ${r.n_database} profiles (seed ${r.seed}), each compressed to N equivalent layers (Fusco et al. 1999, ${r.method}; r0 and θ0 kept exact), with the same percentiles of the uncompressed sample dashed in the same colour${r.profile ? `; the selected profile ${r.profile.id} compressed the same way in red, its own uncompressed error dashed` : "; select a profile to see it compressed the same way"}.`;
 }
 
@@ -255,7 +255,7 @@ export async function drawExplain(ctx, id) {
   try {
     const r = await request(`/databases/${enc(b.dbId)}/profiles/${enc(id)}/explain`);
     if (explainKey !== key) return;
-    await ctx.draw(div, explainFigure(r));
+    await ctx.draw(div, explainFigure(r, { width: div.clientWidth }));
     const ast = r.asterisms_arcmin;
     table(document.getElementById("explain-table"), ["altitudes", "Cn² share", ...ast.map((a) => `Θ = ${fmt(a)}′ without · alone (nm)`)],
       [["all", "100 %", ...r.full_nm.map((v) => `${v.toFixed(0)}`)],

@@ -162,6 +162,21 @@ def test_compression_matches_the_analysis(session_client, api_db):
     for q in ("10", "50", "90"):
         assert body["ratio_percentiles"][q][-1] == pytest.approx(1.0, abs=2 * COMPRESSION_RTOL)
 
+    # one profile compressed the same way beside the sample: uncompressed, its error is the
+    # database's; with as many layers as it has, the same again
+    pid = str(api_db.profiles.ids[3])
+    r = session_client.get(f"{API}/compression", params={**params, "profile": pid})
+    assert r.status_code == 200, r.text
+    one = r.json()["profile"]
+    assert one["id"] == pid and len(one["error_nm"]) == 3
+    col = int(np.flatnonzero(np.isclose(api_db.errors.asterisms_arcmin, 1.0))[0])
+    stored = float(api_db.errors.total_nm[3, col])
+    assert one["full_nm"] == pytest.approx(stored, rel=2 * COMPRESSION_RTOL)
+    assert one["error_nm"][-1] == pytest.approx(one["full_nm"], rel=2 * COMPRESSION_RTOL)
+    assert r.json()["percentiles_nm"] == body["percentiles_nm"]
+    assert session_client.get(f"{API}/compression",
+                              params={**params, "profile": "no-such-id"}).status_code == 404
+
 
 def test_compression_defaults_and_bad_parameters(session_client, api_db, monkeypatch):
     import tomoscope.analysis.compression as compression_module

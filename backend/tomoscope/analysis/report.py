@@ -38,10 +38,7 @@ FRONTEND = Path(__file__).resolve().parents[1] / "frontend"
 MODULES = ("stats.js", "layout.js", "api.js", "plots.js", "report.js")
 """The dashboard's ES modules the report inlines, each after those it imports."""
 FIG_W, FIG_H = 1040, 420
-"""Size of a figure as its builder lays it out (px)."""
-TITLE_AND_KEY = 106
-"""Height titledFigure() adds for the title (66 px) and the key (40 px): the builder's plot area
-stays the one it placed its labels in."""
+"""Size of a figure as its builder lays it out (px); the title and key are added around it."""
 REFERENCE_PROFILES = ("eso35-median", "category-good", "category-high", "category-low",
                       "category-all")
 """The reference profiles of the scaling figure, as on the dashboard."""
@@ -136,8 +133,7 @@ class _Doc:
                 + inline_json(frontend_modules()) + "</script>"
                 + '<script type="application/json" id="tomoscope-data">'
                 + inline_json({**data, "figures": self.figures,
-                               "size": {"width": FIG_W, "height": FIG_H},
-                               "title_and_key": TITLE_AND_KEY}) + "</script>"
+                               "size": {"width": FIG_W, "height": FIG_H}}) + "</script>"
                 + f'<script type="module">{boot}</script>'
                 + "</body></html>\n")
 
