@@ -346,11 +346,10 @@ export function densityFigure(t, k, comparisons, dens, opt) {
       if (best >= 0) contourLabels.push({ x: line.x[best], y: ly[best], text: `${pct} %` });
     }
     // one key entry for the three contours (their labels tell them apart)
-    const firstContour = data.findIndex((tr) => tr.legendgroup === "contours");
-    if (firstContour > 0) {
-      data[firstContour].showlegend = true;
-      data[firstContour].name = "contours 25/50/75 %";
-    }
+    data.push({
+      type: "scatter", mode: "lines", name: "contours 25/50/75 %", legendgroup: "contours-key", x: [null], y: [null],
+      line: { color: "#222", width: 1.7 }, hoverinfo: "skip",
+    });
     data.push({
       type: "scatter", mode: "markers", name: "database medians", x: [dens.x_median * par.scale], y: [inUnits(dens.y_median_nm, units)],
       marker: { symbol: "x-thin", size: 14, line: { width: 2.5, color: COLOURS.median } },
