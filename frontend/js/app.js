@@ -9,7 +9,7 @@ import { ApiError, adaptComparisons, adaptTable, request } from "./api.js";
 import { runJob } from "./jobs.js";
 import { setMarker } from "./marker.js";
 import {
-  COLOURS, DENSITY_PARAMS, densityFigure, exportFigure, fmt, histogramFigure, percentileFigure, profileFigure,
+  COLOURS, DENSITY_PARAMS, STREHL_NOTE, densityFigure, exportFigure, fmt, histogramFigure, percentileFigure, profileFigure, relabel,
 } from "./plots.js";
 import { formatHash, parseHash } from "./state.js";
 import { BANDS, inUnits, percentileRanks } from "./stats.js";
@@ -150,7 +150,18 @@ function plotConfig() {
 export async function draw(div, fig) {
   div.classList.toggle("gl-under", Boolean(fig.meta?.gl));
   await Plotly.react(div, fig.data, fig.layout, plotConfig());
+  // a graph drawn while its card was laid out at another width (the number of cards changed
+  // with the system) takes the card's width now, not the stale one plotly measured
+  const svg = div.querySelector(".main-svg");
+  if (svg && Math.abs(svg.getBoundingClientRect().width - div.clientWidth) > 2) await Plotly.Plots.resize(div);
+  // a key at the foot that came out taller than the room its builder counted: more room
+  const key = div.querySelector(".legend")?.getBoundingClientRect();
+  const xtitle = div.querySelector(".xtitle")?.getBoundingClientRect();
+  if (key && xtitle && fig.layout.legend?.yref === "container" && key.top < xtitle.bottom + 2) {
+    await Plotly.relayout(div, { "margin.b": (div.layout.margin?.b ?? 46) + Math.ceil(xtitle.bottom + 4 - key.top) });
+  }
   div._meta = fig.meta;
+  div._fig = fig;
   div.dataset.drawn = "true";
   div.closest(".card")?.classList.remove("loading");
 }
@@ -504,6 +515,9 @@ async function renderHistograms() {
     cards.push(card);
   });
   while (holder.children.length > t.asterisms.length) holder.lastElementChild.remove();
+  const strehl = $("#strehl-note");
+  strehl.hidden = !(app.state.units in BANDS);
+  strehl.textContent = STREHL_NOTE;
   // The log-normal fits come after the first paint; the bars do not wait for them.
   const fits = app.firstPaintDone ? await distributions(b).catch(() => null) : null;
   await Promise.all(cards.map((card, k) => {
@@ -536,7 +550,8 @@ async function renderDensity() {
   const div = $("#plot-density");
   div.dataset.kind = "density";
   const par = DENSITY_PARAMS[s.x];
-  $("#density-title").textContent = `Error vs ${{ r0: "r0", theta0: "θ0", heff: "h̄", gl: "ground fraction" }[s.x]}`;
+  // on screen the title reads on into its selector ("Error vs [ground fraction]"); a PNG says it whole
+  div.closest(".card").dataset.title = `Error vs ${{ r0: "r0", theta0: "θ0", heff: "h̄", gl: "ground fraction" }[s.x]}`;
   const [w, h] = size(div);
   const key = JSON.stringify([b.key, k, s.x, s.units, w, h]);
   await part(div, key, async () => {
@@ -619,8 +634,24 @@ export function selectedSpec(div) {
 function placeMarkers() {
   for (const div of document.querySelectorAll("#view-distributions .plot[data-drawn], #plot-cumulative[data-drawn]")) {
     if (div.dataset.kind === "profile" || div.dataset.kind === "explain") continue;
-    setMarker(div, selectedSpec(div));
+    const spec = selectedSpec(div);
+    if (div.dataset.kind === "density") keepLabelsClear(div, spec);
+    setMarker(div, spec);
   }
+}
+
+/**
+ * The density's labels placed again clear of the selected profile's ring (only the annotations
+ * are redrawn, not the points), or back where they were drawn when nothing is selected.
+ */
+function keepLabelsClear(div, spec) {
+  const fig = div._fig;
+  if (!fig?.meta?.labels) return;
+  const key = JSON.stringify([app.drawn.get(div.id), spec?.x, spec?.y]);
+  if (div._labelKey === key) return;
+  div._labelKey = key;
+  const annotations = relabel(fig, spec) ?? fig.meta.labels.annotations;
+  Plotly.relayout(div, { annotations });
 }
 
 async function profileDetail(dbId, id) {
@@ -686,7 +717,7 @@ async function renderProfile() {
   traces.sort((p, q) => p.order - q.order);
   $("#profile-title").textContent = title;
   $("#profile-when").textContent = when;
-  await draw(div, profileFigure(traces));
+  await draw(div, profileFigure(traces, { width: div.clientWidth }));
   app.drawn.set(div.id, key);
 }
 
@@ -868,7 +899,7 @@ function onPlotClick(div, ev) {
 /** The figure of a card as a PNG: title, system, key and the selected profile in the image. */
 export function exportPng(div, name) {
   const card = div.closest(".card");
-  const title = card.querySelector("h2")?.textContent ?? name;
+  const title = cardTitle(card) || name;
   const fig = exportFigure(div, { title, subtitle: systemTagText(app.current), selected: selectedSpec(div) });
   return Plotly.downloadImage(fig, { format: "png", filename: `tomoscope-${name}`, width: 1100, height: 720, scale: 2 });
 }
@@ -876,7 +907,12 @@ export function exportPng(div, name) {
 /** The export figure of a plot, for tests and other formats. */
 export function exportFigureOf(div) {
   const card = div.closest(".card");
-  return exportFigure(div, { title: card.querySelector("h2")?.textContent ?? "", subtitle: systemTagText(app.current), selected: selectedSpec(div) });
+  return exportFigure(div, { title: cardTitle(card), subtitle: systemTagText(app.current), selected: selectedSpec(div) });
+}
+
+/** A card's title: its heading, or the whole title where the heading reads on into a selector. */
+function cardTitle(card) {
+  return card.dataset.title ?? card.querySelector("h2")?.textContent ?? "";
 }
 
 // -- wiring -----------------------------------------------------------------------------------------

@@ -139,8 +139,10 @@ WIDE_REFUSAL = ("{wide}, row 1: 1000001 columns, more than the 10004 a header ma
 
 
 @pytest.mark.parametrize("args, message", [
-    (["tomo", "/dev/zero"], "FILE: /dev/zero: not valid JSON (it begins with byte b'\\x00'"),
-    (["tomo", "{sparse_json}"], "FILE: {sparse_json} has 2147483648 bytes, more than the"),
+    # tomo sorts a request from a profile file by the file's first bytes: neither opens as JSON
+    # does, so the profile readers refuse them, from the first chunk or the size
+    (["tomo", "/dev/zero"], "/dev/zero, row 1: contains a NUL byte: not a text file"),
+    (["tomo", "{sparse_json}"], "{sparse_json}: 2147483648 bytes: larger than the"),
     (["import", "/dev/zero"], "/dev/zero, row 1: contains a NUL byte: not a text file"),
     (["build", "{csv}", "--out", "{tmp}/db.npz", "--system", "/dev/zero"],
      "--system: /dev/zero: not valid JSON (it begins with byte b'\\x00'"),

@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 from tomoscope.atmosphere.formats.common import ImportReport, ProfileFormatError
 from tomoscope.atmosphere.formats.json_profiles import MAX_JSON_BYTES
 from tomoscope.atmosphere.io import read_profiles
+from tomoscope.service.models import SystemIn
 
 # FITS header card -> system field (the cards of the API's FITS download)
 FITS_CARDS = {
@@ -48,9 +49,8 @@ FITS_CARDS = {
     "ZENITH": "zenith_deg",
 }
 _AST_CARD = re.compile(r"^AST(\d+)$")
-SYSTEM_FIELDS = ("telescope_diameter_m", "subaperture_m", "dm_pitch_m", "n_lgs",
-                 "asterism_diameter_arcmin", "lgs_altitude_m", "outer_scale_m", "noise_rad2",
-                 "noise_wavelength_m", "wavelength_m", "zenith_deg")
+SYSTEM_FIELDS = tuple(SystemIn.model_fields)
+"""The fields a stated system may carry: those of a request's ``system``."""
 
 
 @dataclass
@@ -138,6 +138,10 @@ def _fits_system(out: ProfileFile) -> None:
                 alt = _card_number(h.get("LGSALT", 0.0), "LGSALT", out.path, index)
                 values["lgs_altitude_m"] = None if kind == "NGS" or alt == 0 else alt
                 out.sources["lgs_altitude_m"] = f"HDU {index} cards GSTYPE/LGSALT"
+            if "NOISELD" in h:  # the loop delay of a closed-loop noise, -1 for open loop
+                delay = _card_number(h["NOISELD"], "NOISELD", out.path, index)
+                values["noise_loop_delay_frames"] = None if delay < 0 else delay
+                out.sources["noise_loop_delay_frames"] = f"HDU {index} card NOISELD"
             if isinstance(values.get("n_lgs"), float) and values["n_lgs"].is_integer():
                 values["n_lgs"] = int(values["n_lgs"])
             # AST<k> (the asterism diameters of the errors in the header), counted from 1, or
