@@ -70,7 +70,8 @@ async () => {
   const out = [];
   const divs = [...document.querySelectorAll('main .card .plot[data-drawn]')].filter(d => d.offsetParent && d.data && d.data.length);
   for (const d of divs) {
-    const f = window.tomoscopeDashboard.exportFigureOf(d);
+    const { exportFigureOf } = await import("/js/app.js");
+    const f = exportFigureOf(d);
     const url = await Plotly.toImage(f, {format: 'svg', width: 1100, height: 720});
     const host = document.createElement('div');
     host.style.cssText = 'position:absolute;left:0;top:0';
