@@ -450,7 +450,7 @@ async function render() {
     placeMarkers();
     renderExplain();
   } else {
-    await drawStudy(s.view, studyContext());
+    await drawStudy(s.view);
   }
   renderSelectionInfo();
   renderPicker();
@@ -461,10 +461,6 @@ async function render() {
   document.body.dataset.view = s.view;
   if (s.profile) document.body.dataset.selected = s.profile;
   else delete document.body.dataset.selected;
-}
-
-function studyContext() {
-  return { app, analysis, commit, showError, selectProfile, draw, systemTagText, selectedSpec };
 }
 
 export function systemTagText(b) {
@@ -725,7 +721,7 @@ function renderExplain() {
   const card = $("#card-explain");
   const id = app.state.profile;
   card.hidden = false;
-  drawExplain(studyContext(), id).catch((err) => showError(`explaining profile ${id}`, err));
+  drawExplain(id).catch((err) => showError(`explaining profile ${id}`, err));
 }
 
 function renderSelectionInfo() {

@@ -3,6 +3,8 @@
 // the API's analyses when its tab is open, and again only when what it depends on changed.
 
 import { request } from "./api.js";
+// app.js imports this module too: what is taken from it is used only when a view is drawn
+import { analysis, app, commit, draw, selectedSpec, selectProfile, showError } from "./app.js";
 import { setMarker } from "./marker.js";
 import {
   KIND_LABEL, STREHL_NOTE, averagingFigure, baseLayout, compressionFigure, cumulativeFigure, errorAxisTitle, explainFigure, fmt,
@@ -16,8 +18,7 @@ const drawnKeys = new Map(); // view -> key of what it shows
 const enc = encodeURIComponent;
 
 /** Draw the study view `view` if its inputs changed. */
-export async function drawStudy(view, ctx) {
-  const { app } = ctx;
+export async function drawStudy(view) {
   const b = app.current;
   const s = app.state;
   const deps = {
@@ -32,20 +33,20 @@ export async function drawStudy(view, ctx) {
   const card = document.querySelector(`#view-${view} .card`);
   document.querySelector(`#view-${view} .study-asterism-slot`)?.append(document.getElementById("study-asterism-label"));
   if (drawnKeys.get(view) === key) {
-    if (view === "cumulative") placeCumulativeMarker(ctx);
+    if (view === "cumulative") placeCumulativeMarker();
     return;
   }
   card.classList.add("loading");
   try {
-    if (view === "cumulative") await drawCumulative(ctx);
-    else if (view === "table") await drawTable(ctx);
-    else if (view === "pairs") await drawPairs(ctx);
-    else if (view === "scaling") await drawScaling(ctx);
-    else if (view === "averaging") await drawAveraging(ctx);
-    else await drawCompression(ctx);
+    if (view === "cumulative") await drawCumulative();
+    else if (view === "table") await drawTable();
+    else if (view === "pairs") await drawPairs();
+    else if (view === "scaling") await drawScaling();
+    else if (view === "averaging") await drawAveraging();
+    else await drawCompression();
     drawnKeys.set(view, key);
   } catch (err) {
-    ctx.showError(`${view} view`, err);
+    showError(`${view} view`, err);
   } finally {
     card.classList.remove("loading");
   }
@@ -70,47 +71,45 @@ function tr(cells, tagName) {
   return row;
 }
 
-function profileButton(ctx, id) {
+function profileButton(id) {
   const btn = document.createElement("button");
   btn.type = "button";
   btn.className = "link";
   btn.textContent = id;
-  btn.addEventListener("click", () => ctx.selectProfile(id));
+  btn.addEventListener("click", () => selectProfile(id));
   return btn;
 }
 
 // -- cumulative distribution ---------------------------------------------------------------------
 
-async function drawCumulative(ctx) {
-  const { app } = ctx;
+async function drawCumulative() {
   const b = app.current;
-  const r = await ctx.analysis(`/databases/${enc(b.dbId)}/distribution`);
+  const r = await analysis(`/databases/${enc(b.dbId)}/distribution`);
   const fits = b.table.asterisms.map((a) => r.distributions.find((d) => Math.abs(d.asterism_arcmin - a) < 1e-9)?.lognormal ?? null);
   const div = document.getElementById("plot-cumulative");
   div.dataset.kind = "cumulative";
   const units = app.state.units;
-  await ctx.draw(div, cumulativeFigure(b.table, b.comparisons, fits, { units, width: div.clientWidth }));
+  await draw(div, cumulativeFigure(b.table, b.comparisons, fits, { units, width: div.clientWidth }));
   document.getElementById("cumulative-note").textContent = units in BANDS
     ? `Share of the profiles at or below each Strehl ratio in ${units}, per asterism, with the log-normal fits of the error (dashed, mapped to Strehl) and the ESO 35-layer and category profiles at their percentiles. ${STREHL_NOTE}`
     : "Share of the profiles at or below each error, per asterism, with the log-normal fits (dashed) and the ESO 35-layer and category profiles at their percentiles.";
-  placeCumulativeMarker(ctx);
+  placeCumulativeMarker();
 }
 
-function placeCumulativeMarker(ctx) {
+function placeCumulativeMarker() {
   const div = document.getElementById("plot-cumulative");
-  if (div.dataset.drawn) setMarker(div, ctx.selectedSpec(div));
+  if (div.dataset.drawn) setMarker(div, selectedSpec(div));
 }
 
 // -- the comparison table (Farley et al. 2019, Table 2) and the log-normal fits --------------------
 
-async function drawTable(ctx) {
-  const { app } = ctx;
+async function drawTable() {
   const b = app.current;
   const units = app.state.units;
   const band = units in BANDS ? units : null;
   const [ct, dist] = await Promise.all([
-    ctx.analysis(`/databases/${enc(b.dbId)}/comparison-table`),
-    ctx.analysis(`/databases/${enc(b.dbId)}/distribution`),
+    analysis(`/databases/${enc(b.dbId)}/comparison-table`),
+    analysis(`/databases/${enc(b.dbId)}/distribution`),
   ]);
   const ast = ct.asterisms_arcmin;
   const nm = (v) => (v === null || v === undefined ? "" : v.toFixed(0));
@@ -159,38 +158,36 @@ async function drawTable(ctx) {
 
 // -- pairs of similar r0 and θ0 with different errors --------------------------------------------
 
-async function drawPairs(ctx) {
-  const { app } = ctx;
+async function drawPairs() {
   const b = app.current;
   const a = app.state.a;
-  const r = await ctx.analysis(`/databases/${enc(b.dbId)}/pairs?asterism=${a}&n_pairs=20`);
+  const r = await analysis(`/databases/${enc(b.dbId)}/pairs?asterism=${a}&n_pairs=20`);
   document.getElementById("pairs-note").textContent = `${r.n_similar} pairs of profiles have r0 within ${(100 * r.r0_rtol).toFixed(0)} % and θ0 within ${(100 * r.theta0_rtol).toFixed(0)} % of each other; the ${r.i.length} below differ most in total error at Θ = ${fmt(a)}′.`;
   const rows = r.i.map((_, k) => {
     const cmp = document.createElement("button");
     cmp.type = "button";
     cmp.textContent = "compare profiles";
-    cmp.addEventListener("click", () => ctx.commit({ profile: r.ids_i[k], overlay: `profile:${r.ids_j[k]}`, view: "distributions" }));
+    cmp.addEventListener("click", () => commit({ profile: r.ids_i[k], overlay: `profile:${r.ids_j[k]}`, view: "distributions" }));
     return [
-      String(k + 1), profileButton(ctx, r.ids_i[k]), `${(100 * r.r0_i_m[k]).toFixed(1)} cm`, `${r.theta0_i_arcsec[k].toFixed(2)}″`, r.error_i_nm[k].toFixed(0),
-      profileButton(ctx, r.ids_j[k]), `${(100 * r.r0_j_m[k]).toFixed(1)} cm`, `${r.theta0_j_arcsec[k].toFixed(2)}″`, r.error_j_nm[k].toFixed(0),
+      String(k + 1), profileButton(r.ids_i[k]), `${(100 * r.r0_i_m[k]).toFixed(1)} cm`, `${r.theta0_i_arcsec[k].toFixed(2)}″`, r.error_i_nm[k].toFixed(0),
+      profileButton(r.ids_j[k]), `${(100 * r.r0_j_m[k]).toFixed(1)} cm`, `${r.theta0_j_arcsec[k].toFixed(2)}″`, r.error_j_nm[k].toFixed(0),
       `${r.delta_nm[k].toFixed(0)} (×${(r.error_i_nm[k] / r.error_j_nm[k]).toFixed(2)})`, cmp,
     ];
   });
   table(document.getElementById("pairs-table"), ["#", "profile A", "r0", "θ0", "error nm", "profile B", "r0", "θ0", "error nm", "difference nm", ""], rows);
   const div = document.getElementById("plot-pairs");
   div.dataset.kind = "pairs";
-  await ctx.draw(div, pairsFigure(r, a, { width: div.clientWidth }));
+  await draw(div, pairsFigure(r, a, { width: div.clientWidth }));
 }
 
 // -- asterism scaling, fitted the paper's way -----------------------------------------------------
 
-async function drawScaling(ctx) {
-  const { app } = ctx;
+async function drawScaling() {
   const b = app.current;
   const refs = ["eso35-median", "category-good", "category-high", "category-low", "category-all"]
     .filter((n) => b.comparisons.some((c) => c.name === n));
   const ids = [...(app.state.profile ? [app.state.profile] : []), ...refs].slice(0, 8);
-  const r = await ctx.analysis(`/databases/${enc(b.dbId)}/scaling-fit?ids=${ids.map(enc).join(",")}`);
+  const r = await analysis(`/databases/${enc(b.dbId)}/scaling-fit?ids=${ids.map(enc).join(",")}`);
   const t = b.table;
   const quartiles = {
     asterisms: t.asterisms,
@@ -200,7 +197,7 @@ async function drawScaling(ctx) {
   const rows = r.items.map((s) => [s.kind === "profile" ? `profile ${s.name}` : shortName(s.name), num(s.alpha), num(s.beta), num(s.sigma0_nm2), `${(100 * s.misfit).toFixed(1)} %`, s.fails ? "no" : "yes"]);
   const div = document.getElementById("plot-scaling");
   div.dataset.kind = "scaling";
-  await ctx.draw(div, scalingFigure(r, { selected: app.state.profile, quartiles, width: div.clientWidth }));
+  await draw(div, scalingFigure(r, { selected: app.state.profile, quartiles, width: div.clientWidth }));
   table(document.getElementById("scaling-table"), ["profile", "α (nm² arcmin^-β)", "β", "σ0² (nm²)", "largest misfit", "model describes it"], rows);
   const [lo, hi] = r.fit_range_arcmin;
   document.getElementById("scaling-note").textContent = `σ²(Θ) = α Θ^β + σ0² in nm², as Farley et al. (2019, §4.1) fit it: σ0² is the error at Θ = 0 (all guide stars on axis: the propagated noise alone), α and β are fitted by least squares in nm² over ${fmt(lo)}–${fmt(hi)}′. The largest misfit is max |σ²_data − σ²_model| over that range as a share of σ² at ${fmt(hi)}′; the model is said not to describe a profile when it exceeds ${(100 * r.tolerance).toFixed(0)} %. Shown: the selected profile (if any), reference profiles, and the database's median with its quartiles (bars) at the diameters it was built at.`;
@@ -208,24 +205,22 @@ async function drawScaling(ctx) {
 
 // -- averaging and compression studies -------------------------------------------------------------
 
-async function drawAveraging(ctx) {
-  const { app } = ctx;
-  const r = await ctx.analysis(`/databases/${enc(app.current.dbId)}/averaging?asterism=${app.state.a}`);
+async function drawAveraging() {
+  const r = await analysis(`/databases/${enc(app.current.dbId)}/averaging?asterism=${app.state.a}`);
   // One panel per quantity (error, r0, θ0, ground fraction), the mean and the normalised median
   // profile of the N nearest profiles in each, N on every x axis.
   const div = document.getElementById("plot-averaging");
   div.dataset.kind = "averaging";
-  await ctx.draw(div, averagingFigure(r, { width: div.clientWidth }));
+  await draw(div, averagingFigure(r, { width: div.clientWidth }));
   document.getElementById("averaging-note").textContent = `The ${r.ids.length} profiles nearest the joint medians of r0, θ0 and error at Θ = ${fmt(r.asterism_arcmin)}′, averaged cumulatively: the mean profile of the first N, and the median of the first N each normalised by its own ΣJ (rescaled to ΣJ = ${r.reference_total_cn2dh.toExponential(2)} m^1/3).`;
 }
 
-async function drawCompression(ctx) {
-  const { app } = ctx;
+async function drawCompression() {
   const id = app.state.profile;
-  const r = await ctx.analysis(`/databases/${enc(app.current.dbId)}/compression?asterism=${app.state.a}${id ? `&profile=${enc(id)}` : ""}`);
+  const r = await analysis(`/databases/${enc(app.current.dbId)}/compression?asterism=${app.state.a}${id ? `&profile=${enc(id)}` : ""}`);
   const div = document.getElementById("plot-compression");
   div.dataset.kind = "compression";
-  await ctx.draw(div, compressionFigure(r, { width: div.clientWidth }));
+  await draw(div, compressionFigure(r, { width: div.clientWidth }));
   document.getElementById("compression-note").textContent = `10, 50 and 90 % of the error at Θ = ${fmt(r.asterism_arcmin)}′ over a seeded random sample of ${r.sample_size} of the ${r.n_database} profiles (seed ${r.seed}), each compressed to N equivalent layers (Fusco et al. 1999, ${r.method}; r0 and θ0 kept exact), with the same percentiles of the uncompressed sample dashed in the same colour${r.profile ? `; the selected profile ${r.profile.id} compressed the same way in red, its own uncompressed error dashed` : "; select a profile to see it compressed the same way"}.`;
 }
 
@@ -234,8 +229,7 @@ async function drawCompression(ctx) {
 let explainKey = null;
 
 /** What each altitude range costs the selected profile: the error with it removed and alone. */
-export async function drawExplain(ctx, id) {
-  const { app } = ctx;
+export async function drawExplain(id) {
   const b = app.current;
   const div = document.getElementById("plot-explain");
   div.dataset.kind = "explain";
@@ -247,7 +241,7 @@ export async function drawExplain(ctx, id) {
   if (!id) {
     note.textContent = "Select a profile: its error is split by altitude range here.";
     document.getElementById("explain-table").replaceChildren();
-    await ctx.draw(div, { data: [], layout: { ...baseLayout(), xaxis: { visible: false }, yaxis: { visible: false } }, meta: { kind: "explain" } });
+    await draw(div, { data: [], layout: { ...baseLayout(), xaxis: { visible: false }, yaxis: { visible: false } }, meta: { kind: "explain" } });
     return;
   }
   card.classList.add("loading");
@@ -255,7 +249,7 @@ export async function drawExplain(ctx, id) {
   try {
     const r = await request(`/databases/${enc(b.dbId)}/profiles/${enc(id)}/explain`);
     if (explainKey !== key) return;
-    await ctx.draw(div, explainFigure(r, { width: div.clientWidth }));
+    await draw(div, explainFigure(r, { width: div.clientWidth }));
     const ast = r.asterisms_arcmin;
     table(document.getElementById("explain-table"), ["altitudes", "Cn² share", ...ast.map((a) => `Θ = ${fmt(a)}′ without · alone (nm)`)],
       [["all", "100 %", ...r.full_nm.map((v) => `${v.toFixed(0)}`)],
