@@ -1,24 +1,33 @@
-"""Work bounds against measurements: estimated and measured peak memory and time of engine calls.
+"""Work bounds against measurements: the engine's own estimate of a call's peak memory and time
+(``tomoscope.fourier.plan``, the numbers admission compares with the limits) against the peak
+traced by tracemalloc and the wall time of the call.
 
-Prints, for a set of systems and profiles (ordinary ones and the costly corners the bounds
-exist for, scaled down to run here), the estimate of :mod:`tomoscope.service.bounds`, the peak
-traced by tracemalloc and the wall time of ``tomographic_error`` (kernels compiled first), and
-the time the estimate itself takes. The estimate must stay above the measurement.
+The grid covers the dashboard's what-if sliders (1-12 guide stars, 0.5-6′, zenith 0-60°, LGS
+at 60 and 90 km and NGS) on a stratified sample of the shipped database, the percentile track
+(the whole database at twelve diameters), single profiles as ``POST /tomography`` gets them,
+and the builds an upload and ``tomoscope build`` start. Each case runs cold (the engine's
+caches emptied, as for a new request): once under tracemalloc for the memory, once for the
+time. The time estimate is scaled to this machine now by the engine's own recent calls
+(``machine_speed``): the factor in force is printed with each case, and the machine's load.
 
-    .venv/bin/python benchmarks/bounds.py
+    PYTHONPATH=backend python benchmarks/bounds.py [--quick]
+
+The ratios measured / estimated must lie in [0.5, 1.0] for memory and [0.2, 1.0] for time.
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import platform
 import time
 import tracemalloc
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
-from tomoscope.fourier import SystemConfig, engine, tomographic_error
-from tomoscope.service import bounds
+from tomoscope.fourier import SystemConfig, levels, phase, plan, scratch, tomographic_error
 
 
 def cpu_model() -> str:
@@ -31,66 +40,118 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
-def clear_engine_caches() -> None:
-    """Each case starts cold (its plans and phase tables built in the call, as for a new
-    request): the engine's module caches are emptied."""
-    for name in ("_NODES", "_PLANS", "_PHASES", "_SCRATCH"):
-        getattr(engine, name).clear()
+def load() -> str:
+    try:
+        return open("/proc/loadavg").read().split(" ")[0]
+    except OSError:
+        return "?"
 
 
-def grid(n: int, top: float) -> np.ndarray:
-    return np.linspace(0.0, top, n)
+def cold() -> None:
+    """The engine's module caches emptied: the call makes its plans, tables and buffers."""
+    levels.NODES.clear()
+    levels.PLANS.clear()
+    phase.PHASES.clear()
+    scratch.SCRATCH.clear()
 
 
-CASES = [
-    ("3 layers, reference system", grid(3, 12_000), SystemConfig(), 1),
-    ("100 layers, reference system", grid(100, 24_750), SystemConfig(), 1),
-    ("100 layers x 64 profiles", grid(100, 24_750), SystemConfig(), 64),
-    ("100 layers x 1000 profiles, 4'", grid(100, 24_750),
-     SystemConfig(asterism_diameter_arcmin=4.0), 1000),
-    ("100 layers, 10'", grid(100, 24_750), SystemConfig(asterism_diameter_arcmin=10.0), 1),
-    ("3 layers, pitch 2 cm", grid(3, 12_000), SystemConfig(dm_pitch_m=0.02), 1),
-    ("layer 300 m under the LGS", np.array([0.0, 4000.0, 89_700.0]), SystemConfig(), 1),
-    ("NGS 10', 200 layers to 100 km", grid(200, 100_000),
-     SystemConfig(lgs_altitude_m=None, asterism_diameter_arcmin=10.0), 1),
-    ("5 LGS (general kernel), 100 layers", grid(100, 24_750), SystemConfig(n_lgs=5), 16),
-    ("24 LGS, 10 layers", grid(10, 20_000), SystemConfig(n_lgs=24), 1),
-    ("7 LGS x 2400 profiles, 1-6' (pooled)", grid(100, 24_750), SystemConfig(n_lgs=7), 2400,
-     [1.0, 3.0, 6.0]),
-]
+def measure(fn: Callable[[], Any]) -> tuple[int, float]:
+    """(tracemalloc peak, wall seconds) of ``fn``, each of a cold run."""
+    cold()
+    tracemalloc.start()
+    try:
+        fn()
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    cold()
+    t0 = time.perf_counter()
+    fn()
+    return peak, time.perf_counter() - t0
 
 
 def main() -> None:
-    print(f"machine: {os.cpu_count()} cpus, {cpu_model()}")
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="a third of the slider grid")
+    args = ap.parse_args()
+    from tomoscope.database.build import build_cost, build_database
+    from tomoscope.database.store import default_database_path, load_database
+
+    print(f"machine: {os.cpu_count()} cpus, {cpu_model()}, load {load()}")
+    db = load_database(default_database_path())
+    h, J = db.profiles.heights_m, db.profiles.cn2dh
     rng = np.random.default_rng(0)
-    tomographic_error(grid(3, 1e4), np.full((1, 3), 1e-13))  # compile the kernels
-    tomographic_error(grid(3, 1e4), np.full((16, 3), 1e-13))
-    tomographic_error(grid(3, 1e4), np.full((16, 3), 1e-13), SystemConfig(n_lgs=5))
-    tomographic_error(grid(3, 1e4), np.full((1, 3), 1e-13), SystemConfig(n_lgs=5))
-    print(f"{'case':38s} {'est MiB':>9s} {'peak MiB':>9s} {'est s':>8s} {'meas s':>8s} "
-          f"{'estimate µs':>11s}")
-    worst_mem = worst_time = 0.0
-    for name, h, system, n, *more in CASES:
-        ast = np.array(more[0]) if more else None
-        j = rng.uniform(0.5e-14, 2e-13, size=(n, h.size))
-        t0 = time.perf_counter()
-        est = bounds.estimate(h, system, ast, n_profiles=n)
-        t_est = time.perf_counter() - t0
-        clear_engine_caches()
-        t0 = time.perf_counter()
-        tomographic_error(h, j, system, ast)
-        secs = time.perf_counter() - t0
-        clear_engine_caches()
-        tracemalloc.start()
-        tomographic_error(h, j, system, ast)
-        _, peak = tracemalloc.get_traced_memory()
-        tracemalloc.stop()
-        worst_mem = max(worst_mem, peak / est.bytes)
-        worst_time = max(worst_time, secs / est.seconds)
-        print(f"{name:38s} {est.bytes / 2**20:9.1f} {peak / 2**20:9.1f} {est.seconds:8.3f} "
-              f"{secs:8.3f} {t_est * 1e6:11.0f}")
-    print(f"largest measured/estimated: memory {worst_mem:.2f}, time {worst_time:.2f} "
-          "(both must stay below 1)")
+    # kernels compiled, and the engine's speed factor measured by a few ordinary calls
+    for k in (6, 5):
+        tomographic_error(h, J[:385], SystemConfig(n_lgs=k), [2.0])
+    print(f"speed factor after warm-up: {plan.speed_factor():.2f} (measured / nominal time)")
+
+    cases: list[tuple[str, Callable[[], Any], Any]] = []
+    sample = np.sort(rng.choice(len(db), 385, replace=False))
+    stars = (1, 2, 3, 4, 6, 8, 10, 12)
+    grid = [(k, a, z, lgs) for k in stars for a in (0.5, 2.0, 4.0, 6.0) for z in (0.0, 30.0, 60.0)
+            for lgs in (90e3, 60e3, None)]
+    if args.quick:
+        grid = grid[::3]
+    for k, a, z, lgs in grid:
+        s = SystemConfig(n_lgs=k, zenith_deg=z, lgs_altitude_m=lgs)
+        name = f"sample 385, {k:2d} {'NGS' if lgs is None else 'LGS'}, {a:g}', {z:g} deg"
+        if lgs == 60e3:
+            name = name.replace("LGS", "LGS60")
+        cases.append((name, lambda s=s, a=a: tomographic_error(h, J[sample], s, [a]),
+                      lambda s=s, a=a: plan.plan_call(h, s, [a], 385).cost()))
+    track = list(np.round(np.linspace(0.5, 6.0, 12), 3))
+    for k in (3, 6, 8):
+        s = SystemConfig(n_lgs=k)
+        cases.append((f"track {len(db)} x 12, {k} LGS", lambda s=s: tomographic_error(
+            h, J, s, track), lambda s=s: plan.plan_call(h, s, track, len(db)).cost()))
+    for name, hp, s in (
+        ("one profile, 35 layers", np.linspace(0, 20e3, 35), SystemConfig()),
+        ("one profile, 1000 layers", np.linspace(0, 25e3, 1000), SystemConfig()),
+        ("one profile, 12 LGS 6'", np.linspace(0, 20e3, 35),
+         SystemConfig(n_lgs=12, asterism_diameter_arcmin=6.0)),
+        ("one profile, pitch 0.1 m", np.linspace(0, 20e3, 35), SystemConfig(dm_pitch_m=0.1)),
+        ("one profile, layer 1 km under the LGS", np.array([0.0, 5e3, 89e3]), SystemConfig()),
+    ):
+        jp = np.abs(rng.normal(1e-13, 3e-14, hp.size)) / hp.size * 10
+        cases.append((name, lambda hp=hp, jp=jp, s=s: tomographic_error(hp, jp, s),
+                      lambda hp=hp, s=s: plan.plan_call(hp, s, None, 1).cost()))
+    # builds: an upload's (its errors at once) and a command's, on uploaded-like profiles
+    import pandas as pd
+
+    from tomoscope.atmosphere.profileset import ProfileSet
+
+    for n, L, k in ((300, 100, 6), (3000, 50, 6), (2000, 200, 3)):
+        hp = np.linspace(0.0, 24e3, L)
+        jp = rng.uniform(1e-16, 5e-15, (n, L)) * np.exp(-hp / 6e3)
+        meta = pd.DataFrame({"id": [f"p{i}" for i in range(n)], "time": [""] * n,
+                             "night": [""] * n, "source": ["bench"] * n})
+        ps = ProfileSet(heights_m=hp, cn2dh=jp, meta=meta)
+        s = SystemConfig(n_lgs=k)
+        ast = [1.0, 2.0, 4.0]
+        cases.append((f"build {n} x {L} layers, {k} LGS, 3 asterisms",
+                      lambda ps=ps, s=s, ast=ast: build_database(ps, s, ast, comparisons=False),
+                      lambda hp=hp, n=n, s=s, ast=ast: build_cost(hp, n, s, ast)))
+
+    print(f"{'case':44s} {'est MiB':>8s} {'peak MiB':>8s} {'mem':>5s} {'est s':>7s} "
+          f"{'meas s':>7s} {'time':>5s} {'speed':>5s} {'load':>5s}")
+    mem_r: list[float] = []
+    time_r: list[float] = []
+    for name, run, estimate in cases:
+        factor = plan.speed_factor()
+        est = estimate()
+        peak, secs = measure(run)
+        mr, tr = peak / est.bytes, secs / est.seconds
+        mem_r.append(mr)
+        time_r.append(tr)
+        flag = "" if 0.5 <= mr <= 1.0 and 0.2 <= tr <= 1.0 else "  <-- out of range"
+        print(f"{name:44s} {est.bytes / 2**20:8.1f} {peak / 2**20:8.1f} {mr:5.2f} "
+              f"{est.seconds:7.3f} {secs:7.3f} {tr:5.2f} {factor:5.2f} {load():>5s}{flag}",
+              flush=True)
+    print(f"{len(cases)} cases; measured/estimated memory {min(mem_r):.2f}-{max(mem_r):.2f}, "
+          f"time {min(time_r):.2f}-{max(time_r):.2f} (must lie in [0.5, 1.0] and [0.2, 1.0]); "
+          f"out of range: memory {sum(not 0.5 <= r <= 1.0 for r in mem_r)}, "
+          f"time {sum(not 0.2 <= r <= 1.0 for r in time_r)}; load {load()}")
 
 
 if __name__ == "__main__":

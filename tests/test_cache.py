@@ -157,9 +157,9 @@ def test_engine_threads_evicting_plans_at_once(monkeypatch):
     """The engine's plan cache, made small so that every call evicts: concurrent evaluations
     at different asterisms raise nothing (the dict it replaced raised KeyError here) and give
     the answers of one thread alone."""
-    from tomoscope.fourier import SystemConfig, engine, tomographic_error
+    from tomoscope.fourier import SystemConfig, levels, tomographic_error
 
-    monkeypatch.setattr(engine, "_PLANS", MemoryCache(600_000))
+    monkeypatch.setattr(levels, "PLANS", MemoryCache(600_000))
     h = np.array([0.0, 5000.0, 12000.0])
     j = np.array([2e-13, 6e-14, 4e-14])
     system = SystemConfig()
@@ -182,6 +182,6 @@ def test_engine_threads_evicting_plans_at_once(monkeypatch):
     for t in threads:
         t.join()
     assert errors == []
-    assert engine._PLANS.current_bytes <= 600_000
+    assert levels.PLANS.current_bytes <= 600_000
     for t in thetas:
         assert got[t] and all(v == pytest.approx(alone[t], rel=1e-12) for v in got[t])

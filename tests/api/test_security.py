@@ -19,7 +19,7 @@ from served import Served
 
 from tomoscope.api.app import SECURITY_HEADERS, TOKEN_OPERATIONS, create_app
 from tomoscope.api.settings import LOOPBACK_HOSTS, Settings
-from tomoscope.fourier import engine
+from tomoscope.fourier import levels
 
 API = "/api/v1"
 TOKEN = "s3cret-token"
@@ -89,14 +89,14 @@ def test_every_engine_operation_needs_the_token_off_loopback(public, api_db):
                 assert r.json()["detail"] == "missing or wrong bearer token"
                 for name, value in SECURITY_HEADERS:
                     assert r.headers[name.decode()] == value.decode()
-        before = engine._PLANS.hits + engine._PLANS.misses
+        before = levels.PLANS.hits + levels.PLANS.misses
         for op, req in requests.items():
             r = c.request(**req, headers=AUTH)  # type: ignore[arg-type]
             expected = 404 if op == "cancel_job" else (200, 201, 202)
             assert r.status_code in ((expected,) if isinstance(expected, int) else expected), \
                 (op, r.status_code, r.text)
         # with the token the work was done (the engine asked its plan cache)
-        assert engine._PLANS.hits + engine._PLANS.misses > before
+        assert levels.PLANS.hits + levels.PLANS.misses > before
 
 
 def test_the_schema_names_the_token_on_exactly_those_operations(public):
@@ -133,18 +133,18 @@ def test_no_open_operation_runs_the_engine(public, api_db):
                 kw: dict[str, object] = {"params": params}
                 if method == "post":
                     kw["json"] = {}
-                before = engine._PLANS.hits + engine._PLANS.misses
+                before = levels.PLANS.hits + levels.PLANS.misses
                 r = c.request(method.upper(), _fill(path, api_db), **kw)  # type: ignore[arg-type]
                 assert r.status_code < 500, (path, r.status_code, r.text)
-                assert engine._PLANS.hits + engine._PLANS.misses == before, path
+                assert levels.PLANS.hits + levels.PLANS.misses == before, path
                 called.append((method, path, r.status_code))
         assert len(called) >= 15
         assert sum(code == 200 for _, _, code in called) >= 12, called
-        before = engine._PLANS.hits + engine._PLANS.misses
+        before = levels.PLANS.hits + levels.PLANS.misses
         r = c.get(f"{API}/databases/default/averaging", params={"asterism": 2.0, "n": 2},
                   headers=AUTH)
         assert r.status_code == 200
-        assert engine._PLANS.hits + engine._PLANS.misses > before
+        assert levels.PLANS.hits + levels.PLANS.misses > before
 
 
 def test_without_a_configured_token_off_loopback_no_work_is_accepted(api_db_path, tmp_path,

@@ -8,7 +8,19 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from tomoscope.fourier import SystemConfig, engine, tomographic_error
+from tomoscope.fourier import (
+    SystemConfig,
+    blas,
+    dispatch,
+    engine,
+    phase,
+    refine,
+    scratch,
+    sizing,
+    slots,
+    tomographic_error,
+)
+from tomoscope.fourier.geometry import layer_geometry
 from tomoscope.service import bounds
 from tomoscope.service.limits import Limits
 
@@ -21,13 +33,13 @@ def profiles(n: int, seed: int = 5) -> np.ndarray:
 
 def test_chunk_rows_keeps_the_tables_in_budget() -> None:
     for n_table in (100, 4_000, 8_310, 13_850, 10**6):
-        rows = engine.chunk_rows(n_table)
-        assert 64 <= rows <= engine.PROFILE_CHUNK
-        assert rows in (engine.PROFILE_CHUNK, 64) or rows % 128 == 0
+        rows = sizing.chunk_rows(n_table)
+        assert 64 <= rows <= sizing.PROFILE_CHUNK
+        assert rows in (sizing.PROFILE_CHUNK, 64) or rows % 128 == 0
         if rows > 64:
-            assert rows * n_table * engine.TABLE_PEAK_BYTES <= engine.CHUNK_TABLE_BYTES
-    assert engine.chunk_rows(100) == engine.PROFILE_CHUNK
-    assert engine.chunk_rows(10**6) == 64
+            assert rows * n_table * sizing.TABLE_PEAK_BYTES <= sizing.CHUNK_TABLE_BYTES
+    assert sizing.chunk_rows(100) == sizing.PROFILE_CHUNK
+    assert sizing.chunk_rows(10**6) == 64
 
 
 @pytest.mark.parametrize("n_lgs", [6, 3])
@@ -35,7 +47,7 @@ def test_small_chunks_give_the_same_errors(monkeypatch: pytest.MonkeyPatch, n_lg
     system = SystemConfig(n_lgs=n_lgs)
     j = profiles(200)
     whole = tomographic_error(H, j, system, [1.0, 3.0])
-    monkeypatch.setattr(engine, "CHUNK_TABLE_BYTES", 1)  # every chunk the lane minimum, 64
+    monkeypatch.setattr(sizing, "CHUNK_TABLE_BYTES", 1)  # every chunk the lane minimum, 64
     chunked = tomographic_error(H, j, system, [1.0, 3.0])
     np.testing.assert_allclose(chunked.total_nm, whole.total_nm, rtol=1e-12, atol=0)
     np.testing.assert_array_equal(chunked.level, whole.level)
@@ -48,22 +60,22 @@ def test_estimate_follows_the_smaller_chunk_and_bounds_its_peak(
     j = profiles(256, seed=8)
     tomographic_error(H, j[:70], system, [4.0])  # kernels and plans made before the measure
     full = bounds.estimate(H, system, np.array([4.0]), n_profiles=256)
-    monkeypatch.setattr(engine, "CHUNK_TABLE_BYTES", 1)
+    monkeypatch.setattr(sizing, "CHUNK_TABLE_BYTES", 1)
     if not pooled:  # the chunks' tables alone
-        monkeypatch.setattr(engine, "POOL_ROWS", 0)
+        monkeypatch.setattr(sizing, "POOL_ROWS", 0)
         small = bounds.estimate(H, system, np.array([4.0]), n_profiles=256)
         assert small.bytes < full.bytes
     else:  # four chunks of 64: the refinement pool is counted beside them
         small = bounds.estimate(H, system, np.array([4.0]), n_profiles=256)
-        monkeypatch.setattr(engine, "POOL_ROWS", 0)
+        monkeypatch.setattr(sizing, "POOL_ROWS", 0)
         unpooled = bounds.estimate(H, system, np.array([4.0]), n_profiles=256)
         monkeypatch.undo()
-        monkeypatch.setattr(engine, "CHUNK_TABLE_BYTES", 1)
-        rows = min(engine.pool_rows(small.table_samples), 256)
+        monkeypatch.setattr(sizing, "CHUNK_TABLE_BYTES", 1)
+        rows = min(sizing.pool_rows(small.table_samples), 256)
         assert small.bytes - unpooled.bytes == pytest.approx(rows * small.table_samples * 16,
                                                              rel=1e-3)
         assert rows > 0
-    engine._SCRATCH.clear()  # every buffer allocated in the call, where tracemalloc sees it
+    scratch.SCRATCH.clear()  # every buffer allocated in the call, where tracemalloc sees it
     tracemalloc.start()
     try:
         tomographic_error(H, j, system, [4.0])
@@ -102,7 +114,7 @@ def test_refined_profiles_gathered_in_pieces_give_the_same_errors(
     system = SystemConfig(n_lgs=7)  # at 4′ about a sixth of the default profiles refine
     whole = tomographic_error(h, j, system, [4.0])
     assert (whole.level > 2).sum() > 20  # the refinement (a subset of the chunk) is exercised
-    monkeypatch.setattr(engine, "GATHER_ROWS", 16)  # pieces of 16, the last one maybe < 8
+    monkeypatch.setattr(dispatch, "GATHER_ROWS", 16)  # pieces of 16, the last one maybe < 8
     pieces = tomographic_error(h, j, system, [4.0])
     np.testing.assert_allclose(pieces.total_nm, whole.total_nm, rtol=1e-12, atol=0)
     np.testing.assert_array_equal(pieces.level, whole.level)
@@ -110,24 +122,24 @@ def test_refined_profiles_gathered_in_pieces_give_the_same_errors(
 
 def test_buffers_kept_between_calls_leave_no_trace_in_the_answers() -> None:
     """The χ tables, the products' temporaries and the gathered copies come from memory kept
-    between calls (engine._SCRATCH), larger than needed and full of an earlier call's numbers:
+    between calls (scratch.SCRATCH), larger than needed and full of an earlier call's numbers:
     a call's answers are the same after a bigger call, a different system and a smaller one as
     on an empty pool, and the pool never keeps more than its bound."""
     j = profiles(300, seed=11)
-    engine._SCRATCH.clear()
+    scratch.SCRATCH.clear()
     first = tomographic_error(H, j, SystemConfig(n_lgs=3), [0.5, 2.0])
-    assert engine._SCRATCH.idle, "the call gave its tables back"
+    assert scratch.SCRATCH.idle, "the call gave its tables back"
     tomographic_error(H, profiles(1500, seed=12), SystemConfig(), [6.0])  # longer tables
     tomographic_error(H, j[:7], SystemConfig(n_lgs=5), [1.0])  # one lane per block
     again = tomographic_error(H, j, SystemConfig(n_lgs=3), [0.5, 2.0])
     assert np.array_equal(again.total_nm, first.total_nm)
     assert np.array_equal(again.level, first.level)
-    kept = sum(b.nbytes for b in engine._SCRATCH.idle)
-    assert 0 < kept <= engine.SCRATCH_KEEP_BYTES
+    kept = sum(b.nbytes for b in scratch.SCRATCH.idle)
+    assert 0 < kept <= scratch.SCRATCH_KEEP_BYTES
 
 
 def test_scratch_pool_lends_each_buffer_to_one_caller_at_a_time() -> None:
-    pool = engine._Scratch(12_000)  # bytes: 1500 float64
+    pool = scratch.Scratch(12_000)  # bytes: 1500 float64
     a = pool.take((10, 100))
     pool.give(a)
     b = pool.take((5, 100))  # the idle buffer, big enough
@@ -150,18 +162,18 @@ def test_scratch_pool_lends_each_buffer_to_one_caller_at_a_time() -> None:
 def test_prime_leaves_a_whole_chunk_of_table_memory_and_the_phase_table() -> None:
     """engine.prime (run by the server after the kernels are compiled) leaves one chunk's χ
     tables at the widest asterism in the scratch pool, and the phase table in its cache."""
-    engine._SCRATCH.clear()
-    engine._PHASES.clear()
+    scratch.SCRATCH.clear()
+    phase.PHASES.clear()
     system = SystemConfig()
     engine.prime(H, system, 6.0)
-    geo = engine.layer_geometry(H, system)
+    geo = layer_geometry(H, system)
     hs = geo.stretched_m[geo.sensed]
-    du, n_table = engine._table_spacing(float(hs.max()), 6.0, system.cutoff_frequency,
-                                        engine._table_reach(system, 6.0, False))
-    chunk = min(engine.PROFILE_CHUNK, engine.chunk_rows(n_table))
-    biggest = sorted((b.nbytes for b in engine._SCRATCH.idle), reverse=True)
+    du, n_table = sizing.table_spacing(float(hs.max()), 6.0, system.cutoff_frequency,
+                                        slots.table_reach(system, 6.0, False))
+    chunk = min(sizing.PROFILE_CHUNK, sizing.chunk_rows(n_table))
+    biggest = sorted((b.nbytes for b in scratch.SCRATCH.idle), reverse=True)
     assert len(biggest) >= 2 and biggest[1] >= chunk * n_table * 8  # re and im of a chunk
-    assert len(engine._PHASES) == 1
+    assert len(phase.PHASES) == 1
 
 
 def test_blas_limit_of_overlapping_users_is_restored_by_the_last_one_out() -> None:
@@ -174,7 +186,7 @@ def test_blas_limit_of_overlapping_users_is_restored_by_the_last_one_out() -> No
 
     before = blas_threads()
     assert before, "numpy's BLAS is loaded"
-    a, b = engine._SingleThreadedBlas(), engine._SingleThreadedBlas()
+    a, b = blas.SingleThreadedBlas(), blas.SingleThreadedBlas()
     a.__enter__()
     b.__enter__()
     assert blas_threads() == [1] * len(before)
@@ -196,19 +208,19 @@ def test_profiles_refined_in_the_pool_give_the_errors_of_their_chunk(
     db = load_database(default_database_path())
     h, j = db.profiles.heights_m, db.profiles.cn2dh[:640]
     system = SystemConfig(n_lgs=7)
-    monkeypatch.setattr(engine, "PROFILE_CHUNK", 128)
-    monkeypatch.setattr(engine, "POOL_ROWS", 0)  # no pool: each chunk refines its own
+    monkeypatch.setattr(sizing, "PROFILE_CHUNK", 128)
+    monkeypatch.setattr(sizing, "POOL_ROWS", 0)  # no pool: each chunk refines its own
     alone = tomographic_error(h, j, system, [2.0, 4.0])
     assert (alone.level > 2).sum() > 60
     made: list[int] = []
-    real = engine._Pool.__init__
+    real = refine.Pool.__init__
 
     def spy(self, capacity, *args):  # type: ignore[no-untyped-def]
         made.append(capacity)
         real(self, capacity, *args)
 
-    monkeypatch.setattr(engine, "pool_rows", lambda n_table: pool)
-    monkeypatch.setattr(engine._Pool, "__init__", spy)
+    monkeypatch.setattr(sizing, "pool_rows", lambda n_table: pool)
+    monkeypatch.setattr(refine.Pool, "__init__", spy)
     pooled = tomographic_error(h, j, system, [2.0, 4.0])
     assert made == [pool]
     np.testing.assert_array_equal(pooled.level, alone.level)
@@ -227,8 +239,8 @@ def test_table_reaches_every_node_and_no_further(n_lgs: int, general: bool) -> N
 
     system = SystemConfig(n_lgs=n_lgs)
     theta = 6.0
-    reach = engine._table_reach(system, theta, general)
-    vecs = engine._slots(system, theta, general)["vecs"]
+    reach = slots.table_reach(system, theta, general)
+    vecs = slots.slots(system, theta, general)["vecs"]
     fc = system.cutoff_frequency
     u_nodes = 0.0
     for level in range(1, MAX_LEVEL + 1):

@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 from tomoscope.atmosphere.reference import reference_profile
-from tomoscope.fourier import SystemConfig, tomographic_error
-from tomoscope.fourier import engine as eng
+from tomoscope.fourier import SystemConfig, engine, plan, refine, tomographic_error
 from tomoscope.fourier.quadrature import MAX_LEVEL, mirror_angles, polar_rule
 from tomoscope.fourier.reference import residual_psd
 
@@ -66,13 +65,13 @@ def test_kernel_on_its_nodes_equals_the_direct_formula(n_lgs):
     rule = polar_rule(s.cutoff_frequency, level, n_lgs)
     r = residual_psd(p.heights_m, p.cn2dh, s, rule.fx, rule.fy, 2.0)
     direct = np.sqrt(np.dot(rule.weights, r.total)) * s.wavelength_m * 1e9 / (2 * np.pi)
-    old = eng.START_LEVEL, eng.MAX_LEVEL
-    try:
-        eng.START_LEVEL = level
-        eng.MAX_LEVEL = level
+    with pytest.MonkeyPatch.context() as mp:  # one level only: START_LEVEL = MAX_LEVEL
+        for module in (refine, plan, engine):
+            if hasattr(module, "START_LEVEL"):
+                mp.setattr(module, "START_LEVEL", level)
+            if hasattr(module, "MAX_LEVEL"):
+                mp.setattr(module, "MAX_LEVEL", level)
         fast = tomographic_error(p.heights_m, p.cn2dh, s, [2.0])
-    finally:
-        eng.START_LEVEL, eng.MAX_LEVEL = old
     assert np.isclose(fast.total_nm[0], direct, rtol=2e-6)
 
 

@@ -8,14 +8,17 @@ written as JSON). Their OpenAPI request schema is the models' own, inlined.
 
 from __future__ import annotations
 
+import asyncio
 import threading
-from typing import Any
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 from fastapi import HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
 from pydantic import TypeAdapter
 
-from tomoscope.api.jobs import Busy
+from tomoscope.api.jobs import Busy, EnginePool
+from tomoscope.fourier.engine import Cancelled
 from tomoscope.service.admission import MemoryGate, Overloaded
 from tomoscope.service.errors import InvalidRequest
 from tomoscope.service.jsonio import decode_json
@@ -32,12 +35,68 @@ def limits(request: Request) -> Limits:
         return state.limits  # type: ignore[no-any-return]
 
 
+T = TypeVar("T")
+
+DISCONNECT_POLL_S = 0.25
+"""How often a request running engine work looks whether its client is still there."""
+
+
 def memory_gate(request: Request) -> MemoryGate:
-    state = request.app.state
+    """The server's one memory gate: every door that runs work reserves through it, and the
+    databases the registry loads make room in it (least recently used out first)."""
+    return gate_of(request.app.state)
+
+
+def gate_of(state: Any) -> MemoryGate:
     with _STATE_LOCK:
         if getattr(state, "memory_gate", None) is None:
-            state.memory_gate = MemoryGate(limits(request).memory_ceiling_bytes)
+            gate = MemoryGate(Limits.from_settings(state.settings).memory_ceiling_bytes)
+            registry = getattr(state, "registry", None)
+            if registry is not None:
+                gate.evictors.append(registry.evict_one)
+                registry.gate = gate
+            jobs = getattr(state, "jobs", None)
+            if jobs is not None:
+                jobs.gate = gate
+            state.memory_gate = gate
         return state.memory_gate  # type: ignore[no-any-return]
+
+
+def client_gone() -> HTTPException:
+    """The answer to a request whose client went away (it reads none): its engine work was
+    cancelled at its next chunk (499, the code proxies log for it)."""
+    return HTTPException(499, "the client closed the request: its work was cancelled")
+
+
+async def run_engine(request: Request, pool: EnginePool, nbytes: int,
+                     fn: Callable[..., T], *args: Any) -> T:
+    """``fn(*args, cancelled=...)`` on the engine pool, with ``nbytes`` reserved in the memory
+    gate (503 when it does not fit), cancelled at the engine's next chunk when the client goes
+    away (the engine's ``cancelled`` callable then answers true)."""
+    gate = memory_gate(request)
+    gone = threading.Event()
+
+    def work() -> T:
+        with gate.reserve(nbytes):
+            if gone.is_set():
+                raise Cancelled()
+            return fn(*args, cancelled=gone.is_set)
+
+    task = asyncio.ensure_future(pool.run(work))
+    try:
+        while True:
+            done, _ = await asyncio.wait({task}, timeout=DISCONNECT_POLL_S)
+            if done:
+                return task.result()
+            if not gone.is_set() and await request.is_disconnected():
+                gone.set()
+    except Overloaded as exc:
+        raise busy(exc) from None
+    except Cancelled:
+        raise client_gone() from None
+    finally:
+        if not task.done():
+            gone.set()
 
 
 def unprocessable(exc: InvalidRequest, prefix: tuple[str, ...] = ("body",)) -> HTTPException:

@@ -21,6 +21,7 @@ does with it (:meth:`JobManager.restore`):
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import hashlib
 import json
 import logging
@@ -28,7 +29,7 @@ import os
 import shutil
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -317,6 +318,9 @@ class JobManager:
         """Set once the engine's kernels are compiled (:meth:`start_warm_up`)."""
         self.warm_up_s: float | None = None
         self._suffix = services.database_suffix()
+        self.gate: Any = None
+        """The server's memory gate (``tomoscope.service.admission.MemoryGate``), once made: a
+        job reserves its build's estimated memory in it while it runs."""
 
     # -- files -----------------------------------------------------------------------------------
     def result_id(self, jid: str) -> str:
@@ -518,6 +522,36 @@ class JobManager:
         self._set(job, status=status, error=error, finished=time.time())
         self._persist(job)
 
+    @contextlib.contextmanager
+    def _reserved(self, job: Job, entry: DatabaseEntry) -> Iterator[None]:
+        """The job's estimated memory (the engine's plan of its build) reserved in the memory
+        gate; a job waits for room (the requests in flight finish in seconds) while it is not
+        cancelled."""
+        from tomoscope.database.build import build_cost
+        from tomoscope.service.admission import Overloaded
+
+        gate = self.gate
+        if gate is None:
+            yield
+            return
+        nbytes = build_cost(entry.db.profiles.heights_m, len(entry.db), job.system,
+                            job.asterisms_arcmin, JOB_CHUNK_SIZE).bytes
+        while True:
+            held = gate.reserve(nbytes)
+            try:
+                held.__enter__()
+                break
+            except Overloaded:
+                if self._stopping.is_set():
+                    raise Interrupted() from None
+                if job.cancel_event.is_set():
+                    raise services.Cancelled() from None
+                time.sleep(1.0)
+        try:
+            yield
+        finally:
+            held.__exit__(None, None, None)
+
     def _run(self, job: Job) -> None:
         entry = self.registry.get(job.database)
         _engine_threads(len(entry.db) * len(job.asterisms_arcmin) if entry is not None else 0)
@@ -541,7 +575,9 @@ class JobManager:
                 self._set(job, progress=round(0.95 * fraction, 4))
 
             workdir = self.work_dir / job.id
-            db = build_for_system(entry, job.system, job.asterisms_arcmin, progress, workdir)
+            with self._reserved(job, entry):
+                db = build_for_system(entry, job.system, job.asterisms_arcmin, progress,
+                                      workdir)
             db.info.setdefault("derived_from", entry.id)
             db.info.setdefault("server_version", __version__)
             path = self.result_path(job.id)

@@ -196,6 +196,21 @@ class DatabaseEntry:
         return self._table()[2]
 
 
+def file_memory_bytes(path: Path) -> int:
+    """Memory a database file takes once loaded: its arrays' uncompressed sizes (an npz is a
+    zip of arrays, each entry's size in its header), or the file's size."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            return int(sum(i.file_size for i in zf.infolist()))
+    except (OSError, zipfile.BadZipFile, ValueError):
+        try:
+            return int(path.stat().st_size)
+        except OSError:
+            return 0
+
+
 class DatabaseRegistry:
     """Thread-safe map from database id to entry, loading files lazily.
 
@@ -219,6 +234,8 @@ class DatabaseRegistry:
         self._summaries: dict[str, dict[str, Any]] = {}
         self._lock = threading.RLock()
         self._max_loaded = max_loaded
+        self.gate: Any = None
+        """The server's memory gate (``tomoscope.service.admission.MemoryGate``), once made."""
 
     def add(self, entry: DatabaseEntry) -> DatabaseEntry:
         """Register ``entry`` (replacing one of the same id); its answers go to this registry's
@@ -233,9 +250,14 @@ class DatabaseRegistry:
             self._entries.move_to_end(entry.id)
             self._summaries[entry.id] = entry.summary()
             self._evict()
+        if self.gate is not None:  # over the memory ceiling: the least recently used out
+            self.gate.make_room(0)
         return entry
 
     def add_file(self, db_id: str, path: Path, name: str, source: str) -> DatabaseEntry:
+        gate = self.gate
+        if gate is not None:  # room for it: least recently used databases out first
+            gate.make_room(file_memory_bytes(path))
         db, stale = self._loader(path)
         return self.add(DatabaseEntry(db_id, name, source, db, path=path, stale=stale))
 
@@ -264,6 +286,20 @@ class DatabaseRegistry:
         """What ``GET /databases`` lists: every database registered so far, loaded or not."""
         with self._lock:
             return list(self._summaries.values())
+
+    def evict_one(self) -> bool:
+        """Drop the least recently used loaded database that can be read again from its file
+        (never the default one), and the answers kept for it; False when there is none (the
+        memory gate's evictor: ``tomoscope.service.admission``)."""
+        with self._lock:
+            for k, e in self._entries.items():
+                if not e.is_default and e.path is not None:
+                    entry = self._entries.pop(k)
+                    break
+            else:
+                return False
+        entry.cache.clear()
+        return True
 
     def _evict(self) -> None:
         # The default database never leaves memory; others can be read again from their file.

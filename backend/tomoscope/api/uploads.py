@@ -13,10 +13,12 @@ again. A stored upload cut short (by a full disk or a copy) is moved aside as
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import threading
 import uuid
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -122,6 +124,8 @@ class UploadStore:
         compute_up_to: int,
         system: SystemConfig,
         asterisms_arcmin: list[float],
+        limits: Any = None,
+        gate: Any = None,
     ) -> tuple[DatabaseEntry, dict[str, Any]]:
         """Read the file at ``path`` (removed afterwards) and register it as a new database.
 
@@ -147,7 +151,8 @@ class UploadStore:
             )
         db_id = f"upload-{uuid.uuid4().hex[:16]}"
         if len(profiles) <= compute_up_to:
-            db = services.build_error_database(profiles, system, asterisms_arcmin)
+            with self._admitted(profiles, system, asterisms_arcmin, limits, gate):
+                db = services.build_error_database(profiles, system, asterisms_arcmin)
         else:
             empty = np.zeros((len(profiles), 0))
             db = ErrorDatabase(
@@ -169,6 +174,32 @@ class UploadStore:
                                                 path=saved))
         self._prune()
         return entry, report
+
+    @contextlib.contextmanager
+    def _admitted(self, profiles: Any, system: SystemConfig, asterisms_arcmin: list[float],
+                  limits: Any, gate: Any) -> Iterator[None]:
+        """The build an upload starts, bounded by the engine's plan of it (refused naming the
+        layer or field that drives it) and its memory reserved in the server's gate."""
+        from tomoscope.service import bounds, work
+        from tomoscope.service.errors import InvalidRequest
+
+        if limits is None:
+            yield
+            return
+        fields = bounds.Fields(system=("system",), heights=("heights_m",))
+        try:
+            est = work.build_check(profiles.heights_m, len(profiles), system, asterisms_arcmin,
+                                   limits, fields, what="its error table")
+        except InvalidRequest as exc:
+            problem = exc.problems[0]
+            loc = problem.loc
+            column = loc[1] if len(loc) == 2 and loc[0] == "heights_m" else None
+            raise UploadRejected(problem.msg, None, column) from None
+        if gate is None:
+            yield
+            return
+        with gate.reserve(est.bytes):
+            yield
 
     def _prune(self) -> None:
         with self._lock:

@@ -21,6 +21,7 @@ from pydantic import ValidationError
 
 from tomoscope.atmosphere import generator as gen
 from tomoscope.atmosphere.profileset import ProfileSet
+from tomoscope.cli import limits as cli_limits
 from tomoscope.cli.errors import CLIError
 from tomoscope.database import build as dbbuild
 from tomoscope.database.store import DatabaseError, load_database, save_database
@@ -58,6 +59,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--no-comparisons", action="store_true",
                    help="skip the comparison profiles (ESO 35-layer, categories, clusters)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or messages")
+    cli_limits.add_flags(p)
     p.set_defaults(func=run)
 
 
@@ -136,6 +138,8 @@ def run(args: argparse.Namespace) -> int:
             raise CLIError(f"--asterisms: {exc}") from exc
     profiles, inputs = read_profile_source(args.profiles)
     inputs["system_file"] = args.system
+    cli_limits.admit_build(profiles.heights_m, len(profiles), system, args.asterisms, args,
+                           chunk_size=args.chunk_size)
 
     def log(msg: str) -> None:
         if not args.quiet:

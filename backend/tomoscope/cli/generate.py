@@ -129,12 +129,14 @@ def _errors(profiles: Any) -> tuple[Any, Any]:
     import numpy as np
 
     from tomoscope.atmosphere.reference import ESO35_NAMES, reference_profile
+    from tomoscope.cli.limits import admit_build
     from tomoscope.database.build import terminal_progress
     from tomoscope.fourier import SystemConfig, tomographic_error
 
     system = SystemConfig()
     ast = np.asarray(REPORT_ASTERISMS_ARCMIN)
     n = len(profiles)
+    admit_build(profiles.heights_m, n, system, ast, chunk_size=_CHUNK)  # the machine's limits
     out = np.empty((n, ast.size))
     with terminal_progress(desc="tomographic error") as bar:
         for start in range(0, n, _CHUNK):

@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 
+from tomoscope.cli import limits as cli_limits
 from tomoscope.cli.errors import CLIError
 
 
@@ -22,9 +23,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("file", nargs="?", default="-", help="request file, or - for standard input")
     p.add_argument("--indent", type=int, default=None, help="pretty-print with this indent")
     p.add_argument("--max-requests", type=_positive_int, default=None, metavar="N",
-                   help="longest list accepted (default 100, the web API's limit)")
-    p.add_argument("--max-seconds", type=_positive_float, default=None, metavar="S",
-                   help="longest estimated evaluation accepted (default 20, the web API's)")
+                   help="longest list accepted (default: no limit)")
+    cli_limits.add_flags(p)
     p.set_defaults(func=run)
 
 
@@ -38,29 +38,16 @@ def _positive_int(text: str) -> int:
     return n
 
 
-def _positive_float(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not x > 0 or x == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
-    return x
-
-
 def run(args: argparse.Namespace) -> int:
     import dataclasses
 
     from tomoscope.service import tomography
     from tomoscope.service.errors import InvalidRequest
     from tomoscope.service.jsonio import decode_json
-    from tomoscope.service.limits import DEFAULT_LIMITS
 
-    limits = DEFAULT_LIMITS
+    limits = cli_limits.machine_limits(args)  # the machine's, not the web server's
     if args.max_requests is not None:
         limits = dataclasses.replace(limits, max_profiles_per_request=args.max_requests)
-    if args.max_seconds is not None:
-        limits = dataclasses.replace(limits, max_request_seconds=args.max_seconds)
 
     try:
         if args.file == "-":
@@ -75,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
         answer = tomography.answer(parsed, tomography.evaluate(parsed))
     except InvalidRequest as exc:
         hint = {"too_long": " (--max-requests raises it)",
-                "work_limit": " (--max-seconds raises it)"}
+                "work_limit": " (--max-memory or --max-seconds raise it)"}
         kind = exc.problems[0].type
         extra = hint.get(kind, "") if exc.problems[0].loc == () else ""
         raise CLIError(f"{exc}{extra}") from None

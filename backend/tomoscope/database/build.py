@@ -81,6 +81,24 @@ DEFAULT_CHUNK_SIZE = 1024
 subsets' lanes) is amortised (10 691 × 3 in 256-profile tasks took 30 % longer), while an
 interrupted build loses a fraction of a second and two workers stay balanced on 11 tasks."""
 
+BUILD_ROW_BYTES = 8 * 4 + 8 * 4
+"""Bytes per profile and asterism a build holds beside the engine: the chunks' results (four
+tables) and the assembled error table."""
+
+
+def build_cost(heights_m: ArrayLike, n_profiles: int, system: SystemConfig | None,
+               asterisms_arcmin: ArrayLike, chunk_size: int = DEFAULT_CHUNK_SIZE) -> Any:
+    """The engine's estimate of a build (``tomoscope.fourier.plan.Cost``): the memory of one
+    chunk's engine call and the results of all of them, the time of every chunk."""
+    from tomoscope.fourier.plan import Cost, plan_call
+
+    ast = np.atleast_1d(np.asarray(asterisms_arcmin, dtype=float))
+    n = max(int(n_profiles), 0)
+    one = plan_call(heights_m, system, ast, min(max(int(chunk_size), 1), max(n, 1)))
+    whole = plan_call(heights_m, system, ast, n)
+    return Cost(one.memory_bytes() + BUILD_ROW_BYTES * n * int(ast.size), whole.seconds())
+
+
 def engine_default_rtol() -> float:
     """The engine's own default relative tolerance (a build uses it unless told otherwise)."""
     return float(inspect.signature(tomographic_error).parameters["rtol"].default)

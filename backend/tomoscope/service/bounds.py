@@ -1,172 +1,84 @@
-"""Work bounds: the memory and time a request will take, estimated before anything is allocated.
+"""Work bounds: the engine's own estimate of a request's memory and time, held to the limits.
 
-The engine's cost is set by a few sizes it derives from the system and the profile
-(DESIGN.md section 3, fourier/engine.py):
-
-- the χ table: samples of the profile transform χ(u) = Σ J e^{2iπ h' u} from u = 0 to
-  √2 fc Θ_max, spaced to resolve the highest stretched altitude h'_max (rounded up to 5 km)
-  with ``POINTS_PER_PERIOD`` samples a period, so ``T ≈ 96 √2 fc Θ h'_max``. fc = 1/(2 pitch)
-  grows as the pitch shrinks, h' = h / (1 − h/H) without bound as a layer nears the LGS from
-  below, and natural guide stars see every layer at its own altitude;
-- the phase table cos, sin(2π h'_l u_i) of the sensed layers (L_s × T), the χ tables of the
-  profiles of a chunk (P × T), and the interpolation plan of each quadrature level (nodes ×
-  table samples used per node);
-- the quadrature nodes (a few hundred to some 13 000 per level) times the K × K solves.
-
-The estimate is an upper bound of the peak (every refinement level counted, every temporary
-of the table build counted) computed in microseconds from those sizes; ``tests/service``
-checks it against the peak measured by tracemalloc. A request over a limit is refused naming
-the field that drives the cost.
+The engine states the cost of a call before making it (:func:`tomoscope.fourier.plan.
+plan_call`: the plan it will run, and that plan's memory and time); this module only compares
+that statement with the limits and, when it is over them, says which field of the request
+drives the cost and what value of it would fit. The field is found by asking the engine for
+the plan with each adjustable field put back to the reference system's value (or the request
+to one profile): the field whose change alone brings the work within the limits, the costliest
+change when none does alone.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 
-from tomoscope.fourier import engine, kernels
-from tomoscope.fourier.geometry import layer_geometry
-from tomoscope.fourier.quadrature import MAX_LEVEL, MIDDLE_OCTAVES, middle_octaves, polar_rule
-from tomoscope.fourier.system import ARCMIN, SystemConfig
+from tomoscope.fourier.plan import EnginePlan, plan_call
+from tomoscope.fourier.system import SystemConfig
 from tomoscope.service.errors import InvalidRequest, Loc
 from tomoscope.service.limits import GIB, MIB, Limits
 
-POINTS_PER_PERIOD = engine.POINTS_PER_PERIOD
-TABLE_GUARD = 8
-LANES = kernels.PROFILE_LANES
-
-# Bytes per element of each array family at its peak (temporaries included).
-PHASE_BYTES = 24  # outer product, 2π × it, cos and sin (three live at once)
-CHI_BYTES = engine.TABLE_PEAK_BYTES  # re and im of the chunk (gathered copies: see estimate)
-PLAN_BYTES = 96  # a plan being made: u (×3 while built), position, index, weights, flag
-PLAN_KEPT_BYTES = 41  # a plan made: index (8), 4 Lagrange weights (32), conjugation flag (1)
-BASE_BYTES = 8 * MIB
-
-# Seconds per unit of work, measured on a shared 2-core EPYC (benchmarks/bounds.py prints the
-# measured against the estimated times). The estimates are upper bounds on a moderately loaded
-# machine (up to ~30× above a warm engine for lists: every refinement level is counted for every
-# profile); on one loaded 6× over its cores a single request took up to 1.5× its estimate.
-PHASE_S = 400e-9  # per phase-table element (cos and sin of the outer product)
-MATMUL_S = 2e-9  # per profile × layer × table sample (the χ tables)
-TABLE_S = 120e-9  # per profile × table sample × level (a refined profile's table is gathered)
-SLOT_S = 160e-6  # per K² × slots of a level's plan (distinct samples found pair by pair)
-PLAN_S = 100e-9  # per node × slot of a level's interpolation plan
-NODE_S = 150e-9  # per node and profile, beside the solve
-SOLVE_S_CENTRO = 8e-9  # per node × m³ of the real m × m Cholesky (m = K/2)
-SOLVE_S_GENERAL = 5e-9  # per node × K³ of the complex K × K solve
-CALL_S = 5e-3  # fixed cost of an engine call
-
-
-def _threads() -> int:
-    """Threads the engine's table products run on at most (numba's pool)."""
-    import numba
-
-    return max(1, int(numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
-
-
-@lru_cache(maxsize=64)
-def _nodes(n_stars: int, middle: int = MIDDLE_OCTAVES) -> tuple[int, ...]:
-    """Quadrature nodes per level (independent of the cut-off frequency)."""
-    return tuple(polar_rule(1.0, level, n_stars, middle).size for level in range(MAX_LEVEL + 1))
-
-
-def _slots(k: int) -> int:
-    """Upper bound of the distinct table samples a node needs."""
-    if k % 2 == 0:
-        m = k // 2
-        return m + m * m
-    return k + k * (k - 1) // 2
+_REFERENCE = SystemConfig()
 
 
 @dataclass(frozen=True)
 class Estimate:
-    """Estimated peak memory (bytes) and time (s) of one engine call, and what drives them."""
+    """The engine's plan of one call and its cost: peak memory (bytes) and time (s)."""
 
+    plan: EnginePlan
     bytes: int
     seconds: float
-    table_samples: int
-    sensed_layers: int
-    profiles: int
-    driver: str
-    """'pitch', 'height', 'asterism', 'layers', 'profiles' or 'guide_stars'."""
-    driver_layer: int
-    """Index of the layer with the highest stretched altitude (-1 if none is sensed)."""
-    stretched_max_m: float
+    chunk: int | None = None
+    """Profiles per engine call when the work is a build in chunks (None: one call)."""
+
+    @property
+    def table_samples(self) -> int:
+        return self.plan.n_table
+
+    @property
+    def sensed_layers(self) -> int:
+        return self.plan.n_sensed
+
+    @property
+    def profiles(self) -> int:
+        return self.plan.n_profiles
 
 
 def estimate(heights_m: NDArray[np.float64], system: SystemConfig,
              asterisms_arcmin: NDArray[np.float64] | None = None,
-             n_profiles: int = 1, plan: bool = True) -> Estimate:
-    """Upper bound of the memory and time of ``tomographic_error(heights, J (n_profiles, L),
-    system, asterisms)``; ``plan=False`` leaves out the profile-independent set-up (the
-    quadrature plans, the phase table) that an identical earlier call has already made."""
-    ast = (np.array([system.asterism_diameter_arcmin]) if asterisms_arcmin is None
-           else np.atleast_1d(np.asarray(asterisms_arcmin, dtype=float)))
-    geo = layer_geometry(np.asarray(heights_m, dtype=float), system)
-    hs = geo.stretched_m[geo.sensed]
-    n_sensed = int(hs.size)
-    if n_sensed:
-        i_max = int(np.flatnonzero(geo.sensed)[int(np.argmax(hs))])
-        h_max = float(hs.max())
-    else:
-        i_max, h_max = -1, 0.0
-    if not math.isfinite(h_max):
-        h_max = 1e300
-    fc = system.cutoff_frequency
-    theta = float(ast.max()) if ast.size else 0.0
-    hq = 5000.0 * math.ceil(max(h_max, 1.0) / 5000.0)
-    u_max = math.sqrt(2.0) * fc * theta * ARCMIN
-    samples = u_max * hq * POINTS_PER_PERIOD + 2 * TABLE_GUARD + 2
-    t = samples if samples < 1e18 else 1e18
-    k = system.n_lgs
-    nodes = _nodes(k, middle_octaves(theta))  # the widest asterism's, the most
-    total_nodes = sum(nodes)
-    slots = _slots(k)
-    # the engine's chunk: PROFILE_CHUNK profiles, fewer for a long table (engine.chunk_rows)
-    chunk = min(max(n_profiles, 1), engine.chunk_rows(int(min(t, 1e15))))
-    chunk_padded = LANES * math.ceil(chunk / LANES) if chunk >= engine.SERIAL_BELOW else chunk
-    live = n_profiles if n_sensed else 0
-    n_ast = int(ast.size)
-    # the plans made stay in the engine's plan cache (bounded, least recent out) while the
-    # next one, of one level of one asterism, is made at its peak (no level below START_LEVEL
-    # is ever planned)
-    per_asterism = sum(nodes[engine.START_LEVEL:]) * slots
-    plans = (min(PLAN_KEPT_BYTES * per_asterism * n_ast, engine.PLAN_CACHE_BYTES)
-             + PLAN_BYTES * max(nodes) * slots)
-    gathered = min(engine.GATHER_ROWS, chunk_padded)  # refined profiles' tables, copied
-    # the products' temporaries: one group of blocks per thread (engine.TABLE_GROUP_BLOCKS)
-    grouped = min(engine.TABLE_GROUP_BLOCKS * LANES, chunk_padded) * _threads()
-    # refined profiles of the chunks done wait in the pool (a call of more than one chunk);
-    # the products' temporaries live only while a chunk's tables are made, the gathered copies
-    # only after (from the same scratch buffers): the larger of the two counts
-    pooled = min(engine.pool_rows(int(min(t, 1e15))), live) if live > chunk else 0
-    tables = ((CHI_BYTES * (chunk_padded + pooled)
-               + max(engine.GATHER_PEAK_BYTES * gathered, 8 * grouped)) * t if live else 0)
-    mem = BASE_BYTES + PHASE_BYTES * n_sensed * t + tables + plans
-    if k % 2 == 0:
-        per_node = NODE_S + SOLVE_S_CENTRO * (k // 2) ** 3
-    else:
-        per_node = NODE_S + SOLVE_S_GENERAL * k**3
-    levels = len(nodes)
-    setup = (PHASE_S * n_sensed * t
-             + (SLOT_S * k * k * slots * levels + PLAN_S * total_nodes * slots) * n_ast)
-    secs = (CALL_S + (setup if plan else 0.0) + MATMUL_S * live * n_sensed * t
-            + TABLE_S * live * t * levels * n_ast + per_node * total_nodes * live * n_ast)
-    ratios = {
-        "pitch": fc / 1.0,
-        "height": hq / 35000.0,
-        "asterism": theta / 4.0,
-        "layers": n_sensed / 100.0,
-        "profiles": n_profiles / 100.0,
-        "guide_stars": k / 6.0,
-    }
-    driver = max(ratios, key=lambda name: ratios[name])
-    return Estimate(int(min(mem, 1e30)), float(min(secs, 1e30)), int(t), n_sensed, n_profiles,
-                    driver, i_max, h_max)
+             n_profiles: int = 1, plan: bool = True, chunk: int | None = None) -> Estimate:
+    """The engine's estimate of ``tomographic_error(heights, J (n_profiles, L), system,
+    asterisms)``; ``plan=False`` leaves out the set-up (phase table, interpolation plans) an
+    identical earlier call has already made. With ``chunk``, the estimate of a database build
+    in calls of ``chunk`` profiles (:func:`tomoscope.database.build.build_cost`)."""
+    p = plan_call(heights_m, system, asterisms_arcmin, n_profiles)
+    if chunk is not None:
+        from tomoscope.database.build import build_cost
+
+        cost = build_cost(heights_m, n_profiles, system, p.asterisms_arcmin, chunk)
+        return Estimate(p, cost.bytes, cost.seconds, chunk)
+    return Estimate(p, p.memory_bytes(), p.seconds(set_up=plan))
+
+
+@dataclass(frozen=True)
+class Fields:
+    """Where the fields of a request that set its cost are (None: not the request's to change).
+
+    ``profiles`` names the count of profiles (a list, a sample size); ``heights`` the altitudes
+    (a profile's ``heights_m``; a database's are not in the request: then a stretched layer is
+    put on ``system.lgs_altitude_m``); ``asterisms`` the diameters (a list gets the index of
+    the widest)."""
+
+    system: Loc = ("system",)
+    profiles: Loc | None = None
+    heights: Loc | None = None
+    asterisms: Loc | None = None
+    profiles_noun: str = "profiles"
 
 
 def _size(n: float) -> str:
@@ -175,46 +87,156 @@ def _size(n: float) -> str:
     return f"{n / MIB:.3g} MiB"
 
 
-def blame(est: Estimate, heights_m: NDArray[np.float64], system: SystemConfig,
-          profile_loc: Loc, system_loc: Loc, list_loc: Loc | None = None,
-          asterism_loc: Loc | None = None) -> tuple[Loc, str]:
-    """The field that drives a costly estimate, and why."""
-    h = np.asarray(heights_m, dtype=float)
-    if est.driver == "height" and est.driver_layer >= 0:
-        i = est.driver_layer
-        hl = float(h[i]) * system.airmass
-        H = system.lgs_range_m
-        if H is not None and est.stretched_max_m > 2.0 * hl:
-            why = (f"the layer at {h[i]:.9g} m is {H - hl:.6g} m below the LGS "
-                   f"({system.lgs_altitude_m:.9g} m): the cone stretches it to "
-                   f"{est.stretched_max_m:.3g} m")
-        else:
-            why = f"the layer at {h[i]:.9g} m is seen at {est.stretched_max_m:.3g} m"
-        return (*profile_loc, "heights_m", i), why
-    if est.driver == "pitch":
-        return (*system_loc, "dm_pitch_m"), (
-            f"a DM pitch of {system.dm_pitch_m:.3g} m controls frequencies up to "
-            f"{system.cutoff_frequency:.3g} m⁻¹")
-    if est.driver == "asterism":
-        return (asterism_loc or (*system_loc, "asterism_diameter_arcmin")), (
-            "the asterism is wide")
-    if est.driver == "guide_stars":
-        return (*system_loc, "n_lgs"), f"{system.n_lgs} guide stars"
-    if est.driver == "profiles" and list_loc is not None:
-        return list_loc, f"{est.profiles} profiles"
-    return (*profile_loc, "heights_m"), f"{est.sensed_layers} sensed layers"
+def _ast(est: Estimate) -> NDArray[np.float64]:
+    return est.plan.asterisms_arcmin
 
 
-def check(est: Estimate, limits: Limits, loc: Loc, why: str,
-          max_seconds: float | None = None) -> None:
-    """Refuse (:class:`InvalidRequest` at ``loc``) an estimate over the limits."""
+def _again(est: Estimate, heights_m: NDArray[np.float64], system: SystemConfig | None = None,
+           asterisms: NDArray[np.float64] | None = None, n_profiles: int | None = None
+           ) -> Estimate:
+    p = est.plan
+    return estimate(heights_m, p.system if system is None else system,
+                    _ast(est) if asterisms is None else asterisms,
+                    p.n_profiles if n_profiles is None else n_profiles, chunk=est.chunk)
+
+
+def over(est: Estimate, limits: Limits, max_seconds: float | None = None) -> str | None:
+    """What of the limits ``est`` exceeds ('memory', 'time'), or None."""
     limit_s = limits.max_request_seconds if max_seconds is None else max_seconds
     if est.bytes > limits.max_request_bytes:
-        raise InvalidRequest.one(loc, (
-            f"{why}; the evaluation would need about {_size(est.bytes)} (χ table of "
-            f"{est.table_samples:.3g} samples × {est.sensed_layers} layers), over the limit of "
-            f"{_size(limits.max_request_bytes)} per request"), "work_limit")
+        return "memory"
     if est.seconds > limit_s:
-        raise InvalidRequest.one(loc, (
-            f"{why}; the evaluation would take about {est.seconds:.3g} s, over the limit of "
-            f"{limit_s:g} s per request"), "work_limit")
+        return "time"
+    return None
+
+
+def _largest_fitting(lo: int, hi: int, fits: Callable[[int], bool]) -> int | None:
+    """The largest n in [lo, hi] with fits(n) (fits decreasing in n), None if not even lo."""
+    if not fits(lo):
+        return None
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        if fits(mid):
+            lo = mid
+        else:
+            hi = mid - 1
+    return lo
+
+
+def check(est: Estimate, heights_m: NDArray[np.float64], limits: Limits, fields: Fields,
+          max_seconds: float | None = None, what: str = "the evaluation") -> None:
+    """Refuse (:class:`InvalidRequest`, ``work_limit``) an estimate over the limits, naming the
+    field that drives it and what would fit."""
+    kind = over(est, limits, max_seconds)
+    if kind is None:
+        return
+    h = np.asarray(heights_m, dtype=float)
+    system = est.plan.system
+    ast = _ast(est)
+
+    def fits(e: Estimate) -> bool:
+        return over(e, limits, max_seconds) is None
+
+    # the request with one field put back to the reference's (the cheaper value)
+    trials: dict[str, Estimate] = {}
+    if system.dm_pitch_m < _REFERENCE.dm_pitch_m:
+        trials["pitch"] = _again(est, h, system=system.replace(dm_pitch_m=_REFERENCE.dm_pitch_m))
+    if system.n_lgs > _REFERENCE.n_lgs:
+        trials["stars"] = _again(est, h, system=system.replace(n_lgs=_REFERENCE.n_lgs))
+    if est.plan.driver_layer >= 0:
+        i = est.plan.driver_layer
+        trials["height"] = _again(est, np.delete(h, i)) if h.size > 1 else est
+    wide = float(ast.max()) if ast.size else 0.0
+    if fields.asterisms is not None and wide > _REFERENCE.asterism_diameter_arcmin:
+        trials["asterism"] = _again(est, h, asterisms=np.minimum(
+            ast, _REFERENCE.asterism_diameter_arcmin))
+    if fields.profiles is not None and est.plan.n_profiles > 1:
+        trials["profiles"] = _again(est, h, n_profiles=1)
+    if kind == "memory":
+        def gain(name: str) -> float:
+            return est.bytes / max(trials[name].bytes, 1)
+    else:
+        def gain(name: str) -> float:
+            return est.seconds / max(trials[name].seconds, 1e-9)
+    alone = [n for n in trials if n != "profiles" and fits(trials[n])]
+    if alone:
+        driver = max(alone, key=gain)
+    elif "profiles" in trials and fits(trials["profiles"]):
+        driver = "profiles"
+    elif trials:
+        driver = max(trials, key=gain)
+    else:
+        driver = "layers"
+    loc, why, fit = _explain(driver, est, h, limits, fields, fits)
+    if kind == "memory":
+        need = (f"would need about {_size(est.bytes)} (χ table of {est.table_samples:.3g} "
+                f"samples × {est.sensed_layers} layers), over the limit of "
+                f"{_size(limits.max_request_bytes)} per request")
+    else:
+        limit_s = limits.max_request_seconds if max_seconds is None else max_seconds
+        need = f"would take about {est.seconds:.3g} s, over the limit of {limit_s:g} s"
+    msg = f"{why}: {what} {need}"
+    if fit:
+        msg += f"; {fit}"
+    raise InvalidRequest.one(loc, msg, "work_limit")
+
+
+def _explain(driver: str, est: Estimate, h: NDArray[np.float64], limits: Limits,
+             fields: Fields, fits: Callable[[Estimate], bool]) -> tuple[Loc, str, str]:
+    """(field, why it costs, what would fit) of the driver chosen by :func:`check`."""
+    p = est.plan
+    system = p.system
+    ast = _ast(est)
+    if driver == "profiles":
+        assert fields.profiles is not None
+        n = _largest_fitting(1, p.n_profiles - 1,
+                             lambda k: fits(_again(est, h, n_profiles=k)))
+        fit = (f"at most {n} {fields.profiles_noun} fit" if n
+               else f"not even one of the {fields.profiles_noun} fits")
+        return fields.profiles, f"{p.n_profiles} {fields.profiles_noun}", fit
+    if driver == "stars":
+        k = _largest_fitting(1, system.n_lgs - 1,
+                             lambda k: fits(_again(est, h, system=system.replace(n_lgs=k))))
+        fit = f"at most {k} guide stars fit" if k else ""
+        return (*fields.system, "n_lgs"), f"{system.n_lgs} guide stars", fit
+    if driver == "pitch":
+        # the pitch in steps of 1 % from the asked one up to the reference's
+        top = math.ceil(100 * math.log(_REFERENCE.dm_pitch_m / system.dm_pitch_m))
+
+        def pitch(s: int) -> float:
+            return min(system.dm_pitch_m * math.exp(s / 100), _REFERENCE.dm_pitch_m)
+
+        coarse = _largest_fitting(0, top, lambda s: not fits(_again(
+            est, h, system=system.replace(dm_pitch_m=pitch(s)))))
+        least = pitch(top if coarse is None else min(coarse + 1, top))
+        return ((*fields.system, "dm_pitch_m"),
+                f"a DM pitch of {system.dm_pitch_m:.3g} m controls frequencies up to "
+                f"{system.cutoff_frequency:.3g} m⁻¹",
+                f"a pitch of {least:.3g} m or more fits")
+    if driver == "asterism":
+        wide = float(ast.max())
+        k = int(np.argmax(ast))
+        tenth = _largest_fitting(0, int(10 * wide), lambda t: fits(_again(
+            est, h, asterisms=np.minimum(ast, t / 10.0))))
+        assert fields.asterisms is not None
+        loc = (*fields.asterisms, k) if ast.size > 1 else fields.asterisms
+        fit = f"diameters up to {tenth / 10:g} arcmin fit" if tenth else ""
+        return loc, f"an asterism of {wide:g} arcmin", fit
+    if driver == "height":
+        i = p.driver_layer
+        hl = float(h[i]) * system.airmass
+        H = system.lgs_range_m
+        if H is not None and p.stretched_max_m > 2.0 * hl:
+            why = (f"the layer at {h[i]:.9g} m is {H - hl:.6g} m below the LGS "
+                   f"({system.lgs_altitude_m:.9g} m): the cone stretches it to "
+                   f"{p.stretched_max_m:.3g} m")
+        else:
+            why = f"the layer at {h[i]:.9g} m is seen at {p.stretched_max_m:.3g} m"
+        if fields.heights is not None:
+            return (*fields.heights, i), why, ""
+        if system.lgs_altitude_m is not None:
+            return (*fields.system, "lgs_altitude_m"), why, ""
+        return ("database",), why, ""
+    loc = fields.heights if fields.heights is not None else ("database",)
+    return loc, f"{p.n_sensed} sensed layers", ""
+

@@ -158,6 +158,11 @@ def _check_profile(req: TomographyRequest, limits: Limits) -> tuple[NDArray[np.f
     return h, j
 
 
+_FIELDS = bounds.Fields(system=("system",), heights=("profile", "heights_m"),
+                        asterisms=("system", "asterism_diameter_arcmin"))
+"""Where a tomography request's costly fields are (the list index is prefixed by the caller)."""
+
+
 def parse_one(obj: Any, limits: Limits = DEFAULT_LIMITS,
               base: SystemConfig | None = None,
               estimates: dict[tuple[Any, ...], Any] | None = None) -> Parsed:
@@ -178,12 +183,11 @@ def parse_one(obj: Any, limits: Limits = DEFAULT_LIMITS,
     seen = estimates.get(key) if estimates is not None else None
     if seen is None:
         est = bounds.estimate(h, system)
-        loc, why = bounds.blame(est, h, system, ("profile",), ("system",))
-        seen = (est, loc, why, bool(layers_above_lgs(h, system).any()))
+        bounds.check(est, h, limits, _FIELDS)
+        seen = (est, bool(layers_above_lgs(h, system).any()))
         if estimates is not None:
             estimates[key] = seen
-    est, loc, why, above = seen
-    bounds.check(est, limits, loc, why)
+    est, above = seen
     return Parsed(h, j, system, lgs_warnings(h, j, system) if above else [], est)
 
 
@@ -193,7 +197,8 @@ def parse(obj: Any, limits: Limits = DEFAULT_LIMITS) -> ParsedList:
         return ParsedList([parse_one(obj, limits)], many=False)
     if not obj:
         raise InvalidRequest.one((), "empty list: give at least one request", "too_short")
-    if len(obj) > limits.max_profiles_per_request:
+    if (limits.max_profiles_per_request is not None
+            and len(obj) > limits.max_profiles_per_request):
         raise InvalidRequest.one((), (
             f"{len(obj)} requests, more than the limit of {limits.max_profiles_per_request}"),
             "too_long")
@@ -208,12 +213,19 @@ def parse(obj: Any, limits: Limits = DEFAULT_LIMITS) -> ParsedList:
     if problems:
         raise InvalidRequest(problems)
     out = ParsedList(items, many=True)
+    peak = out.estimated_bytes
+    if peak > limits.max_request_bytes:
+        raise InvalidRequest.one((), (
+            f"{len(obj)} requests: the list would need about {peak / 2**20:.4g} MiB, over the "
+            f"limit of {limits.max_request_bytes / 2**20:.4g} MiB per request; send fewer at "
+            "once"), "work_limit")
     secs = out.estimated_seconds
     if secs > limits.max_request_seconds:
+        fit = max(int(len(obj) * limits.max_request_seconds / secs), 1)
         raise InvalidRequest.one((), (
-            f"the list would take about {secs:.3g} s to evaluate, over the limit of "
-            f"{limits.max_request_seconds:g} s per request: send fewer requests at once"),
-            "work_limit")
+            f"{len(obj)} requests: the list would take about {secs:.3g} s to evaluate, over "
+            f"the limit of {limits.max_request_seconds:g} s per request; about {fit} at once "
+            "fit"), "work_limit")
     return out
 
 
@@ -233,17 +245,18 @@ def _group_estimates(items: list[Parsed]) -> list[bounds.Estimate]:
     return out
 
 
-def evaluate(parsed: ParsedList) -> list[TomographyResult]:
+def evaluate(parsed: ParsedList, cancelled: Any = None) -> list[TomographyResult]:
     """Answers in request order; requests sharing a system and an altitude grid are one engine
     call (each profile is refined on its own, so the numbers are those of
-    one-by-one evaluation to rounding)."""
+    one-by-one evaluation to rounding). ``cancelled`` is asked between the engine's chunks
+    (``tomoscope.fourier.engine.Cancelled`` when it answers true)."""
     items = parsed.items
     out: list[TomographyResult | None] = [None] * len(items)
     for rows in _groups(items).values():
         first = items[rows[0]]
         h, system = first.heights_m, first.system
         j = np.stack([items[i].cn2dh for i in rows])
-        res = tomographic_error(h, j, system)
+        res = tomographic_error(h, j, system, cancelled=cancelled)
         r0 = np.asarray(prof.r0_from_cn2dh(j), dtype=float)
         seeing = np.asarray(prof.seeing_arcsec(r0), dtype=float)
         theta0 = np.asarray(prof.theta0_arcsec(j, h), dtype=float)

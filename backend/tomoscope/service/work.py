@@ -7,7 +7,6 @@ service's registry), passed in as arrays and a system.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -21,9 +20,6 @@ from tomoscope.service.errors import InvalidRequest, Loc, from_validation_error
 from tomoscope.service.limits import Limits
 from tomoscope.service.models import JobRequest, SelectRequest
 from tomoscope.service.tomography import build_system
-
-JOB_CHUNK = 1024
-"""Profiles the engine holds at once in a job (its chunk): what the memory bound counts."""
 
 
 def _validate(model: Any, obj: Any) -> Any:
@@ -45,25 +41,19 @@ class JobPlan:
     system: SystemConfig
     asterisms_arcmin: list[float]
     estimate: bounds.Estimate
-    chunk_estimate: bounds.Estimate
 
 
-def _blame_database_work(est: bounds.Estimate, heights_m: NDArray[np.float64],
-                         system: SystemConfig, asterism_loc: Loc) -> tuple[Loc, str]:
-    """The field of a request on a database that drives its cost: the database's altitudes
-    are not in the request, so a stretched layer blames the LGS altitude."""
-    loc, why = bounds.blame(est, heights_m, system, ("database",), ("system",),
-                            asterism_loc=asterism_loc)
-    if loc and loc[0] == "database":
-        if system.lgs_altitude_m is not None and est.driver == "height":
-            return ("system", "lgs_altitude_m"), why
-        return ("database",), why
-    return loc, why
+JOB_FIELDS = bounds.Fields(system=("system",), asterisms=("asterisms_arcmin",))
+"""A job's costly fields: the database (its profiles and altitudes) is not the request's to
+change, so a stretched layer is put on the LGS altitude and the time on the system."""
 
 
 def plan_job(req: JobRequest, base: SystemConfig, heights_m: NDArray[np.float64],
              n_profiles: int, built_asterisms: list[float] | None, limits: Limits) -> JobPlan:
-    """The full system, the asterisms and the work of a job; :class:`InvalidRequest` if bad."""
+    """The full system, the asterisms and the work of a job; :class:`InvalidRequest` if bad.
+
+    A job is one engine call over the database, in the engine's chunks: its memory is held to
+    a request's, its time to a job's."""
     system = build_system(req.system, base)
     if req.asterisms_arcmin is not None:
         asterisms = [float(a) for a in req.asterisms_arcmin]
@@ -83,19 +73,10 @@ def plan_job(req: JobRequest, base: SystemConfig, heights_m: NDArray[np.float64]
     if len(set(asterisms)) != len(asterisms):
         raise InvalidRequest.one(loc, "duplicate asterism diameters")
     ast = np.asarray(asterisms, dtype=float)
-    worst = (*loc, int(np.argmax(ast)))
-    chunk = bounds.estimate(heights_m, system, ast, n_profiles=min(n_profiles, JOB_CHUNK))
     total = bounds.estimate(heights_m, system, ast, n_profiles=n_profiles)
-    where, why = _blame_database_work(chunk, heights_m, system, worst)
-    bounds.check(chunk, limits, where, why, max_seconds=math.inf)
-    where, why = _blame_database_work(total, heights_m, system, worst)
-    if total.driver == "profiles":
-        where, why = ("database",), f"{n_profiles} profiles × {len(asterisms)} asterisms"
-    bounds.check(bounds.Estimate(0, total.seconds, total.table_samples, total.sensed_layers,
-                                 total.profiles, total.driver, total.driver_layer,
-                                 total.stretched_max_m),
-                 limits, where, why, max_seconds=limits.max_job_seconds)
-    return JobPlan(system, asterisms, total, chunk)
+    bounds.check(total, heights_m, limits, JOB_FIELDS, max_seconds=limits.max_job_seconds,
+                 what=f"the job ({n_profiles} profiles × {len(asterisms)} asterisms)")
+    return JobPlan(system, asterisms, total)
 
 
 def parse_select(obj: Any) -> SelectRequest:
@@ -110,10 +91,28 @@ def parse_select(obj: Any) -> SelectRequest:
 
 def study_check(heights_m: NDArray[np.float64], system: SystemConfig,
                 asterisms_arcmin: Any, n_evaluations: int, limits: Limits,
-                loc: Loc, what: str, plan: bool = True) -> bounds.Estimate:
+                loc: Loc, what: str, plan: bool = True,
+                asterism_loc: Loc | None = None) -> bounds.Estimate:
     """Bound a study's engine work: ``n_evaluations`` profiles on the database's grid at
-    ``asterisms_arcmin``; refused naming ``loc`` (the query parameter that sets its size)."""
+    ``asterisms_arcmin``; refused naming ``loc`` (the query parameter that sets its size) when
+    the count drives the cost, else the system's field that does."""
     est = bounds.estimate(heights_m, system, np.atleast_1d(np.asarray(asterisms_arcmin, float)),
                           n_profiles=n_evaluations, plan=plan)
-    bounds.check(est, limits, loc, what)
+    bounds.check(est, heights_m, limits, bounds.Fields(
+        system=("system",), profiles=loc, asterisms=asterism_loc, profiles_noun="evaluations"),
+        what=what)
+    return est
+
+
+def build_check(heights_m: NDArray[np.float64], n_profiles: int, system: SystemConfig,
+                asterisms_arcmin: Any, limits: Limits, fields: bounds.Fields,
+                chunk_size: int | None = None, what: str = "the build") -> bounds.Estimate:
+    """Bound a database build (``n_profiles`` on the grid ``heights_m``, in the engine's chunks):
+    its memory to a request's, its time to a job's; refused naming the field that drives it."""
+    from tomoscope.database.build import DEFAULT_CHUNK_SIZE
+
+    est = bounds.estimate(heights_m, system, np.atleast_1d(np.asarray(asterisms_arcmin, float)),
+                          n_profiles=n_profiles,
+                          chunk=DEFAULT_CHUNK_SIZE if chunk_size is None else chunk_size)
+    bounds.check(est, heights_m, limits, fields, max_seconds=limits.max_job_seconds, what=what)
     return est

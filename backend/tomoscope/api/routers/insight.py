@@ -10,8 +10,9 @@ from __future__ import annotations
 from typing import Annotated
 
 import numpy as np
-from fastapi import APIRouter, HTTPException, Path, Query
+from fastapi import APIRouter, HTTPException, Path, Query, Request
 
+from tomoscope.api import contract
 from tomoscope.api.deps import EnginePoolDep, EntryDep, unprocessable
 from tomoscope.api.registry import DatabaseEntry
 from tomoscope.api.routers import studies
@@ -32,6 +33,7 @@ def _explain(entry: DatabaseEntry, row: int) -> ExplainResult:
 
 @router.get("/profiles/{profile_id}/explain", operation_id="explain_profile")
 async def explain_profile(
+    request: Request,
     entry: EntryDep,
     pool: EnginePoolDep,
     profile_id: Annotated[str, Path(max_length=200, description="Profile id")],
@@ -45,12 +47,20 @@ async def explain_profile(
     except KeyError:
         raise HTTPException(
             404, f"unknown profile id {profile_id!r} in database {entry.id!r}") from None
-    return await studies._cached(pool, entry, ("explain", row),  # type: ignore[no-any-return]
-                                 lambda: _explain(entry, row))
+    from tomoscope.service import work
+
+    db = entry.db
+    # one profile with each of five altitude groups removed and alone: eleven evaluations
+    est = studies._bound(lambda: work.study_check(
+        db.profiles.heights_m, db.system, db.errors.asterisms_arcmin, 11,
+        contract.limits(request), ("path", "profile_id"), "the explanation"))
+    return await studies._cached(request, pool, entry,  # type: ignore[no-any-return]
+                                 ("explain", row), lambda: _explain(entry, row), est.bytes)
 
 
 @router.get("/scaling-fit", operation_id="scaling_fit")
 async def scaling_fit(
+    request: Request,
     entry: EntryDep,
     pool: EnginePoolDep,
     ids: Annotated[str | None, Query(
@@ -68,7 +78,10 @@ async def scaling_fit(
         raise unprocessable(["query", "hi"], "must be larger than lo")
     targets = studies._scaling_targets(entry, ids)
     key = ("scaling", tuple(t[0] for t in targets))
-    raw = await studies._cached(pool, entry, key, lambda: studies._scaling(entry, targets))
+    nbytes = studies._bound(lambda: studies._bound_scaling(entry, targets,
+                                                           contract.limits(request)))
+    raw = await studies._cached(request, pool, entry, key,
+                                lambda: studies._scaling(entry, targets), nbytes)
     theta = np.asarray(raw.asterisms_arcmin, dtype=float)
     errors = np.array([[np.nan if v is None else v for v in it.total_nm] for it in raw.items])
     try:

@@ -11,7 +11,7 @@ answers are kept in memory per database and parameters (databases never change).
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, TypeVar
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Request
@@ -20,6 +20,7 @@ from tomoscope.api import contract
 from tomoscope.api.deps import EnginePoolDep, EntryDep, SettingsDep, asterism_column, unprocessable
 from tomoscope.api.registry import DatabaseEntry, finite_list
 from tomoscope.service import work
+from tomoscope.service.admission import Overloaded
 from tomoscope.service.errors import InvalidRequest
 from tomoscope.service.limits import Limits
 from tomoscope.service.results import (
@@ -32,6 +33,7 @@ from tomoscope.service.results import (
 )
 
 router = APIRouter(prefix="/databases/{db}", tags=["studies"])
+T = TypeVar("T")
 
 MAX_SCALING_IDS = 8
 """Profiles per scaling request: each costs one engine evaluation per sampled diameter."""
@@ -52,15 +54,25 @@ MAX_COMPRESSION_N = 12
 # --- cache -------------------------------------------------------------------------------------
 
 
-async def _cached(pool: Any, entry: DatabaseEntry, key: tuple[Any, ...],
-                  fn: Callable[[], Any]) -> Any:
-    """``fn()``'s result, computed once per database and key on the engine pool (concurrent
-    requests for the same key wait for the first one's result)."""
+async def _cached(request: Request, pool: Any, entry: DatabaseEntry, key: tuple[Any, ...],
+                  fn: Callable[[], Any], nbytes: int) -> Any:
+    """``fn()``'s result, computed once per database and key on the engine pool with its
+    estimated memory ``nbytes`` reserved in the server's memory gate (concurrent requests for
+    the same key wait for the first one's result)."""
     key = ("studies", *key)
     hit = entry.cache.get(key)
     if hit is not None:  # a cached answer takes no engine thread
         return hit
-    return await pool.run(entry.cache.get_or_compute, key, fn)
+    gate = contract.memory_gate(request)
+
+    def run() -> Any:
+        with gate.reserve(nbytes):
+            return entry.cache.get_or_compute(key, fn)
+
+    try:
+        return await pool.run(run)
+    except Overloaded as exc:
+        raise contract.busy(exc) from None
 
 
 def _list(values: Any) -> list[Any]:
@@ -140,7 +152,8 @@ def _scaling(entry: DatabaseEntry, targets: list[tuple[str, str, str]]) -> Scali
 
 
 def _bound_scaling(entry: DatabaseEntry, targets: list[tuple[str, str, str]],
-                   limits: Limits) -> None:
+                   limits: Limits) -> int:
+    """Refuse a scaling study over the limits; its peak memory (its calls run one by one)."""
     from tomoscope.analysis.scaling import DEFAULT_DIAMETERS_ARCMIN
 
     db = entry.db
@@ -148,20 +161,24 @@ def _bound_scaling(entry: DatabaseEntry, targets: list[tuple[str, str, str]],
     n_rows = sum(1 for t in targets if t[2] == "profile")
     loc = ("query", "ids")
     seconds = 0.0
+    peak = 0
     # the quadrature plans of the 17 diameters are made once and shared by the calls
     plan = True
     if n_rows:
-        seconds += work.study_check(db.profiles.heights_m, db.system, DEFAULT_DIAMETERS_ARCMIN,
-                                    n_rows, limits, loc, "the profiles asked for").seconds
-        plan = False
+        est = work.study_check(db.profiles.heights_m, db.system, DEFAULT_DIAMETERS_ARCMIN,
+                               n_rows, limits, loc, "the profiles asked for")
+        seconds, peak, plan = est.seconds, est.bytes, False
     for i, _, kind in targets:
         if kind != "profile":
             c = comparisons[i]
-            seconds += work.study_check(np.asarray(c.heights_m, dtype=float), db.system,
-                                        DEFAULT_DIAMETERS_ARCMIN, 1, limits, loc,
-                                        f"comparison profile {i}", plan=plan).seconds
+            est = work.study_check(np.asarray(c.heights_m, dtype=float), db.system,
+                                   DEFAULT_DIAMETERS_ARCMIN, 1, limits, loc,
+                                   f"comparison profile {i}", plan=plan)
+            seconds += est.seconds
+            peak = max(peak, est.bytes)
             plan = False
     _check_total(seconds, limits, loc)
+    return peak
 
 
 def _check_total(seconds: float, limits: Limits, loc: tuple[str, ...]) -> None:
@@ -184,9 +201,10 @@ async def scaling(
     """Total error at Θ = 0 … 4 arcmin (17 diameters) of chosen profiles, and the fit of
     σ² = α Θ^β + σ0² to each (Farley et al. 2019, §4.1), for the database's system."""
     targets = _scaling_targets(entry, ids)
-    _bound(lambda: _bound_scaling(entry, targets, contract.limits(request)))
+    nbytes = _bound(lambda: _bound_scaling(entry, targets, contract.limits(request)))
     key = ("scaling", tuple(t[0] for t in targets))
-    return await _cached(pool, entry, key, lambda: _scaling(entry, targets))  # type: ignore[no-any-return]
+    return await _cached(request, pool, entry, key,  # type: ignore[no-any-return]
+                         lambda: _scaling(entry, targets), nbytes)
 
 
 # --- averaging ---------------------------------------------------------------------------------
@@ -229,11 +247,11 @@ async def averaging(
     (Farley et al. 2019, §4.4)."""
     col = asterism_column(entry, asterism, ["query", "asterism"])
     n = min(n, len(entry.db))
-    _bound(lambda: work.study_check(
+    est = _bound(lambda: work.study_check(
         entry.db.profiles.heights_m, entry.db.system, asterism, 2 * n, contract.limits(request),
         ("query", "n"), f"averaging {n} profiles"))
-    return await _cached(pool, entry, ("averaging", col, n),  # type: ignore[no-any-return]
-                         lambda: _averaging(entry, col, n))
+    return await _cached(request, pool, entry,  # type: ignore[no-any-return]
+                         ("averaging", col, n), lambda: _averaging(entry, col, n), est.bytes)
 
 
 # --- compression -------------------------------------------------------------------------------
@@ -278,25 +296,29 @@ def _compression(entry: DatabaseEntry, asterism: float, ns: list[int], sample: i
 
 
 def _bound_compression(entry: DatabaseEntry, asterism: float, ns: list[int], sample: int,
-                       limits: Limits) -> None:
+                       limits: Limits) -> int:
     """The sample's uncompressed errors (one call) and each compressed profile alone (its
-    altitudes are its own): bounded with the database's top altitude for every layer."""
+    altitudes are its own): bounded with the database's top altitude for every layer; returns
+    the peak memory (the calls run one by one)."""
     h = entry.db.profiles.heights_m
     loc = ("query", "sample")
     what = f"a sample of {sample} profiles at {asterism:g} arcmin"
-    seconds = work.study_check(h, entry.db.system, asterism, sample, limits, loc, what).seconds
+    whole = work.study_check(h, entry.db.system, asterism, sample, limits, loc, what)
+    seconds, peak = whole.seconds, whole.bytes
     top = float(h.max())
     for n in ns:
         hc = np.linspace(0.0, top, n) if n > 1 else np.array([top])
         first = work.study_check(hc, entry.db.system, asterism, 1, limits, loc, what)
         rest = work.study_check(hc, entry.db.system, asterism, 1, limits, loc, what, plan=False)
         seconds += first.seconds + (sample - 1) * rest.seconds
+        peak = max(peak, first.bytes)
     _check_total(seconds, limits, loc)
+    return peak
 
 
-def _bound(check: Callable[[], Any]) -> None:
+def _bound(check: Callable[[], T]) -> T:
     try:
-        check()
+        return check()
     except InvalidRequest as exc:
         raise contract.unprocessable(exc, ()) from None
 
@@ -325,8 +347,9 @@ async def compression(
                             f"must be in 0 … {settings.max_asterism_arcmin:g} arcmin")
     ns = _n_layers(n_layers, int(entry.db.profiles.heights_m.size))
     sample = min(sample, len(entry.db))
-    _bound(lambda: _bound_compression(entry, float(asterism), ns, sample,
-                                      contract.limits(request)))
+    nbytes = _bound(lambda: _bound_compression(entry, float(asterism), ns, sample,
+                                               contract.limits(request)))
     key = ("compression", float(asterism), tuple(ns), sample, seed, method)
-    return await _cached(pool, entry, key,  # type: ignore[no-any-return]
-                         lambda: _compression(entry, float(asterism), ns, sample, seed, method))
+    return await _cached(request, pool, entry, key,  # type: ignore[no-any-return]
+                         lambda: _compression(entry, float(asterism), ns, sample, seed, method),
+                         nbytes)

@@ -14,16 +14,10 @@ from fastapi.concurrency import run_in_threadpool
 from tomoscope.api import contract
 from tomoscope.api.deps import EnginePoolDep
 from tomoscope.service import tomography as service
-from tomoscope.service.admission import MemoryGate, Overloaded
 from tomoscope.service.errors import InvalidRequest
 from tomoscope.service.models import TomographyRequest, TomographyResult
 
 router = APIRouter(tags=["tomography"])
-
-
-def _evaluate(parsed: service.ParsedList, gate: MemoryGate) -> list[TomographyResult]:
-    with gate.reserve(parsed.estimated_bytes):
-        return service.evaluate(parsed)
 
 
 @router.post(
@@ -47,8 +41,6 @@ async def tomography(request: Request, pool: EnginePoolDep,
         parsed = await run_in_threadpool(service.parse, obj, contract.limits(request))
     except InvalidRequest as exc:
         raise contract.unprocessable(exc) from None
-    try:
-        results = await pool.run(_evaluate, parsed, contract.memory_gate(request))
-    except Overloaded as exc:
-        raise contract.busy(exc) from None
+    results = await contract.run_engine(request, pool, parsed.estimated_bytes, service.evaluate,
+                                        parsed)
     return results if parsed.many else results[0]

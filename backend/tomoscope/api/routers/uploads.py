@@ -6,11 +6,13 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, File, HTTPException, Query, Request, UploadFile
 
+from tomoscope.api import contract
 from tomoscope.api.deps import EnginePoolDep, RegistryDep, SettingsDep, TokenDep
 from tomoscope.api.models import UploadOut
 from tomoscope.api.registry import DEFAULT_ID
 from tomoscope.api.uploads import UploadRejected, UploadStore, sniff_format
 from tomoscope.fourier.system import SystemConfig
+from tomoscope.service.admission import Overloaded
 
 router = APIRouter(prefix="/uploads", tags=["uploads"])
 CHUNK = 1 << 16
@@ -63,8 +65,12 @@ async def upload_profiles(
                 compute_up_to=settings.small_upload_profiles,
                 system=system,
                 asterisms_arcmin=asterisms,
+                limits=contract.limits(request),
+                gate=contract.memory_gate(request),
             )
         )
+    except Overloaded as exc:
+        raise contract.busy(exc) from None
     except UploadRejected as exc:
         raise HTTPException(422, [{
             "loc": ["body", "file"], "msg": str(exc), "type": "profile_file",

@@ -43,6 +43,9 @@ router = APIRouter(prefix="/databases/{db}/whatif", tags=["what-if"])
 TRACK_DIAMETERS = tuple(float(x) for x in np.round(np.linspace(0.5, 6.0, 12), 3))
 """Default diameters of the percentile track: 0.5′ to 6′ in 12 steps."""
 _CACHE = "whatif_strata"
+_SAMPLE_FIELDS = bounds.Fields(system=("body", "system"), profiles=("body", "sample"),
+                               asterisms=("body", "asterism_arcmin"),
+                               profiles_noun="sampled profiles")
 
 
 def _system(entry: DatabaseEntry, overrides: SystemIn | None) -> SystemConfig:
@@ -53,19 +56,21 @@ def _system(entry: DatabaseEntry, overrides: SystemIn | None) -> SystemConfig:
 
 
 def _bound(entry: DatabaseEntry, system: SystemConfig, diameters: list[float], n_profiles: int,
-           limits: Limits, loc: tuple[str, ...], what: str, whole_database: bool) -> None:
+           limits: Limits, fields: bounds.Fields, what: str,
+           whole_database: bool) -> bounds.Estimate:
     """Refuse, before anything is computed, work over the limits: the memory and the time of
-    the one engine call (a stratified sample is held to a request's time; the track, a
-    whole-database computation like a job, to a job's). The call's memory is that of one of
-    its chunks and of the refinement pool that its chunks share."""
+    the one engine call, as the engine's plan states them (a stratified sample is held to a
+    request's time; the track, a whole-database computation like a job, to a job's). The
+    refusal names the field that drives the cost and what would fit."""
     h = entry.db.profiles.heights_m
     ast = np.asarray(diameters, dtype=float)
+    total = bounds.estimate(h, system, ast, n_profiles=n_profiles)
     try:
-        total = bounds.estimate(h, system, ast, n_profiles=n_profiles)
-        bounds.check(total, limits, loc, what,
-                     max_seconds=limits.max_job_seconds if whole_database else None)
+        bounds.check(total, h, limits, fields,
+                     max_seconds=limits.max_job_seconds if whole_database else None, what=what)
     except InvalidRequest as exc:
         raise contract.unprocessable(exc, prefix=()) from None
+    return total
 
 
 def _row(entry: DatabaseEntry, profile: str, loc: list[Any]) -> int:
@@ -114,7 +119,7 @@ def _collapsed_se(y: NDArray[np.float64]) -> float:
 
 
 def _sample(entry: DatabaseEntry, req: WhatIfSampleRequest, system: SystemConfig,
-            sel_row: int | None) -> WhatIfSampleOut:
+            sel_row: int | None, cancelled: Any = None) -> WhatIfSampleOut:
     t0 = time.perf_counter()
     db = entry.db
     built = db.errors.asterisms_arcmin
@@ -123,7 +128,7 @@ def _sample(entry: DatabaseEntry, req: WhatIfSampleRequest, system: SystemConfig
     rows = strata(entry, n, column)
     todo = rows if sel_row is None else np.append(rows, sel_row)
     res = tomographic_error(db.profiles.heights_m, db.profiles.cn2dh[todo], system,
-                            [req.asterism_arcmin])
+                            [req.asterism_arcmin], cancelled=cancelled)
     tot = res.total_nm[:, 0]
     errs = tot[:n]
     ids = db.profiles.ids
@@ -168,17 +173,18 @@ async def whatif_sample(req: WhatIfSampleRequest, request: Request, entry: Entry
         raise unprocessable(["path", "db"], f"database {entry.id!r} has no error table")
     system = _system(entry, req.system)
     sel = None if req.profile is None else _row(entry, req.profile, ["body", "profile"])
-    _bound(entry, system, [req.asterism_arcmin], min(req.sample, len(entry.db)) + 1,
-           contract.limits(request), ("body", "sample"),
-           f"a sample of {req.sample} profiles", whole_database=False)
-    return await pool.run(_sample, entry, req, system, sel)
+    est = _bound(entry, system, [req.asterism_arcmin], min(req.sample, len(entry.db)) + 1,
+                 contract.limits(request), _SAMPLE_FIELDS,
+                 f"a sample of {req.sample} profiles", whole_database=False)
+    return await contract.run_engine(request, pool, est.bytes, _sample, entry, req, system, sel)
 
 
 def _track(entry: DatabaseEntry, row: int, system: SystemConfig,
-           diameters: list[float]) -> TrackOut:
+           diameters: list[float], cancelled: Any = None) -> TrackOut:
     t0 = time.perf_counter()
     db = entry.db
-    res = tomographic_error(db.profiles.heights_m, db.profiles.cn2dh, system, diameters)
+    res = tomographic_error(db.profiles.heights_m, db.profiles.cn2dh, system, diameters,
+                            cancelled=cancelled)
     tot = res.total_nm
     q = np.quantile(tot, [0.1, 0.5, 0.9], axis=0)
     return TrackOut(
@@ -206,7 +212,11 @@ async def percentile_track(req: TrackRequest, request: Request, entry: EntryDep,
         raise unprocessable(loc, "duplicate diameters")
     system = _system(entry, req.system)
     row = _row(entry, req.profile, ["body", "profile"])
-    _bound(entry, system, diameters, len(entry.db), contract.limits(request), tuple(loc),
-           f"{len(entry.db)} profiles × {len(diameters)} diameters", whole_database=True)
-    return await pool.run(_track, entry, row, system, diameters)
+    fields = bounds.Fields(system=("body", "system"),
+                           asterisms=tuple(loc))
+    est = _bound(entry, system, diameters, len(entry.db), contract.limits(request), fields,
+                 f"the track ({len(entry.db)} profiles × {len(diameters)} diameters)",
+                 whole_database=True)
+    return await contract.run_engine(request, pool, est.bytes, _track, entry, row, system,
+                                     diameters)
 

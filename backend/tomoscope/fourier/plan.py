@@ -1,0 +1,347 @@
+"""The plan of one engine call, and its cost: what :func:`~tomoscope.fourier.engine.
+tomographic_error` will allocate and how long it will take, stated before anything is allocated.
+
+The plan holds every size the call runs by (the χ table's spacing and length, the profiles per
+chunk, the refinement pool's rows, the quadrature nodes of each level and the table samples a
+node needs), all from :mod:`tomoscope.fourier.sizing` and the quadrature: the engine runs the
+plan it is given, and the cost is counted from the same numbers. Nothing of a profile is needed
+but the altitude grid and how many there are, so a caller can ask for the plan of a request
+before accepting it (``plan_call``).
+
+Memory: the peak the call allocates (numpy arrays, as tracemalloc counts them), made of the
+profiles' line-of-sight copies and answers, the phase table (while made and kept), one chunk's
+χ tables with its products' temporaries or its gathered copies, the refinement pool, and the
+interpolation plans (the one being made, and those kept in the engine's plan cache). Time:
+the same sizes times unit costs (:data:`NOMINAL`), scaled to this machine now by the engine's
+own recent calls in this process (each one's plan compares its measured time with its nominal
+one: :func:`machine_speed`), with a stated margin (:data:`MARGIN`).
+
+Both count the levels a profile is refined to on average, not the finest level for every
+profile: profiles that refine deeper cost more, and the estimate says so with a margin
+(``REFINED_SHARES``, :func:`deepest_level`).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from tomoscope.fourier import dispatch, quadrature, sizing, unrolled
+from tomoscope.fourier.chi import SERIAL_BELOW, TABLE_GROUP_BLOCKS, lane_count
+from tomoscope.fourier.geometry import layer_geometry
+from tomoscope.fourier.levels import PLAN_CACHE_BYTES
+from tomoscope.fourier.phase import PHASE_ROUND
+from tomoscope.fourier.quadrature import MAX_LEVEL, middle_octaves, polar_rule
+from tomoscope.fourier.refine import START_LEVEL
+from tomoscope.fourier.slots import slots, table_reach
+from tomoscope.fourier.system import SystemConfig
+
+REFINED_SHARES = (0.15, 0.04, 0.01)
+"""Shares of the profiles counted as evaluated at levels START_LEVEL + 2, + 3 and + 4 (on the
+shipped database 1-17 % are refined past level START_LEVEL + 1, by asterism and number of
+stars, and few of them past the next)."""
+
+
+def deepest_level(n_profiles: int) -> int:
+    """Finest level whose interpolation plans the memory estimate counts: the more profiles,
+    the likelier one of them is refined that far (one profile: START_LEVEL + 2; a few dozen:
+    + 3; more than a chunk: the finest)."""
+    if n_profiles <= 8:
+        return START_LEVEL + 2
+    if n_profiles <= 1024:
+        return START_LEVEL + 3
+    return MAX_LEVEL
+
+# bytes per element of each array family at its peak (temporaries included)
+PHASE_MAKE_BYTES = 24  # the phase, then cos and sin: three live at once
+PHASE_KEPT_BYTES = 16  # cos and sin
+PLAN_MAKE_BYTES = 80  # u, position, index, offsets, 4 weights and a temporary
+PLAN_KEPT_BYTES = 41  # index (8), 4 Lagrange weights (32), conjugation flag (1)
+PROFILE_BYTES = 8 * 2  # the line-of-sight copy of J and its sensed part, per layer
+ANSWER_BYTES = 8 * 4  # variances, estimate and level per profile and asterism
+BASE_BYTES = 256 * 1024  # node spectra, slots, small arrays
+
+CALL_S = 2e-3
+"""Fixed cost of a call (checks, geometry, dispatch)."""
+GENERAL_SOLVE = 0.35
+"""Cost of the complex K × K solve per K³, in units of the real solve's per m³."""
+GENERIC_KERNEL = 1.5
+"""Cost of the generic lane kernels' solve (above MAX_UNROLLED stars) against a written-out
+one's."""
+TABLE_COPY_LAYERS = 8
+"""A chunk's tables copied out of their products, counted as this many layers more."""
+
+
+@lru_cache(maxsize=128)
+def _nodes(n_stars: int, middle: int) -> tuple[int, ...]:
+    """Quadrature nodes per level (independent of the cut-off frequency)."""
+    return tuple(polar_rule(1.0, level, n_stars, middle).size
+                 for level in range(quadrature.MAX_LEVEL + 1))
+
+
+@lru_cache(maxsize=128)
+def _slot_count(n_lgs: int, general: bool) -> int:
+    """Distinct table samples a node needs (their number does not depend on the diameter Θ > 0;
+    at Θ = 0 they are fewer)."""
+    return int(len(slots(SystemConfig(n_lgs=n_lgs), 1.0, general)["vecs"]))
+
+
+@dataclass(frozen=True)
+class Cost:
+    """Estimated peak memory (bytes) and time (s) of one engine call."""
+
+    bytes: int
+    seconds: float
+
+
+@dataclass(frozen=True)
+class EnginePlan:
+    """The sizes one call of the engine runs by (see the module's docstring)."""
+
+    system: SystemConfig
+    asterisms_arcmin: NDArray[np.float64]
+    kernel: str
+    n_profiles: int
+    """Profiles evaluated (those with sensed turbulence)."""
+    n_layers: int
+    n_sensed: int
+    stretched_max_m: float
+    driver_layer: int
+    """Index of the layer with the highest stretched altitude (-1 if none is sensed)."""
+    du: float
+    n_table: int
+    chunk: int
+    """Profiles per chunk."""
+    pool: int
+    """Rows of the refinement pool (0: each chunk refines its own profiles)."""
+    nodes: tuple[tuple[int, ...], ...]
+    """Quadrature nodes per level, per asterism."""
+    n_slots: int
+
+    @property
+    def general(self) -> bool:
+        return self.kernel == "general"
+
+    @property
+    def until(self) -> int:
+        """Level through which a chunk refines its own profiles (the pool takes them on)."""
+        return START_LEVEL + 1 if self.pool else MAX_LEVEL
+
+    def _chunk_padded(self) -> tuple[int, int]:
+        """(profiles of a chunk padded to its lane blocks, lanes)."""
+        rows = min(self.chunk, self.n_profiles)
+        if rows < SERIAL_BELOW:
+            return rows, 1
+        lanes = lane_count(rows)
+        return lanes * -(-rows // lanes), lanes
+
+    def memory_bytes(self, threads: int | None = None) -> int:
+        """Peak bytes the call allocates (see the module's docstring)."""
+        n = self.n_profiles
+        n_ast = int(self.asterisms_arcmin.size)
+        t = float(self.n_table)
+        n_made = float(PHASE_ROUND * -(-self.n_table // PHASE_ROUND))
+        threads = _threads() if threads is None else threads
+        inputs = PROFILE_BYTES * n * self.n_layers + ANSWER_BYTES * n * n_ast + 8 * n
+        if n == 0:
+            return int(BASE_BYTES + inputs)
+        padded, lanes = self._chunk_padded()
+        tables = sizing.TABLE_PEAK_BYTES * padded * t
+        blocks = max(padded // max(lanes, 1), 1)
+        per = max(1, min(TABLE_GROUP_BLOCKS, -(-blocks // threads)))
+        groups = min(threads, -(-blocks // per))
+        temporaries = 8 * per * lanes * (t + self.n_sensed) * groups if blocks > 1 else 0.0
+        refined = min(dispatch.GATHER_ROWS, padded)
+        gathered = dispatch.GATHER_PEAK_BYTES * lane_count(refined) * -(
+            -refined // lane_count(refined)) * t if refined >= SERIAL_BELOW else 0.0
+        pool = sizing.TABLE_PEAK_BYTES * self.pool * t
+        deepest = min(deepest_level(n), MAX_LEVEL)
+        kept = sum(sum(lv[START_LEVEL:deepest + 1]) for lv in self.nodes) * self.n_slots
+        making = max(max(lv[START_LEVEL:deepest + 1]) for lv in self.nodes) * self.n_slots
+        plans = min(PLAN_KEPT_BYTES * kept, PLAN_CACHE_BYTES) + PLAN_MAKE_BYTES * making
+        working = (PHASE_KEPT_BYTES * self.n_sensed * n_made + tables + pool
+                   + max(temporaries, gathered) + plans)
+        peak = max(PHASE_MAKE_BYTES * self.n_sensed * n_made, working)
+        return int(min(BASE_BYTES + inputs + peak, 1e30))
+
+    def terms(self, set_up: bool = True) -> dict[str, float]:
+        """The counts the time is made of, one per unit cost of :class:`Speed`."""
+        n = self.n_profiles
+        k = self.system.n_lgs
+        if k % 2 == 0 and not self.general:
+            solve = float((k // 2) ** 3)  # the real m × m Cholesky, m = K/2
+        else:
+            solve = GENERAL_SOLVE * k**3  # the complex K × K one
+        if k > unrolled.MAX_UNROLLED:
+            solve *= GENERIC_KERNEL  # no written-out kernel: the generic lanes
+        evaluations = 0.0
+        planned = 0.0
+        deepest = min(deepest_level(n), MAX_LEVEL)
+        for lv in self.nodes:
+            deeper = lv[START_LEVEL + 2:]
+            evaluations += n * (lv[START_LEVEL] + lv[START_LEVEL + 1] + sum(
+                share * nodes for share, nodes in zip(REFINED_SHARES, deeper, strict=False)))
+            planned += sum(lv[START_LEVEL:deepest + 1])
+        t = float(self.n_table)
+        n_made = float(PHASE_ROUND * -(-self.n_table // PHASE_ROUND))
+        levels_planned = len(self.nodes) * (min(deepest_level(n), MAX_LEVEL) + 1 - START_LEVEL)
+        return {
+            "node_s": evaluations,
+            "slot_s": evaluations * self.n_slots,
+            "solve_s": evaluations * solve,
+            "table_s": n * (self.n_sensed + TABLE_COPY_LAYERS) * t,
+            "gather_s": sum(REFINED_SHARES) * n * t * len(self.nodes),
+            "phase_s": self.n_sensed * n_made if set_up else 0.0,
+            "plan_s": planned * self.n_slots if set_up else 0.0,
+            "find_s": k * k * self.n_slots * levels_planned if set_up else 0.0,
+        }
+
+    def seconds(self, speed: Speed | None = None, set_up: bool = True) -> float:
+        """Estimated wall time on this machine now (:func:`machine_speed`); ``set_up=False``
+        leaves out what an identical earlier call has made and kept (the phase table and the
+        interpolation plans)."""
+        s = machine_speed() if speed is None else speed
+        work = sum(getattr(s, name) * count for name, count in self.terms(set_up).items())
+        return float(min(CALL_S + work, 1e30))
+
+    def observe(self, elapsed_s: float) -> None:
+        """Tell the machine's speed the wall time of this plan's call (:func:`machine_speed`)."""
+        expected = self.seconds(NOMINAL, set_up=False)
+        set_up = self.seconds(NOMINAL, set_up=True) - expected
+        if expected >= OBSERVE_ABOVE_S and set_up < 0.25 * expected:
+            _observe(elapsed_s / expected)
+
+    def cost(self, set_up: bool = True) -> Cost:
+        return Cost(self.memory_bytes(), self.seconds(set_up=set_up))
+
+
+def _threads() -> int:
+    """Threads the table products run on at most (numba's pool)."""
+    import numba
+
+    return max(1, int(numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
+
+
+def make_plan(heights_m: NDArray[np.float64], system: SystemConfig,
+              asterisms: NDArray[np.float64], n_profiles: int, kernel: str,
+              sensed: NDArray[np.bool_] | None = None,
+              stretched_m: NDArray[np.float64] | None = None) -> EnginePlan:
+    """The plan of a call on ``n_profiles`` profiles (``sensed``, ``stretched_m``: the layer
+    geometry, when the caller has it)."""
+    if sensed is None or stretched_m is None:
+        geo = layer_geometry(heights_m, system)
+        sensed, stretched_m = geo.sensed, geo.stretched_m
+    hs = stretched_m[sensed]
+    n_sensed = int(hs.size)
+    if n_sensed:
+        h_max = float(hs.max())
+        driver = int(np.flatnonzero(sensed)[int(np.argmax(hs))])
+    else:
+        h_max, driver = 0.0, -1
+    general = kernel == "general"
+    theta = float(asterisms.max())
+    h_table = h_max if math.isfinite(h_max) and h_max < 1e200 else 1e200
+    du, n_table = _spacing(h_table, theta, system, general)
+    chunk = sizing.chunk_rows(n_table)
+    live = n_profiles if n_sensed else 0
+    pool = (min(sizing.pool_rows(n_table), live)
+            if kernel != "scalar" and live > chunk else 0)
+    nodes = tuple(_nodes(system.n_lgs, middle_octaves(float(a))) for a in asterisms)
+    return EnginePlan(system, asterisms, kernel, live, int(np.size(heights_m)), n_sensed,
+                      h_max, driver, du, n_table, chunk, pool, nodes,
+                      _slot_count(system.n_lgs, general))
+
+
+def _spacing(h_max: float, theta: float, system: SystemConfig, general: bool
+             ) -> tuple[float, int]:
+    """The table's spacing and length; a length past any memory (a layer just under the LGS)
+    is kept as a float-sized int rather than overflowing."""
+    reach = table_reach(system, theta, general)
+    hq = 5000.0 * math.ceil(max(h_max, 1.0) / 5000.0)
+    samples = system.cutoff_frequency * reach * hq * sizing.POINTS_PER_PERIOD
+    if samples > 1e15:
+        return 1.0 / (hq * sizing.POINTS_PER_PERIOD), int(1e15)
+    return sizing.table_spacing(h_max, theta, system.cutoff_frequency, reach)
+
+
+def plan_call(heights_m: ArrayLike, system: SystemConfig | None = None,
+              asterisms_arcmin: ArrayLike | None = None, n_profiles: int = 1,
+              kernel: str = "auto") -> EnginePlan:
+    """The plan of ``tomographic_error(heights_m, J (n_profiles, L), system, asterisms)``,
+    made from the altitude grid alone (every profile counted as sensed)."""
+    system = SystemConfig() if system is None else system
+    ast = (np.array([system.asterism_diameter_arcmin]) if asterisms_arcmin is None
+           else np.atleast_1d(np.asarray(asterisms_arcmin, dtype=float)))
+    return make_plan(np.asarray(heights_m, dtype=float), system, ast, int(n_profiles), kernel)
+
+
+@dataclass(frozen=True)
+class Speed:
+    """Unit costs (s) of this machine: per node and profile evaluated (beside the solve), per
+    table sample a node reads, per unit of the solve (m³ real, GENERAL_SOLVE K³ complex), per
+    profile × layer × table sample of the χ tables, per gathered table sample, per phase-table
+    element, per node × slot of an interpolation plan and per pair × slot compared while the
+    slots of a level are found."""
+
+    node_s: float
+    slot_s: float
+    solve_s: float
+    table_s: float
+    gather_s: float
+    phase_s: float
+    plan_s: float
+    find_s: float
+
+    def scaled(self, factor: float) -> Speed:
+        return Speed(*(factor * getattr(self, f) for f in self.__dataclass_fields__))
+
+
+NOMINAL = Speed(node_s=6e-9, slot_s=0.6e-9, solve_s=1.2e-9, table_s=0.15e-9, gather_s=2e-9,
+                phase_s=25e-9, plan_s=40e-9, find_s=5e-6)
+"""Unit costs of the reference machine (2 cores of an AMD EPYC Zen 4, both threads of the lane
+kernels), fitted to the per-node costs of benchmarks/engine_k.py (34 ns per node and profile
+for six stars, 21 for three, 4.5, 2.8 and 1.8 times the hexagon's evaluation for seven, eight
+and five); the estimate scales them by the machine's speed now against it."""
+MARGIN = 2.0
+"""Factor over the speed measured: the time of one call varies by up to that much with the
+machine's load and the profiles' refinement."""
+OBSERVE_ABOVE_S = 0.02
+"""Calls expected to take less (at NOMINAL) do not measure the speed: fixed costs dominate
+(nor do calls whose set-up, made once and kept, would be a quarter of their work)."""
+SPEED_WEIGHT = 0.3
+"""Weight of the latest call in the running speed factor (an exponential average)."""
+SPEED_RANGE = (0.3, 20.0)
+
+_SPEED: dict[str, float] = {"factor": 1.0, "calls": 0}
+_SPEED_LOCK = threading.Lock()
+
+
+def _observe(ratio: float) -> None:
+    if not math.isfinite(ratio) or ratio <= 0:
+        return
+    lo, hi = SPEED_RANGE
+    with _SPEED_LOCK:
+        w = SPEED_WEIGHT if _SPEED["calls"] else 1.0
+        f = (1 - w) * _SPEED["factor"] + w * ratio
+        _SPEED["factor"] = min(max(f, lo), hi)
+        _SPEED["calls"] += 1
+
+
+def machine_speed() -> Speed:
+    """NOMINAL scaled to this machine now: by the running average of measured over nominal
+    time of the engine's recent calls in this process (each call's plan observes its own
+    time), times MARGIN. Before any call has been measured, NOMINAL times MARGIN."""
+    with _SPEED_LOCK:
+        factor = _SPEED["factor"]
+    return NOMINAL.scaled(MARGIN * factor)
+
+
+def speed_factor() -> float:
+    """The running factor of measured over nominal time (1 before any call)."""
+    with _SPEED_LOCK:
+        return float(_SPEED["factor"])

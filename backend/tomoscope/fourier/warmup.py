@@ -1,0 +1,112 @@
+"""Warm-up: the engine's kernels compiled (or loaded from numba's cache) before any request,
+and the memory of a first large evaluation made ahead."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from tomoscope.fourier import kernels, unrolled
+from tomoscope.fourier.chi import SERIAL_BELOW
+from tomoscope.fourier.sizing import PROFILE_CHUNK
+from tomoscope.fourier.system import SystemConfig
+
+
+def warm(n_lgs: int, system: SystemConfig | None = None) -> None:
+    """One small evaluation through the lane and node kernels of an asterism of n_lgs stars."""
+    from tomoscope.fourier.engine import tomographic_error
+
+    s = (SystemConfig() if system is None else system).replace(n_lgs=n_lgs)
+    h = np.array([0.0, 4000.0, 12000.0])
+    j = np.array([2e-13, 6e-14, 3e-14])
+    tomographic_error(h, j, s, [1.0])
+    tomographic_error(h, np.tile(j, (SERIAL_BELOW, 1)), s, [1.0])
+    t = np.zeros((1, 4, 8))
+    kernels.gather_lanes(t, t, np.zeros(8, dtype=np.int64), np.arange(8), t.copy(), t.copy())
+
+
+def cached_on_disk(dispatcher: Any) -> bool:
+    """Whether numba's on-disk cache holds an index for this kernel (False when unknown)."""
+    try:
+        return bool(os.path.exists(dispatcher._cache._cache_file._index_path))
+    except Exception:  # numba's cache internals: any change there just disables the shortcut
+        return False
+
+
+def prime(heights_m: ArrayLike, system: SystemConfig | None = None,
+          asterism_max_arcmin: float = 6.0) -> float:
+    """Make ahead, for an altitude grid, what the first large evaluation on it would make: the
+    phase table up to ``asterism_max_arcmin`` (shorter tables are its first columns) and one
+    chunk's table memory, its products' temporaries and a gather's copies in the scratch pool
+    (a fresh 100 MB costs 0.1-0.2 s of page faults). One evaluation of PROFILE_CHUNK smooth
+    profiles at that diameter; returns the seconds it took."""
+    import time
+
+    from tomoscope.fourier.engine import tomographic_error
+
+    t0 = time.perf_counter()
+    h = np.asarray(heights_m, dtype=float)
+    j = np.full((PROFILE_CHUNK, h.size), 1e-13 / max(h.size, 1))
+    j[::2] *= np.linspace(0.2, 3.0, h.size)  # two shapes: some refined, so a gather happens
+    tomographic_error(h, j, system, [asterism_max_arcmin])
+    return time.perf_counter() - t0
+
+
+WARM_EVEN = (*unrolled.CENTROSYMMETRIC_LANES, unrolled.MAX_UNROLLED + 2)
+WARM_ODD = (*unrolled.GENERAL_LANES, unrolled.MAX_UNROLLED + 1)
+"""Numbers of stars whose evaluation runs every kernel of the default path: each written-out
+lane kernel, the generic ones (above MAX_UNROLLED) and the node kernels."""
+
+ENGINE_KERNELS = (
+    *unrolled.CENTROSYMMETRIC_LANES.values(),
+    *unrolled.GENERAL_LANES.values(),
+    kernels.integrate_centrosymmetric_lanes,
+    kernels.integrate_general_lanes,
+    kernels.integrate_centrosymmetric_nodes,
+    kernels.integrate_general_nodes,
+    kernels.gather_lanes,
+)
+"""The kernels the engine's default path runs (:func:`warm_up` compiles them)."""
+
+
+def warm_up(system: SystemConfig | None = None) -> float:
+    """Compile (or load from numba's on-disk cache) every kernel the engine's default path runs.
+
+    One small evaluation through each: lanes of profiles and lanes of nodes, with the real
+    symmetric solve (even numbers of stars) and the complex one (odd). When the complex kernels
+    are not in the on-disk cache yet (a fresh install), a child process compiles them into it
+    while this one compiles the real ones (numba compiles one function at a time per process),
+    and this process then loads them. A server calls this at start, in the background, so that
+    no request pays the compilation; returns the seconds it took.
+    """
+    import subprocess
+    import sys
+    import time
+
+    t0 = time.perf_counter()
+    child = None
+    odd_cached = all(cached_on_disk(k) for k in unrolled.GENERAL_LANES.values())
+    if (os.cpu_count() or 1) > 1 and not (odd_cached
+                                         and cached_on_disk(kernels.integrate_general_lanes)):
+        try:
+            child = subprocess.Popen(
+                [sys.executable, "-c", "from tomoscope.fourier.warmup import WARM_ODD, warm; "
+                 "[warm(k) for k in WARM_ODD]"],
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            )
+        except OSError:
+            child = None
+    for k in WARM_EVEN:
+        warm(k, system)
+    if child is not None:
+        try:
+            child.wait(timeout=900)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait()
+    for k in WARM_ODD:
+        warm(k, system)
+    return time.perf_counter() - t0

@@ -1,0 +1,180 @@
+"""Admission by the engine's own plan: the estimate against the measured peak, the refusals
+naming the field that drives the cost and what would fit, the command line held to the
+machine's limits and the memory gate evicting loaded databases before it refuses."""
+
+from __future__ import annotations
+
+import json
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tomoscope.cli.main import main
+from tomoscope.fourier import SystemConfig, levels, phase, scratch, tomographic_error
+from tomoscope.fourier.plan import plan_call
+from tomoscope.service import bounds, work
+from tomoscope.service import tomography as service
+from tomoscope.service.admission import MemoryGate, Overloaded, resident_bytes
+from tomoscope.service.errors import InvalidRequest
+from tomoscope.service.limits import DEFAULT_LIMITS, Limits
+from tomoscope.service.models import JobRequest
+
+MB = 1024 * 1024
+GRID = np.linspace(0.0, 20_000.0, 35)
+
+
+def cold_peak(h: np.ndarray, j: np.ndarray, system: SystemConfig, ast: list[float]) -> int:
+    for cache in (levels.NODES, levels.PLANS, phase.PHASES, scratch.SCRATCH):
+        cache.clear()
+    tracemalloc.start()
+    try:
+        tomographic_error(h, j, system, ast)
+        return int(tracemalloc.get_traced_memory()[1])
+    finally:
+        tracemalloc.stop()
+
+
+@pytest.mark.parametrize("system, n, ast", [
+    (SystemConfig(), 1, [2.0]),
+    (SystemConfig(n_lgs=12, zenith_deg=60.0), 385, [6.0]),
+    (SystemConfig(n_lgs=3, lgs_altitude_m=None), 385, [0.5]),
+    (SystemConfig(n_lgs=5), 1500, [1.0, 4.0]),
+])
+def test_the_plan_states_the_peak_within_a_factor_two(system: SystemConfig, n: int,
+                                                       ast: list[float]) -> None:
+    """The plan's memory is an upper bound of the measured peak and at most twice it (the old
+    service-side copy of the sizes was 7-30 times above)."""
+    rng = np.random.default_rng(4)
+    j = rng.uniform(1e-15, 1e-13, (n, GRID.size)) * np.exp(-GRID / 8e3)
+    est = plan_call(GRID, system, ast, n).memory_bytes()
+    peak = cold_peak(GRID, j, system, ast)
+    assert 0.5 * est <= peak <= est, (peak / MB, est / MB)
+
+
+def refused(fn, *args, **kw) -> InvalidRequest:  # type: ignore[no-untyped-def]
+    t0 = time.perf_counter()
+    with pytest.raises(InvalidRequest) as err:
+        fn(*args, **kw)
+    assert time.perf_counter() - t0 < 1.0, "a refusal is prompt"
+    assert err.value.problems[0].type == "work_limit"
+    return err.value
+
+
+def test_a_layer_under_the_lgs_is_named_by_its_index() -> None:
+    body = {"profile": {"heights_m": [0, 5000, 89_999], "cn2dh": [1e-13, 5e-14, 1e-14]}}
+    exc = refused(service.parse, body)
+    assert exc.problems[0].loc == ("profile", "heights_m", 2)
+    assert "89999 m is 1 m below the LGS" in exc.problems[0].msg
+
+
+def test_a_fine_pitch_is_named_with_the_pitch_that_fits() -> None:
+    limits = Limits(max_request_seconds=0.5)
+    body = {"profile": {"heights_m": list(GRID), "cn2dh": [1e-14] * GRID.size},
+            "system": {"dm_pitch_m": 0.02, "n_lgs": 12, "asterism_diameter_arcmin": 6.0}}
+    exc = refused(service.parse, body, limits)
+    p = exc.problems[0]
+    assert p.loc == ("system", "dm_pitch_m")
+    least = float(p.msg.split("a pitch of ")[1].split(" m or more fits")[0])
+    ok = {**body, "system": {**body["system"], "dm_pitch_m": least * 1.02}}
+    service.parse(ok, limits)  # what the refusal says fits, fits
+
+
+def test_a_job_with_many_guide_stars_names_n_lgs_and_how_many_fit() -> None:
+    """A job's database is not the request's to change: with 24 stars the count of stars is
+    named (not the database), with the number that would fit."""
+    limits = Limits(max_job_seconds=60.0)
+    req = JobRequest.model_validate({"database": "default", "system": {"n_lgs": 24}})
+    exc = refused(work.plan_job, req, SystemConfig(), GRID, 10_000, [1.0, 2.0, 4.0], limits)
+    p = exc.problems[0]
+    assert p.loc == ("system", "n_lgs")
+    k = int(p.msg.split("at most ")[1].split(" guide stars fit")[0])
+    assert 1 <= k < 24
+    fits = JobRequest.model_validate({"database": "default", "system": {"n_lgs": k}})
+    work.plan_job(fits, SystemConfig(), GRID, 10_000, [1.0, 2.0, 4.0], limits)
+
+
+def test_a_sample_too_large_for_the_time_is_named_with_the_size_that_fits() -> None:
+    fields = bounds.Fields(system=("body", "system"), profiles=("body", "sample"))
+    limits = Limits(max_request_seconds=1.0)
+    est = bounds.estimate(GRID, SystemConfig(), np.array([2.0]), n_profiles=50_000)
+    exc = refused(bounds.check, est, GRID, limits, fields)
+    p = exc.problems[0]
+    assert p.loc == ("body", "sample")
+    n = int(p.msg.split("at most ")[1].split(" ")[0])
+    assert bounds.over(bounds.estimate(GRID, SystemConfig(), np.array([2.0]), n), limits) is None
+    assert bounds.over(bounds.estimate(GRID, SystemConfig(), np.array([2.0]), n + 1),
+                       limits) is not None
+
+
+def test_the_command_line_has_no_count_limit(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """3000 profiles in one local request run (the web API refuses more than 100)."""
+    rng = np.random.default_rng(2)
+    body = [{"profile": {"heights_m": list(GRID[:10]),
+                         "cn2dh": list(rng.uniform(1e-15, 5e-14, 10))}} for _ in range(3000)]
+    with pytest.raises(InvalidRequest):
+        service.parse(body, DEFAULT_LIMITS)
+    path = tmp_path / "list.json"
+    path.write_text(json.dumps(body))
+    assert main(["tomo", str(path)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out) == 3000 and all(r["tomo_nm"] > 0 for r in out)
+
+
+def test_the_command_lines_limits_are_overridden_by_flags_and_environment(
+        tmp_path: Path, capsys, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    path = tmp_path / "one.json"
+    path.write_text(json.dumps({"profile": {"heights_m": list(GRID),
+                                            "cn2dh": [1e-14] * GRID.size},
+                                "system": {"n_lgs": 12, "asterism_diameter_arcmin": 6.0}}))
+    assert main(["tomo", str(path), "--max-memory", "1M"]) == 2
+    err = capsys.readouterr().err
+    assert "work_limit" not in err and "per request" in err and "--max-memory" in err
+    monkeypatch.setenv("TOMOSCOPE_MAX_REQUEST_MEMORY_BYTES", str(1 * MB))
+    assert main(["tomo", str(path)]) == 2
+    capsys.readouterr()
+    assert main(["tomo", str(path), "--max-memory", "4G"]) == 0  # the flag wins
+
+
+def test_a_build_of_a_layer_under_the_lgs_is_refused_before_it_starts(
+        tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    csv = tmp_path / "high.csv"
+    csv.write_text("id,0,5000,89999\np1,1e-13,5e-14,1e-14\n")
+    out = tmp_path / "out.npz"
+    t0 = time.perf_counter()
+    assert main(["build", str(csv), "--out", str(out), "--quiet"]) == 2
+    assert time.perf_counter() - t0 < 5.0
+    err = capsys.readouterr().err
+    assert "PROFILES.heights_m[2]" in err and "below the LGS" in err, err
+    assert not out.exists()
+
+
+def test_the_gate_evicts_least_recently_used_databases_before_it_refuses() -> None:
+    """Loaded databases are memory the gate can free: the least recently used go first (never
+    the default one), and the work is refused only when nothing is left to evict."""
+    held: dict[str, np.ndarray] = {}
+    order: list[str] = []
+
+    def evict() -> bool:
+        names = [k for k in order if k != "default" and k in held]
+        if not names:
+            return False
+        del held[names[0]]
+        order.remove(names[0])
+        return True
+
+    base = resident_bytes()
+    for name in ("default", "a", "b", "c"):
+        held[name] = np.ones(40 * MB // 8)  # touched: resident
+        order.append(name)
+    order.append(order.pop(order.index("a")))  # "a" used last
+    gate = MemoryGate(base + 130 * MB, wait_s=0.2)
+    gate.evictors.append(evict)
+    with gate.reserve(40 * MB):
+        assert set(held) == {"default", "a"}  # b and c went, oldest first
+    with pytest.raises(Overloaded):
+        with gate.reserve(200 * MB):
+            pass
+    assert set(held) == {"default"}
