@@ -88,11 +88,12 @@ def main() -> None:
 
     cases: list[tuple[str, Callable[[], Any], Any]] = []
     sample = np.sort(rng.choice(len(db), 385, replace=False))
-    stars = (1, 2, 3, 4, 6, 8, 10, 12)
-    grid = [(k, a, z, lgs) for k in stars for a in (0.5, 2.0, 4.0, 6.0) for z in (0.0, 30.0, 60.0)
-            for lgs in (90e3, 60e3, None)]
+    stars = (1, 2, 3, 4, 5, 6, 7, 8, 10, 12)
+    grid = [(k, a, z, lgs) for k in stars for a in (0.5, 6.0) for z in (0.0, 60.0)
+            for lgs in (90e3, None)]
+    grid += [(k, 3.0, 30.0, 60e3) for k in (3, 6, 12)]
     if args.quick:
-        grid = grid[::3]
+        grid = grid[::4]
     for k, a, z, lgs in grid:
         s = SystemConfig(n_lgs=k, zenith_deg=z, lgs_altitude_m=lgs)
         name = f"sample 385, {k:2d} {'NGS' if lgs is None else 'LGS'}, {a:g}', {z:g} deg"
@@ -101,7 +102,7 @@ def main() -> None:
         cases.append((name, lambda s=s, a=a: tomographic_error(h, J[sample], s, [a]),
                       lambda s=s, a=a: plan.plan_call(h, s, [a], 385).cost()))
     track = list(np.round(np.linspace(0.5, 6.0, 12), 3))
-    for k in (3, 6, 8):
+    for k in (3, 7):
         s = SystemConfig(n_lgs=k)
         cases.append((f"track {len(db)} x 12, {k} LGS", lambda s=s: tomographic_error(
             h, J, s, track), lambda s=s: plan.plan_call(h, s, track, len(db)).cost()))
@@ -133,6 +134,8 @@ def main() -> None:
                       lambda ps=ps, s=s, ast=ast: build_database(ps, s, ast, comparisons=False),
                       lambda hp=hp, n=n, s=s, ast=ast: build_cost(hp, n, s, ast)))
 
+    print("mem, time: measured / estimated; speed: the factor of measured over nominal time in "
+          "force (estimates are twice nominal times it)")
     print(f"{'case':44s} {'est MiB':>8s} {'peak MiB':>8s} {'mem':>5s} {'est s':>7s} "
           f"{'meas s':>7s} {'time':>5s} {'speed':>5s} {'load':>5s}")
     mem_r: list[float] = []

@@ -75,7 +75,7 @@ def test_refusals_name_the_field_that_drives_the_cost(server: Served) -> None:
             assert r.status_code == 422, r.text
             d = r.json()["detail"][0]
             assert d["loc"] == loc and d["type"] == "work_limit", d
-            assert "fits" in d["msg"] or "LGS" in d["msg"], d["msg"]
+            assert "over the limit" in d["msg"] or "LGS" in d["msg"], d["msg"]
 
 
 def test_an_upload_whose_build_would_not_fit_is_refused(server: Served) -> None:

@@ -92,15 +92,17 @@ def test_missing_file_is_a_clean_error(tmp_path):
     assert out.returncode == 2 and "nope.json" in out.stderr and "Traceback" not in out.stderr
 
 
-def test_long_list_needs_max_requests_and_is_batched_in_order():
+def test_long_list_is_batched_in_order_and_max_requests_sets_a_limit():
+    """The command has no count limit of its own (the web API's is 100): a long list runs,
+    in order; ``--max-requests`` sets one."""
     reqs = [{"profile": {"heights_m": PROFILE["heights_m"],
                          "cn2dh": [2e-13 * (1 + i / 200), 0.6e-13, 0.4e-13]}}
             for i in range(150)]
-    refused = run(reqs)
+    refused = run(reqs, "--max-requests", "100")
     assert refused.returncode == 2
     assert "150 requests, more than the limit of 100" in refused.stderr
     assert "--max-requests" in refused.stderr
-    done = run(reqs, "--max-requests", "150")
+    done = run(reqs)
     assert done.returncode == 0, done.stderr
     answers = json.loads(done.stdout)
     h = np.array(PROFILE["heights_m"])
@@ -109,7 +111,7 @@ def test_long_list_needs_max_requests_and_is_batched_in_order():
     np.testing.assert_allclose([a["tomo_nm"] for a in answers], engine, rtol=1e-12)
 
 
-@pytest.mark.parametrize("option", ["--max-requests", "--max-seconds"])
+@pytest.mark.parametrize("option", ["--max-requests", "--max-seconds", "--max-memory"])
 def test_limit_options_refuse_nonsense(option):
     done = run([{"profile": PROFILE}], option, "0")
     assert done.returncode == 2

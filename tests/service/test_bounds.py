@@ -49,6 +49,8 @@ def test_the_plan_states_the_peak_within_a_factor_two(system: SystemConfig, n: i
     service-side copy of the sizes was 7-30 times above)."""
     rng = np.random.default_rng(4)
     j = rng.uniform(1e-15, 1e-13, (n, GRID.size)) * np.exp(-GRID / 8e3)
+    tomographic_error(GRID, j[:2], system, ast)  # kernels loaded before the measure
+    tomographic_error(GRID, j[:1], system, ast)
     est = plan_call(GRID, system, ast, n).memory_bytes()
     peak = cold_peak(GRID, j, system, ast)
     assert 0.5 * est <= peak <= est, (peak / MB, est / MB)
@@ -71,9 +73,9 @@ def test_a_layer_under_the_lgs_is_named_by_its_index() -> None:
 
 
 def test_a_fine_pitch_is_named_with_the_pitch_that_fits() -> None:
-    limits = Limits(max_request_seconds=0.5)
+    limits = Limits(max_request_bytes=24 * MB)
     body = {"profile": {"heights_m": list(GRID), "cn2dh": [1e-14] * GRID.size},
-            "system": {"dm_pitch_m": 0.02, "n_lgs": 12, "asterism_diameter_arcmin": 6.0}}
+            "system": {"dm_pitch_m": 0.02}}
     exc = refused(service.parse, body, limits)
     p = exc.problems[0]
     assert p.loc == ("system", "dm_pitch_m")
@@ -178,3 +180,14 @@ def test_the_gate_evicts_least_recently_used_databases_before_it_refuses() -> No
         with gate.reserve(200 * MB):
             pass
     assert set(held) == {"default"}
+
+
+@pytest.mark.parametrize("general", [False, True])
+def test_the_plans_slot_count_is_the_engines(general: bool) -> None:
+    """The plan counts the table samples a node needs at once; the engine finds them pair by
+    pair (tomoscope.fourier.slots): the same number, for 1-12 stars."""
+    from tomoscope.fourier.plan import _slot_count
+    from tomoscope.fourier.slots import slots
+
+    for k in range(1, 13):
+        assert _slot_count(k, general) == len(slots(SystemConfig(n_lgs=k), 2.0, general)["vecs"])

@@ -13,12 +13,12 @@ profiles' line-of-sight copies and answers, the phase table (while made and kept
 χ tables with its products' temporaries or its gathered copies, the refinement pool, and the
 interpolation plans (the one being made, and those kept in the engine's plan cache). Time:
 the same sizes times unit costs (:data:`NOMINAL`), scaled to this machine now by the engine's
-own recent calls in this process (each one's plan compares its measured time with its nominal
-one: :func:`machine_speed`), with a stated margin (:data:`MARGIN`).
+own recent calls in this process (the median of their measured over nominal times:
+:func:`machine_speed`), with a stated margin (:data:`MARGIN`).
 
 Both count the levels a profile is refined to on average, not the finest level for every
 profile: profiles that refine deeper cost more, and the estimate says so with a margin
-(``REFINED_SHARES``, :func:`deepest_level`).
+(:func:`refined_share`, :func:`deepest_level`).
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ import math
 import threading
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -38,24 +39,38 @@ from tomoscope.fourier.levels import PLAN_CACHE_BYTES
 from tomoscope.fourier.phase import PHASE_ROUND
 from tomoscope.fourier.quadrature import MAX_LEVEL, middle_octaves, polar_rule
 from tomoscope.fourier.refine import START_LEVEL
-from tomoscope.fourier.slots import slots, table_reach
+from tomoscope.fourier.slots import is_centrosymmetric, table_reach
 from tomoscope.fourier.system import SystemConfig
 
-REFINED_SHARES = (0.15, 0.04, 0.01)
-"""Shares of the profiles counted as evaluated at levels START_LEVEL + 2, + 3 and + 4 (on the
-shipped database 1-17 % are refined past level START_LEVEL + 1, by asterism and number of
-stars, and few of them past the next)."""
+REFINED_PER_ARCMIN = 0.002
+REFINED_POWER = 2.5
+REFINED_MAX = 0.4
+REFINED_PER_AIRMASS = 0.01
+"""Share of the profiles refined past level START_LEVEL + 1 at a diameter Θ and airmass X,
+as the estimate counts it: min(REFINED_MAX, 0.002 (Θ X / 1′)^2.5 + 0.01 (X − 1)) (on 385
+profiles of the shipped database at zenith, 0-0.3 % at 1′ and 1-14 % at 5′ by number of
+stars; some even at 0.5′ at 60°, 61 % for twelve stars at 6′ and 60°). A refined profile is
+evaluated at the next two levels (two successive differences must be small), a twentieth of
+them at the finest."""
+FINEST_SHARE = 0.05
 
 
-def deepest_level(n_profiles: int) -> int:
-    """Finest level whose interpolation plans the memory estimate counts: the more profiles,
-    the likelier one of them is refined that far (one profile: START_LEVEL + 2; a few dozen:
-    + 3; more than a chunk: the finest)."""
-    if n_profiles <= 8:
-        return START_LEVEL + 2
-    if n_profiles <= 1024:
+def refined_share(asterism_arcmin: float, airmass: float = 1.0) -> float:
+    x = max(asterism_arcmin, 0.0) * airmass
+    return min(REFINED_MAX, REFINED_PER_ARCMIN * x**REFINED_POWER
+               + REFINED_PER_AIRMASS * (airmass - 1.0))
+
+
+def deepest_level(n_refined: float) -> int:
+    """Finest level whose interpolation plans the memory estimate counts, for the number of
+    profiles expected to be refined: none, level START_LEVEL + 1; some, + 3; enough that one
+    of them likely reaches the finest level, MAX_LEVEL."""
+    if n_refined < 1.0:
+        return START_LEVEL + 1
+    if n_refined * FINEST_SHARE < 1.0:
         return START_LEVEL + 3
     return MAX_LEVEL
+
 
 # bytes per element of each array family at its peak (temporaries included)
 PHASE_MAKE_BYTES = 24  # the phase, then cos and sin: three live at once
@@ -63,7 +78,8 @@ PHASE_KEPT_BYTES = 16  # cos and sin
 PLAN_MAKE_BYTES = 80  # u, position, index, offsets, 4 weights and a temporary
 PLAN_KEPT_BYTES = 41  # index (8), 4 Lagrange weights (32), conjugation flag (1)
 PROFILE_BYTES = 8 * 2  # the line-of-sight copy of J and its sensed part, per layer
-ANSWER_BYTES = 8 * 4  # variances, estimate and level per profile and asterism
+ANSWER_BYTES = 8 * 9  # variances, estimate, level and the answers made of them, per asterism
+STATE_BYTES = 8 * 7  # a chunk's refinement state, per profile and asterism
 BASE_BYTES = 256 * 1024  # node spectra, slots, small arrays
 
 CALL_S = 2e-3
@@ -86,9 +102,26 @@ def _nodes(n_stars: int, middle: int) -> tuple[int, ...]:
 
 @lru_cache(maxsize=128)
 def _slot_count(n_lgs: int, general: bool) -> int:
-    """Distinct table samples a node needs (their number does not depend on the diameter Θ > 0;
-    at Θ = 0 they are fewer)."""
-    return int(len(slots(SystemConfig(n_lgs=n_lgs), 1.0, general)["vecs"]))
+    """Distinct table samples a node needs: the vectors of :func:`tomoscope.fourier.slots.slots`
+    (the stars' directions and their pair differences, or sums and differences of a
+    centrosymmetric half) counted equal up to sign, at once rather than pair by pair (their
+    number does not depend on the diameter Θ > 0; at Θ = 0 they are fewer)."""
+    alpha = SystemConfig(n_lgs=n_lgs).guide_star_directions(1.0)
+    k = alpha.shape[0]
+    if is_centrosymmetric(SystemConfig(n_lgs=n_lgs)) and not general:
+        m = k // 2
+        i, j = np.triu_indices(m, 1)
+        ii, jj = np.triu_indices(m, 0)
+        vecs = np.concatenate([alpha[:m], alpha[i] - alpha[j], alpha[ii] + alpha[jj]])
+    else:
+        i, j = np.triu_indices(k, 1)
+        vecs = np.concatenate([alpha, alpha[i] - alpha[j]])
+    scale = max(float(np.abs(alpha).max()), 1e-300)
+    q = np.round(vecs / (1e-9 * scale)).astype(np.int64)
+    # v and −v are one slot: the sign that makes the first non-zero component positive
+    flip = (q[:, 0] < 0) | ((q[:, 0] == 0) & (q[:, 1] < 0))
+    q[flip] *= -1
+    return int(len(np.unique(q, axis=0)))
 
 
 @dataclass(frozen=True)
@@ -140,34 +173,58 @@ class EnginePlan:
         lanes = lane_count(rows)
         return lanes * -(-rows // lanes), lanes
 
-    def memory_bytes(self, threads: int | None = None) -> int:
-        """Peak bytes the call allocates (see the module's docstring)."""
+    def memory_parts(self, threads: int | None = None) -> dict[str, float]:
+        """The peak's parts in bytes: ``inputs`` (the profiles' copies and answers) beside the
+        larger of ``phase_made`` (the phase table while it is made) and the working set:
+        ``phase`` kept, a chunk's ``tables``, their ``temporaries`` or ``gathered`` copies
+        (the larger), the ``pool`` and the interpolation ``plans``."""
         n = self.n_profiles
         n_ast = int(self.asterisms_arcmin.size)
         t = float(self.n_table)
         n_made = float(PHASE_ROUND * -(-self.n_table // PHASE_ROUND))
         threads = _threads() if threads is None else threads
-        inputs = PROFILE_BYTES * n * self.n_layers + ANSWER_BYTES * n * n_ast + 8 * n
+        parts = {"base": float(BASE_BYTES),
+                 "inputs": (PROFILE_BYTES * n * self.n_layers + ANSWER_BYTES * n * n_ast
+                            + STATE_BYTES * min(self.chunk, n) * n_ast)}
         if n == 0:
-            return int(BASE_BYTES + inputs)
+            return parts
         padded, lanes = self._chunk_padded()
-        tables = sizing.TABLE_PEAK_BYTES * padded * t
         blocks = max(padded // max(lanes, 1), 1)
         per = max(1, min(TABLE_GROUP_BLOCKS, -(-blocks // threads)))
         groups = min(threads, -(-blocks // per))
-        temporaries = 8 * per * lanes * (t + self.n_sensed) * groups if blocks > 1 else 0.0
-        refined = min(dispatch.GATHER_ROWS, padded)
-        gathered = dispatch.GATHER_PEAK_BYTES * lane_count(refined) * -(
-            -refined // lane_count(refined)) * t if refined >= SERIAL_BELOW else 0.0
-        pool = sizing.TABLE_PEAK_BYTES * self.pool * t
-        deepest = min(deepest_level(n), MAX_LEVEL)
-        kept = sum(sum(lv[START_LEVEL:deepest + 1]) for lv in self.nodes) * self.n_slots
-        making = max(max(lv[START_LEVEL:deepest + 1]) for lv in self.nodes) * self.n_slots
-        plans = min(PLAN_KEPT_BYTES * kept, PLAN_CACHE_BYTES) + PLAN_MAKE_BYTES * making
-        working = (PHASE_KEPT_BYTES * self.n_sensed * n_made + tables + pool
-                   + max(temporaries, gathered) + plans)
-        peak = max(PHASE_MAKE_BYTES * self.n_sensed * n_made, working)
-        return int(min(BASE_BYTES + inputs + peak, 1e30))
+        x = self.system.airmass
+        depths = [min(deepest_level(n * refined_share(float(a), x)), MAX_LEVEL)
+                  for a in self.asterisms_arcmin]
+        if max(depths) > START_LEVEL + 1:  # some profiles refined: their tables gathered
+            refined = min(dispatch.GATHER_ROWS, padded)
+            gathered = (dispatch.GATHER_PEAK_BYTES * lane_count(refined)
+                        * -(-refined // lane_count(refined)) * t
+                        if refined >= SERIAL_BELOW else 0.0)
+        else:
+            gathered = 0.0
+        kept = sum(sum(lv[START_LEVEL:d + 1]) for lv, d in zip(self.nodes, depths, strict=True)
+                   ) * self.n_slots
+        making = max(max(lv[START_LEVEL:d + 1]) for lv, d in zip(self.nodes, depths, strict=True)
+                     ) * self.n_slots
+        parts.update({
+            "phase_made": PHASE_MAKE_BYTES * self.n_sensed * n_made,
+            "phase": PHASE_KEPT_BYTES * self.n_sensed * n_made,
+            "tables": sizing.TABLE_PEAK_BYTES * padded * t,
+            "temporaries": 8 * per * lanes * (t + self.n_sensed) * groups if blocks > 1 else 0.0,
+            "gathered": gathered,
+            "pool": sizing.TABLE_PEAK_BYTES * self.pool * t,
+            "plans": min(PLAN_KEPT_BYTES * kept, PLAN_CACHE_BYTES) + PLAN_MAKE_BYTES * making,
+        })
+        return parts
+
+    def memory_bytes(self, threads: int | None = None) -> int:
+        """Peak bytes the call allocates (see :meth:`memory_parts`)."""
+        p = self.memory_parts(threads)
+        if "tables" not in p:
+            return int(p["base"] + p["inputs"])
+        working = (p["phase"] + p["tables"] + p["pool"] + max(p["temporaries"], p["gathered"])
+                   + p["plans"])
+        return int(min(p["base"] + p["inputs"] + max(p["phase_made"], working), 1e30))
 
     def terms(self, set_up: bool = True) -> dict[str, float]:
         """The counts the time is made of, one per unit cost of :class:`Speed`."""
@@ -181,21 +238,25 @@ class EnginePlan:
             solve *= GENERIC_KERNEL  # no written-out kernel: the generic lanes
         evaluations = 0.0
         planned = 0.0
-        deepest = min(deepest_level(n), MAX_LEVEL)
-        for lv in self.nodes:
-            deeper = lv[START_LEVEL + 2:]
-            evaluations += n * (lv[START_LEVEL] + lv[START_LEVEL + 1] + sum(
-                share * nodes for share, nodes in zip(REFINED_SHARES, deeper, strict=False)))
-            planned += sum(lv[START_LEVEL:deepest + 1])
+        refined = 0.0
+        levels_planned = 0
+        for a, lv in zip(self.asterisms_arcmin, self.nodes, strict=True):
+            q = refined_share(float(a), self.system.airmass)
+            deeper = lv[START_LEVEL + 2:MAX_LEVEL]  # the next two levels
+            evaluations += n * (lv[START_LEVEL] + lv[START_LEVEL + 1] + q * sum(deeper)
+                                + q * FINEST_SHARE * lv[MAX_LEVEL])
+            d = min(deepest_level(n * q), MAX_LEVEL)
+            planned += sum(lv[START_LEVEL:d + 1])
+            levels_planned += d + 1 - START_LEVEL
+            refined += q
         t = float(self.n_table)
         n_made = float(PHASE_ROUND * -(-self.n_table // PHASE_ROUND))
-        levels_planned = len(self.nodes) * (min(deepest_level(n), MAX_LEVEL) + 1 - START_LEVEL)
         return {
             "node_s": evaluations,
             "slot_s": evaluations * self.n_slots,
             "solve_s": evaluations * solve,
             "table_s": n * (self.n_sensed + TABLE_COPY_LAYERS) * t,
-            "gather_s": sum(REFINED_SHARES) * n * t * len(self.nodes),
+            "gather_s": refined * n * t,
             "phase_s": self.n_sensed * n_made if set_up else 0.0,
             "plan_s": planned * self.n_slots if set_up else 0.0,
             "find_s": k * k * self.n_slots * levels_planned if set_up else 0.0,
@@ -301,7 +362,7 @@ class Speed:
         return Speed(*(factor * getattr(self, f) for f in self.__dataclass_fields__))
 
 
-NOMINAL = Speed(node_s=6e-9, slot_s=0.6e-9, solve_s=1.2e-9, table_s=0.15e-9, gather_s=2e-9,
+NOMINAL = Speed(node_s=10e-9, slot_s=0.6e-9, solve_s=1.2e-9, table_s=0.15e-9, gather_s=2e-9,
                 phase_s=25e-9, plan_s=40e-9, find_s=5e-6)
 """Unit costs of the reference machine (2 cores of an AMD EPYC Zen 4, both threads of the lane
 kernels), fitted to the per-node costs of benchmarks/engine_k.py (34 ns per node and profile
@@ -313,35 +374,47 @@ machine's load and the profiles' refinement."""
 OBSERVE_ABOVE_S = 0.02
 """Calls expected to take less (at NOMINAL) do not measure the speed: fixed costs dominate
 (nor do calls whose set-up, made once and kept, would be a quarter of their work)."""
-SPEED_WEIGHT = 0.3
-"""Weight of the latest call in the running speed factor (an exponential average)."""
+SPEED_CALLS = 9
+"""The speed factor is the median of the last SPEED_CALLS calls' measured over nominal times."""
 SPEED_RANGE = (0.3, 20.0)
 
-_SPEED: dict[str, float] = {"factor": 1.0, "calls": 0}
+_SPEED: dict[str, Any] = {"recent": [], "paused": 0}
 _SPEED_LOCK = threading.Lock()
 
 
 def _observe(ratio: float) -> None:
     if not math.isfinite(ratio) or ratio <= 0:
         return
-    lo, hi = SPEED_RANGE
     with _SPEED_LOCK:
-        w = SPEED_WEIGHT if _SPEED["calls"] else 1.0
-        f = (1 - w) * _SPEED["factor"] + w * ratio
-        _SPEED["factor"] = min(max(f, lo), hi)
-        _SPEED["calls"] += 1
+        if _SPEED["paused"]:
+            return
+        recent = _SPEED["recent"]
+        recent.append(min(max(ratio, SPEED_RANGE[0]), SPEED_RANGE[1]))
+        del recent[:-SPEED_CALLS]
+
+
+class unobserved:  # noqa: N801 - used as a context, like contextlib's
+    """Calls made inside do not measure the machine's speed (warm-up and priming: their time
+    is compilation and first-touch page faults, not the kernels')."""
+
+    def __enter__(self) -> None:
+        with _SPEED_LOCK:
+            _SPEED["paused"] += 1
+
+    def __exit__(self, *exc: object) -> None:
+        with _SPEED_LOCK:
+            _SPEED["paused"] -= 1
 
 
 def machine_speed() -> Speed:
-    """NOMINAL scaled to this machine now: by the running average of measured over nominal
-    time of the engine's recent calls in this process (each call's plan observes its own
-    time), times MARGIN. Before any call has been measured, NOMINAL times MARGIN."""
-    with _SPEED_LOCK:
-        factor = _SPEED["factor"]
-    return NOMINAL.scaled(MARGIN * factor)
+    """NOMINAL scaled to this machine now: by the median of measured over nominal time of the
+    engine's last calls in this process (each call's plan observes its own time), times
+    MARGIN. Before any call has been measured, NOMINAL times MARGIN."""
+    return NOMINAL.scaled(MARGIN * speed_factor())
 
 
 def speed_factor() -> float:
-    """The running factor of measured over nominal time (1 before any call)."""
+    """The factor of measured over nominal time of the recent calls (1 before any call)."""
     with _SPEED_LOCK:
-        return float(_SPEED["factor"])
+        recent = sorted(_SPEED["recent"])
+    return float(recent[len(recent) // 2]) if recent else 1.0

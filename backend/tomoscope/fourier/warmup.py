@@ -18,12 +18,14 @@ from tomoscope.fourier.system import SystemConfig
 def warm(n_lgs: int, system: SystemConfig | None = None) -> None:
     """One small evaluation through the lane and node kernels of an asterism of n_lgs stars."""
     from tomoscope.fourier.engine import tomographic_error
+    from tomoscope.fourier.plan import unobserved
 
     s = (SystemConfig() if system is None else system).replace(n_lgs=n_lgs)
     h = np.array([0.0, 4000.0, 12000.0])
     j = np.array([2e-13, 6e-14, 3e-14])
-    tomographic_error(h, j, s, [1.0])
-    tomographic_error(h, np.tile(j, (SERIAL_BELOW, 1)), s, [1.0])
+    with unobserved():  # compilation, not the machine's speed
+        tomographic_error(h, j, s, [1.0])
+        tomographic_error(h, np.tile(j, (SERIAL_BELOW, 1)), s, [1.0])
     t = np.zeros((1, 4, 8))
     kernels.gather_lanes(t, t, np.zeros(8, dtype=np.int64), np.arange(8), t.copy(), t.copy())
 
@@ -46,12 +48,14 @@ def prime(heights_m: ArrayLike, system: SystemConfig | None = None,
     import time
 
     from tomoscope.fourier.engine import tomographic_error
+    from tomoscope.fourier.plan import unobserved
 
     t0 = time.perf_counter()
     h = np.asarray(heights_m, dtype=float)
     j = np.full((PROFILE_CHUNK, h.size), 1e-13 / max(h.size, 1))
     j[::2] *= np.linspace(0.2, 3.0, h.size)  # two shapes: some refined, so a gather happens
-    tomographic_error(h, j, system, [asterism_max_arcmin])
+    with unobserved():  # first touches of fresh memory, not the machine's speed
+        tomographic_error(h, j, system, [asterism_max_arcmin])
     return time.perf_counter() - t0
 
 

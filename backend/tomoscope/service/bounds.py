@@ -208,11 +208,11 @@ def _explain(driver: str, est: Estimate, h: NDArray[np.float64], limits: Limits,
 
         coarse = _largest_fitting(0, top, lambda s: not fits(_again(
             est, h, system=system.replace(dm_pitch_m=pitch(s)))))
-        least = pitch(top if coarse is None else min(coarse + 1, top))
+        fit = ("" if coarse is None or coarse >= top
+               else f"a pitch of {pitch(coarse + 1):.3g} m or more fits")
         return ((*fields.system, "dm_pitch_m"),
                 f"a DM pitch of {system.dm_pitch_m:.3g} m controls frequencies up to "
-                f"{system.cutoff_frequency:.3g} m⁻¹",
-                f"a pitch of {least:.3g} m or more fits")
+                f"{system.cutoff_frequency:.3g} m⁻¹", fit)
     if driver == "asterism":
         wide = float(ast.max())
         k = int(np.argmax(ast))
