@@ -26,6 +26,14 @@ MB = 1024 * 1024
 GRID = np.linspace(0.0, 20_000.0, 35)
 
 
+@pytest.fixture(scope="module", autouse=True)
+def prepared() -> None:
+    """The plans' sizes for every number of stars made ahead, as a server's warm-up does."""
+    from tomoscope.fourier.plan import prepare
+
+    prepare()
+
+
 def cold_peak(h: np.ndarray, j: np.ndarray, system: SystemConfig, ast: list[float]) -> int:
     for cache in (levels.NODES, levels.PLANS, phase.PHASES, scratch.SCRATCH):
         cache.clear()

@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
         hint = {"too_long": " (--max-requests raises it)",
                 "work_limit": " (--max-memory or --max-seconds raise it)"}
         kind = exc.problems[0].type
-        extra = hint.get(kind, "") if exc.problems[0].loc == () else ""
+        extra = hint.get(kind, "") if exc.problems[0].loc == () or kind == "work_limit" else ""
         raise CLIError(f"{exc}{extra}") from None
     try:
         # json.dumps encodes in C (json.dump to a stream runs the pure-Python encoder)

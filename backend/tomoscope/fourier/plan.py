@@ -39,8 +39,8 @@ from tomoscope.fourier.levels import PLAN_CACHE_BYTES
 from tomoscope.fourier.phase import PHASE_ROUND
 from tomoscope.fourier.quadrature import MAX_LEVEL, middle_octaves, polar_rule
 from tomoscope.fourier.refine import START_LEVEL
-from tomoscope.fourier.slots import is_centrosymmetric, table_reach
-from tomoscope.fourier.system import SystemConfig
+from tomoscope.fourier.slots import candidate_vectors, reach_per_arcmin, table_reach
+from tomoscope.fourier.system import MAX_ASTERISM_ARCMIN, MAX_GUIDE_STARS, SystemConfig
 
 REFINED_PER_ARCMIN = 0.002
 REFINED_POWER = 2.5
@@ -102,26 +102,28 @@ def _nodes(n_stars: int, middle: int) -> tuple[int, ...]:
 
 @lru_cache(maxsize=128)
 def _slot_count(n_lgs: int, general: bool) -> int:
-    """Distinct table samples a node needs: the vectors of :func:`tomoscope.fourier.slots.slots`
-    (the stars' directions and their pair differences, or sums and differences of a
-    centrosymmetric half) counted equal up to sign, at once rather than pair by pair (their
-    number does not depend on the diameter Θ > 0; at Θ = 0 they are fewer)."""
-    alpha = SystemConfig(n_lgs=n_lgs).guide_star_directions(1.0)
-    k = alpha.shape[0]
-    if is_centrosymmetric(SystemConfig(n_lgs=n_lgs)) and not general:
-        m = k // 2
-        i, j = np.triu_indices(m, 1)
-        ii, jj = np.triu_indices(m, 0)
-        vecs = np.concatenate([alpha[:m], alpha[i] - alpha[j], alpha[ii] + alpha[jj]])
-    else:
-        i, j = np.triu_indices(k, 1)
-        vecs = np.concatenate([alpha, alpha[i] - alpha[j]])
-    scale = max(float(np.abs(alpha).max()), 1e-300)
+    """Distinct table samples a node needs: the vectors :func:`tomoscope.fourier.slots.slots`
+    keeps, counted equal up to sign at once rather than pair by pair (their number does not
+    depend on the diameter Θ > 0; at Θ = 0 they are fewer)."""
+    vecs = candidate_vectors(n_lgs, 1.0, general)
+    scale = max(float(np.abs(vecs).max()), 1e-300)
     q = np.round(vecs / (1e-9 * scale)).astype(np.int64)
     # v and −v are one slot: the sign that makes the first non-zero component positive
     flip = (q[:, 0] < 0) | ((q[:, 0] == 0) & (q[:, 1] < 0))
     q[flip] *= -1
     return int(len(np.unique(q, axis=0)))
+
+
+def prepare(max_stars: int = MAX_GUIDE_STARS) -> None:
+    """Make ahead what a plan of any number of stars needs (the nodes of every level, the
+    slot counts and the table's reach): a server does it at start, so that a refusal, which
+    asks for the plans of several numbers of stars, is prompt."""
+    for k in range(1, max_stars + 1):
+        for middle in {middle_octaves(0.0), middle_octaves(MAX_ASTERISM_ARCMIN)}:
+            _nodes(k, middle)
+        for general in (False, True):
+            _slot_count(k, general)
+            reach_per_arcmin(k, general)
 
 
 @dataclass(frozen=True)

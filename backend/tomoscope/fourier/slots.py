@@ -73,7 +73,24 @@ def table_reach(system: SystemConfig, asterism_max_arcmin: float, general: bool)
 
 @lru_cache(maxsize=64)
 def reach_per_arcmin(n_lgs: int, general: bool) -> float:
-    # the slot vectors scale with Θ and depend only on the number of stars (finding them takes
-    # milliseconds: as long as a whole evaluation of one profile)
-    vecs = slots(SystemConfig(n_lgs=n_lgs), 1.0, general)["vecs"]
+    # the slot vectors scale with Θ and depend only on the number of stars; the largest
+    # |vx| + |vy| over every candidate equals that over the distinct ones found by slots() (the
+    # same floats, for each of 1-24 stars), made at once rather than pair by pair
+    vecs = candidate_vectors(n_lgs, 1.0, general)
     return float(np.abs(vecs).sum(axis=1).max()) if len(vecs) else 0.0
+
+
+def candidate_vectors(n_lgs: int, asterism_arcmin: float, general: bool) -> NDArray[np.float64]:
+    """Every vector :func:`slots` looks at, repeats and opposites included: the stars'
+    directions (of the first half, for a centrosymmetric asterism) and their pair differences
+    (and sums)."""
+    system = SystemConfig(n_lgs=n_lgs)
+    alpha = system.guide_star_directions(asterism_arcmin)
+    k = alpha.shape[0]
+    if is_centrosymmetric(system) and not general:
+        m = k // 2
+        i, j = np.triu_indices(m, 1)
+        ii, jj = np.triu_indices(m, 0)
+        return np.concatenate([alpha[:m], alpha[i] - alpha[j], alpha[ii] + alpha[jj]])
+    i, j = np.triu_indices(k, 1)
+    return np.concatenate([alpha, alpha[i] - alpha[j]])

@@ -113,4 +113,7 @@ def warm_up(system: SystemConfig | None = None) -> float:
             child.wait()
     for k in WARM_ODD:
         warm(k, system)
+    from tomoscope.fourier.plan import prepare
+
+    prepare()  # the plans' sizes for every number of stars: refusals stay prompt
     return time.perf_counter() - t0
