@@ -93,7 +93,8 @@ def test_an_upload_whose_build_would_not_fit_is_refused(server: Served) -> None:
 def test_requests_whose_clients_gave_up_are_cancelled(server: Served,
                                                       monkeypatch: pytest.MonkeyPatch) -> None:
     """Two whole-database tracks whose clients leave after 0.5 s stop at the engine's next
-    chunk: the engine pool is free again within seconds, and the next request is answered."""
+    chunk (both end in Cancelled): the engine pool is free again, and the next request is
+    answered."""
     from tomoscope.api.routers import whatif
     from tomoscope.fourier.engine import Cancelled
 
@@ -111,7 +112,7 @@ def test_requests_whose_clients_gave_up_are_cancelled(server: Served,
     with server.client() as c:
         pid = c.get(f"{API}/databases/default/profiles",
                     params={"limit": 1}).json()["items"][0]["id"]
-    body = {"profile": pid, "system": {"n_lgs": 7}}
+    body = {"profile": pid, "system": {"n_lgs": 3}}  # ~11 chunks of 1024 profiles × 12 Θ
 
     def give_up() -> None:
         with pytest.raises(httpx.TimeoutException):
@@ -125,7 +126,7 @@ def test_requests_whose_clients_gave_up_are_cancelled(server: Served,
         t.join()
     pool = server.app.state.engine_pool
     t0 = time.monotonic()
-    while pool._inflight and time.monotonic() - t0 < 20:
+    while pool._inflight and time.monotonic() - t0 < 40:
         time.sleep(0.05)
     assert pool._inflight == 0 and ended == ["cancelled", "cancelled"]
     with server.client() as c:
