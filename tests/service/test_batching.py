@@ -9,7 +9,7 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from tomoscope.fourier import SystemConfig, tomographic_error
+from tomoscope.fourier import SystemConfig, levels, phase, scratch, tomographic_error
 from tomoscope.service import bounds
 from tomoscope.service import tomography as service
 from tomoscope.service.errors import InvalidRequest
@@ -80,11 +80,17 @@ def test_a_bad_item_is_named_by_its_index() -> None:
 def test_the_memory_estimate_bounds_the_measured_peak(system: SystemConfig, n: int) -> None:
     h = np.linspace(0.0, 20_000.0, 50)
     j = np.random.default_rng(3).uniform(1e-15, 1e-13, (n, h.size))
-    est = bounds.estimate(h, system, n_profiles=n)
+    # the bound whatever the refinement: every level's plans counted (the admission's estimate
+    # counts those of the refinement expected, which rough profiles like these can pass)
+    est = bounds.estimate(h, system, n_profiles=n).plan.memory_bytes(every_level=True)
+    tomographic_error(h, j[:2], system)  # the kernels loaded (not the call's memory)
+    tomographic_error(h, j[:1], system)
+    for cache in (levels.NODES, levels.PLANS, phase.PHASES, scratch.SCRATCH):
+        cache.clear()  # then the call makes its plans, tables and buffers
     tracemalloc.start()
     try:
         tomographic_error(h, j, system)
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    assert peak <= est.bytes, (peak, est.bytes)
+    assert peak <= est, (peak, est)

@@ -175,11 +175,14 @@ class EnginePlan:
         lanes = lane_count(rows)
         return lanes * -(-rows // lanes), lanes
 
-    def memory_parts(self, threads: int | None = None) -> dict[str, float]:
+    def memory_parts(self, threads: int | None = None,
+                     every_level: bool = False) -> dict[str, float]:
         """The peak's parts in bytes: ``inputs`` (the profiles' copies and answers) beside the
         larger of ``phase_made`` (the phase table while it is made) and the working set:
         ``phase`` kept, a chunk's ``tables``, their ``temporaries`` or ``gathered`` copies
-        (the larger), the ``pool`` and the interpolation ``plans``."""
+        (the larger), the ``pool`` and the interpolation ``plans`` (of the levels the expected
+        refinement reaches, or with ``every_level`` of all of them: the bound of a call whose
+        profiles all refine to the finest level)."""
         n = self.n_profiles
         n_ast = int(self.asterisms_arcmin.size)
         t = float(self.n_table)
@@ -195,7 +198,8 @@ class EnginePlan:
         per = max(1, min(TABLE_GROUP_BLOCKS, -(-blocks // threads)))
         groups = min(threads, -(-blocks // per))
         x = self.system.airmass
-        depths = [min(deepest_level(n * refined_share(float(a), x)), MAX_LEVEL)
+        depths = [MAX_LEVEL if every_level
+                  else min(deepest_level(n * refined_share(float(a), x)), MAX_LEVEL)
                   for a in self.asterisms_arcmin]
         if max(depths) > START_LEVEL + 1:  # some profiles refined: their tables gathered
             refined = min(dispatch.GATHER_ROWS, padded)
@@ -219,9 +223,9 @@ class EnginePlan:
         })
         return parts
 
-    def memory_bytes(self, threads: int | None = None) -> int:
+    def memory_bytes(self, threads: int | None = None, every_level: bool = False) -> int:
         """Peak bytes the call allocates (see :meth:`memory_parts`)."""
-        p = self.memory_parts(threads)
+        p = self.memory_parts(threads, every_level)
         if "tables" not in p:
             return int(p["base"] + p["inputs"])
         working = (p["phase"] + p["tables"] + p["pool"] + max(p["temporaries"], p["gathered"])
