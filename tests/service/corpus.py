@@ -39,7 +39,7 @@ TOMOGRAPHY: list[tuple[str, Any, Loc]] = [
     ("layer above the LGS (documented, warned)", two(120_000.0), None),
     # the work bounds
     ("pitch 1e-6 m", with_system(dm_pitch_m=1e-6), ("system", "dm_pitch_m")),
-    ("pitch 1e-4 m", with_system(dm_pitch_m=1e-4), ("system", "dm_pitch_m")),
+    ("pitch 1e-4 m (its real cost fits: answered)", with_system(dm_pitch_m=1e-4), None),
     ("layer 1 cm under the LGS", two(89_999.99), ("profile", "heights_m", 1)),
     ("LGS 1 mm over a layer", {"profile": P3, "system": {"lgs_altitude_m": 12_000.001}},
      ("profile", "heights_m", 2)),
@@ -50,9 +50,9 @@ TOMOGRAPHY: list[tuple[str, Any, Loc]] = [
     ("NGS 10', 1000 layers to 999 km",
      {"profile": {"heights_m": [999.0 * i for i in range(1000)], "cn2dh": [1e-15] * 1000},
       "system": {"lgs_altitude_m": None, "asterism_diameter_arcmin": 10.0}},
-     ("profile", "heights_m", 999)),
-    ("24 guide stars at 10'", with_system(n_lgs=24, asterism_diameter_arcmin=10.0),
-     ("system", "n_lgs")),
+     ("system", "asterism_diameter_arcmin")),  # a narrower asterism alone would fit
+    ("24 guide stars at 10' (one profile: answered)",
+     with_system(n_lgs=24, asterism_diameter_arcmin=10.0), None),
     # non-finite and overflowing numbers
     ("NaN", raw('{"profile": {"heights_m": [0, 1000], "cn2dh": [1e-13, NaN]}}'),
      ("profile", "cn2dh", 1)),

@@ -1,7 +1,8 @@
 """The hostile-input corpus against a real server (``tomoscope serve`` as a subprocess, on the
 shipped default database) and the command line: never a 5xx, never a traceback, every request
 within its time limit, the server's memory under its ceiling afterwards; and the command and
-the API give the same decision, name the same field and answer the same numbers."""
+the API, held to the same limits, give the same decision, name the same field and answer the
+same numbers."""
 
 from __future__ import annotations
 
@@ -91,16 +92,24 @@ class CliRun:
         self.returncode, self.stdout, self.stderr = returncode, stdout, stderr
 
 
+WEB_LIMITS = ["--max-memory", str(DEFAULT_LIMITS.max_request_bytes),
+              "--max-seconds", str(TIME_LIMIT_S),
+              "--max-requests", str(DEFAULT_LIMITS.max_profiles_per_request)]
+"""The web server's limits given to the command (its own are the machine's), so that the two
+are held to the same ones."""
+
+
 def cli(body: Any, tmp: Path) -> CliRun:
-    """``tomoscope tomo FILE`` in this process (the corpus is long: a process per case would
-    take minutes on a loaded machine; tests/cli runs the command as a subprocess). An escaping
+    """``tomoscope tomo FILE`` with the web's limits, in this process (the corpus is long: a
+    process per case would take minutes on a loaded machine; tests/cli runs the command as a
+    subprocess). An escaping
     exception is a traceback the user would have seen: it is reported, not raised."""
     req = tmp / "request.json"
     req.write_bytes(encode(body))
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         try:
-            code = main(["tomo", str(req)])
+            code = main(["tomo", str(req), *WEB_LIMITS])
         except BaseException:  # noqa: BLE001 - the test reports it
             code = 1
             err.write("Traceback " + traceback.format_exc())
