@@ -72,7 +72,8 @@ def measure(fn: Callable[[], Any]) -> tuple[int, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="a third of the slider grid")
+    ap.add_argument("--quick", action="store_true",
+                    help="a quarter of the slider grid, and the three-star track only")
     args = ap.parse_args()
     from tomoscope.database.build import build_cost, build_database
     from tomoscope.database.store import default_database_path, load_database
@@ -102,7 +103,7 @@ def main() -> None:
         cases.append((name, lambda s=s, a=a: tomographic_error(h, J[sample], s, [a]),
                       lambda s=s, a=a: plan.plan_call(h, s, [a], 385).cost()))
     track = list(np.round(np.linspace(0.5, 6.0, 12), 3))
-    for k in (3, 7):
+    for k in (3,) if args.quick else (3, 7):
         s = SystemConfig(n_lgs=k)
         cases.append((f"track {len(db)} x 12, {k} LGS", lambda s=s: tomographic_error(
             h, J, s, track), lambda s=s: plan.plan_call(h, s, track, len(db)).cost()))

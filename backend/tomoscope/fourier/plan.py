@@ -82,9 +82,7 @@ ANSWER_BYTES = 8 * 9  # variances, estimate, level and the answers made of them,
 STATE_BYTES = 8 * 7  # a chunk's refinement state, per profile and asterism
 BASE_BYTES = 256 * 1024  # node spectra, slots, small arrays
 
-CALL_S = 2e-3
-"""Fixed cost of a call (checks, geometry, dispatch)."""
-GENERAL_SOLVE = 0.35
+GENERAL_SOLVE = 0.1
 """Cost of the complex K × K solve per K³, in units of the real solve's per m³."""
 GENERIC_KERNEL = 1.5
 """Cost of the generic lane kernels' solve (above MAX_UNROLLED stars) against a written-out
@@ -266,6 +264,7 @@ class EnginePlan:
             "phase_s": self.n_sensed * n_made if set_up else 0.0,
             "plan_s": planned * self.n_slots if set_up else 0.0,
             "find_s": k * k * self.n_slots * levels_planned if set_up else 0.0,
+            "call_s": 1.0,
         }
 
     def seconds(self, speed: Speed | None = None, set_up: bool = True) -> float:
@@ -274,7 +273,7 @@ class EnginePlan:
         interpolation plans)."""
         s = machine_speed() if speed is None else speed
         work = sum(getattr(s, name) * count for name, count in self.terms(set_up).items())
-        return float(min(CALL_S + work, 1e30))
+        return float(min(work, 1e30))
 
     def observe(self, elapsed_s: float) -> None:
         """Tell the machine's speed the wall time of this plan's call (:func:`machine_speed`)."""
@@ -352,8 +351,8 @@ class Speed:
     """Unit costs (s) of this machine: per node and profile evaluated (beside the solve), per
     table sample a node reads, per unit of the solve (m³ real, GENERAL_SOLVE K³ complex), per
     profile × layer × table sample of the χ tables, per gathered table sample, per phase-table
-    element, per node × slot of an interpolation plan and per pair × slot compared while the
-    slots of a level are found."""
+    element, per node × slot of an interpolation plan, per pair × slot compared while the
+    slots of a level are found, and per call (checks, geometry, dispatch)."""
 
     node_s: float
     slot_s: float
@@ -363,17 +362,19 @@ class Speed:
     phase_s: float
     plan_s: float
     find_s: float
+    call_s: float
 
     def scaled(self, factor: float) -> Speed:
         return Speed(*(factor * getattr(self, f) for f in self.__dataclass_fields__))
 
 
 NOMINAL = Speed(node_s=10e-9, slot_s=0.6e-9, solve_s=1.2e-9, table_s=0.15e-9, gather_s=2e-9,
-                phase_s=25e-9, plan_s=40e-9, find_s=5e-6)
+                phase_s=25e-9, plan_s=40e-9, find_s=5e-6, call_s=3e-3)
 """Unit costs of the reference machine (2 cores of an AMD EPYC Zen 4, both threads of the lane
 kernels), fitted to the per-node costs of benchmarks/engine_k.py (34 ns per node and profile
-for six stars, 21 for three, 4.5, 2.8 and 1.8 times the hexagon's evaluation for seven, eight
-and five); the estimate scales them by the machine's speed now against it."""
+for six stars, 21 for three, 2.8 and 1.8 times the hexagon's evaluation for eight and five)
+and to the percentile track of benchmarks/bounds.py (seven stars 2.4 times three); the
+estimate scales them by the machine's speed now against it."""
 MARGIN = 2.0
 """Factor over the speed measured: the time of one call varies by up to that much with the
 machine's load and the profiles' refinement."""
