@@ -427,16 +427,16 @@ def test_unfinished_job_whose_result_was_written_is_done_at_once(
 @pytest.fixture
 def blocked_engine(monkeypatch: pytest.MonkeyPatch) -> Iterator[threading.Event]:
     """POST /tomography blocks in the engine pool until the event is set."""
-    from tomoscope.api.routers import tomography
+    from tomoscope.service import tomography
 
     release = threading.Event()
-    real = tomography._evaluate
+    real = tomography.evaluate
 
-    def blocked(*args):  # type: ignore[no-untyped-def]
+    def blocked(*args, **kw):  # type: ignore[no-untyped-def]
         release.wait(60)
-        return real(*args)
+        return real(*args, **kw)
 
-    monkeypatch.setattr(tomography, "_evaluate", blocked)
+    monkeypatch.setattr(tomography, "evaluate", blocked)
     yield release
     release.set()
 
