@@ -13,10 +13,12 @@ again. A stored upload cut short (by a full disk or a copy) is moved aside as
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import threading
 import uuid
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -137,6 +139,7 @@ class UploadStore:
         asterisms_arcmin: list[float],
         max_bytes: int = ReadLimits.max_bytes,
         limits: Limits | None = None,
+        gate: Any = None,
     ) -> tuple[DatabaseEntry, dict[str, Any]]:
         """Read the file at ``path`` (removed afterwards) and register it as a new database.
 
@@ -161,9 +164,8 @@ class UploadStore:
         report = _scrub_obj(report, path)
         db_id = f"upload-{uuid.uuid4().hex[:16]}"
         if len(profiles) <= compute_up_to:
-            if limits is not None:
-                _check_work(profiles, system, asterisms_arcmin, limits)
-            db = services.build_error_database(profiles, system, asterisms_arcmin)
+            with self._admitted(profiles, system, asterisms_arcmin, limits, gate):
+                db = services.build_error_database(profiles, system, asterisms_arcmin)
         else:
             empty = np.zeros((len(profiles), 0))
             db = ErrorDatabase(
@@ -185,6 +187,34 @@ class UploadStore:
         self._prune()
         return entry, report
 
+    @contextlib.contextmanager
+    def _admitted(self, profiles: ProfileSet, system: SystemConfig,
+                  asterisms_arcmin: list[float], limits: Limits | None,
+                  gate: Any) -> Iterator[None]:
+        """The build an upload starts, bounded by the engine's plan of it (refused naming the
+        layer or field that drives it) and its memory reserved in the server's gate."""
+        from tomoscope.service import bounds, work
+
+        if limits is None:
+            yield
+            return
+        fields = bounds.Fields(system=("system",), heights=("heights_m",))
+        try:
+            est = work.build_check(profiles.heights_m, len(profiles), system, asterisms_arcmin,
+                                   limits, fields, what="its error table")
+        except InvalidRequest as exc:
+            problem = exc.problems[0]
+            loc = problem.loc
+            column = None  # the altitude of the layer that drives the cost, as the file names it
+            if len(loc) == 2 and loc[0] == "heights_m" and isinstance(loc[1], int):
+                column = f"{float(profiles.heights_m[loc[1]]):g}"
+            raise UploadRejected(problem.msg, None, column, problem.type) from None
+        if gate is None:
+            yield
+            return
+        with gate.reserve(est.bytes):
+            yield
+
     def _prune(self) -> None:
         with self._lock:
             files = sorted(
@@ -193,27 +223,6 @@ class UploadStore:
             for old in files[: max(0, len(files) - self.max_uploads)]:
                 self.registry.remove(old.name[: -len(self._suffix)] if self._suffix else old.name)
                 old.unlink(missing_ok=True)
-
-
-def _check_work(profiles: ProfileSet, system: SystemConfig, asterisms_arcmin: list[float],
-                limits: Limits) -> None:
-    """Refuse, naming the altitude column that drives it, an upload whose errors computed at
-    once would exceed a request's work bound (a layer just below the LGS stretched by the cone
-    to a table of gigabytes, a 71-byte file among them)."""
-    from tomoscope.service import bounds
-
-    h = profiles.heights_m
-    est = bounds.estimate(h, system, np.asarray(asterisms_arcmin, dtype=float),
-                          n_profiles=len(profiles))
-    loc, why = bounds.blame(est, h, system, ("file",), ("system",))
-    try:
-        bounds.check(est, limits, loc, f"{why} (the errors of an upload of up to a few hundred "
-                     "profiles are computed at once, for the default database's system)")
-    except InvalidRequest as exc:
-        column = None
-        if len(loc) == 3 and loc[1] == "heights_m" and isinstance(loc[2], int):
-            column = f"{float(h[loc[2]]):g}"
-        raise UploadRejected(exc.problems[0].msg, None, column, exc.problems[0].type) from None
 
 
 def _scrub(text: str, path: Path) -> str:

@@ -24,6 +24,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from tomoscope.cli import limits as cli_limits
 from tomoscope.cli.errors import CLIError
 from tomoscope.cli.files import read_bounded
 
@@ -65,11 +66,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                    help="no report of what was read from a profile file")
     p.add_argument("--indent", type=int, default=None, help="pretty-print with this indent")
     p.add_argument("--max-requests", type=_positive_int, default=None, metavar="N",
-                   help="longest list accepted (default for a request: 100, the web API's "
-                   "limit; for a profile file: none), profiles × asterisms for a file")
-    p.add_argument("--max-seconds", type=_positive_float, default=None, metavar="S",
-                   help="longest estimated evaluation accepted (default for a request: 20, "
-                   "the web API's; for a profile file: none)")
+                   help="longest list accepted (default: no limit)")
+    cli_limits.add_flags(p)
     p.set_defaults(func=run)
 
 
@@ -81,16 +79,6 @@ def _positive_int(text: str) -> int:
     if n < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, got {n}")
     return n
-
-
-def _positive_float(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not x > 0 or x == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
-    return x
 
 
 def _asterism(text: str) -> float:
@@ -174,19 +162,13 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _limits(args: argparse.Namespace, file: bool) -> Any:
+def _limits(args: argparse.Namespace) -> Any:
+    """The machine's limits (not the web server's), with the list bound of ``--max-requests``."""
     import dataclasses
 
-    from tomoscope.service.limits import DEFAULT_LIMITS
-
-    limits = DEFAULT_LIMITS
-    if file:  # a file is the user's own work on their own machine: no list bound by default
-        limits = dataclasses.replace(limits, max_profiles_per_request=2**62,
-                                     max_request_seconds=float("inf"))
+    limits = cli_limits.machine_limits(args)
     if args.max_requests is not None:
         limits = dataclasses.replace(limits, max_profiles_per_request=args.max_requests)
-    if args.max_seconds is not None:
-        limits = dataclasses.replace(limits, max_request_seconds=args.max_seconds)
     return limits
 
 
@@ -212,7 +194,7 @@ def _run_request(args: argparse.Namespace, data: bytes) -> Any:
 
     if args.system is not None:
         raise CLIError("--system: goes with a profile file; a request carries its own system")
-    limits = _limits(args, file=False)
+    limits = _limits(args)
     try:
         obj = decode_json(data)
         if args.asterisms:
@@ -221,9 +203,9 @@ def _run_request(args: argparse.Namespace, data: bytes) -> Any:
         return tomography.answer(parsed, tomography.evaluate(parsed))
     except InvalidRequest as exc:
         hint = {"too_long": " (--max-requests raises it)",
-                "work_limit": " (--max-seconds raises it)"}
+                "work_limit": " (--max-memory or --max-seconds raise it)"}
         kind = exc.problems[0].type
-        extra = hint.get(kind, "") if exc.problems[0].loc == () else ""
+        extra = hint.get(kind, "") if exc.problems[0].loc == () or kind == "work_limit" else ""
         raise CLIError(f"{exc}{extra}") from None
 
 
@@ -278,7 +260,7 @@ def _run_file(args: argparse.Namespace, data: bytes | None) -> list[dict[str, An
     if not args.quiet:
         _say(lines)
 
-    limits = _limits(args, file=True)
+    limits = _limits(args)
     cli_system = dict(args.system or {})
     n_ast = len(asterisms) if asterisms else 1
     total = len(pf.ids) * n_ast

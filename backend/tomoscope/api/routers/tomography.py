@@ -22,7 +22,6 @@ from tomoscope.api import contract
 from tomoscope.api.deps import EnginePoolDep
 from tomoscope.atmosphere.reference import reference_profile
 from tomoscope.service import tomography as service
-from tomoscope.service.admission import MemoryGate, Overloaded
 from tomoscope.service.errors import InvalidRequest
 from tomoscope.service.models import ProfileIn, SystemIn, TomographyRequest, TomographyResult
 
@@ -35,11 +34,6 @@ BODY: dict[str, Any] = {"requestBody": {
     "content": {"application/json": {"schema": {
         "anyOf": [_REQUEST_REF, {"type": "array", "items": _REQUEST_REF, "minItems": 1}],
         "title": "TomographyBody"}}}}}
-
-
-def _evaluate(parsed: service.ParsedList, gate: MemoryGate) -> list[TomographyResult]:
-    with gate.reserve(parsed.estimated_bytes):
-        return service.evaluate(parsed)
 
 
 @router.post(
@@ -61,10 +55,8 @@ async def tomography(request: Request, pool: EnginePoolDep,
         parsed = await run_in_threadpool(service.parse, obj, contract.limits(request))
     except InvalidRequest as exc:
         raise contract.unprocessable(exc) from None
-    try:
-        results = await pool.run(_evaluate, parsed, contract.memory_gate(request))
-    except Overloaded as exc:
-        raise contract.busy(exc) from None
+    results = await contract.run_engine(request, pool, parsed.estimated_bytes, service.evaluate,
+                                        parsed)
     return results if parsed.many else results[0]
 
 

@@ -7,12 +7,13 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, File, HTTPException, Query, Request, UploadFile
 
-from tomoscope.api.contract import limits
+from tomoscope.api import contract
 from tomoscope.api.deps import EnginePoolDep, RegistryDep, SettingsDep, TokenDep
 from tomoscope.api.models import UploadOut
 from tomoscope.api.registry import DEFAULT_ID
 from tomoscope.api.uploads import UploadRejected, UploadStore, sniff_format
 from tomoscope.fourier.system import SystemConfig
+from tomoscope.service.admission import Overloaded
 
 router = APIRouter(prefix="/uploads", tags=["uploads"])
 CHUNK = 1 << 16
@@ -66,7 +67,6 @@ async def upload_profiles(
         system, asterisms = default.db.system, default.db.errors.asterisms_arcmin.tolist()
     else:
         system, asterisms = SystemConfig(), [1.0, 2.0, 4.0]
-    work_limits = limits(request)
     try:
         entry, report = await pool.run(
             lambda: store.ingest(
@@ -77,9 +77,12 @@ async def upload_profiles(
                 system=system,
                 asterisms_arcmin=asterisms,
                 max_bytes=settings.max_body_bytes,
-                limits=work_limits,
+                limits=contract.limits(request),
+                gate=contract.memory_gate(request),
             )
         )
+    except Overloaded as exc:
+        raise contract.busy(exc) from None
     except UploadRejected as exc:
         raise HTTPException(422, [{
             "loc": ["body", "file"], "msg": str(exc), "type": exc.kind,
