@@ -115,8 +115,9 @@ def test_every_view_is_legible_after_every_change(browser, server, table, width)
         pg.screenshot(path=str(SCREENSHOTS / f"legibility-distributions-{width}.png"),
                       full_page=True)
         # a system of one asterism, shown in every plot: the cards change number and width
-        pg.evaluate("""() => { const s = document.querySelector('#wi-theta'); s.value = '3';
-            s.dispatchEvent(new Event('input')); s.dispatchEvent(new Event('change')); }""")
+        pg.evaluate("""() => { const s = document.querySelector('#wi-asterism_arcmin');
+            s.value = '3'; s.dispatchEvent(new Event('input'));
+            s.dispatchEvent(new Event('change')); }""")
         pg.wait_for_selector("#whatif-card[data-kind='database']", state="attached",
                              timeout=240_000)
         pg.locator("#wi-apply").click()
