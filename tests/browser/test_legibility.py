@@ -176,8 +176,11 @@ def test_the_offline_report_is_drawn_by_the_dashboards_builders(browser, small_d
                             named += 1
             if f["builder"] == "density":
                 assert f["scale"], "the density has no colour scale"
-        # the 5 ESO and 4 category lines at every asterism (two points per line)
-        assert named >= 2 * 9 * n_ast
+        # every ESO and category profile of the database at every asterism (two points per
+        # line); a category without members is left out of the database, so not drawn
+        refs = [c for c in small_db.comparisons if c.kind in ("eso35", "category")]
+        assert sum(c.kind == "eso35" for c in refs) == 5 and len(refs) >= 6, refs
+        assert named == 2 * len(refs) * n_ast
         assert errors == []
     finally:
         pg.close()
