@@ -15,6 +15,11 @@ export function isoLines(xs, ys, z, level) {
   const nx = xs.length;
   const ny = ys.length;
   const lerp = (a, b, za, zb) => a + ((level - za) / (zb - za)) * (b - a);
+  // A node exactly at the level (the API's levels are quantiles of the cells' densities, so this
+  // happens) gives zero-length segments in the cells that only touch it: a node at the level with
+  // every neighbour below would become a "contour" of one point, which draws nothing (and could
+  // carry the contour's label). Such segments are left out.
+  const add = (a, b) => { if (a[0] !== b[0] || a[1] !== b[1]) segs.push([a, b]); };
   for (let i = 0; i < nx - 1; i += 1) {
     for (let j = 0; j < ny - 1; j += 1) {
       const z00 = z[i][j];
@@ -34,17 +39,17 @@ export function isoLines(xs, ys, z, level) {
       const left = () => [x0, lerp(y0, y1, z00, z01)];
       const centre = (z00 + z10 + z11 + z01) / 4 >= level;
       switch (c) {
-        case 1: case 14: segs.push([left(), bottom()]); break;
-        case 2: case 13: segs.push([bottom(), right()]); break;
-        case 3: case 12: segs.push([left(), right()]); break;
-        case 4: case 11: segs.push([right(), top()]); break;
-        case 6: case 9: segs.push([bottom(), top()]); break;
-        case 7: case 8: segs.push([left(), top()]); break;
+        case 1: case 14: add(left(), bottom()); break;
+        case 2: case 13: add(bottom(), right()); break;
+        case 3: case 12: add(left(), right()); break;
+        case 4: case 11: add(right(), top()); break;
+        case 6: case 9: add(bottom(), top()); break;
+        case 7: case 8: add(left(), top()); break;
         case 5:
-          if (centre) { segs.push([left(), top()]); segs.push([bottom(), right()]); } else { segs.push([left(), bottom()]); segs.push([right(), top()]); }
+          if (centre) { add(left(), top()); add(bottom(), right()); } else { add(left(), bottom()); add(right(), top()); }
           break;
         case 10:
-          if (centre) { segs.push([left(), bottom()]); segs.push([right(), top()]); } else { segs.push([left(), top()]); segs.push([bottom(), right()]); }
+          if (centre) { add(left(), bottom()); add(right(), top()); } else { add(left(), top()); add(bottom(), right()); }
           break;
         default: break;
       }
