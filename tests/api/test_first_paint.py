@@ -92,7 +92,10 @@ def test_index_preloads_what_the_first_paint_fetches(session_client: TestClient)
     imported = set()
     for js in Path(session_client.app.state.settings.frontend_dir, "js").glob("*.js"):
         imported |= {f"/js/{m}" for m in re.findall(r'from "\./([\w-]+\.js)"', js.read_text())}
-    assert imported and imported <= modules, imported - modules
+    # the page's own module scripts (app.js, which the views import back) are fetched at once
+    entry = {str(sc["src"]) for sc in page.scripts if sc.get("type") == "module"}
+    assert entry == {"/js/app.js"}, page.scripts
+    assert imported and imported - entry <= modules, imported - entry - modules
 
 
 def test_index_revalidates_with_its_etag(session_client: TestClient) -> None:

@@ -200,7 +200,8 @@ def test_sample_and_track_name_bad_fields(client):
     for bad in (True, "2", None):
         r = client.post(f"{url}/sample", json={"asterism_arcmin": bad})
         assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "asterism_arcmin"]
-    r = client.post(f"{url}/sample", json={"asterism_arcmin": 2, "sample": 100.0})
+    # an integral float is a count (what numpy-based clients send), a fraction is not
+    r = client.post(f"{url}/sample", json={"asterism_arcmin": 2, "sample": 100.5})
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "sample"]
     r = client.post(f"{url}/track", json={"profile": "x", "diameters_arcmin": [1, 11]})
     assert r.status_code == 422

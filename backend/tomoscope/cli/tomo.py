@@ -103,8 +103,9 @@ def _system_json(text: str) -> dict[str, Any]:
 
 def _read_input(name: str) -> bytes | None:
     """The bytes to sort a request from a profile file by: standard input (read within the
-    bound of a JSON input), or FILE when it opens as JSON does; None for a folder or a file
-    that does not (the profile readers read it from its path, within their own bounds)."""
+    bound of a JSON input), FILE when it is small (its first 64 KiB are all of it) or opens as
+    JSON does; None for a folder or a larger file that does not (the profile readers read it
+    from its path, within their own bounds)."""
     if name == "-":
         return read_bounded(name, "FILE")
     if os.path.isdir(name):
@@ -114,6 +115,8 @@ def _read_input(name: str) -> bytes | None:
             head = fh.read(_SNIFF_BYTES)
     except OSError as exc:
         raise CLIError(f"cannot read {name}: {exc.strerror or exc}") from None
+    if len(head) < _SNIFF_BYTES:
+        return head
     if not _opens_as_json(head):
         return None
     return read_bounded(name, "FILE")
@@ -264,7 +267,7 @@ def _run_file(args: argparse.Namespace, data: bytes | None) -> list[dict[str, An
     cli_system = dict(args.system or {})
     n_ast = len(asterisms) if asterisms else 1
     total = len(pf.ids) * n_ast
-    if total > limits.max_profiles_per_request:
+    if limits.max_profiles_per_request is not None and total > limits.max_profiles_per_request:
         raise CLIError(f"{total} profiles × asterisms, more than --max-requests "
                        f"{limits.max_profiles_per_request}")
     h = pf.heights_m.tolist()
