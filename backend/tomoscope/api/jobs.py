@@ -153,6 +153,15 @@ class Interrupted(Exception):
     """The server is stopping: the build stops at its next chunk and resumes after a restart."""
 
 
+
+def eta_seconds(status: str, started: float | None, progress: float,
+                now: float | None = None) -> float | None:
+    """Seconds left of a running job at the progress rate since it started (None before any)."""
+    if status != "running" or started is None or not 0 < progress < 1:
+        return None
+    elapsed = (time.time() if now is None else now) - started
+    return max(0.0, elapsed * (1.0 - progress) / progress)
+
 @dataclass
 class Job:
     id: str
@@ -173,10 +182,7 @@ class Job:
 
     def eta_s(self, now: float | None = None) -> float | None:
         """Seconds left, from the progress rate since the job started (None before any)."""
-        if self.status != "running" or self.started is None or not 0 < self.progress < 1:
-            return None
-        elapsed = (time.time() if now is None else now) - self.started
-        return max(0.0, elapsed * (1.0 - self.progress) / self.progress)
+        return eta_seconds(self.status, self.started, self.progress, now)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -662,10 +668,8 @@ class TipTopJob:
     changed: Changed = field(default_factory=Changed, repr=False)
 
     def eta_s(self, now: float | None = None) -> float | None:
-        if self.status != "running" or self.started is None or not 0 < self.progress < 1:
-            return None
-        elapsed = (time.time() if now is None else now) - self.started
-        return max(0.0, elapsed * (1.0 - self.progress) / self.progress)
+        """Seconds left, from the progress rate since the job started (None before any)."""
+        return eta_seconds(self.status, self.started, self.progress, now)
 
     def to_dict(self) -> dict[str, Any]:
         return {"id": self.id, "status": self.status, "progress": self.progress,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Path, Request, Response
@@ -83,6 +83,31 @@ def cancel_job(job_id: JobIdPath, jobs: JobsDep, _: TokenDep) -> JobOut:
     return _out(job)
 
 
+def progress_events(job: Any, event: Callable[[Any], dict[str, Any]]) -> EventSourceResponse:
+    """Server-sent events of a job (a build's or a TipTop run's: anything with ``status`` and a
+    ``changed`` notifier): ``event(job)`` at once and whenever the job changes, then one ``end``
+    with the final status; comment lines every 15 s keep the connection open through proxies,
+    and the stream ends after an hour."""
+
+    async def stream() -> AsyncIterator[dict[str, Any]]:
+        t0 = time.monotonic()
+        seen = job.changed.version
+        yield event(job)
+        while job.status not in TERMINAL:
+            left = EVENTS_MAX_SECONDS - (time.monotonic() - t0)
+            if left <= 0:
+                return
+            version = await job.changed.wait(seen, timeout=min(left, KEEPALIVE_SECONDS))
+            if version != seen:
+                seen = version
+                yield event(job)
+        yield {"event": "end", "data": json.dumps({"status": job.status})}
+
+    return EventSourceResponse(
+        stream(), ping=int(KEEPALIVE_SECONDS), sep="\n", headers={"X-Accel-Buffering": "no"}
+    )
+
+
 def _event(job: Job) -> dict[str, Any]:
     """A ``progress`` event: the job as ``GET /jobs/{id}`` gives it, with ``eta_s``."""
     data = _out(job).model_dump(mode="json")
@@ -102,20 +127,4 @@ async def job_events(job_id: JobIdPath, jobs: JobsDep) -> EventSourceResponse:
     status. Comment lines every 15 s keep the connection open through proxies."""
     job = _job(jobs, job_id)
 
-    async def stream() -> AsyncIterator[dict[str, Any]]:
-        t0 = time.monotonic()
-        seen = job.changed.version
-        yield _event(job)
-        while job.status not in TERMINAL:
-            left = EVENTS_MAX_SECONDS - (time.monotonic() - t0)
-            if left <= 0:
-                return
-            version = await job.changed.wait(seen, timeout=min(left, KEEPALIVE_SECONDS))
-            if version != seen:
-                seen = version
-                yield _event(job)
-        yield {"event": "end", "data": json.dumps({"status": job.status})}
-
-    return EventSourceResponse(
-        stream(), ping=int(KEEPALIVE_SECONDS), sep="\n", headers={"X-Accel-Buffering": "no"}
-    )
+    return progress_events(job, _event)

@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import json
 import threading
-import time
-from collections.abc import AsyncIterator
 from typing import Annotated, Any, Literal
 
 import numpy as np
@@ -21,14 +19,13 @@ from fastapi import APIRouter, HTTPException, Path, Query, Request, Response
 from sse_starlette.sse import EventSourceResponse
 
 from tomoscope.api.deps import EntryDep, TokenDep, unprocessable
-from tomoscope.api.jobs import TERMINAL, Busy, TipTopJob, TipTopJobs
+from tomoscope.api.jobs import Busy, TipTopJob, TipTopJobs
+from tomoscope.api.routers.jobs import progress_events
 from tomoscope.api.routers.profiles import ProfileIdPath, _comparison
 
 router = APIRouter(tags=["tiptop"])
 
 JobIdPath = Annotated[str, Path(pattern=r"^[0-9a-f]{1,64}$", description="TipTop job id")]
-EVENTS_MAX_SECONDS = 3600.0
-KEEPALIVE_SECONDS = 15.0
 _CREATE = threading.Lock()
 
 
@@ -141,19 +138,4 @@ async def tiptop_job_events(request: Request, job_id: JobIdPath) -> EventSourceR
     then ``end`` with the final status."""
     job = _job(request, job_id)
 
-    async def stream() -> AsyncIterator[dict[str, Any]]:
-        t0 = time.monotonic()
-        seen = job.changed.version
-        yield _event(job)
-        while job.status not in TERMINAL:
-            left = EVENTS_MAX_SECONDS - (time.monotonic() - t0)
-            if left <= 0:
-                return
-            version = await job.changed.wait(seen, timeout=min(left, KEEPALIVE_SECONDS))
-            if version != seen:
-                seen = version
-                yield _event(job)
-        yield {"event": "end", "data": json.dumps({"status": job.status})}
-
-    return EventSourceResponse(stream(), ping=int(KEEPALIVE_SECONDS), sep="\n",
-                               headers={"X-Accel-Buffering": "no"})
+    return progress_events(job, _event)
