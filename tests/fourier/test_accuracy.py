@@ -54,9 +54,13 @@ reference by 0.46 %, 1024² → 2048² by 0.05 %)."""
 SYSTEMS = {"lgs": SystemConfig(), "ngs": SystemConfig(lgs_altitude_m=None, noise_rad2=0.3)}
 
 
-def settled_reference(h, j, s, asterism):  # noqa: ANN001, ANN201
+def settled_reference(h, j, s, asterism, value=None):  # noqa: ANN001, ANN201
     """The uniform-grid reference (nm), from 512² doubled until it changes by less than
-    REF_SETTLED or reaches 2048²: (finest, the one before, their relative change, finest n)."""
+    REF_SETTLED or reaches 2048²: (finest, the one before, their relative change, finest n).
+
+    Given the ``value`` under test, a reference whose own change is what leaves the tolerance
+    undecided (``|value/ref - 1| + change > TOL``) is doubled once more, to 4096² (some 9 s for
+    one profile): the check then stands on a settled reference, never on a looser tolerance."""
     to_nm = s.wavelength_m * 1e9 / (2 * np.pi)
     n = 512
     coarse = np.sqrt(reference_error(h, j, s, asterism, n)["total"]) * to_nm
@@ -65,8 +69,13 @@ def settled_reference(h, j, s, asterism):  # noqa: ANN001, ANN201
         ref = np.sqrt(reference_error(h, j, s, asterism, n)["total"]) * to_nm
         change = abs(ref / coarse - 1)
         if change < REF_SETTLED or n >= 2048:
-            return ref, coarse, change, n
+            break
         coarse = ref
+    if value is not None and n == 2048 and abs(value / ref - 1) + change > TOL:
+        coarse, n = ref, 4096
+        ref = np.sqrt(reference_error(h, j, s, asterism, n)["total"]) * to_nm
+        change = abs(ref / coarse - 1)
+    return ref, coarse, change, n
 
 
 @pytest.mark.parametrize("system", list(SYSTEMS))
@@ -78,7 +87,7 @@ def test_fast_engine_within_half_a_percent_of_the_converged_reference(case, syst
     if system == "ngs" and not name.startswith(("eso35-median", "generated", "six")):
         pytest.skip("NGS checked on a subset to bound the run time")
     fast = tomographic_error(h, j, s, [asterism])
-    ref, coarse, ref_uncertainty, n = settled_reference(h, j, s, asterism)
+    ref, coarse, ref_uncertainty, n = settled_reference(h, j, s, asterism, fast.total_nm[0])
     err = abs(fast.total_nm[0] / ref - 1)
     assert err + ref_uncertainty <= TOL, (name, fast.total_nm[0], ref, coarse, n)
     # the engine's own estimate bounds its error (it is meant to be conservative), up to the
@@ -115,6 +124,6 @@ def test_other_systems_and_wide_asterisms_within_half_a_percent(n_lgs, lgs, aste
     for q, row in enumerate(rows):
         # wide asterisms need the finer grids (0.4-0.7 % from 512² to 1024² at 6-9′)
         ref, coarse, ref_uncertainty, n = settled_reference(gen.heights_m, gen.cn2dh[row], s,
-                                                            asterism)
+                                                            asterism, fast.total_nm[q, 0])
         err = abs(fast.total_nm[q, 0] / ref - 1)
         assert err + ref_uncertainty <= TOL, (row, fast.total_nm[q, 0], ref, coarse, n)
