@@ -34,18 +34,23 @@ def running_in_ci() -> bool:
     return os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
 
 
+def _import_error(module: str) -> str | None:
+    """Why ``module`` cannot be imported (quietly: the references print at import), or None."""
+    try:
+        with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            importlib.import_module(module)
+    except ImportError as exc:
+        return str(exc)
+    return None
+
+
 @functools.cache
 def p3_import_error() -> str | None:
     """Why astro-p3 (TipTop's P3) cannot be imported, or None."""
     os.environ.setdefault("P3_DISABLE_GPU", "TRUE")  # P3 picks CuPy at import time otherwise
     os.environ.setdefault("MPLBACKEND", "Agg")
-    try:
-        with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            importlib.import_module("p3.aoSystem.fourierModel")
-    except ImportError as exc:
-        return str(exc)
-    return None
+    return _import_error("p3.aoSystem.fourierModel")
 
 
 @functools.cache
@@ -54,13 +59,7 @@ def tiptop_import_error() -> str | None:
     error = p3_import_error()
     if error is not None:
         return error
-    try:
-        with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            importlib.import_module("tiptop.baseSimulation")
-    except ImportError as exc:
-        return str(exc)
-    return None
+    return _import_error("tiptop.baseSimulation")
 
 
 def pytest_runtest_setup(item: pytest.Item) -> None:

@@ -76,6 +76,13 @@ SECURITY_HEADERS = [
 ]
 
 
+def app_path(scope: Scope) -> str:
+    """The request's path inside the app (``root_path``, when the app is mounted, taken off)."""
+    root = scope.get("root_path", "")
+    path: str = scope["path"]
+    return path[len(root):] if root and path.startswith(root) else path
+
+
 class SecurityHeaders:
     """Adds :data:`SECURITY_HEADERS` to every HTTP response."""
 
@@ -290,9 +297,7 @@ class MethodTable:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        root = scope.get("root_path", "")
-        path = scope["path"][len(root):] if root and scope["path"].startswith(root) \
-            else scope["path"]
+        path = app_path(scope)
         methods = self.allowed(path)
         method = scope["method"]
         if methods is None or method in methods - {"HEAD"}:
@@ -399,9 +404,7 @@ class RouteGuard:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        root = scope.get("root_path", "")
-        path = scope["path"][len(root):] if root and scope["path"].startswith(root) \
-            else scope["path"]
+        path = app_path(scope)
         method = "GET" if scope["method"] == "HEAD" else scope["method"]
         policy = self.match(method, path)
         if policy is None:
