@@ -10,6 +10,7 @@ import pytest
 from tomoscope.service.admission import MemoryGate, Overloaded, resident_bytes
 
 MB = 1024**2
+IDLE = 100 * MB  # a process' resident set held still, so that only the gate's policy is tested
 
 
 def test_resident_memory_is_read() -> None:
@@ -17,7 +18,7 @@ def test_resident_memory_is_read() -> None:
 
 
 def test_work_waits_for_room_then_is_refused() -> None:
-    gate = MemoryGate(resident_bytes() + 300 * MB, wait_s=0.3)
+    gate = MemoryGate(IDLE + 300 * MB, wait_s=0.3, resident=lambda: IDLE)
     with gate.reserve(200 * MB):
         t0 = time.monotonic()
         with pytest.raises(Overloaded, match="memory ceiling"):
@@ -30,7 +31,7 @@ def test_work_waits_for_room_then_is_refused() -> None:
 
 
 def test_waiting_work_starts_when_room_is_freed() -> None:
-    gate = MemoryGate(resident_bytes() + 300 * MB, wait_s=30)
+    gate = MemoryGate(IDLE + 300 * MB, wait_s=30, resident=lambda: IDLE)
     started = threading.Event()
     release = threading.Event()
 
@@ -49,7 +50,7 @@ def test_waiting_work_starts_when_room_is_freed() -> None:
 
 
 def test_work_larger_than_the_room_left_with_nothing_running_is_refused() -> None:
-    gate = MemoryGate(resident_bytes() + 10 * MB, wait_s=3600)  # no wait: nothing to wait for
+    gate = MemoryGate(IDLE + 10 * MB, wait_s=3600, resident=lambda: IDLE)  # no wait: nothing to wait for
     with pytest.raises(Overloaded):
         with gate.reserve(100 * MB):
             pass

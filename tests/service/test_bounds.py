@@ -17,7 +17,7 @@ from tomoscope.fourier import SystemConfig, levels, phase, scratch, tomographic_
 from tomoscope.fourier.plan import plan_call
 from tomoscope.service import bounds, work
 from tomoscope.service import tomography as service
-from tomoscope.service.admission import MemoryGate, Overloaded, resident_bytes
+from tomoscope.service.admission import MemoryGate, Overloaded
 from tomoscope.service.errors import InvalidRequest
 from tomoscope.service.limits import DEFAULT_LIMITS, Limits
 from tomoscope.service.models import JobRequest
@@ -175,12 +175,14 @@ def test_the_gate_evicts_least_recently_used_databases_before_it_refuses() -> No
         order.remove(names[0])
         return True
 
-    base = resident_bytes()
     for name in ("default", "a", "b", "c"):
-        held[name] = np.ones(40 * MB // 8)  # touched: resident
+        held[name] = np.ones(40 * MB // 8)
         order.append(name)
     order.append(order.pop(order.index("a")))  # "a" used last
-    gate = MemoryGate(base + 130 * MB, wait_s=0.2)
+    # The process' own resident set moves with whatever other tests freed before: the gate
+    # is given the held arrays as what is in use, so only its policy is under test here.
+    gate = MemoryGate(130 * MB, wait_s=0.2,
+                      resident=lambda: sum(a.nbytes for a in held.values()))
     gate.evictors.append(evict)
     with gate.reserve(40 * MB):
         assert set(held) == {"default", "a"}  # b and c went, oldest first

@@ -38,16 +38,19 @@ class Overloaded(Exception):
 
 
 class MemoryGate:
-    def __init__(self, ceiling_bytes: int, wait_s: float = 10.0) -> None:
+    def __init__(self, ceiling_bytes: int, wait_s: float = 10.0,
+                 resident: Callable[[], int] = resident_bytes) -> None:
         self.ceiling = ceiling_bytes
         self.wait_s = wait_s
+        self.resident = resident
+        """What the process holds now (its resident set; a test may count its own arrays)."""
         self.reserved = 0
         self.evictors: list[Callable[[], bool]] = []
         """Each frees something that can be made again (True) or has nothing left (False)."""
         self._cond = threading.Condition()
 
     def _fits(self, nbytes: int) -> bool:
-        return resident_bytes() + self.reserved + nbytes <= self.ceiling
+        return self.resident() + self.reserved + nbytes <= self.ceiling
 
     def _evict_one(self) -> bool:
         for evict in self.evictors:
@@ -75,7 +78,7 @@ class MemoryGate:
                     raise Overloaded(
                         f"the server is at its memory ceiling ({self.ceiling / 2**30:.3g} GiB): "
                         f"{nbytes / 2**20:.4g} MiB more do not fit beside the "
-                        f"{resident_bytes() / 2**20:.4g} MiB in use; retry shortly")
+                        f"{self.resident() / 2**20:.4g} MiB in use; retry shortly")
                 self._cond.wait(timeout=min(left, 0.5))
             self.reserved += nbytes
         try:
