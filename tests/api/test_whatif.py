@@ -186,6 +186,16 @@ def test_sample_is_stratified_and_its_percentile_agrees_with_the_whole_database(
     assert se > 0 and abs(est - truth) <= 4 * se + 100 / 32
 
 
+def test_a_sample_as_large_as_the_database_is_not_labelled_a_sample(client, api_db):
+    n = len(api_db)
+    r = client.post(f"{API}/databases/default/whatif/sample",
+                    json={"asterism_arcmin": 2, "profile": str(api_db.profiles.ids[0]),
+                          "sample": max(16, n)})
+    assert r.status_code == 200, r.text
+    s = r.json()
+    assert s["n_sample"] == n and sorted(s["ids"]) == sorted(map(str, api_db.profiles.ids))
+    assert s["sample"] is False and s["median_se_nm"] == 0 and s["selected"]["percentile_se"] == 0
+
 def test_sample_and_track_name_bad_fields(client):
     url = f"{API}/databases/default/whatif"
     r = client.post(f"{url}/sample", json={"asterism_arcmin": 2, "profile": "nope"})

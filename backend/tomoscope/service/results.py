@@ -283,11 +283,14 @@ class SelectedOut(_Out):
 
 
 class WhatIfSampleOut(_Analysis):
-    """The what-if's answer while a slider moves: a sample's errors, labelled as a sample."""
+    """The what-if's answer while a slider moves: a stratified sample's errors, labelled as a
+    sample; on a database no larger than the sample asked, every profile's (nothing estimated)."""
 
     system: SystemModel
     asterism_arcmin: float
-    sample: bool = Field(default=True, description="Always true: these are a sample's errors")
+    sample: bool = Field(description="True when these are a sample's errors and the median and "
+                         "percentile are estimates; false when every profile of the database was "
+                         "evaluated (standard errors 0)")
     n_sample: int
     n_database: int
     stratified_by: str = Field(description="What the strata are cut along")

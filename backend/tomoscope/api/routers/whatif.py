@@ -152,7 +152,7 @@ def _sample(entry: DatabaseEntry, req: WhatIfSampleRequest, system: SystemConfig
         lo = hi = median
     return WhatIfSampleOut(
         database=entry.id, system=SystemModel.model_validate(system.to_dict()),
-        asterism_arcmin=req.asterism_arcmin, n_sample=n, n_database=len(db),
+        asterism_arcmin=req.asterism_arcmin, sample=not whole, n_sample=n, n_database=len(db),
         stratified_by=f"error at {built[column]:g} arcmin for the database's system",
         ids=[str(i) for i in ids[rows]], total_nm=errs.tolist(), r0_m=r0.tolist(),
         median_nm=median, median_se_nm=0.5 * (hi - lo), selected=selected,
