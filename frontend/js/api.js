@@ -160,7 +160,7 @@ export function adaptComparisons(raw, asterisms) {
   });
 }
 
-// Integrated parameters at 500 nm and zenith (DESIGN.md section 1), used when a comparison profile
+// Integrated parameters at 500 nm and zenith (docs/design.md#units), used when a comparison profile
 // comes without them: r0 = (0.423 k² ΣJ)^(-3/5), θ0 = (2.91 k² ΣJ h^(5/3))^(-3/5).
 const K = (2 * Math.PI) / 500e-9;
 const RAD_TO_ARCSEC = (180 / Math.PI) * 3600;

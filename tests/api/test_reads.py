@@ -19,7 +19,7 @@ K500 = 2 * math.pi / 500e-9
 
 
 def r0_closed_form(cn2dh: np.ndarray) -> np.ndarray:
-    """Fried parameter r0 = (0.423 k² Σ J)^(-3/5) at 500 nm, zenith (DESIGN.md section 1)."""
+    """Fried parameter r0 = (0.423 k² Σ J)^(-3/5) at 500 nm, zenith (docs/design.md#units)."""
     return (0.423 * K500**2 * cn2dh.sum(axis=-1)) ** (-0.6)
 
 

@@ -97,7 +97,7 @@ def test_job_computes_the_database_of_another_system(client, api_db):
     # two evaluations of one profile in different batches agree to that, not to rounding.
     ref = tomographic_error(api_db.profiles.heights_m, api_db.profiles.cn2dh, system, [1.0, 3.0])
     np.testing.assert_allclose(t["total_nm"]["3"], ref.total_nm[:, 1], rtol=1e-2)
-    # More noise never lowers the error (DESIGN.md section 3).
+    # More noise never lowers the error (docs/design.md#exact-limits).
     assert np.all(np.array(t["total_nm"]["1"]) >= api_db.errors.total_nm[:, 0])
     listed = {d["id"]: d for d in client.get(f"{API}/databases").json()}
     assert listed[db_id]["source"] == "job" and listed[db_id]["system"]["noise_rad2"] == 4.0

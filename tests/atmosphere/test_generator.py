@@ -416,7 +416,7 @@ def test_thin_layers_give_low_error_spread_turbulence_high() -> None:
     assert spearmanr(residual, n_eff).statistic > 0.2
 
 
-# --- Joint structure, measured from the profiles (DESIGN.md section 4) ---------------------------
+# --- Joint structure, measured from the profiles (docs/generator.md) -------------------------
 
 ESO_Q4_OVER_Q1 = {"free-atmosphere J": 2.81, "J above 10 km": 1.42, "total": 4.34}
 """ESO-258292 (data/eso35.json): Q4/Q1 of the free-atmosphere J, of J above 10 km and of Σ J."""

@@ -1,4 +1,4 @@
-"""Integrated parameters against closed forms (Roddier 1981; Fried 1982; DESIGN.md section 1)."""
+"""Integrated parameters against closed forms (Roddier 1981; Fried 1982; docs/design.md#units)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ ARCSEC = np.pi / 648000.0
 
 def test_r0_of_a_known_integral() -> None:
     # A constant Cn² = 1e-16 m^(-2/3) over a 3.3 km slab integrates to J = 3.3e-13 m^(1/3):
-    # the Paranal median, whose r0 is 0.157 m at 500 nm (DESIGN.md section 1).
+    # the Paranal median, whose r0 is 0.157 m at 500 nm (docs/generator.md).
     cn2, thickness = 1e-16, 3300.0
     heights = np.arange(0.0, thickness, 10.0)
     j = np.full(heights.size, cn2 * 10.0)

@@ -1,4 +1,4 @@
-"""``tomoscope build`` and ``tomoscope export``: the command contract of DESIGN.md section 6."""
+"""``tomoscope build`` and ``tomoscope export``: the command contract of docs/design.md#requests."""
 
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 :func:`p3_tomography` writes a P3 parameter file and runs
 ``p3.aoSystem.fourierModel.fourierModel`` (CPU, ``P3_DISABLE_GPU=TRUE``) so that it solves exactly
-the problem of DESIGN.md section 3: on-axis science at ``system.wavelength_m``, K guide stars evenly
+the model (docs/design.md): on-axis science at ``system.wavelength_m``, K guide stars evenly
 on a circle of radius Θ/2 (the first on the x axis) at the LGS altitude (or at infinity), telescope
 diameter D, Shack-Hartmann subaperture d, one DM at 0 m with the given pitch, von Kármán L0, MMSE
 tomography with the *true* layers as prior, white noise at the science wavelength, and nothing

@@ -1,4 +1,4 @@
-"""Accuracy of the fast engine against a converged reference (DESIGN.md section 3).
+"""Accuracy of the fast engine against a converged reference (docs/engine.md#convergence-study).
 
 The reference is the general path (direct χ, complex solve) integrated by the midpoint rule on
 uniform grids of the whole controlled square, independent of the polar rule, the χ table and the

@@ -1,4 +1,4 @@
-"""Exact limits of the MMSE tomography model (DESIGN.md section 3), fast engine and general path."""
+"""Exact limits of the MMSE model (docs/design.md#exact-limits), fast engine and general path."""
 
 import numpy as np
 import pytest

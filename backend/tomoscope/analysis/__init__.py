@@ -1,4 +1,4 @@
-"""The analyses of DESIGN.md section 5 on in-memory arrays: pure functions returning small,
+"""The analyses of docs/analyses.md on in-memory arrays: pure functions returning small,
 JSON-serialisable results (every result has ``to_dict()``)."""
 
 from tomoscope.analysis.comparison import (

@@ -1,4 +1,4 @@
-"""Comparison profile sets placed on every error distribution (DESIGN.md section 4).
+"""Comparison profile sets placed on every error distribution (docs/database.md).
 
 - the ESO 35-layer median and seeing-quartile profiles (Sarazin et al. 2013, ESO-258292);
 - category means of the database in the style of Sarazin et al. (2017, ESO 2nd AO4ELT-era

@@ -1,4 +1,4 @@
-"""Error against the number of equivalent layers (DESIGN.md section 5.7).
+"""Error against the number of equivalent layers (docs/analyses.md).
 
 Each profile of the database (or of a seeded random sample) is compressed to N equivalent
 layers (:func:`tomoscope.atmosphere.compression.equivalent_layers`, which keeps r0 and θ0 exact)

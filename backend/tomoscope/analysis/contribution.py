@@ -7,7 +7,7 @@ profile, so it is the error the system would have if that turbulence were not th
 not add up to σ²(full) in general: tomography couples the layers (two layers each reconstructed
 perfectly alone are not reconstructed perfectly together).
 
-Limits that hold exactly without noise (DESIGN.md section 3): a single layer has no tomographic
+Limits exact without noise (docs/design.md#exact-limits): a single layer has no tomographic
 error, so a group holding all the turbulence but one layer leaves zero error when removed, and a
 profile with nothing left has zero error (it is not evaluated).
 
@@ -36,7 +36,7 @@ DEFAULT_GROUPS_M: tuple[tuple[float, float], ...] = (
     (0.0, 1000.0), (1000.0, 4000.0), (4000.0, 8000.0), (8000.0, 14000.0), (14000.0, np.inf),
 )
 """Altitude groups [lo, hi) in m: the ground layer (< 1 km, the ground fraction's limit), then
-the free-atmosphere windows of DESIGN.md section 4 merged in pairs."""
+the free atmosphere in four bands after the generator's layer windows (docs/generator.md)."""
 
 FIT_TOLERANCE = 0.05
 """Largest |σ²_data − σ²_model| over the fitted range, as a fraction of σ²_data at its widest Θ,

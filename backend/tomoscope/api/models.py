@@ -58,7 +58,7 @@ class Table(BaseModel):
 
 
 class ProfileParameters(BaseModel):
-    """Integrated parameters at 500 nm, zenith (DESIGN.md section 1)."""
+    """Integrated parameters at 500 nm, zenith (docs/design.md#units)."""
 
     r0_m: float | None
     seeing_arcsec: float | None

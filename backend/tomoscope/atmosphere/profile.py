@@ -4,7 +4,7 @@ Every function takes arrays with the layers on the last axis, so a whole databas
 (shape ``(n_profiles, n_layers)``) is one call. SI units: altitudes in metres above the telescope,
 integrated strengths ``cn2dh`` (J = Cn² dh) in m^(1/3), wavelengths in metres, angles in radians
 unless a name says otherwise. Formulas from Roddier (1981, Prog. Optics 19, 281) as used by
-Farley et al. (2019, MNRAS 488, 213); see DESIGN.md section 1.
+Farley et al. (2019, MNRAS 488, 213); see docs/design.md#units.
 """
 
 from __future__ import annotations

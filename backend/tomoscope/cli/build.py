@@ -1,4 +1,4 @@
-"""``tomoscope build PROFILES --out DB``: compute and store an error database (DESIGN.md section 6).
+"""``tomoscope build PROFILES --out DB``: compute and store an error database (docs/database.md).
 
 PROFILES is a profile file in any format :func:`tomoscope.atmosphere.io.read_profiles` reads (the
 CSV of ``tomoscope export profiles`` included, or a directory of Stereo-SCIDAR nights), an

@@ -1,6 +1,6 @@
 """``tomoscope export table|profiles [--db PATH]``: an error database as CSV on stdout.
 
-Contract (DESIGN.md section 6):
+Contract (docs/design.md#requests, docs/database.md#export):
 
 - ``table``: one row per profile, columns ``id``, ``time``, ``night``, ``r0_m``,
   ``theta0_arcsec``, ``heff_m``, ``gl_fraction``, then ``tomo_nm_<Θ>`` (total error in nm at the

@@ -127,7 +127,7 @@ def build_database(
     Parameters
     ----------
     profiles : the profiles (one altitude grid), J in m^(1/3).
-    system : the AO system (default: the reference system, DESIGN.md section 2).
+    system : the AO system (default: the reference system, docs/design.md#reference-system).
     asterisms_arcmin : asterism diameters Θ in arcmin, e.g. ``(1, 2, 4)``.
     chunk_size : profiles per task.
     executor : ``None`` (in process), a :class:`ChunkExecutor` (see :func:`make_executor`), a

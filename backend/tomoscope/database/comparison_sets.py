@@ -1,4 +1,4 @@
-"""Comparison profile sets of a database (DESIGN.md section 4): what a build evaluates beside the
+"""Comparison profile sets of a database (docs/database.md): what a build evaluates beside the
 profiles and stores with them.
 
 - the ESO 35-layer median and seeing-quartile profiles (Sarazin et al. 2013, ESO-258292);
@@ -82,7 +82,7 @@ class CategoryThresholds:
         carries four fifths or more).
     ground_layer_m : top of the ground layer in metres (default 1 km, as for ``gl_fraction``).
 
-    With the Paranal statistics of DESIGN.md section 4 (median ground fraction 0.625) the defaults
+    With TipTop's Paranal statistics (median ground fraction 0.625, docs/generator.md) the defaults
     give categories of roughly a quarter to a third of the database each.
     """
 

@@ -1,5 +1,5 @@
 """The comparison profiles of a build: the candidate sets evaluated with the database's engine,
-system and asterisms (DESIGN.md section 4)."""
+system and asterisms (docs/database.md#comparison-profiles)."""
 
 from __future__ import annotations
 

@@ -20,7 +20,7 @@ class ErrorTable:
     """Tomographic errors of many profiles at several asterism diameters (nm at λ).
 
     ``total_nm``, ``tomography_nm`` and ``noise_nm`` have shape (n_profiles, n_asterisms);
-    ``total² = tomography² + noise²`` (the noise part is piston-filtered, DESIGN.md section 3).
+    ``total² = tomography² + noise²`` (the noise piston-filtered, docs/design.md#the-formula).
     ``rel_error_estimate`` (same shape, optional) is the engine's estimate of its own relative
     quadrature error on ``total_nm``.
     """

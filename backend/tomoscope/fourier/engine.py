@@ -1,6 +1,6 @@
 """The fast Fourier engine: on-axis MMSE tomographic error of many profiles in one call.
 
-Model (DESIGN.md section 3; Neichel, Fusco & Conan 2009, JOSA A 26, 219): per spatial frequency
+Model (docs/engine.md#model; Neichel, Fusco & Conan 2009, JOSA A 26, 219): per spatial frequency
 the K guide-star Shack-Hartmann measurements are combined by the MMSE reconstructor whose prior is
 the true profile; one DM at the ground applies the on-axis estimate. The residual PSD
 R(f) = T(f) + Π(f) N(f) (tomographic error plus the piston-filtered propagated noise) is
@@ -111,7 +111,7 @@ def tomographic_error(
     heights_m : (L,) layer altitudes above the telescope at zenith, metres, strictly increasing.
     cn2dh : (..., L) integrated strengths J in m^(1/3) (zenith values; the system's zenith angle
         is applied here).
-    system : the AO system (defaults: the reference system of DESIGN.md section 2).
+    system : the AO system (defaults: the reference system, docs/design.md#reference-system).
     asterisms_arcmin : asterism diameters Θ to evaluate (default: the system's).
     rtol : target relative accuracy of ``total_nm``; profiles whose estimated quadrature error is
         larger are refined (up to the finest level).

@@ -1,6 +1,6 @@
 """The general (slow, direct) path of the Fourier model: any guide-star layout, any frequencies.
 
-This is the formula of DESIGN.md section 3 written plainly with numpy: per frequency the K × K
+This is docs/design.md#the-formula written plainly with numpy: per frequency the K × K
 covariance of the guide-star measurements is built layer by layer and solved with a batched
 complex solve. It serves three purposes: the residual PSD on a user's frequency grid, the
 converged reference that the fast quadrature is tested against (a fine uniform grid refined

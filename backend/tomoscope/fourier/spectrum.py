@@ -16,7 +16,7 @@ VK_CONSTANT = float(
     * gamma(11.0 / 6.0) ** 2
     / (2.0 * np.pi ** (11.0 / 3.0))
 )
-"""0.022896...: Φ(f) = VK_CONSTANT r0^(-5/3) (f² + 1/L0²)^(-11/6) (the '0.023' of DESIGN.md)."""
+"""0.022896...: Φ(f) = VK_CONSTANT r0^(-5/3) (f² + 1/L0²)^(-11/6), docs/design.md's '0.023'."""
 R0_COEF = 0.423
 """r0^(-5/3) = 0.423 k² Σ J (Fried parameter of a set of layers)."""
 

@@ -1,6 +1,6 @@
 """The AO system model: telescope, wavefront sensors, guide-star asterism, DM and noise.
 
-Defaults are the reference system of Farley et al. (2019, MNRAS 488, 213), DESIGN.md section 2:
+Defaults (docs/design.md#reference-system) are the system of Farley et al. (2019, MNRAS 488, 213):
 a 39.3 m telescope, 0.5 m Shack-Hartmann subapertures and DM pitch, one DM at the ground, six
 sodium LGS at 90 km evenly spaced on a circle of *diameter* Θ, L0 = 25 m, 1 rad² of WFS noise
 per subaperture at 589 nm, science on axis at 500 nm.

@@ -73,7 +73,7 @@ class ProfileIn(BaseModel):
 
 
 class SystemIn(BaseModel):
-    """Overrides of the reference system (DESIGN.md section 2): the ``system`` object of
+    """Overrides of the reference system (docs/design.md#reference-system): the ``system`` object of
     ``tomoscope tomo``. ``lgs_altitude_m: null`` means natural guide stars."""
 
     model_config = STRICT
@@ -145,7 +145,7 @@ class SelectRequest(BaseModel):
 
 # -- answers -----------------------------------------------------------------------------------
 class SystemModel(BaseModel):
-    """The full AO system of an answer or an error table (DESIGN.md section 2)."""
+    """The full AO system of an answer or an error table (docs/design.md#reference-system)."""
 
     telescope_diameter_m: float
     subaperture_m: float

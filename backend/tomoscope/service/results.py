@@ -1,4 +1,4 @@
-"""The answers of the analyses (DESIGN.md section 5), typed: the one definition of their JSON.
+"""The answers of the analyses (docs/analyses.md), typed: the one definition of their JSON.
 
 Each analysis' ``to_dict()`` is validated against its model here (unknown fields are refused, so
 a change of an analysis shows up in the tests, not in a client). ``None`` stands for NaN.

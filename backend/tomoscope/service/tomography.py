@@ -120,7 +120,7 @@ def lgs_warnings(heights_m: NDArray[np.float64], cn2dh: NDArray[np.float64],
         f"{n} layer{'s' if n > 1 else ''} at or above the LGS altitude "
         f"({system.lgs_altitude_m:g} m), {100 * share:.3g} % of the turbulence: the guide stars "
         "do not sense them, so they count whole in the tomographic error (the cone model of "
-        "TipTop/P3, DESIGN.md section 3)"
+        "TipTop/P3, docs/design.md#lgs-cone)"
     ]
 
 

@@ -1,4 +1,4 @@
-"""Analyses over a database (DESIGN.md section 5): thin wrappers over ``tomoscope.analysis``.
+"""Analyses over a database (docs/analyses.md): thin wrappers over ``tomoscope.analysis``.
 
 Each route picks the arrays from the database, calls one analysis function and returns its
 ``to_dict()``. Results are cached per database and parameters (databases never change).

@@ -119,7 +119,7 @@ def _json_safe(info: dict[str, Any]) -> dict[str, Any]:
 
 
 def median_profile(entry: DatabaseEntry) -> MedianProfile:
-    """J̃(h) = median over profiles of J/ΣJ, times the median ΣJ (DESIGN.md section 5, item 5)."""
+    """J̃(h) = median over profiles of J/ΣJ, times the median ΣJ (docs/analyses.md)."""
     return entry.cache.get_or_compute("median_profile", lambda: _median_profile(entry))
 
 

@@ -1,4 +1,4 @@
-"""Studies that need new engine evaluations (DESIGN.md section 5, items 2, 5 and 7).
+"""Studies that need new engine evaluations (docs/design.md#analyses, items 2, 5 and 7).
 
 Thin wrappers over :mod:`tomoscope.analysis.scaling` (error against asterism diameter and its
 power-law fit, Farley et al. 2019 §4.1), :mod:`tomoscope.analysis.averaging` (what averaging
