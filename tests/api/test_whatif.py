@@ -234,6 +234,6 @@ def test_percentile_track_is_the_rank_over_the_whole_database(client, api_db):
         want = 100.0 * (np.sum(full[:, k] < full[3, k]) + 0.5) / full.shape[0]
         assert abs(t["percentile"][k] - want) <= 100.0 / full.shape[0] + 1e-9
     assert t["database_p10_nm"][0] <= t["database_median_nm"][0] <= t["database_p90_nm"][0]
-    # The tomographic error grows with the asterism (docs/design.md#exact-limits).
+    # The tomographic error grows with the asterism (docs/design.md, its opening).
     assert t["database_median_nm"][0] < t["database_median_nm"][1] < t["database_median_nm"][2]
 
