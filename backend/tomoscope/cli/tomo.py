@@ -47,7 +47,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
             "the API's download write it), answered by a list with one object per profile and "
             "asterism, each with the profile's id, for the system the file states (a TipTop "
             "ini's, a FITS or JSON download's; the reference system otherwise). What was "
-            "taken from the file is reported on standard error. Fields: docs/api.md."
+            "taken from the file is reported on standard error. Fields: docs/api.md#tomography, "
+            "their ranges docs/api.md#limits; the model and its outputs: docs/design.md#outputs."
         ),
     )
     p.add_argument("file", nargs="?", default="-",
