@@ -629,12 +629,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         upload_store.list_stored()
         if resumed:
             log.info("resumed %d unfinished job(s): %s", len(resumed), ", ".join(resumed))
-        # Before the first request is accepted (~1 s with the shipped database): done in the
-        # background instead, it would compete with the first page's requests for the GIL.
+        # Before the first request is accepted: done in the background instead, it would
+        # compete with the first page's requests for the GIL.
         await asyncio.to_thread(warm_first_paint, app)
         # What start-up made (the database, its cached answers) lives as long as the process:
-        # out of the collector's generations, a full collection does not walk those objects in
-        # the middle of a request (tens of milliseconds with the default database loaded).
+        # out of the collector's generations, so that a full collection in the middle of a
+        # request does not walk those objects.
         gc.collect()
         gc.freeze()
         try:
@@ -728,8 +728,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                  plotly_bundle=settings.plotly_bundle)
 
     # Compresses what is not compressed already: the table and plotly.js carry their own gzip
-    # form (built once), server-sent events are left alone. Level 6: level 9 costs about twice
-    # the CPU for ~1 % smaller answers.
+    # form (built once), server-sent events are left alone. Level 6: the higher levels cost
+    # much more CPU for answers barely smaller.
     # Outermost last: the Host allow-list sees a request first, then the methods (HEAD, 405),
     # the Origin check, CORS,
     # the body size limit, compression and the checks of the route the request goes to.
@@ -783,9 +783,8 @@ def _document_token(app: FastAPI, policies: list[RoutePolicy]) -> None:
 def warm_first_paint(app: FastAPI) -> None:
     """Build once what the dashboard's first paint asks for, before anyone asks.
 
-    The default database's table as JSON and gzip (~1 s for 10 000 profiles), its comparison
-    profiles and the gzip form of plotly.js: otherwise the first page load after a start waits
-    for all of them.
+    The default database's table as JSON and gzip, its comparison profiles and the gzip form
+    of plotly.js: otherwise the first page load after a start waits for all of them.
     """
     try:
         entry = app.state.registry.get(DEFAULT_ID)

@@ -621,7 +621,7 @@ class JobManager:
             name = result_name(entry.name, job.system, job.asterisms_arcmin)
             db.info[SERVED_NAME] = name
             path = self.result_path(job.id)
-            # stored, not deflated: the user waits for it (1.2 s → 0.1 s for the default database)
+            # stored, not deflated: the user waits for the write, and deflating costs most of it
             try:
                 services.save_database_file(db, path, compress=False)
             except OSError as exc:

@@ -183,8 +183,8 @@ class DatabaseEntry:
 
     def _table(self) -> tuple[bytes, bytes, str]:
         def build() -> tuple[bytes, bytes, str]:
-            # orjson and gzip level 1: 0.08 s for the default database's 3.5 MB, where json and
-            # level 6 took 0.4 s, paid by the first look at every what-if result (7 % larger)
+            # orjson and gzip level 1: the first look at every what-if result waits for this
+            # encoding, worth a few per cent more bytes
             raw = orjson.dumps(self.table_payload())
             return (raw, gzip.compress(raw, compresslevel=1, mtime=0),
                     '"' + hashlib.sha256(raw).hexdigest()[:32] + '"')

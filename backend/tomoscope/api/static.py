@@ -117,7 +117,7 @@ class Precompressed:
     and kept in ``cache``.
 
     plotly.min.js is ~4.8 MB; compressing it per request (as a middleware would) costs more CPU
-    than the transfer it saves on a fast link, compressing it once costs ~0.3 s.
+    than the transfer it saves on a fast link; compressed once, it costs nothing more.
     """
 
     def __init__(self, path: Path, cache: MemoryCache | None = None,

@@ -13,9 +13,10 @@ the products' temporaries and a gather's copies."""
 
 
 class Scratch:
-    """Idle float64 buffers kept between calls. A fresh array of 100 MB costs 0.1-0.2 s of page
-    faults at its first touch (as much as the products that fill it); a kept one nothing. Each
-    buffer is lent whole to one caller at a time (``take``), and ``give`` returns it."""
+    """Idle float64 buffers kept between calls. A fresh array pays its page faults at its first
+    touch, which for the χ tables costs about what the products that fill it do; a kept one
+    pays nothing. Each buffer is lent whole to one caller at a time (``take``), and ``give``
+    returns it."""
 
     def __init__(self, keep: int) -> None:
         self.keep = keep

@@ -44,8 +44,8 @@ def prime(heights_m: ArrayLike, system: SystemConfig | None = None,
     """Make ahead, for an altitude grid, what the first large evaluation on it would make: the
     phase table up to ``asterism_max_arcmin`` (shorter tables are its first columns) and one
     chunk's table memory, its products' temporaries and a gather's copies in the scratch pool
-    (a fresh 100 MB costs 0.1-0.2 s of page faults). One evaluation of PROFILE_CHUNK smooth
-    profiles at that diameter; returns the seconds it took."""
+    (so that the first request does not pay their page faults). One evaluation of
+    PROFILE_CHUNK smooth profiles at that diameter; returns the seconds it took."""
     import time
 
     from tomoscope.fourier.engine import tomographic_error
