@@ -74,9 +74,9 @@ J_TOTAL_MEDIAN = float(prof.cn2dh_total_from_r0(R0_MEDIAN_M))
 # J_fa (Σ J at or above 1 km); f1 = J_gl / (J_gl + J_fa), logit f1 = ln J_gl - ln J_fa.
 RHO_GL_FA = 0.5
 """Correlation of ln J_gl with ln J_fa. Bad seeing brings a stronger free atmosphere: with the
-two nearly independent (0.07 in generator v2) the seeing is mostly the ground layer and r0 tells
-little about the free atmosphere beyond θ0. A modelling choice (the scan is in docs/generator.md);
-the two spreads are then fitted to ESO-258292's seeing-quartile ratios."""
+two nearly independent, the seeing is mostly the ground layer and r0 tells little about the
+free atmosphere beyond θ0. A modelling choice (the scan is in docs/generator.md); the two
+spreads are then fitted to ESO-258292's seeing-quartile ratios."""
 F1_MEDIAN = 0.31123
 """Median of the fraction below 1 km; fitted so that the bin-wise median profile has 40 % of its
 Σ J below 600 m (Osborn et al. 2018; tools/calibrate.py)."""
