@@ -50,7 +50,8 @@ def test_waiting_work_starts_when_room_is_freed() -> None:
 
 
 def test_work_larger_than_the_room_left_with_nothing_running_is_refused() -> None:
-    gate = MemoryGate(IDLE + 10 * MB, wait_s=3600, resident=lambda: IDLE)  # no wait: nothing to wait for
+    # no wait: nothing is running that could free room
+    gate = MemoryGate(IDLE + 10 * MB, wait_s=3600, resident=lambda: IDLE)
     with pytest.raises(Overloaded):
         with gate.reserve(100 * MB):
             pass
