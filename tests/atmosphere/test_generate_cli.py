@@ -172,6 +172,20 @@ def test_generate_bad_options_are_cli_errors() -> None:
     assert exc.value.code == 2
 
 
+def test_generate_refuses_a_file_for_many_nights_before_generating(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    def never(**_: object) -> None:
+        raise AssertionError("generated before the output path was checked")
+
+    monkeypatch.setattr(cli.generator, "paranal_sample", never)
+    with pytest.raises(CLIError, match="--out: 800 nights need a directory"):
+        run(["generate", "--nights", "800", "--format", "scidar", "--out",
+             str(tmp_path / "arch.txt")])
+    with pytest.raises(CLIError, match="--out: 40 profiles need a directory"):
+        run(["generate", "--nights", "2", "--profiles", "40", "--out", str(tmp_path / "p.ini")])
+    assert not any(tmp_path.iterdir())
+
+
 def test_import_prints_report_and_converts(tmp_path: Path,
                                            capsys: pytest.CaptureFixture[str]) -> None:
     src = tmp_path / "in.csv"

@@ -17,6 +17,7 @@ from tomoscope.atmosphere.generator import generate_paranal
 from tomoscope.atmosphere.io import (
     ImportReport,
     ProfileFormatError,
+    ReadLimits,
     atomic_open,
     csv_wide_text,
     detect_format,
@@ -214,6 +215,63 @@ def test_scidar_nan_winds_and_bins(tmp_path: Path) -> None:
     assert ps.wind_speed_m_s is not None and np.isnan(ps.wind_speed_m_s[1]).all()
     par = ps.parameters()
     assert par["tau0_ms"].isna().all()  # one profile without winds: τ0 unknown, not invented
+
+
+def test_scidar_vectorised_reader_equals_the_per_row_reader(tmp_path: Path) -> None:
+    """The reader that parses a night at once gives what the row-by-row reader gives, on the
+    spellings the row-by-row reader accepts (commas, tabs, runs of spaces, NA words, a header,
+    comments, CRLF, times with offsets), and declines a row it would read otherwise."""
+    from tomoscope.atmosphere.formats import scidar
+    from tomoscope.atmosphere.formats.text import _read_text
+
+    lead = "2018-01-02T01:00:00+02:00 0.15 0.66 0.004 1.8 nan"
+    lines = ["time r0 seeing tau0 theta0 s", "# comment",
+             f"{lead} 0 1e-13 5 NaN 250.0 1.5e-14 NA 90",
+             f"{lead.replace('01:00', '01:02')},0,2E-13,\t+5,-nan   250, 0.0, null, Infinity",
+             "", f"  {lead.replace('01:00', '01:04')} 0 3e-13 n/a 1 250 .5e-14 5. None"]
+    p = tmp_path / "night.txt"
+    p.write_bytes(("\r\n".join(lines) + "\r\n").encode())
+    rows = scidar._profile_lines(_read_text(p))
+    limits = ReadLimits()
+    fast, slow = scidar._read_scidar_vectorised(p, rows, limits), scidar._read_scidar_rows(
+        p, rows, limits)
+    assert fast is not None
+    for name in ("heights_m", "cn2dh", "wind_speed_m_s", "rows"):
+        assert np.array_equal(getattr(fast, name), getattr(slow, name), equal_nan=True), name
+    assert fast.meta.equals(slow.meta) and fast.columns == slow.columns
+    assert fast.meta["night"].tolist() == ["2018-01-01"] * 3  # 23:00 UTC, from the time
+    # a short row, an underscore number (Python reads it, pandas does not), a non-ASCII space:
+    # left to the per-row reader
+    for bad in (rows[0][1].rsplit(" ", 1)[0], rows[0][1].replace("0.15", "0_15"),
+                rows[0][1].replace(" 0.66", "\u00a00.66")):
+        assert scidar._read_scidar_vectorised(p, [rows[0], (9, bad)], limits) is None
+
+
+def test_scidar_folder_read_by_processes_equals_the_read_here(
+        sample: ProfileSet, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from tomoscope.atmosphere.formats import scidar
+
+    folder = tmp_path / "nights"
+    folder.mkdir()
+    write_profiles(sample, folder, "scidar")
+    here, report_here = read_profiles(folder)
+    monkeypatch.setattr(scidar, "POOL_MIN_BYTES", 0)
+    assert scidar.read_workers(sorted(folder.iterdir())) == min(
+        len(os.sched_getaffinity(0)), 3)
+    pooled, report_pooled = read_profiles(folder)
+    _same_profiles(pooled, here, ("id", "time", "night", "source"))
+    assert report_pooled.to_dict() == report_here.to_dict()
+    # the first broken night in the order of the files is the one named, as read in order
+    nights = sorted(folder.iterdir())
+    for k in (1, 2):
+        text = nights[k].read_text().splitlines()
+        fields = text[k].split(" ")
+        text[k] = " ".join([fields[0], "bad", *fields[2:]])
+        nights[k].write_text("\n".join(text) + "\n")
+    with pytest.raises(ProfileFormatError, match="not a number: 'bad'") as info:
+        read_profiles(folder)
+    err = info.value
+    assert (err.file, err.row, err.column) == (str(nights[1]), 2, "2 (r0)")
 
 
 # --- broken files ----------------------------------------------------------------------------

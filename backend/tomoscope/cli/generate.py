@@ -110,6 +110,28 @@ def _write(profiles: Any, out: str | None, fmt: str | None) -> None:
           file=sys.stderr)
 
 
+def _check_out_kind(args: argparse.Namespace) -> None:
+    """Refuse, before anything is generated, an ``--out`` file where the format writes one
+    file per night (Stereo-SCIDAR) or per profile (TipTop ini) and there are several."""
+    from tomoscope.atmosphere.formats.readwrite import _default_write_format
+
+    out = str(args.out)
+    if out.endswith(("/", os.sep)) or Path(out).is_dir():
+        return
+    fmt = {"csv": "csv-wide", "fits": "tomoscope", "ini": "tiptop-ini"}.get(
+        args.format, args.format) if args.format else _default_write_format(Path(out))
+    if fmt == "scidar" and args.nights > 1 and (args.profiles is None or args.profiles > 1):
+        raise CLIError(f"--out: {args.nights} nights need a directory (one Stereo-SCIDAR file "
+                       f"per night), got the file {out}")
+    if fmt == "tiptop-ini":
+        n = (args.profiles if args.profiles is not None
+             else args.nights * args.profiles_per_night if args.profiles_per_night is not None
+             else generator.DEFAULT_N_PROFILES)
+        if n > 1:
+            raise CLIError(f"--out: {n} profiles need a directory (one TipTop ini file per "
+                           f"profile), got the file {out}")
+
+
 def _sample(args: argparse.Namespace) -> tuple[Any, Any, str]:
     """(profiles, thin layers or None, description line) of the chosen model."""
     kwargs = {"n_nights": args.nights, "profiles_per_night": args.profiles_per_night,
@@ -162,6 +184,7 @@ def _generate(args: argparse.Namespace) -> int:
         return print_calibration()
     if args.out is not None:
         check_out(args.out, {}, folder_ok=True)
+        _check_out_kind(args)
     profiles, layers, note = _sample(args)
     if args.report:
         from tomoscope.atmosphere import calibration

@@ -120,6 +120,16 @@ class ProfileFormatError(ValueError):
             where.append(f"keyword {keyword}")
         super().__init__(f"{', '.join(where)}: {message}")
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        # rebuilt from its parts when it crosses to another process (a folder read by a pool)
+        return (_rebuild_format_error,
+                (self.reason, self.file, self.row, self.column, self.hdu, self.keyword))
+
+
+def _rebuild_format_error(reason: str, file: str, row: int | None, column: str | None,
+                          hdu: int | None, keyword: str | None) -> ProfileFormatError:
+    return ProfileFormatError(reason, file, row, column, hdu=hdu, keyword=keyword)
+
 
 @dataclass
 class ImportReport:

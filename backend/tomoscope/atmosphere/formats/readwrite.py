@@ -143,7 +143,8 @@ def write_profiles(
     FITS extensions -> tomoscope's own file, ``.json`` -> JSON, ``.ini`` -> TipTop ini,
     otherwise Stereo-SCIDAR text). For ``scidar`` a set with several nights needs ``path`` to be
     a folder (one file ``<night>.txt`` per night), for ``tiptop-ini`` a set of several profiles
-    (one file ``<id>.ini`` per profile).
+    (one file ``<id>.ini`` per profile); a path ending in a separator is such a folder, created
+    if missing.
     """
     p = Path(path)
     if format is None:
@@ -153,6 +154,8 @@ def write_profiles(
         fmt = {"csv": "csv-wide", "fits": "tomoscope", "ini": "tiptop-ini"}.get(fmt, fmt)
         if fmt not in FORMATS:
             raise ValueError(f"format: unknown {format!r}; known: {', '.join(FORMATS)}")
+    if fmt in ("scidar", "tiptop-ini") and str(path).endswith(("/", os.sep)):
+        p.mkdir(parents=True, exist_ok=True)  # Path drops the trailing separator that says so
     if fmt == "scidar":
         return _write_scidar(profiles, p)
     if fmt == "tiptop-ini":

@@ -3,8 +3,13 @@
 from __future__ import annotations
 
 import io
+import itertools
+import multiprocessing
 import os
 import re
+import threading
+from collections import deque
+from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +27,14 @@ from tomoscope.atmosphere.formats.common import (
     _Raw,
     atomic_open,
 )
-from tomoscope.atmosphere.formats.text import _night_of, _parse_time, _read_text, _to_float
+from tomoscope.atmosphere.formats.text import (
+    _looks_like_time,
+    _night_of,
+    _parse_time,
+    _parse_times,
+    _read_text,
+    _to_float,
+)
 from tomoscope.atmosphere.profileset import ProfileSet
 
 
@@ -39,12 +51,111 @@ _NIGHT_IN_NAME = re.compile(r"(\d{4})-?(\d{2})-?(\d{2})")
 
 def _read_scidar(path: Path, limits: ReadLimits = DEFAULT_READ_LIMITS) -> _Raw:
     text = _read_text(path, limits.max_bytes)
+    lines = _profile_lines(text)
+    if not lines:
+        raise ProfileFormatError("no profile rows", path)
+    raw = _read_scidar_vectorised(path, lines, limits)
+    return raw if raw is not None else _read_scidar_rows(path, lines, limits)
+
+
+def _profile_lines(text: str) -> list[tuple[int, str]]:
+    """(1-based line number, line) of the rows holding profiles: comments (#), blank lines and
+    a header line naming the columns left out."""
     lines = [(n + 1, ln) for n, ln in enumerate(text.splitlines())
              if ln.strip() and not ln.lstrip().startswith("#")]
     if lines and lines[0][1].strip().lower().startswith("time"):
-        lines = lines[1:]  # a header line naming the columns
-    if not lines:
-        raise ProfileFormatError("no profile rows", path)
+        lines = lines[1:]
+    return lines
+
+
+def _spellings(*words: str) -> list[str]:
+    """Every upper/lower-case spelling of ``words``."""
+    out: list[str] = []
+    for w in words:
+        out += ["".join(c) for c in itertools.product(*({ch.lower(), ch.upper()} for ch in w))]
+    return out
+
+
+_NAN_WORDS = [s + w for w in _spellings("nan") for s in ("", "+", "-")] + _spellings(
+    "na", "n/a", "null", "none")
+"""What the per-row reader reads as NaN (Python's float and the NA words), for pandas."""
+
+_ONE_PER_LINE = bytes.maketrans(b" \t", b"\n\n")
+
+
+def _read_scidar_vectorised(path: Path, lines: list[tuple[int, str]],
+                            limits: ReadLimits) -> _Raw | None:
+    """The rows parsed at once by pandas' C reader, or None when anything is off (a bound
+    passed, a field count, a value, an altitude or a time that the per-row reader would
+    refuse or read otherwise): :func:`_read_scidar_rows` then reads the file and names the row
+    and the field. The bounds are checked from the count of rows and the fields of the first
+    row before any array is made."""
+    n_lead, n_bin = len(SCIDAR_LEADING), len(SCIDAR_PER_BIN)
+    rows = [ln.replace(",", " ").strip() for _, ln in lines]
+    n_fields = len(rows[0].split())
+    n_rows = len(rows)
+    if (n_fields <= n_lead or (n_fields - n_lead) % n_bin
+            or n_fields > n_lead + n_bin * limits.max_layers or n_rows > limits.max_profiles
+            or n_rows * ((n_fields - n_lead) // n_bin) > limits.max_values):
+        return None
+    split = [r.split(None, 1) for r in rows]
+    if any(len(t) != 2 for t in split):
+        return None
+    body = "\n".join(t[1] for t in split)
+    if not body.isascii():
+        return None
+    data = body.encode("ascii")
+    byte = np.frombuffer(data, dtype=np.uint8)
+    newline = byte == 10
+    gap = newline | (byte == 32) | (byte == 9)
+    if ((byte < 32) & ~gap).any() or (byte == 127).any():
+        return None  # a control character: the per-row reader splits on more white space
+    # every row must hold as many fields as the first: a short one would shift the others
+    starts = ~gap
+    starts[1:] &= gap[:-1]
+    ends = np.searchsorted(np.flatnonzero(starts), np.flatnonzero(newline))
+    per_row = np.diff(ends, prepend=0, append=int(starts.sum()))
+    if per_row.size != n_rows or (per_row != n_fields - 1).any():
+        return None
+    try:
+        # one value a line (blank lines, from runs of white space, skipped): one column for
+        # pandas to parse, not one per field
+        numbers = pd.read_csv(io.BytesIO(data.translate(_ONE_PER_LINE)), header=None,
+                              names=["v"], dtype=np.float64, keep_default_na=False,
+                              na_values=_NAN_WORDS, engine="c").to_numpy()
+    except (ValueError, pd.errors.ParserError):
+        return None  # a field that is not a number (or not as Python reads numbers)
+    if numbers.size != n_rows * (n_fields - 1):
+        return None
+    numbers = numbers.reshape(n_rows, n_fields - 1)
+    vals = numbers[:, n_lead - 1:].reshape(n_rows, -1, n_bin)
+    heights = vals[0, :, 0].copy()
+    if not np.isclose(vals[:, :, 0], heights, rtol=0, atol=1e-6).all():
+        return None
+    line_nums = np.fromiter((n for n, _ in lines), dtype=np.int64, count=n_rows)
+    times = [t[0] for t in split]
+    if not all(_looks_like_time(t) for t in times):
+        return None
+    try:
+        times = _parse_times(times, path, line_nums, _scidar_column(0))
+    except ProfileFormatError:
+        return None
+    m = _NIGHT_IN_NAME.search(path.stem)
+    if m:
+        nights = [f"{m[1]}-{m[2]}-{m[3]}"] * n_rows
+    else:
+        t = pd.to_datetime(pd.Series(times).str.rstrip("Z")) - pd.Timedelta(hours=16)
+        nights = [str(v) for v in t.dt.strftime("%Y-%m-%d")]
+    meta = pd.DataFrame({"id": [f"{night}-{k + 1:04d}" for k, night in enumerate(nights)],
+                         "time": times, "night": nights, "source": [path.name] * n_rows})
+    columns = [_scidar_column(n_lead + b * n_bin + 1) for b in range(heights.size)]
+    return _Raw(heights, np.ascontiguousarray(vals[:, :, 1]), meta, line_nums, columns,
+                np.ascontiguousarray(vals[:, :, 2]))
+
+
+def _read_scidar_rows(path: Path, lines: list[tuple[int, str]], limits: ReadLimits) -> _Raw:
+    """The rows one by one, each checked as it comes: the reader that names the row and the
+    field where a file is wrong."""
     m = _NIGHT_IN_NAME.search(path.stem)
     night_from_name = f"{m[1]}-{m[2]}-{m[3]}" if m else ""
     n_lead, n_bin = len(SCIDAR_LEADING), len(SCIDAR_PER_BIN)
@@ -101,6 +212,44 @@ def _read_scidar(path: Path, limits: ReadLimits = DEFAULT_READ_LIMITS) -> _Raw:
                 np.asarray(line_nums, dtype=np.int64), columns, np.vstack(w_rows))
 
 
+_Night = tuple[int, int, "tuple[ProfileSet, ImportReport] | ProfileFormatError"]
+
+
+def _read_night(f: Path, limits: ReadLimits, max_nan_fraction: float) -> _Night:
+    """(rows read, altitude bins, the night's profiles and report or the policy's error): the
+    error is raised by the caller after the running total is checked against the limits."""
+    raw = _read_scidar(f, limits)
+    try:
+        return (raw.cn2dh.shape[0], raw.heights_m.size,
+                _apply_policy(raw, f, "scidar", max_nan_fraction))
+    except ProfileFormatError as exc:
+        return raw.cn2dh.shape[0], raw.heights_m.size, exc
+
+
+POOL_MIN_BYTES = 32 * 2**20
+"""A folder of at least this many bytes of nights is read by a pool of processes; a smaller one
+in this process (starting a process costs more than it would save)."""
+
+
+def read_workers(files: list[Path]) -> int:
+    """Processes that read the nights of a folder: one per core this process may run on, no
+    more than there are files; 0 (read here) for a folder under :data:`POOL_MIN_BYTES`."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    if cores < 2 or len(files) < 2 or sum(f.stat().st_size for f in files) < POOL_MIN_BYTES:
+        return 0
+    return min(cores, len(files))
+
+
+def _start_method() -> str:
+    """``fork`` from a process running one thread (the command line: nothing is imported
+    again), else ``spawn`` (forking a process that runs threads, a web server, can deadlock the
+    child)."""
+    return "fork" if threading.active_count() == 1 else "spawn"
+
+
 def _read_scidar_dir(path: Path, max_nan_fraction: float,
                      limits: ReadLimits = DEFAULT_READ_LIMITS) -> tuple[ProfileSet, ImportReport]:
     files = sorted(f for f in path.iterdir()
@@ -110,15 +259,39 @@ def _read_scidar_dir(path: Path, max_nan_fraction: float,
     report = ImportReport(file=str(path), format="scidar")
     sets: list[ProfileSet] = []
     n_read = 0
-    for f in files:
-        raw = _read_scidar(f, limits)
-        n_read += raw.cn2dh.shape[0]
-        limits.check_profiles(n_read, raw.heights_m.size, f)
-        ps, rep = _apply_policy(raw, f, "scidar", max_nan_fraction)
-        if sets and not np.array_equal(ps.heights_m, sets[0].heights_m):
-            raise ProfileFormatError(f"altitude grid differs from that of {files[0].name}", f)
-        sets.append(ps)
-        report.merge(rep)
+    workers = read_workers(files)
+    # the nights are parsed by processes (the parser holds Python's lock: threads would take
+    # turns) a few files ahead of the one taken in order: the running total is checked
+    # against the limits file by file, as a sequential read does, and the first error in the
+    # order of the files is the one raised
+    pool = (ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context(_start_method()))
+            if workers else None)
+    ahead: deque[Future[_Night]] = deque()
+    queue = iter(files)
+    try:
+        for f in files:
+            if pool is None:
+                n_rows, n_layers, night = _read_night(f, limits, max_nan_fraction)
+            else:
+                while len(ahead) < 2 * workers:
+                    nxt = next(queue, None)
+                    if nxt is None:
+                        break
+                    ahead.append(pool.submit(_read_night, nxt, limits, max_nan_fraction))
+                n_rows, n_layers, night = ahead.popleft().result()
+            n_read += n_rows
+            limits.check_profiles(n_read, n_layers, f)
+            if isinstance(night, ProfileFormatError):
+                raise night
+            ps, rep = night
+            if sets and not np.array_equal(ps.heights_m, sets[0].heights_m):
+                raise ProfileFormatError(f"altitude grid differs from that of {files[0].name}",
+                                         f)
+            sets.append(ps)
+            report.merge(rep)
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
     winds = [s.wind_speed_m_s for s in sets]
     wind = (None if any(w is None for w in winds)
             else np.vstack([w for w in winds if w is not None]))
