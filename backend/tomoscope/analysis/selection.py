@@ -146,3 +146,53 @@ def select_profiles(
                              None if ids is None else [str(ids[i]) for i in best],
                              d[best], pct, val))
     return out
+
+
+TRACK_DIAMETERS_ARCMIN = tuple(float(x) for x in np.round(np.linspace(0.5, 6.0, 12), 3))
+"""Default diameters of a percentile track computed with the engine: 0.5′ to 6′ in 12 steps
+(the dashboard's what-if track's)."""
+
+
+@dataclass
+class PercentileTrack:
+    """How a profile's error percentile within the database moves with the asterism diameter.
+
+    ``percentile`` (n, D) of each of ``n`` profiles at each of ``diameters_arcmin`` (D,);
+    ``low`` and ``high`` (n,) its smallest and largest over them: a profile whose range is
+    narrow stays representative over the range, one whose range is wide does not.
+    """
+
+    diameters_arcmin: list[float]
+    percentile: NDArray[np.float64]
+    error_nm: NDArray[np.float64]
+
+    @property
+    def low(self) -> NDArray[np.float64]:
+        return np.asarray(self.percentile.min(axis=1))
+
+    @property
+    def high(self) -> NDArray[np.float64]:
+        return np.asarray(self.percentile.max(axis=1))
+
+    def row(self, k: int) -> dict[str, Any]:
+        """The track of the k-th profile, JSON-ready."""
+        return to_json({"diameters_arcmin": self.diameters_arcmin,
+                        "percentile": self.percentile[k], "error_nm": self.error_nm[k],
+                        "low": float(self.low[k]), "high": float(self.high[k])})
+
+
+def percentile_track(errors_nm: ArrayLike, diameters_arcmin: ArrayLike,
+                     rows: ArrayLike) -> PercentileTrack:
+    """The percentile tracks of profiles ``rows`` from the errors (P, D) of every profile of
+    the database at ``diameters_arcmin`` (D,): the percentile of each is its rank within its
+    column, as :func:`select_profiles` ranks the error (ties count half)."""
+    e = np.asarray(errors_nm, dtype=float)
+    if e.ndim == 1:
+        e = e[:, None]
+    d = [float(v) for v in np.atleast_1d(np.asarray(diameters_arcmin, float))]
+    if e.ndim != 2 or e.shape[1] != len(d) or e.shape[0] == 0:
+        raise ValueError(f"errors_nm: shape {e.shape} does not fit {len(d)} diameters")
+    r = np.asarray(rows, dtype=np.int64).ravel()
+    if r.size and (r.min() < 0 or r.max() >= e.shape[0]):
+        raise ValueError(f"rows: outside the {e.shape[0]} profiles")
+    return PercentileTrack(d, percentile_ranks(e, axis=0)[r], e[r])

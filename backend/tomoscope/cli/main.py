@@ -26,6 +26,7 @@ SUBCOMMAND_MODULES = [
     "tomoscope.cli.export",
     "tomoscope.cli.table",
     "tomoscope.cli.report",
+    "tomoscope.cli.select",
     "tomoscope.cli.warmup",
     "tomoscope.cli.tiptop",
 ]
@@ -40,6 +41,7 @@ COMMANDS = {
     "export": "tomoscope.cli.export",
     "table": "tomoscope.cli.table",
     "report": "tomoscope.cli.report",
+    "select": "tomoscope.cli.select",
     "warm-up": "tomoscope.cli.warmup",
     "tiptop": "tomoscope.cli.tiptop",
 }
@@ -53,6 +55,7 @@ SUMMARIES = {
     "export": "write an error database's table or profiles as CSV on stdout",
     "table": "print the comparison table (database quartiles and comparison sets)",
     "report": "write a self-contained HTML report of all analyses",
+    "select": "the representative single profiles and their percentile tracks",
     "warm-up": "compile the engine's kernels into numba's on-disk cache (run once after install)",
     "tiptop": "TipTop's full error budget, Strehl and PSF of a profile (the 'tiptop' extra)",
 }
