@@ -803,7 +803,7 @@ function renderPicker() {
         const info = document.createElement("span");
         const p = sel.percentiles;
         info.textContent = ` error ${p.error[i].toFixed(0)} %, r0 ${p.r0[i].toFixed(0)} %, θ0 ${p.theta0[i].toFixed(0)} % (off by ${sel.distance[i].toFixed(1)})`;
-        li.append(btn, info);
+        li.append(btn, info, pickStability(b, id, p.error[i]));
         return li;
       }));
       list.dataset.asterism = String(b.table.asterisms[k]);
@@ -812,6 +812,22 @@ function renderPicker() {
       if (seq === pickSeq) showError("representative profile", err);
     }
   }, 120);
+}
+
+/** How the profile's error percentile moves over the database's asterisms (as `tomoscope select`
+ * gives it): its percentile at the picked asterism, then its lowest and highest over all. */
+function pickStability(b, id, pct) {
+  const span = document.createElement("span");
+  span.className = "pick-stability";
+  const row = b.table.index.get(id);
+  const ast = b.table.asterisms;
+  if (row === undefined || ast.length < 2) return span;
+  const track = b.pct.map((col) => col[row]);
+  span.dataset.low = String(Math.min(...track));
+  span.dataset.high = String(Math.max(...track));
+  span.textContent = ` · p${pct.toFixed(0)} → p${Math.min(...track).toFixed(0)}..p${Math.max(...track).toFixed(0)} over ${fmt(Math.min(...ast))}-${fmt(Math.max(...ast))}′`;
+  span.title = ast.map((a, k) => `${fmt(a)}′: p${track[k].toFixed(1)}`).join(", ");
+  return span;
 }
 
 // -- the system shown (the what-if sliders of whatif.js ask for another through requestSystem) --

@@ -197,6 +197,14 @@ def test_percentile_picker_returns_the_best_single_profile(page, table) -> None:
     # a tie at the top may be broken either way
     assert got == table["ids"][order[0]] or math.isclose(
         d[table["ids"].index(got)], d[order[0]], rel_tol=1e-9)
+    # beside it, how its error percentile moves over the database's asterisms
+    row = table["ids"].index(got)
+    track = [stats.percentileofscore(np.array(col), col[row], kind="mean")
+             for col in table["total_nm"].values()]
+    span = first.locator(".pick-stability")
+    assert math.isclose(float(span.get_attribute("data-low")), min(track), abs_tol=1e-9)
+    assert math.isclose(float(span.get_attribute("data-high")), max(track), abs_tol=1e-9)
+    assert f"p{min(track):.0f}..p{max(track):.0f} over" in span.inner_text()
     page.locator("#pick-best").click()
     assert wait_selected(page, got) == got
     assert hash_profile(page) == got
