@@ -12,7 +12,7 @@ from astropy.io import fits
 
 from tomoscope.atmosphere.formats.common import ProfileFormatError, _Raw
 from tomoscope.atmosphere.formats.fits_safety import open_fits
-from tomoscope.atmosphere.formats.text import _night_of, _parse_time
+from tomoscope.atmosphere.formats.text import _night_of, _nights_of, _parse_time, _parse_times
 from tomoscope.atmosphere.profileset import ProfileSet
 
 
@@ -112,11 +112,14 @@ def _read_profile_table(path: Path, table: Any, index: int, cname: str, hname: s
     idname = _find(names, "id")
     ids = _str_column(table.data, idname, n) if idname else [f"{k + 1:05d}" for k in range(n)]
     tname = _find(names, "time")
-    times = [_parse_time(t, path, k + 1, tname or "TIME")
-             for k, t in enumerate(_str_column(table.data, tname, n))]
+    # the times and nights of every row at once; row by row only to name a bad time
+    times = _parse_times(_str_column(table.data, tname, n), path, np.arange(1, n + 1),
+                         tname or "TIME")
     nname = _find(names, "night")
-    nights = [v or _night_of(t) for v, t in zip(_str_column(table.data, nname, n), times,
-                                                 strict=True)]
+    given = _str_column(table.data, nname, n)
+    derived = _nights_of([t for v, t in zip(given, times, strict=True) if not v])
+    fill = iter(derived)
+    nights = [v or next(fill) for v in given]
     sname = _find(names, "source")
     sources = [v or path.name for v in _str_column(table.data, sname, n)]
     wname = _find(names, "wind_speed_m_s", "wind_speed")

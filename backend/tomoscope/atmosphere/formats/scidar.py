@@ -30,6 +30,7 @@ from tomoscope.atmosphere.formats.common import (
 from tomoscope.atmosphere.formats.text import (
     _looks_like_time,
     _night_of,
+    _nights_of,
     _parse_time,
     _parse_times,
     _read_text,
@@ -144,8 +145,7 @@ def _read_scidar_vectorised(path: Path, lines: list[tuple[int, str]],
     if m:
         nights = [f"{m[1]}-{m[2]}-{m[3]}"] * n_rows
     else:
-        t = pd.to_datetime(pd.Series(times).str.rstrip("Z")) - pd.Timedelta(hours=16)
-        nights = [str(v) for v in t.dt.strftime("%Y-%m-%d")]
+        nights = _nights_of(times)
     meta = pd.DataFrame({"id": [f"{night}-{k + 1:04d}" for k, night in enumerate(nights)],
                          "time": times, "night": nights, "source": [path.name] * n_rows})
     columns = [_scidar_column(n_lead + b * n_bin + 1) for b in range(heights.size)]

@@ -53,6 +53,15 @@ def _night_of(time_iso: str) -> str:
     return t.strftime("%Y-%m-%d")
 
 
+def _nights_of(times: list[str]) -> list[str]:
+    """:func:`_night_of` of many canonical times at once ("" stays "")."""
+    if not times:
+        return []
+    t = pd.to_datetime(pd.Series(times).str.rstrip("Z").replace("", None), format="ISO8601")
+    night = (t - pd.Timedelta(hours=16)).dt.strftime("%Y-%m-%d")
+    return ["" if pd.isna(v) else str(v) for v in night]
+
+
 def _to_float(s: str, path: Path, row: int, column: str) -> float:
     t = s.strip()
     try:
