@@ -247,6 +247,21 @@ def test_scidar_vectorised_reader_equals_the_per_row_reader(tmp_path: Path) -> N
         assert scidar._read_scidar_vectorised(p, [rows[0], (9, bad)], limits) is None
 
 
+def test_wide_csv_cells_read_at_once_as_row_by_row(tmp_path: Path) -> None:
+    """The cells of a wide CSV are parsed in blocks; what the block parser does not read as
+    Python does (spaces, NA words in any case, a quoted cell) reads as row by row, and the
+    first error is still the first in the file."""
+    p = tmp_path / "w.csv"
+    p.write_text('id,0,250,500\na, 1e-13 ,NA,nan\nb,"2e-13",None,0x\nc,1,2\n')
+    with pytest.raises(ProfileFormatError, match="not a number: '0x'") as info:
+        read_profiles(p)
+    assert (info.value.row, info.value.column) == (3, "500")
+    p.write_text('id,0,250,500\na, 1e-13 ,NA,nan\nb,"2e-13",None,Null\nc,1e-13,,2E-14\n')
+    ps, report = read_profiles(p, max_nan_fraction=1.0)
+    assert np.array_equal(ps.cn2dh, [[1e-13, 0, 0], [2e-13, 0, 0], [1e-13, 0, 2e-14]])
+    assert report.n_nan_bins_zeroed == 5
+
+
 def test_scidar_folder_read_by_processes_equals_the_read_here(
         sample: ProfileSet, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from tomoscope.atmosphere.formats import scidar

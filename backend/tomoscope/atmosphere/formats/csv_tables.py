@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import io
+import operator
 from pathlib import Path
 from typing import IO, Any
 
@@ -20,15 +21,20 @@ from tomoscope.atmosphere.formats.common import (
 from tomoscope.atmosphere.formats.text import (
     _csv_rows,
     _float_row,
+    _floats_at_once,
     _fmt_height,
     _header,
     _night_of,
+    _nights_of,
     _parse_time,
     _parse_times,
     _text_writer,
     _to_float,
 )
 from tomoscope.atmosphere.profileset import ProfileSet
+
+_BLOCK_VALUES = 1 << 18
+"""Values of a wide CSV converted to floats at once."""
 
 
 def _read_csv_wide(path: Path, limits: ReadLimits = DEFAULT_READ_LIMITS) -> _Raw:
@@ -72,25 +78,55 @@ def _read_csv_wide(path: Path, limits: ReadLimits = DEFAULT_READ_LIMITS) -> _Raw
     meta: dict[str, list[str]] = {"id": [], "time": [], "night": [], "source": []}
     lines: list[int] = []
     values: list[np.ndarray] = []
-    for line, fields in rows:
-        if len(fields) != n_cols:
-            raise ProfileFormatError(
-                f"has {len(fields)} fields, the header has {n_cols}", path, line,
-                header[min(len(fields), n_cols - 1)])
-        limits.check_profiles(len(lines) + 1, heights.size, path, line)
-        pid = fields[meta_cols["id"]].strip()
-        if not pid:
-            raise ProfileFormatError("empty profile id", path, line, "id")
-        meta["id"].append(pid)
-        for name in _META:
-            meta[name].append(fields[meta_cols[name]].strip() if name in meta_cols else "")
-        # each row to floats as it comes: 8 bytes a value are kept, not a string object
-        values.append(_float_row([fields[i] for i in alt_idx], path, line, columns))
-        lines.append(line)
+    cells: list[str] = []
+    pick = operator.itemgetter(*alt_idx)
+    n_alt = len(alt_idx)
+
+    def convert() -> None:
+        # a block of rows to floats at once (8 bytes a value are kept, not a string object);
+        # row by row only when a cell is not a number, to name it
+        n = len(cells) // n_alt
+        block = _floats_at_once(cells, n)
+        if block is None:
+            first = len(lines) - n
+            block = np.vstack([_float_row(cells[r * n_alt:(r + 1) * n_alt], path,
+                                          lines[first + r], columns) for r in range(n)])
+        values.append(block)
+        cells.clear()
+
+    try:
+        for line, fields in rows:
+            if len(fields) != n_cols:
+                raise ProfileFormatError(
+                    f"has {len(fields)} fields, the header has {n_cols}", path, line,
+                    header[min(len(fields), n_cols - 1)])
+            limits.check_profiles(len(lines) + 1, heights.size, path, line)
+            pid = fields[meta_cols["id"]].strip()
+            if not pid:
+                raise ProfileFormatError("empty profile id", path, line, "id")
+            meta["id"].append(pid)
+            for name in _META:
+                meta[name].append(fields[meta_cols[name]].strip() if name in meta_cols else "")
+            picked = pick(fields)
+            if n_alt == 1:
+                cells.append(picked)
+            else:
+                cells.extend(picked)
+            lines.append(line)
+            if len(cells) >= _BLOCK_VALUES:
+                convert()
+    except ProfileFormatError:
+        if cells:
+            convert()  # a bad number in an earlier row is the first error, as read row by row
+        raise
+    if cells:
+        convert()
     line_nums = np.asarray(lines, dtype=np.int64)
     j = np.vstack(values) if values else np.empty((0, len(alt_idx)))
     meta["time"] = _parse_times(meta["time"], path, line_nums, "time")
-    meta["night"] = [n or _night_of(t) for n, t in zip(meta["night"], meta["time"], strict=True)]
+    fill = iter(_nights_of([t for n, t in zip(meta["night"], meta["time"], strict=True)
+                            if not n]))
+    meta["night"] = [n or next(fill) for n in meta["night"]]
     meta["source"] = [s or path.name for s in meta["source"]]
     return _Raw(heights, j, pd.DataFrame(meta), line_nums, columns)
 

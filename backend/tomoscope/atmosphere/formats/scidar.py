@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-import itertools
 import multiprocessing
 import os
 import re
@@ -28,6 +27,7 @@ from tomoscope.atmosphere.formats.common import (
     atomic_open,
 )
 from tomoscope.atmosphere.formats.text import (
+    _NAN_WORDS,
     _looks_like_time,
     _night_of,
     _nights_of,
@@ -68,18 +68,6 @@ def _profile_lines(text: str) -> list[tuple[int, str]]:
         lines = lines[1:]
     return lines
 
-
-def _spellings(*words: str) -> list[str]:
-    """Every upper/lower-case spelling of ``words``."""
-    out: list[str] = []
-    for w in words:
-        out += ["".join(c) for c in itertools.product(*({ch.lower(), ch.upper()} for ch in w))]
-    return out
-
-
-_NAN_WORDS = [s + w for w in _spellings("nan") for s in ("", "+", "-")] + _spellings(
-    "na", "n/a", "null", "none")
-"""What the per-row reader reads as NaN (Python's float and the NA words), for pandas."""
 
 _ONE_PER_LINE = bytes.maketrans(b" \t", b"\n\n")
 

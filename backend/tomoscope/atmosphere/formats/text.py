@@ -5,6 +5,7 @@ from __future__ import annotations
 import codecs
 import csv
 import io
+import itertools
 import os
 import re
 import stat
@@ -70,6 +71,40 @@ def _to_float(s: str, path: Path, row: int, column: str) -> float:
         if t == "" or t.lower() in ("na", "n/a", "null", "none"):
             return float("nan")
         raise ProfileFormatError(f"not a number: {t[:40]!r}", path, row, column) from None
+
+
+def _spellings(*words: str) -> list[str]:
+    """Every upper/lower-case spelling of ``words``."""
+    out: list[str] = []
+    for w in words:
+        out += ["".join(c) for c in itertools.product(*({ch.lower(), ch.upper()} for ch in w))]
+    return out
+
+
+_NAN_WORDS = [s + w for w in _spellings("nan") for s in ("", "+", "-")] + _spellings(
+    "na", "n/a", "null", "none")
+"""What :func:`_to_float` reads as NaN (Python's float and the NA words), for pandas."""
+
+
+def _floats_at_once(cells: list[str], n_rows: int) -> NDArray[np.float64] | None:
+    """``cells`` (n_rows × columns, row after row) parsed by pandas' C reader, one value a
+    line; None when one of them is not read there as :func:`_to_float` reads it (a cell with a
+    line break or a word pandas does not know): the caller then parses row by row, which names
+    the cell."""
+    if not cells:
+        return np.empty((n_rows, 0))
+    text = "\n".join(cells)
+    if "\r" in text or not text.isascii():
+        return None
+    try:
+        v = pd.read_csv(io.BytesIO(text.encode("ascii")), header=None, names=["v"],
+                        dtype=np.float64, keep_default_na=False, na_values=["", *_NAN_WORDS],
+                        skip_blank_lines=False, quoting=csv.QUOTE_NONE, engine="c").to_numpy()
+    except (ValueError, pd.errors.ParserError):
+        return None
+    if v.size != len(cells):
+        return None
+    return v.reshape(n_rows, -1)
 
 
 def _float_row(cells: list[str], path: Path, line: int, columns: list[str]
