@@ -50,6 +50,16 @@ class Pairs:
         return to_json(self.__dict__)
 
 
+def _largest_first(d: NDArray[np.float64], head: int) -> NDArray[np.int64]:
+    """The first ``head`` (or more, with ties) indices of ``np.argsort(-d, kind="stable")``, in
+    that order, without sorting all of ``d``."""
+    if head >= d.size:
+        return np.argsort(-d, kind="stable")
+    cut = -np.partition(-d, head - 1)[head - 1]  # the head-th largest difference
+    idx = np.flatnonzero(d >= cut)
+    return idx[np.lexsort((idx, -d[idx]))]
+
+
 def similar_pairs(
     r0_m: ArrayLike,
     theta0_arcsec: ArrayLike,
@@ -94,21 +104,29 @@ def similar_pairs(
     if n_est // 2 > MAX_CANDIDATE_PAIRS:
         raise ValueError(f"r0_rtol: tolerances too loose ({n_est // 2} similar pairs); tighten "
                          "r0_rtol or theta0_rtol")
-    cand = tree.query_pairs(1.0, p=np.inf, output_type="ndarray").astype(np.int64)
+    cand = tree.query_pairs(1.0, p=np.inf, output_type="ndarray").astype(np.int64, copy=False)
     if cand.size == 0:
         cand = np.empty((0, 2), dtype=np.int64)
     d = np.abs(e[cand[:, 0]] - e[cand[:, 1]])
-    order = np.argsort(-d, kind="stable")
-    chosen: list[int] = []
-    used = np.zeros(p, dtype=bool)
-    for q in order:
-        a, b = cand[q]
-        if distinct and (used[a] or used[b]):
-            continue
-        chosen.append(int(q))
-        used[a] = used[b] = True
-        if len(chosen) >= n_pairs:
+    # the greedy choice goes through the pairs largest difference first (ties by candidate
+    # order) and stops after n_pairs: only the head of that order is sorted, a larger one if
+    # the greedy choice runs past it (10^5 profiles give millions of similar pairs)
+    head = min(d.size, max(1024, 64 * n_pairs))
+    while True:
+        order = _largest_first(d, head)
+        chosen: list[int] = []
+        used = np.zeros(p, dtype=bool)
+        for q in order:
+            a, b = cand[q]
+            if distinct and (used[a] or used[b]):
+                continue
+            chosen.append(int(q))
+            used[a] = used[b] = True
+            if len(chosen) >= n_pairs:
+                break
+        if len(chosen) >= n_pairs or order.size == d.size:
             break
+        head = min(d.size, 8 * head)
     sel = cand[np.asarray(chosen, dtype=np.int64)] if chosen else np.empty((0, 2), np.int64)
     hi_first = e[sel[:, 0]] >= e[sel[:, 1]]
     i = np.where(hi_first, sel[:, 0], sel[:, 1])
