@@ -187,3 +187,29 @@ def test_correlation_p_values_agree_with_scipy():
     assert c.pearson_p == pytest.approx(ref_p.pvalue, rel=1e-6)
     assert c.spearman_rho == pytest.approx(ref_s.statistic, rel=1e-10)
     assert c.spearman_p == pytest.approx(ref_s.pvalue, rel=1e-6)
+
+
+def test_pairs_greedy_choice_past_the_sorted_head_is_the_full_sort_one():
+    # 1500 profiles all similar (1.1 M pairs), one of them an outlier: its 1499 pairs lead the
+    # order, so the distinct choice runs past the first sorted block; rounded errors give ties
+    rng = np.random.default_rng(5)
+    p = 1500
+    r0 = 0.15 * (1 + 0.001 * rng.random(p))
+    th = 1.8 * (1 + 0.001 * rng.random(p))
+    e = np.round(rng.uniform(80, 90, p), 1)
+    e[0] = 1000.0
+    res = pr.similar_pairs(r0, th, e, 0.02, 0.02, n_pairs=8)
+    iu = np.triu_indices(p, 1)
+    d = np.abs(e[iu[0]] - e[iu[1]])
+    used, want = set(), []
+    for q in np.lexsort((np.arange(d.size), -d)):  # largest first, ties in row order
+        a, b = int(iu[0][q]), int(iu[1][q])
+        if a in used or b in used:
+            continue
+        used |= {a, b}
+        want.append(d[q])
+        if len(want) == 8:
+            break
+    assert res.n_similar == d.size
+    np.testing.assert_array_equal(res.delta_nm, want)
+    assert res.i[0] == 0 and np.unique(np.concatenate([res.i, res.j])).size == 16

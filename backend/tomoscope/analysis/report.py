@@ -120,7 +120,13 @@ class _Doc:
                "th{background:#f2f2f2}.fig{margin:0.8em 0}")
 
         def inline_json(obj: Any) -> str:
-            text = json.dumps(to_json(obj), allow_nan=False)
+            # the answers are mostly JSON-native already: the C encoder takes them as they are
+            # and hands only numpy values and dataclasses to to_json; a NaN anywhere (or a key
+            # that is not a string) makes the whole go through to_json, which turns it to null
+            try:
+                text = json.dumps(obj, allow_nan=False, default=to_json)
+            except (ValueError, TypeError):
+                text = json.dumps(to_json(obj), allow_nan=False)
             return text.replace("</", "<\\/")  # keep "</script>" out of the inline script
 
         boot = _BOOT % {"modules": json.dumps(list(MODULES))}
