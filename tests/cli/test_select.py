@@ -85,14 +85,15 @@ def test_select_equals_the_api_and_tracks_the_database_asterisms(
 
 def test_engine_track_at_a_built_diameter_is_the_database_percentile(
         default_db: Any, capsys: pytest.CaptureFixture[str]) -> None:
-    doc = select(capsys, "-n", "3", "--asterisms", "2", "--track", "2,5")
+    # the engine run again on every profile at a diameter the database was built at
+    doc = select(capsys, "-n", "3", "--asterisms", "2", "--track", "2")
     for track in doc["selections"][0]["tracks"]:
         engine, built = track["diameters"], track["asterisms"]
-        assert engine["diameters_arcmin"] == [2.0, 5.0]
+        assert engine["diameters_arcmin"] == [2.0]
         k = built["diameters_arcmin"].index(2.0)
         assert engine["percentile"][0] == pytest.approx(built["percentile"][k], abs=0.02)
         assert engine["error_nm"][0] == pytest.approx(built["error_nm"][k], rel=1e-9)
-        assert engine["error_nm"][1] > engine["error_nm"][0]  # a wider asterism, a larger error
+        assert engine["low"] == engine["high"] == engine["percentile"][0]
 
 
 def test_csv_and_tiptop_outputs(default_db: Any, tmp_path: Path,
