@@ -70,6 +70,7 @@ def _profile_lines(text: str) -> list[tuple[int, str]]:
 
 
 _ONE_PER_LINE = bytes.maketrans(b" \t", b"\n\n")
+_PRINTABLE = bytes(range(32, 127)) + b"\t\n"
 
 
 def _read_scidar_vectorised(path: Path, lines: list[tuple[int, str]],
@@ -94,16 +95,24 @@ def _read_scidar_vectorised(path: Path, lines: list[tuple[int, str]],
     if not body.isascii():
         return None
     data = body.encode("ascii")
-    byte = np.frombuffer(data, dtype=np.uint8)
-    newline = byte == 10
-    gap = newline | (byte == 32) | (byte == 9)
-    if ((byte < 32) & ~gap).any() or (byte == 127).any():
+    if data.translate(None, _PRINTABLE):
         return None  # a control character: the per-row reader splits on more white space
-    # every row must hold as many fields as the first: a short one would shift the others
-    starts = ~gap
-    starts[1:] &= gap[:-1]
-    ends = np.searchsorted(np.flatnonzero(starts), np.flatnonzero(newline))
-    per_row = np.diff(ends, prepend=0, append=int(starts.sum()))
+    # every row must hold as many fields as the first: a short one would shift the others.
+    # Without tabs, a row's spaces + 1 is at least its field count (more with runs of
+    # spaces), so every row at n_fields - 1 and pandas finding n_rows (n_fields - 1) values
+    # below mean every row holds exactly n_fields - 1; else the fields are counted
+    per_row = None
+    if b"\t" not in data:
+        per_row = np.fromiter((t[1].count(" ") + 1 for t in split), dtype=np.int64,
+                              count=n_rows)
+    if per_row is None or (per_row != n_fields - 1).any():
+        byte = np.frombuffer(data, dtype=np.uint8)
+        newline = byte == 10
+        gap = newline | (byte == 32) | (byte == 9)
+        starts = ~gap
+        starts[1:] &= gap[:-1]
+        ends = np.searchsorted(np.flatnonzero(starts), np.flatnonzero(newline))
+        per_row = np.diff(ends, prepend=0, append=int(starts.sum()))
     if per_row.size != n_rows or (per_row != n_fields - 1).any():
         return None
     try:
