@@ -26,7 +26,7 @@ class Served:
     def __init__(self, app: FastAPI) -> None:
         self.app = app
         self.port = free_port()
-        settings: Settings = app.state.settings
+        settings: Settings = app.state.tomoscope.settings
         bind = settings.model_copy(update={"host": "127.0.0.1", "port": self.port})
         self.server = uvicorn.Server(server_config(app, bind, "warning"))
         self.thread = threading.Thread(target=self.server.run, daemon=True)

@@ -47,7 +47,7 @@ def test_the_what_if_sliders_whole_range_is_answered(server: Served) -> None:
              {"asterism_arcmin": 2, "system": {"n_lgs": 10, "zenith_deg": 45}},
              {"asterism_arcmin": 6, "system": {"n_lgs": 8, "zenith_deg": 60}},
              {"asterism_arcmin": 3, "system": {"n_lgs": 7, "lgs_altitude_m": 60e3}}]
-    ceiling = server.app.state.settings.memory_ceiling_bytes
+    ceiling = server.app.state.tomoscope.settings.memory_ceiling_bytes
     with server.client() as c:
         for body in grid:
             r = c.post(f"{API}/databases/default/whatif/sample", json=body)
@@ -124,7 +124,7 @@ def test_requests_whose_clients_gave_up_are_cancelled(server: Served,
         t.start()
     for t in threads:
         t.join()
-    pool = server.app.state.engine_pool
+    pool = server.app.state.tomoscope.engine_pool
     t0 = time.monotonic()
     while pool._inflight and time.monotonic() - t0 < 40:
         time.sleep(0.05)

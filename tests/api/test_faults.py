@@ -467,7 +467,7 @@ def test_a_full_engine_pool_answers_503_and_reads_still_answer(
     try:
         for t in held:  # one on the engine thread, one waiting: the pool's whole bound
             t.start()
-        pool = app.state.engine_pool
+        pool = app.state.tomoscope.engine_pool
         wait_until(lambda: pool._inflight == 2, 30, "two requests in the engine pool")
         with httpx.Client(base_url=url, timeout=60) as c:
             r = c.post(f"{API}/tomography", json=body)
@@ -598,7 +598,7 @@ def fill(disk: Path) -> Path:
 def test_a_full_disk_is_507_and_leaves_queue_store_and_registry_as_they_were(
         api_db_path: Path, small_disk: Path, fault_db: ErrorDatabase,
         monkeypatch: pytest.MonkeyPatch) -> None:
-    from tomoscope.api import services
+    from tomoscope.api import uploads as uploads_module
 
     settings = Settings(db_path=api_db_path, state_dir=small_disk / "state", job_queue_length=1)
     job = {"system": {"n_lgs": 4}, "asterisms_arcmin": [2.0]}
@@ -620,14 +620,14 @@ def test_a_full_disk_is_507_and_leaves_queue_store_and_registry_as_they_were(
         done = wait_job(c, r.json()["id"])
         assert done["status"] == "done", done
         # the disk fills between receiving an upload and storing its database
-        read = services.read_profile_file
+        read = uploads_module.read_profiles
 
         def read_then_fill(*args, **kwargs):  # type: ignore[no-untyped-def]
             out = read(*args, **kwargs)
             fill(small_disk)
             return out
 
-        monkeypatch.setattr(services, "read_profile_file", read_then_fill)
+        monkeypatch.setattr(uploads_module, "read_profiles", read_then_fill)
         r = upload(c, data)
         assert r.status_code == 507, r.text
         assert listed(c) == {"default", done["result_database"]}

@@ -14,11 +14,10 @@ import pytest
 from fastapi.testclient import TestClient
 
 from tomoscope.api.app import create_app
+from tomoscope.api.http import accepts_gzip, etag_matches
 from tomoscope.api.static import (
     HEAD_MARKER,
     PARTIAL_PLOTLY,
-    accepts_gzip,
-    etag_matches,
     first_paint_preloads,
     plotly_js,
     render_index,
@@ -90,7 +89,7 @@ def test_index_preloads_what_the_first_paint_fetches(session_client: TestClient)
         assert session_client.get(str(link["href"])).status_code == 200
     modules = {link["href"] for link in page.links if link.get("rel") == "modulepreload"}
     imported = set()
-    for js in Path(session_client.app.state.settings.frontend_dir, "js").glob("*.js"):
+    for js in Path(session_client.app.state.tomoscope.settings.frontend_dir, "js").glob("*.js"):
         imported |= {f"/js/{m}" for m in re.findall(r'from "\./([\w-]+\.js)"', js.read_text())}
     # the page's own module scripts (app.js, which the views import back) are fetched at once
     entry = {str(sc["src"]) for sc in page.scripts if sc.get("type") == "module"}
@@ -147,7 +146,7 @@ def test_comparisons_are_gzipped_and_revalidate(session_client: TestClient, api_
 def test_plotly_is_precompressed_and_immutable(session_client: TestClient) -> None:
     health = session_client.get(f"{API}/health").json()
     url = health["plotly_url"]
-    frontend = Path(session_client.app.state.settings.frontend_dir)
+    frontend = Path(session_client.app.state.tomoscope.settings.frontend_dir)
     wheel_file = frontend / PARTIAL_PLOTLY  # the partial bundle, served by default
     assert health["plotly_bundle"] == "partial" and url.endswith("-tomoscope.min.js")
     # the same plotly.js release as the wheel's full bundle
@@ -166,7 +165,7 @@ def test_plotly_is_precompressed_and_immutable(session_client: TestClient) -> No
 
 
 def test_other_answers_are_compressed_by_the_middleware(session_client: TestClient) -> None:
-    frontend = Path(session_client.app.state.settings.frontend_dir)
+    frontend = Path(session_client.app.state.tomoscope.settings.frontend_dir)
     with session_client.stream("GET", "/js/app.js", headers=GZIP) as r:
         raw = b"".join(r.iter_raw())
         assert r.headers["content-encoding"] == "gzip"
@@ -178,7 +177,7 @@ def test_other_answers_are_compressed_by_the_middleware(session_client: TestClie
 
 def test_first_paint_answers_are_built_before_the_first_request(settings) -> None:  # noqa: ANN001
     app = create_app(settings)
-    entry = app.state.registry.get("default")
+    entry = app.state.tomoscope.registry.get("default")
     assert "table" not in entry.cache
     with TestClient(app):
         # the lifespan start built them: no request has been made yet
@@ -203,9 +202,8 @@ def test_accept_encoding_and_if_none_match_parsing() -> None:
     assert not etag_matches(req(), tag)  # type: ignore[arg-type]
 
 
-def test_render_index_without_a_default_database() -> None:
-    app = SimpleNamespace(state=SimpleNamespace(registry=None))
-    assert first_paint_preloads(app, API) == [f"{API}/databases"]  # type: ignore[arg-type]
+def test_render_index_without_a_default_database(session_client) -> None:  # noqa: ANN001
+    assert first_paint_preloads(session_client.app, None) == [f"{API}/databases"]
     html = render_index(f"<head>{HEAD_MARKER}</head>", "/vendor/p&q.js", [f"{API}/databases"])
     page = parse(html)
     assert [s.get("src") for s in page.scripts] == ["/vendor/p&q.js"]

@@ -8,20 +8,29 @@ listens on a free loopback port: the checks depend on the app's settings, not on
 
 from __future__ import annotations
 
+import ast
+import inspect
 import json
+import textwrap
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
+from fastapi.routing import APIRoute
 from served import Served
 
-from tomoscope.api.app import SECURITY_HEADERS, TOKEN_OPERATIONS, create_app
+from tomoscope.api.app import api_routers, create_app
+from tomoscope.api.security import SECURITY_HEADERS, declared
 from tomoscope.api.settings import LOOPBACK_HOSTS, Settings
 from tomoscope.fourier import levels
 
 API = "/api/v1"
+TOKEN_OPERATIONS = frozenset(route.operation_id for router, deps in api_routers()
+                             for route in router.routes
+                             if isinstance(route, APIRoute) and declared(route, deps))
+"""The operations whose routes declare that they run the engine (the guard's one list)."""
 TOKEN = "s3cret-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 
@@ -99,6 +108,43 @@ def test_every_engine_operation_needs_the_token_off_loopback(public, api_db):
                 (op, r.status_code, r.text)
         # with the token the work was done (the engine asked its plan cache)
         assert levels.PLANS.hits + levels.PLANS.misses > before
+
+
+def _engine_calls(fn) -> set[str]:  # type: ignore[no-untyped-def]
+    """The calls of ``fn``'s body that run engine work: ``run_engine``, anything given the engine
+    pool (``pool.run``, a study's cache), a job's ``jobs.submit`` or ``jobs.cancel``."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(fn)))
+    found = set()
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.Call):
+            continue
+        f = node.func
+        name = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")
+        owner = getattr(f.value, "id", "") if isinstance(f, ast.Attribute) else ""
+        if name == "run_engine" or (owner, name) in (("pool", "run"), ("jobs", "submit"),
+                                                     ("jobs", "cancel")):
+            found.add(f"{owner}.{name}" if owner else name)
+        elif any(isinstance(arg, ast.Name) and arg.id == "pool" for arg in node.args):
+            found.add(f"{name}(pool)")
+    return found
+
+
+def test_every_route_that_runs_the_engine_declares_it():
+    """A route whose handler takes the engine pool or calls what runs engine work (or starts or
+    stops a job) declares ENGINE_WORK, so the guard asks it for the token; and every route that
+    declares it does one of those (the declaration is not a list kept by hand)."""
+    checked = 0
+    for router, deps in api_routers():
+        for route in router.routes:
+            if not isinstance(route, APIRoute):
+                continue
+            calls = _engine_calls(route.endpoint)
+            takes_pool = any(p.annotation == "EnginePoolDep"
+                             for p in inspect.signature(route.endpoint).parameters.values())
+            runs = bool(calls) or takes_pool
+            assert runs == (declared(route, deps) is not None), (route.operation_id, calls)
+            checked += runs
+    assert checked == len(TOKEN_OPERATIONS) > 10
 
 
 def test_the_schema_names_the_token_on_exactly_those_operations(public):

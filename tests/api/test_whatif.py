@@ -15,6 +15,7 @@ from served import wait_job
 
 from tomoscope.api import jobs as jobs_module
 from tomoscope.api.app import create_app
+from tomoscope.api.changed import Changed
 from tomoscope.api.routers.whatif import percentile_rank
 from tomoscope.database import build
 from tomoscope.fourier import engine, tomographic_error
@@ -64,7 +65,7 @@ def test_health_says_warm_once_the_kernels_are_compiled(settings_for, monkeypatc
 
 
 def test_changed_wakes_an_awaiting_task_from_another_thread():
-    changed = jobs_module.Changed()
+    changed = Changed()
 
     async def scenario() -> tuple[int, float, int]:
         seen = changed.version
@@ -116,7 +117,7 @@ def test_shutdown_stops_a_running_build_at_its_next_chunk_and_it_resumes(setting
         while c.get(f"{API}/jobs/{jid}").json()["progress"] == 0:
             assert time.monotonic() - t0 < 300
             time.sleep(0.02)
-        app_jobs = c.app.state.jobs  # type: ignore[attr-defined]
+        app_jobs = c.app.state.tomoscope.jobs  # type: ignore[attr-defined]
     # leaving the client ran the shutdown: the build stops at its next chunk
     counted.step.release()
     app_jobs._executor.shutdown(wait=True)

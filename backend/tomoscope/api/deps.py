@@ -1,34 +1,45 @@
-"""Dependency aliases shared by the routers (FastAPI full-stack template style)."""
+"""Dependency aliases shared by the routers (FastAPI full-stack template style): the parts of
+the application's state (:class:`tomoscope.api.state.AppState`) a route takes, typed."""
 
 from __future__ import annotations
 
-import hmac
 from typing import Annotated, Any
 
 from fastapi import Depends, HTTPException, Path, Request
 
-from tomoscope.api.jobs import EnginePool, JobManager
+from tomoscope.api.engine_pool import EnginePool
+from tomoscope.api.jobs import JobManager
 from tomoscope.api.registry import DatabaseEntry, DatabaseRegistry
+from tomoscope.api.security import ENGINE_WORK as ENGINE_WORK  # the route markers, with the deps
+from tomoscope.api.security import LARGE_ENGINE_WORK as LARGE_ENGINE_WORK
 from tomoscope.api.settings import Settings
+from tomoscope.api.state import AppState, state_of
 from tomoscope.database.model import asterism_index
 
 DB_ID_PATTERN = r"^[A-Za-z0-9_-]{1,64}$"
 
 
-def get_settings(request: Request) -> Settings:
-    return request.app.state.settings  # type: ignore[no-any-return]
+def get_state(request: Request) -> AppState:
+    return state_of(request.app)
 
 
-def get_registry(request: Request) -> DatabaseRegistry:
-    return request.app.state.registry  # type: ignore[no-any-return]
+StateDep = Annotated[AppState, Depends(get_state)]
 
 
-def get_jobs(request: Request) -> JobManager:
-    return request.app.state.jobs  # type: ignore[no-any-return]
+def get_settings(state: StateDep) -> Settings:
+    return state.settings
 
 
-def get_engine_pool(request: Request) -> EnginePool:
-    return request.app.state.engine_pool  # type: ignore[no-any-return]
+def get_registry(state: StateDep) -> DatabaseRegistry:
+    return state.registry
+
+
+def get_jobs(state: StateDep) -> JobManager:
+    return state.jobs
+
+
+def get_engine_pool(state: StateDep) -> EnginePool:
+    return state.engine_pool
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
@@ -48,34 +59,6 @@ def get_entry(
 
 
 EntryDep = Annotated[DatabaseEntry, Depends(get_entry)]
-
-
-def token_refusal(settings: Settings, authorization: str | None) -> HTTPException | None:
-    """Why a request with this ``Authorization`` header may not run the engine, or None.
-
-    Off loopback (or with ``require_token``) the request needs ``Authorization: Bearer
-    <token>``: 401 without it or with another token, 403 when the server has no token (it then
-    accepts no work at all).
-    """
-    if not settings.token_required:
-        return None
-    if settings.token is None:
-        return HTTPException(403, "this server accepts no work: no token is configured")
-    expected = "Bearer " + settings.token.get_secret_value()
-    if not hmac.compare_digest((authorization or "").encode(), expected.encode()):
-        return HTTPException(401, "missing or wrong bearer token", {"WWW-Authenticate": "Bearer"})
-    return None
-
-
-def require_token(request: Request, settings: SettingsDep) -> None:
-    """Work-starting endpoints and uploads need ``Authorization: Bearer <token>`` off loopback
-    (the app checks it for every such route before the route runs; see ``api/app.py``)."""
-    refusal = token_refusal(settings, request.headers.get("authorization"))
-    if refusal is not None:
-        raise refusal
-
-
-TokenDep = Annotated[None, Depends(require_token)]
 
 
 def unprocessable(loc: list[Any], msg: str, kind: str = "value_error") -> HTTPException:

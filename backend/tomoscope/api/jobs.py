@@ -1,4 +1,4 @@
-"""Background work: a bounded engine pool for requests and a bounded queue of database jobs.
+"""Database jobs: a bounded queue of error-database builds for other systems, kept on disk.
 
 A job computes the error database of another system over the profiles of a served database. Its
 id is a hash of everything the result depends on (profiles, system, asterisms, engine version), so
@@ -20,7 +20,6 @@ does with it (:meth:`JobManager.restore`):
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
 import errno
 import hashlib
@@ -30,123 +29,45 @@ import os
 import shutil
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
+from enum import StrEnum
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
-import numpy as np
+import numba
 
-from tomoscope import __version__
-from tomoscope.api import services
+from tomoscope import __version__, atomic
+from tomoscope.api.changed import Changed
+from tomoscope.api.engine_pool import Busy
 from tomoscope.api.registry import SERVED_NAME, DatabaseEntry, DatabaseRegistry
+from tomoscope.database import store
+from tomoscope.database.build import build_cost
+from tomoscope.database.for_system import build_for_system
 from tomoscope.fourier import ENGINE_VERSION
+from tomoscope.fourier.engine import Cancelled
 from tomoscope.fourier.system import SystemConfig
+from tomoscope.service.admission import MemoryGate, Overloaded
 
 log = logging.getLogger("tomoscope.api")
-T = TypeVar("T")
 
-TERMINAL = ("done", "failed", "cancelled")
+
+class JobStatus(StrEnum):
+    """Where a job is: its records and answers carry the value (``"queued"``, ...)."""
+
+    QUEUED = "queued"
+    RUNNING = "running"
+    DONE = "done"
+    FAILED = "failed"
+    CANCELLED = "cancelled"
+
+
+ACTIVE = (JobStatus.QUEUED, JobStatus.RUNNING)
+"""The statuses of a job that has not ended (it counts against the queue's bound)."""
+TERMINAL = (JobStatus.DONE, JobStatus.FAILED, JobStatus.CANCELLED)
 STORAGE_FULL = (errno.ENOSPC, errno.EDQUOT)
 """errno values of a write refused for want of space (answered 507 by the API)."""
-
-
-class Busy(Exception):
-    """The queue is full: the client should retry after ``retry_after`` seconds."""
-
-    def __init__(self, message: str, retry_after: int, status_code: int = 429) -> None:
-        super().__init__(message)
-        self.retry_after = retry_after
-        self.status_code = status_code
-
-
-class EnginePool:
-    """Threads for engine work started by requests, with a bounded waiting line.
-
-    The numba kernels release the GIL, so threads run in parallel; the bound keeps a burst of
-    expensive requests from piling up (they get 503 + Retry-After) while the read endpoints, which
-    run on the server's own thread pool, are never queued behind them.
-    """
-
-    def __init__(self, size: int, queue_length: int) -> None:
-        self._executor = ThreadPoolExecutor(size, thread_name_prefix="tomoscope-engine")
-        self._limit = size + queue_length
-        self._inflight = 0
-        self._lock = threading.Lock()
-
-    async def run(self, fn: Callable[..., T], *args: Any) -> T:
-        with self._lock:
-            if self._inflight >= self._limit:
-                raise Busy("the engine is busy; retry shortly", retry_after=1, status_code=503)
-            self._inflight += 1
-        try:
-            return await asyncio.wrap_future(self._executor.submit(fn, *args))
-        finally:
-            with self._lock:
-                self._inflight -= 1
-
-    def shutdown(self) -> None:
-        self._executor.shutdown(wait=False, cancel_futures=True)
-
-
-class Changed:
-    """A job's change notification, for threads and for asyncio tasks alike.
-
-    ``with changed:`` holds its lock; :meth:`notify` (called with or without it) bumps
-    :attr:`version` and wakes every waiter: threads blocked in :meth:`wait_sync` and coroutines
-    awaiting :meth:`wait` on any event loop (woken through ``call_soon_threadsafe``).
-    """
-
-    def __init__(self) -> None:
-        self._cond = threading.Condition()
-        self.version = 0
-        self._waiters: list[tuple[asyncio.AbstractEventLoop, asyncio.Future[None]]] = []
-
-    def __enter__(self) -> Changed:
-        self._cond.__enter__()
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self._cond.__exit__(*exc)
-
-    def notify(self) -> None:
-        with self._cond:
-            self.version += 1
-            waiters, self._waiters = self._waiters, []
-            self._cond.notify_all()
-        for loop, fut in waiters:
-            try:
-                loop.call_soon_threadsafe(_resolve, fut)
-            except RuntimeError:  # that loop is closed: nobody waits there any more
-                pass
-
-    def wait_sync(self, seen: int, timeout: float | None = None) -> int:
-        """Block until :attr:`version` differs from ``seen`` (or the timeout); the version."""
-        with self._cond:
-            self._cond.wait_for(lambda: self.version != seen, timeout)
-            return self.version
-
-    async def wait(self, seen: int, timeout: float | None = None) -> int:
-        """Until :attr:`version` differs from ``seen`` (or the timeout); returns the version."""
-        loop = asyncio.get_running_loop()
-        with self._cond:
-            if self.version != seen:
-                return self.version
-            fut: asyncio.Future[None] = loop.create_future()
-            self._waiters.append((loop, fut))
-        try:
-            await asyncio.wait_for(fut, timeout)
-        except TimeoutError:
-            with self._cond:
-                if (loop, fut) in self._waiters:
-                    self._waiters.remove((loop, fut))
-        return self.version
-
-
-def _resolve(fut: asyncio.Future[None]) -> None:
-    if not fut.done():
-        fut.set_result(None)
 
 
 class Interrupted(Exception):
@@ -154,10 +75,10 @@ class Interrupted(Exception):
 
 
 
-def eta_seconds(status: str, started: float | None, progress: float,
+def eta_seconds(status: JobStatus, started: float | None, progress: float,
                 now: float | None = None) -> float | None:
     """Seconds left of a running job at the progress rate since it started (None before any)."""
-    if status != "running" or started is None or not 0 < progress < 1:
+    if status != JobStatus.RUNNING or started is None or not 0 < progress < 1:
         return None
     elapsed = (time.time() if now is None else now) - started
     return max(0.0, elapsed * (1.0 - progress) / progress)
@@ -168,7 +89,7 @@ class Job:
     database: str
     system: SystemConfig
     asterisms_arcmin: list[float]
-    status: str = "queued"
+    status: JobStatus = JobStatus.QUEUED
     progress: float = 0.0
     result_database: str | None = None
     error: str | None = None
@@ -187,7 +108,7 @@ class Job:
     def to_dict(self) -> dict[str, Any]:
         return {
             "id": self.id,
-            "status": self.status,
+            "status": self.status.value,
             "progress": self.progress,
             "database": self.database,
             "system": self.system.to_dict(),
@@ -204,7 +125,7 @@ class Job:
 def remove_temporaries(directory: Path) -> list[Path]:
     """Delete the temporary files of interrupted atomic writes (``.<name>.*.tmp``) in a folder.
 
-    :func:`tomoscope.atomic.atomic_write` and :func:`services.write_json_atomic` name them so; a
+    :func:`tomoscope.atomic.atomic_write` (and the writers built on it) name them so; a
     process stopped between creating one and renaming it leaves it behind. Only call this
     before the service starts writing (at start-up): a running writer's file would go too.
     """
@@ -221,9 +142,6 @@ def remove_temporaries(directory: Path) -> list[Path]:
 JOB_CHUNK_SIZE = 1024
 """Profiles per chunk of a job's build: progress is reported, and cancellation and shutdown
 are seen, after each (a fraction of a second on the default database)."""
-PRIME_ASTERISM_ARCMIN = 6.0
-"""Widest asterism the engine is primed for at start: the what-if slider's and the percentile
-track's right end."""
 INTERACTIVE_EVALUATIONS = 50_000
 """Jobs of at most this many evaluations (profiles × asterisms; the default database at one or
 a few diameters, seconds of work a user waits for) use every core; larger ones leave one."""
@@ -236,60 +154,11 @@ def _engine_threads(n_evaluations: int) -> None:
     meanwhile (reads, tomography) get a fraction of the machine and queue up. numba's thread
     count is per calling thread, so this sets the job worker's only.
     """
-    try:
-        import numba
-    except ImportError:  # pragma: no cover - numba is a dependency of the engine
-        return
     # NUMBA_NUM_THREADS: the size of numba's pool (the CPU count unless set in the environment)
     n_threads = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
     if n_evaluations > INTERACTIVE_EVALUATIONS:
         n_threads -= 1
     numba.set_num_threads(max(1, n_threads))
-
-
-def build_for_system(
-    entry: DatabaseEntry,
-    system: SystemConfig,
-    asterisms: list[float],
-    progress: Callable[[float], None],
-    workdir: Path,
-) -> Any:
-    """The error database of ``entry``'s profiles for ``system``.
-
-    The comparison profiles (ESO, category means, shape clusters) depend on the profiles only:
-    those of the source database are evaluated for the new system rather than derived again
-    (the clustering is most of a build's time besides the engine). A source without them gets
-    them derived as a build does.
-    """
-    from tomoscope.database import build
-    from tomoscope.database.model import ComparisonProfile, ErrorTable
-
-    src = entry.db
-    ast = np.asarray(asterisms, dtype=float)
-
-    def fraction(done: Any, total: Any = None) -> None:
-        progress(float(done) / float(total) if total else float(done))
-
-    db = build.build_database(src.profiles, system, ast, progress=fraction, workdir=workdir,
-                              comparisons=not src.comparisons, chunk_size=JOB_CHUNK_SIZE)
-    if src.comparisons:
-        groups: dict[bytes, list[int]] = {}
-        for i, c in enumerate(src.comparisons):
-            groups.setdefault(np.ascontiguousarray(c.heights_m).tobytes(), []).append(i)
-        tables: dict[int, ErrorTable] = {}
-        for idx in groups.values():
-            h = src.comparisons[idx[0]].heights_m
-            j = np.stack([src.comparisons[i].cn2dh for i in idx])
-            r = build.evaluate_chunk(h, j, system.to_dict(), ast)
-            for row, i in enumerate(idx):
-                tables[i] = ErrorTable(ast.copy(), *(r[k][row:row + 1] for k in (
-                    "total_nm", "tomography_nm", "noise_nm", "rel_error_estimate")))
-        db.comparisons = [
-            ComparisonProfile(name=c.name, kind=c.kind, heights_m=c.heights_m, cn2dh=c.cn2dh,
-                              errors=tables[i], info=dict(c.info))
-            for i, c in enumerate(src.comparisons)
-        ]
-    return db
 
 
 def result_name(source: str, system: SystemConfig, asterisms_arcmin: list[float]) -> str:
@@ -333,13 +202,10 @@ class JobManager:
         self._lock = threading.Lock()
         self._executor = ThreadPoolExecutor(1, thread_name_prefix="tomoscope-job")
         self._stopping = threading.Event()
-        self.warm = threading.Event()
-        """Set once the engine's kernels are compiled (:meth:`start_warm_up`)."""
-        self.warm_up_s: float | None = None
-        self._suffix = services.database_suffix()
-        self.gate: Any = None
-        """The server's memory gate (``tomoscope.service.admission.MemoryGate``), once made: a
-        job reserves its build's estimated memory in it while it runs."""
+        self._suffix = store.default_database_path().suffix
+        self.gate: MemoryGate | None = None
+        """The server's memory gate: a job reserves its build's estimated memory in it while it
+        runs."""
 
     # -- files -----------------------------------------------------------------------------------
     def result_id(self, jid: str) -> str:
@@ -356,7 +222,7 @@ class JobManager:
         return (path, "job") if path.is_file() else None
 
     def _persist(self, job: Job) -> None:
-        services.write_json_atomic(self.jobs_dir / f"{job.id}.json", job.to_dict())
+        atomic.write_json_atomic(self.jobs_dir / f"{job.id}.json", job.to_dict())
 
     def _persist_or_log(self, job: Job) -> None:
         """:meth:`_persist` from the worker, where a failure (a full disk) must not leave the
@@ -373,10 +239,8 @@ class JobManager:
         """Read job records from the state folder; queue again the unfinished ones.
 
         Returns the ids queued again (their builds resume from their finished chunks). Leftovers
-        of a stop in the middle of a write are cleared first (see the module docstring). The
-        engine's warm-up (:meth:`start_warm_up`) starts here, with the job machinery.
+        of a stop in the middle of a write are cleared first (see the module docstring).
         """
-        self.start_warm_up()
         for d in (self.jobs_dir, self.db_dir):
             remove_temporaries(d)
         resumed: list[str] = []
@@ -388,7 +252,7 @@ class JobManager:
                     database=str(rec["database"]),
                     system=SystemConfig.from_dict(rec["system"]),
                     asterisms_arcmin=[float(a) for a in rec["asterisms_arcmin"]],
-                    status=str(rec["status"]),
+                    status=JobStatus(str(rec["status"])),
                     progress=float(rec.get("progress", 0.0)),
                     result_database=rec.get("result_database"),
                     error=rec.get("error"),
@@ -400,8 +264,8 @@ class JobManager:
                 log.warning("job record %s unreadable (%s): ignored", rec_path.name, exc)
                 continue
             self._check_result(job)
-            if job.status in ("queued", "running"):
-                job.status, job.progress, job.started = "queued", 0.0, None
+            if job.status in ACTIVE:
+                job.status, job.progress, job.started = JobStatus.QUEUED, 0.0, None
                 self._jobs[job.id] = job
                 job.future = self._executor.submit(self._run, job)
                 resumed.append(job.id)
@@ -431,73 +295,39 @@ class JobManager:
         without reading every array at each start (the checksums are verified when it is
         loaded). Damaged files are renamed ``<name>.damaged`` so that they are never served.
         """
-        from tomoscope.database import store
-
         path = self.result_path(job.id)
         if not path.is_file():
-            if job.status == "done":
-                job.status, job.finished = "failed", job.finished or time.time()
+            if job.status == JobStatus.DONE:
+                job.status, job.finished = JobStatus.FAILED, job.finished or time.time()
                 job.error = f"result file {path.name} missing after restart; submit again"
                 self._persist_or_log(job)
             return
         try:
-            if job.status == "done":
+            if job.status == JobStatus.DONE:
                 store.read_header(path)
                 return
-            db, stale = services.load_database_file(path)
+            db = store.load_database(path, allow_stale=True)
         except (store.DatabaseError, OSError) as exc:
             reason = str(exc).replace(str(path), path.name)
             aside = path.with_name(path.name + ".damaged")
             os.replace(path, aside)
             log.warning("job %s: %s; moved aside to %s", job.id, reason, aside.name)
-            if job.status == "done":
-                job.status, job.result_database = "failed", None
+            if job.status == JobStatus.DONE:
+                job.status, job.result_database = JobStatus.FAILED, None
                 job.error = f"{reason}; submit again to compute it anew"
                 self._persist_or_log(job)
             return
-        if job.status in ("queued", "running") and not stale:
+        if job.status in ACTIVE and not db.info.get("stale"):
             # Stopped after the result was written but before the record said so: it is done.
             self.registry.add(DatabaseEntry(self.result_id(job.id),
                                             result_name(job.database, job.system,
                                                         job.asterisms_arcmin),
                                             "job", db, path=path))
-            job.status, job.progress = "done", 1.0
+            job.status, job.progress = JobStatus.DONE, 1.0
             job.result_database = self.result_id(job.id)
             job.finished = job.finished or time.time()
             shutil.rmtree(self.work_dir / job.id, ignore_errors=True)
             self._persist_or_log(job)
-
-    def start_warm_up(self) -> None:
-        """Compile the engine's kernels in a background thread (``warm`` is set when done), so
-        that neither the first what-if nor the first study pays the compilation."""
-        if getattr(self, "_warm_thread", None) is not None:
-            return
-        self._warm_thread = threading.Thread(target=self._warm_up, name="tomoscope-warm-up",
-                                             daemon=True)
-        self._warm_thread.start()
-
-    def _warm_up(self) -> None:
-        try:
-            from tomoscope.fourier.engine import warm_up
-
-            self.warm_up_s = warm_up()
-            log.info("engine kernels ready in %.1f s", self.warm_up_s)
-            self._prime()
-        except Exception:  # the requests that need the engine will report it
-            log.warning("engine warm-up failed", exc_info=True)
-        finally:
-            self.warm.set()
-
-    def _prime(self) -> None:
-        """The default database's phase table and table memory made ahead (engine.prime), so
-        that the first what-if over it does not pay them."""
-        from tomoscope.fourier.engine import prime
-
-        entry = self.registry.get("default")
-        if entry is None:
-            return
-        seconds = prime(entry.db.profiles.heights_m, entry.db.system, PRIME_ASTERISM_ARCMIN)
-        log.info("engine primed for the default database in %.2f s", seconds)
 
     def shutdown(self) -> None:
         """Stop: queued jobs are not started, a running build stops at its next chunk (its
@@ -513,8 +343,8 @@ class JobManager:
         jid = job_id(entry, system, asterisms)
         with self._lock:
             job = self._jobs.get(jid)
-            if job is not None and job.status in ("queued", "running", "done"):
-                if job.status == "done":
+            if job is not None and job.status in (*ACTIVE, JobStatus.DONE):
+                if job.status == JobStatus.DONE:
                     job.cached = True
                 return job
             job = Job(jid, entry.id, system, sorted(float(a) for a in asterisms))
@@ -522,13 +352,13 @@ class JobManager:
             # full disk) raises to the client and leaves the queue as it was.
             if self.result_path(jid).is_file():
                 # Computed by an earlier run of the server: the same request is answered at once.
-                job.status, job.progress, job.cached = "done", 1.0, True
+                job.status, job.progress, job.cached = JobStatus.DONE, 1.0, True
                 job.result_database = self.result_id(jid)
                 job.finished = time.time()
                 self._persist(job)
                 self._jobs[jid] = job
                 return job
-            active = sum(1 for j in self._jobs.values() if j.status in ("queued", "running"))
+            active = sum(1 for j in self._jobs.values() if j.status in ACTIVE)
             if active >= self.queue_length:
                 raise Busy(
                     f"job queue full ({active} of {self.queue_length} queued or running)",
@@ -543,10 +373,10 @@ class JobManager:
         job = self._jobs.get(jid)
         if job is None:
             return None
-        if job.status in ("queued", "running"):
+        if job.status in ACTIVE:
             job.cancel_event.set()
-            if job.status == "queued" and job.future is not None and job.future.cancel():
-                self._finish(job, "cancelled")
+            if job.status == JobStatus.QUEUED and job.future is not None and job.future.cancel():
+                self._finish(job, JobStatus.CANCELLED)
         return job
 
     # -- the work --------------------------------------------------------------------------------
@@ -556,7 +386,7 @@ class JobManager:
                 setattr(job, k, v)
             job.changed.notify()
 
-    def _finish(self, job: Job, status: str, error: str | None = None) -> None:
+    def _finish(self, job: Job, status: JobStatus, error: str | None = None) -> None:
         self._set(job, status=status, error=error, finished=time.time())
         self._persist_or_log(job)
 
@@ -565,9 +395,6 @@ class JobManager:
         """The job's estimated memory (the engine's plan of its build) reserved in the memory
         gate; a job waits for room (the requests in flight finish in seconds) while it is not
         cancelled."""
-        from tomoscope.database.build import build_cost
-        from tomoscope.service.admission import Overloaded
-
         gate = self.gate
         if gate is None:
             yield
@@ -583,7 +410,7 @@ class JobManager:
                 if self._stopping.is_set():
                     raise Interrupted() from None
                 if job.cancel_event.is_set():
-                    raise services.Cancelled() from None
+                    raise Cancelled() from None
                 time.sleep(1.0)
         try:
             yield
@@ -596,9 +423,9 @@ class JobManager:
         if self._stopping.is_set():
             return
         if job.cancel_event.is_set():
-            self._finish(job, "cancelled")
+            self._finish(job, JobStatus.CANCELLED)
             return
-        self._set(job, status="running", started=time.time())
+        self._set(job, status=JobStatus.RUNNING, started=time.time())
         self._persist_or_log(job)
         try:
             if entry is None:
@@ -608,14 +435,14 @@ class JobManager:
                 if self._stopping.is_set():
                     raise Interrupted()
                 if job.cancel_event.is_set():
-                    raise services.Cancelled()
+                    raise Cancelled()
                 # The last few per cent are saving and registering the result.
                 self._set(job, progress=round(0.95 * fraction, 4))
 
             workdir = self.work_dir / job.id
             with self._reserved(job, entry):
-                db = build_for_system(entry, job.system, job.asterisms_arcmin, progress,
-                                      workdir)
+                db = build_for_system(entry.db, job.system, job.asterisms_arcmin, progress,
+                                      workdir, JOB_CHUNK_SIZE)
             db.info.setdefault("derived_from", entry.id)
             db.info.setdefault("server_version", __version__)
             name = result_name(entry.name, job.system, job.asterisms_arcmin)
@@ -623,112 +450,26 @@ class JobManager:
             path = self.result_path(job.id)
             # stored, not deflated: the user waits for the write, and deflating costs most of it
             try:
-                services.save_database_file(db, path, compress=False)
+                store.save_database(db, path, compress=False)
             except OSError as exc:
                 if exc.errno not in STORAGE_FULL:
                     raise
                 # nothing half-written is left (the atomic writer removed its file); the
                 # chunks stay in the work folder, so submitting again resumes from them
                 log.warning("job %s: result not stored: %s", job.id, exc.strerror)
-                self._finish(job, "failed", f"the server's storage is full ({exc.strerror}): "
-                             "the result could not be stored; submit again once space is "
-                             "freed")
+                self._finish(job, JobStatus.FAILED,
+                             f"the server's storage is full ({exc.strerror}): the result could "
+                             "not be stored; submit again once space is freed")
                 return
             self.registry.add(DatabaseEntry(self.result_id(job.id), name, "job", db, path=path))
             shutil.rmtree(workdir, ignore_errors=True)
             self._set(job, progress=1.0, result_database=self.result_id(job.id))
-            self._finish(job, "done")
-        except services.Cancelled:
-            self._finish(job, "cancelled")
+            self._finish(job, JobStatus.DONE)
+        except Cancelled:
+            self._finish(job, JobStatus.CANCELLED)
         except Interrupted:
             # The record still says running: the next start queues it again and resumes.
             log.info("job %s interrupted by the shutdown; it resumes at the next start", job.id)
         except Exception as exc:  # a job must end in a status the client can read
             log.exception("job %s failed", job.id)
-            self._finish(job, "failed", f"{type(exc).__name__}: {exc}")
-
-
-# -- TipTop companion jobs ---------------------------------------------------------------------
-@dataclass
-class TipTopJob:
-    """One TipTop run (:mod:`tomoscope.service.tiptop`): the budget of one profile."""
-
-    id: str
-    database: str
-    profile: str
-    asterism_arcmin: float
-    science_wavelength_m: float
-    status: str = "queued"
-    progress: float = 0.0
-    result: dict[str, Any] | None = None
-    error: str | None = None
-    created: float = field(default_factory=time.time)
-    started: float | None = None
-    finished: float | None = None
-    changed: Changed = field(default_factory=Changed, repr=False)
-
-    def eta_s(self, now: float | None = None) -> float | None:
-        """Seconds left, from the progress rate since the job started (None before any)."""
-        return eta_seconds(self.status, self.started, self.progress, now)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"id": self.id, "status": self.status, "progress": self.progress,
-                "database": self.database, "profile": self.profile,
-                "asterism_arcmin": self.asterism_arcmin,
-                "science_wavelength_m": self.science_wavelength_m, "result": self.result,
-                "error": self.error, "created": self.created, "started": self.started,
-                "finished": self.finished}
-
-
-class TipTopJobs:
-    """TipTop runs queued on one thread (TipTop uses the cores itself), kept in memory and
-    answered at once when asked again (the id is a hash of the inputs)."""
-
-    def __init__(self, queue_length: int = 8) -> None:
-        self.queue_length = queue_length
-        self._jobs: dict[str, TipTopJob] = {}
-        self._lock = threading.Lock()
-        self._executor = ThreadPoolExecutor(1, thread_name_prefix="tomoscope-tiptop")
-
-    @staticmethod
-    def job_id(*parts: Any) -> str:
-        text = json.dumps(parts, sort_keys=True, default=str)
-        return hashlib.sha256(text.encode()).hexdigest()[:24]
-
-    def get(self, jid: str) -> TipTopJob | None:
-        return self._jobs.get(jid)
-
-    def submit(self, job: TipTopJob,
-               work: Callable[[Callable[[float], None]], dict[str, Any]]) -> TipTopJob:
-        """Queue ``work(progress)`` for ``job`` (or return the job of the same id)."""
-        with self._lock:
-            known = self._jobs.get(job.id)
-            if known is not None and known.status in ("queued", "running", "done"):
-                return known
-            active = sum(1 for j in self._jobs.values() if j.status in ("queued", "running"))
-            if active >= self.queue_length:
-                raise Busy(f"TipTop queue full ({active} of {self.queue_length} queued or "
-                           "running)", retry_after=30)
-            self._jobs[job.id] = job
-        self._executor.submit(self._run, job, work)
-        return job
-
-    def _set(self, job: TipTopJob, **changes: Any) -> None:
-        with job.changed:
-            for k, v in changes.items():
-                setattr(job, k, v)
-            job.changed.notify()
-
-    def _run(self, job: TipTopJob,
-             work: Callable[[Callable[[float], None]], dict[str, Any]]) -> None:
-        self._set(job, status="running", started=time.time())
-        try:
-            result = work(lambda f: self._set(job, progress=round(min(max(f, 0.0), 0.99), 4)))
-            self._set(job, result=result, progress=1.0, status="done", finished=time.time())
-        except Exception as exc:  # a job must end in a status the client can read
-            log.exception("TipTop job %s failed", job.id)
-            self._set(job, status="failed", error=f"{type(exc).__name__}: {exc}",
-                      finished=time.time())
-
-    def shutdown(self) -> None:
-        self._executor.shutdown(wait=False, cancel_futures=True)
+            self._finish(job, JobStatus.FAILED, f"{type(exc).__name__}: {exc}")

@@ -1,4 +1,4 @@
-"""Static files: the dashboard, its plotly.js, offline API docs.
+"""Static files: the dashboard and its plotly.js (the offline API docs: :mod:`.docs_pages`).
 
 plotly.js is ``frontend/vendor/plotly-tomoscope.min.js``, plotly.js with the trace types the
 dashboard draws (built by tools/plotly-bundle from the wheel's plotly.js release), or the
@@ -17,47 +17,27 @@ static server), the page still works: it then asks ``/health`` where plotly.js i
 
 from __future__ import annotations
 
-import gzip
+import asyncio
 import hashlib
 import html
-import importlib.metadata
+import logging
 import re
-from collections.abc import Callable
 from pathlib import Path
 
 from fastapi import FastAPI, Request
 from fastapi.responses import FileResponse, HTMLResponse, Response
 from starlette.staticfiles import StaticFiles
-from starlette.types import Scope
+from starlette.types import Message, Scope
 
-from tomoscope.api.registry import DEFAULT_ID
+from tomoscope.api.http import Precompressed, accepts_gzip, etag_matches
+from tomoscope.api.registry import DEFAULT_ID, DatabaseEntry
+from tomoscope.api.state import DashboardAssets, state_of
 from tomoscope.cache import MemoryCache
+
+log = logging.getLogger("tomoscope.api")
 
 IMMUTABLE = "public, max-age=31536000, immutable"
 HEAD_MARKER = "<!-- tomoscope:head -->"
-
-_DOCS_HTML = """<!doctype html>
-<html lang="en"><head><meta charset="utf-8"><title>tomoscope API</title>
-<link rel="stylesheet" href="{base}/swagger-ui.css">
-</head><body><div id="swagger-ui"></div>
-<script src="{base}/swagger-ui-bundle.js"></script>
-<script src="/docs/init.js"></script>
-</body></html>
-"""
-
-# An external file, not an inline script: the Content-Security-Policy allows only the
-# service's own script files.
-_DOCS_INIT = """window.ui = SwaggerUIBundle({
-  url: "/openapi.json", dom_id: "#swagger-ui", deepLinking: true,
-  presets: [SwaggerUIBundle.presets.apis], layout: "BaseLayout"
-});
-"""
-
-_REDOC_HTML = """<!doctype html>
-<html lang="en"><head><meta charset="utf-8"><title>tomoscope API</title></head>
-<body><redoc spec-url="/openapi.json"></redoc>
-<script src="{base}/redoc.standalone.js"></script></body></html>
-"""
 
 _NO_FRONTEND = """<!doctype html><html lang="en"><head><meta charset="utf-8">
 <title>tomoscope</title></head><body><h1>tomoscope</h1>
@@ -97,108 +77,27 @@ def dashboard_plotly_js(frontend_dir: Path, bundle: str = "partial") -> tuple[Pa
     return path, version, "full"
 
 
-def docs_assets() -> tuple[Path, str]:
-    """Swagger UI and ReDoc files shipped in the fastapi-offline wheel, and its version."""
-    import fastapi_offline
-
-    return (
-        Path(fastapi_offline.__file__).resolve().parent / "static",
-        importlib.metadata.version("fastapi-offline"),
-    )
-
-
-STATIC_CACHE_BYTES = 64 * 1024 * 1024
-"""Bound of the gzip forms kept when no cache is given (plotly.js's is ~1.4 MB)."""
-_STATIC_CACHE = MemoryCache(STATIC_CACHE_BYTES)
+def dashboard_assets(frontend_dir: Path, bundle: str = "partial",
+                     cache: MemoryCache | None = None) -> DashboardAssets:
+    """The plotly.js the dashboard is served, its versioned URL and its gzip form (kept in
+    ``cache``, the app's one cache)."""
+    path, version, kind = dashboard_plotly_js(frontend_dir, bundle)
+    suffix = "-tomoscope" if kind == "partial" else ""
+    return DashboardAssets(path, version, kind, f"/vendor/plotly-{version}{suffix}.min.js",
+                           Precompressed(path, cache))
 
 
-class Precompressed:
-    """The gzip form of one immutable file (or of bytes made from it), compressed on first use
-    and kept in ``cache``.
-
-    plotly.min.js is ~4.8 MB; compressing it per request (as a middleware would) costs more CPU
-    than the transfer it saves on a fast link; compressed once, it costs nothing more.
-    """
-
-    def __init__(self, path: Path, cache: MemoryCache | None = None,
-                 content: Callable[[], bytes] | None = None) -> None:
-        self.path = path
-        self.cache = cache if cache is not None else _STATIC_CACHE
-        self._content = content or path.read_bytes
-
-    def raw_bytes(self) -> bytes:
-        return self.cache.get_or_compute(("static", str(self.path), "raw"), self._content)
-
-    def gzip_bytes(self) -> bytes:
-        return self.cache.get_or_compute(
-            ("static", str(self.path), "gzip"),
-            lambda: gzip.compress(self._content(), compresslevel=6, mtime=0))
-
-
-REDOC_LOGO_URL = "https://cdn.redoc.ly/redoc/logo-mini.svg"
-"""The one address of another origin in ReDoc's bundle: the logo beside "API docs by Redocly"."""
-REDOC_LOGO = ("data:image/svg+xml,%3Csvg xmlns='http://www.w3.org/2000/svg' width='16' "
-              "height='16'/%3E")
-"""Served instead: an empty image of the same size, inline (the page loads nothing else)."""
-
-
-def offline_redoc(path: Path) -> bytes:
-    """ReDoc's standalone bundle with its CDN logo replaced by :data:`REDOC_LOGO`."""
-    text = path.read_bytes()
-    return text.replace(REDOC_LOGO_URL.encode(), REDOC_LOGO.encode())
-
-
-def accepts_gzip(request: Request) -> bool:
-    """Whether the client takes gzip: listed in Accept-Encoding (or ``*``) and not with q=0."""
-    return accepts_gzip_header(request.headers.get("accept-encoding", ""))
-
-
-def accepts_gzip_header(value: str) -> bool:
-    """:func:`accepts_gzip` for the raw header value (RFC 9110 section 12.5.3)."""
-    for part in value.lower().split(","):
-        name, _, params = part.strip().partition(";")
-        if name.strip() in ("gzip", "*"):
-            q = params.strip()
-            return not (q.startswith("q=") and _float(q[2:]) == 0.0)
-    return False
-
-
-def _float(text: str) -> float:
-    try:
-        return float(text)
-    except ValueError:
-        return 1.0
-
-
-def etag_matches(request: Request, etag: str) -> bool:
-    """``If-None-Match`` names ``etag`` (a list, ``*`` and weak forms ``W/"..."`` included).
-
-    Weak comparison, as RFC 9110 section 13.1.2 asks for If-None-Match: a proxy that compressed
-    the answer may have marked the tag weak.
-    """
-    header = request.headers.get("if-none-match")
-    if not header:
-        return False
-    bare = etag.removeprefix("W/")
-    for tag in header.split(","):
-        tag = tag.strip()
-        if tag == "*" or tag.removeprefix("W/") == bare:
-            return True
-    return False
-
-
-def first_paint_preloads(app: FastAPI, api_prefix: str) -> list[str]:
-    """API paths the dashboard's first paint is drawn from, for the default database.
+def first_paint_preloads(app: FastAPI, entry: DatabaseEntry | None) -> list[str]:
+    """API paths the dashboard's first paint is drawn from, for the default database ``entry``.
 
     The page draws the default database unless its address names another (``#db=``, which the
-    server does not see); with no default database, or one without errors, nothing is preloaded.
+    server does not see); with no default database, or one without errors, nothing but the list
+    of databases is preloaded.
     """
-    registry = getattr(app.state, "registry", None)
-    entry = registry.get(DEFAULT_ID) if registry is not None else None
-    paths = [f"{api_prefix}/databases"]
+    paths = [str(app.url_path_for("list_databases"))]
     if entry is not None and entry.has_errors:
-        paths += [f"{api_prefix}/databases/{DEFAULT_ID}/table",
-                  f"{api_prefix}/databases/{DEFAULT_ID}/comparisons"]
+        paths += [str(app.url_path_for("get_table", db=DEFAULT_ID)),
+                  str(app.url_path_for("get_comparisons", db=DEFAULT_ID))]
     return paths
 
 
@@ -237,81 +136,97 @@ class FrontendStatic(StaticFiles):
         return resp
 
 
-def mount_static(app: FastAPI, frontend_dir: Path, api_prefix: str = "/api/v1",
-                 cache: MemoryCache | None = None, plotly_bundle: str = "partial") -> None:
-    """Mount the dashboard at ``/``, plotly.js at its versioned URL and the API docs pages.
+def plotly_versioned(request: Request) -> Response:
+    """plotly.js at its versioned URL: gzip built once, cached for a year."""
+    assets = state_of(request.app).assets
+    if accepts_gzip(request):
+        return Response(assets.plotly_gzip.gzip_bytes(), media_type="text/javascript",
+                        headers={"Cache-Control": IMMUTABLE, "Content-Encoding": "gzip",
+                                 "Vary": "Accept-Encoding"})
+    return FileResponse(assets.plotly_path, media_type="text/javascript",
+                        headers={"Cache-Control": IMMUTABLE, "Vary": "Accept-Encoding"})
 
-    ``app.state.plotly_gzip`` is the :class:`Precompressed` plotly.js (warm it with
-    ``.gzip_bytes()`` before the first page load to spare that page the compression). The gzip
-    forms are kept in ``cache`` (the app's one cache; default: one of this module).
-    """
-    js_path, js_version, js_kind = dashboard_plotly_js(frontend_dir, plotly_bundle)
-    suffix = "-tomoscope" if js_kind == "partial" else ""
-    plotly_url = f"/vendor/plotly-{js_version}{suffix}.min.js"
-    plotly_gz = Precompressed(js_path, cache)
-    app.state.plotly_version = js_version
-    app.state.plotly_bundle = js_kind
-    app.state.plotly_url = plotly_url
-    app.state.plotly_gzip = plotly_gz
 
-    @app.get(plotly_url, include_in_schema=False)
-    def plotly_versioned(request: Request) -> Response:
-        if accepts_gzip(request):
-            return Response(plotly_gz.gzip_bytes(), media_type="text/javascript",
-                            headers={"Cache-Control": IMMUTABLE, "Content-Encoding": "gzip",
-                                     "Vary": "Accept-Encoding"})
-        return FileResponse(js_path, media_type="text/javascript",
-                            headers={"Cache-Control": IMMUTABLE, "Vary": "Accept-Encoding"})
+def dashboard(request: Request) -> Response:
+    """``index.html``, rendered (:func:`render_index`), with an ETag."""
+    state = state_of(request.app)
+    index = Path(state.settings.frontend_dir) / "index.html"
+    # Read on every request (8 kB): an edited index.html is served without a restart.
+    body = render_index(index.read_text(encoding="utf-8"), state.assets.plotly_url,
+                        first_paint_preloads(request.app, state.registry.get(DEFAULT_ID))
+                        ).encode()
+    etag = '"' + hashlib.sha256(body).hexdigest()[:32] + '"'
+    headers = {"ETag": etag, "Cache-Control": "no-cache"}
+    if etag_matches(request, etag):
+        return Response(status_code=304, headers=headers)
+    return HTMLResponse(body, headers=headers)
 
-    try:
-        assets, docs_version = docs_assets()
-    except ImportError:  # documentation pages need the fastapi-offline wheel
-        assets, docs_version = None, ""
-    if assets is not None:
-        base = f"/vendor/docs-{docs_version}"
-        redoc_js = Precompressed(assets / "redoc.standalone.js", cache,
-                                 lambda: offline_redoc(assets / "redoc.standalone.js"))
 
-        # before the mount of the folder: this route answers for the file
-        @app.get(f"{base}/redoc.standalone.js", include_in_schema=False)
-        def redoc_bundle(request: Request) -> Response:
-            headers = {"Cache-Control": IMMUTABLE, "Vary": "Accept-Encoding"}
-            if accepts_gzip(request):
-                return Response(redoc_js.gzip_bytes(), media_type="text/javascript",
-                                headers={**headers, "Content-Encoding": "gzip"})
-            return Response(redoc_js.raw_bytes(), media_type="text/javascript",
-                            headers=headers)
+def no_frontend() -> HTMLResponse:
+    """The page at ``/`` of a server installed without the dashboard's files."""
+    return HTMLResponse(_NO_FRONTEND)
 
-        app.mount(base, ImmutableStatic(directory=assets), name="docs-assets")
 
-        @app.get("/docs", include_in_schema=False)
-        def docs() -> HTMLResponse:
-            return HTMLResponse(_DOCS_HTML.format(base=base))
-
-        @app.get("/docs/init.js", include_in_schema=False)
-        def docs_init() -> Response:
-            return Response(_DOCS_INIT, media_type="text/javascript")
-
-        @app.get("/redoc", include_in_schema=False)
-        def redoc() -> HTMLResponse:
-            return HTMLResponse(_REDOC_HTML.format(base=base))
-
-    index = frontend_dir / "index.html"
-    if index.is_file():
-        def dashboard(request: Request) -> Response:
-            # Read on every request (8 kB): an edited index.html is served without a restart.
-            body = render_index(index.read_text(encoding="utf-8"), plotly_url,
-                                first_paint_preloads(request.app, api_prefix)).encode()
-            etag = '"' + hashlib.sha256(body).hexdigest()[:32] + '"'
-            headers = {"ETag": etag, "Cache-Control": "no-cache"}
-            if etag_matches(request, etag):
-                return Response(status_code=304, headers=headers)
-            return HTMLResponse(body, headers=headers)
-
+def mount_static(app: FastAPI, frontend_dir: Path, assets: DashboardAssets) -> None:
+    """The dashboard at ``/`` and plotly.js at its versioned URL (``assets.plotly_url``)."""
+    app.add_api_route(assets.plotly_url, plotly_versioned, methods=["GET"],
+                      include_in_schema=False)
+    if (frontend_dir / "index.html").is_file():
         for path in ("/", "/index.html"):
             app.add_api_route(path, dashboard, methods=["GET", "HEAD"], include_in_schema=False)
         app.mount("/", FrontendStatic(directory=frontend_dir, html=True), name="frontend")
     else:
-        @app.get("/", include_in_schema=False)
-        def no_frontend() -> HTMLResponse:
-            return HTMLResponse(_NO_FRONTEND)
+        app.add_api_route("/", no_frontend, methods=["GET"], include_in_schema=False)
+
+
+async def warm_first_paint(app: FastAPI) -> None:
+    """Build once what the dashboard's first paint asks for, before anyone asks: its preloads
+    and plotly.js, asked of the app itself (gzip accepted, as a browser does), so that the
+    answers and their gzip forms are in the cache when the first page loads."""
+    state = state_of(app)
+    paths = [*first_paint_preloads(app, state.registry.get(DEFAULT_ID)), state.assets.plotly_url]
+    for path in paths:
+        try:
+            status = await _get(app, path)
+        except Exception:  # the requests themselves will report it, with their context
+            log.warning("could not prepare the dashboard's first answer %s", path, exc_info=True)
+            continue
+        if status != 200:
+            log.warning("could not prepare the dashboard's first answer %s (%d)", path, status)
+
+
+async def _get(app: FastAPI, path: str) -> int:
+    """The status of ``GET path`` answered by the whole app, as a browser on a served host."""
+    scope: Scope = {
+        "type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": "GET",
+        "scheme": "http", "path": path, "raw_path": path.encode(), "query_string": b"",
+        "root_path": "", "client": None, "server": None,
+        "headers": [(b"host", _served_host(state_of(app).settings.served_hosts).encode()),
+                    (b"accept-encoding", b"gzip")],
+    }
+    status = 0
+    asked = False
+
+    async def receive() -> Message:
+        nonlocal asked
+        if asked:
+            await asyncio.Event().wait()  # a client that stays: never disconnects
+        asked = True
+        return {"type": "http.request", "body": b"", "more_body": False}
+
+    async def send(message: Message) -> None:
+        nonlocal status
+        if message["type"] == "http.response.start":
+            status = int(message["status"])
+
+    await app(scope, receive, send)
+    return status
+
+
+def _served_host(allowed: list[str]) -> str:
+    """A host name the server answers (the first of its allow-list, a pattern filled in)."""
+    for name in allowed:
+        if "*" not in name:
+            return f"[{name}]" if ":" in name else name
+    first = allowed[0] if allowed else "*"
+    return "localhost" if first == "*" else "warm-up" + first[1:]

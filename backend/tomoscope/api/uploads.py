@@ -14,6 +14,7 @@ again. A stored upload cut short (by a full disk or a copy) is moved aside as
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
 import os
 import threading
@@ -24,13 +25,16 @@ from typing import Any
 
 import numpy as np
 
-from tomoscope.api import services
+from tomoscope.api.jobs import remove_temporaries
 from tomoscope.api.registry import SERVED_NAME, DatabaseEntry, DatabaseRegistry
-from tomoscope.atmosphere.io import ReadLimits
+from tomoscope.atmosphere.formats import ReadLimits, read_profiles
 from tomoscope.atmosphere.profileset import ProfileSet
+from tomoscope.database import store
+from tomoscope.database.build import build_database
 from tomoscope.database.model import ErrorDatabase, ErrorTable
 from tomoscope.fourier import ENGINE_VERSION
 from tomoscope.fourier.system import SystemConfig
+from tomoscope.service import bounds, work
 from tomoscope.service.errors import InvalidRequest
 from tomoscope.service.limits import Limits
 
@@ -83,7 +87,7 @@ class UploadStore:
         self.tmp = self.dir / "incoming"
         self.tmp.mkdir(parents=True, exist_ok=True)
         self.max_uploads = max_uploads
-        self._suffix = services.database_suffix()
+        self._suffix = store.default_database_path().suffix
         self._lock = threading.Lock()
         self.recover()
 
@@ -94,9 +98,6 @@ class UploadStore:
         now would be deleted too). Stored uploads are checked by their header only: that finds
         a file cut short without reading every array (the checksums are verified on loading).
         """
-        from tomoscope.api.jobs import remove_temporaries
-        from tomoscope.database import store
-
         for partial in self.tmp.iterdir():
             if partial.is_file():
                 partial.unlink(missing_ok=True)
@@ -153,7 +154,7 @@ class UploadStore:
                                  max_layers=max_layers)
         try:
             try:
-                profiles, report = services.read_profile_file(path, fmt, read_limits)
+                profiles, read = read_profiles(path, format=fmt, limits=read_limits)
             except ValueError as exc:
                 raise UploadRejected(
                     _scrub(str(exc), path), getattr(exc, "row", None),
@@ -161,11 +162,12 @@ class UploadStore:
                 ) from None
         finally:
             path.unlink(missing_ok=True)
-        report = _scrub_obj(report, path)
+        # only JSON-native values reach the client, and never the server's file name
+        report = _scrub_obj(json.loads(json.dumps(read.to_dict(), default=str)), path)
         db_id = f"upload-{uuid.uuid4().hex[:16]}"
         if len(profiles) <= compute_up_to:
             with self._admitted(profiles, system, asterisms_arcmin, limits, gate):
-                db = services.build_error_database(profiles, system, asterisms_arcmin)
+                db = build_database(profiles, system, np.asarray(asterisms_arcmin, dtype=float))
         else:
             empty = np.zeros((len(profiles), 0))
             db = ErrorDatabase(
@@ -182,7 +184,7 @@ class UploadStore:
         # Registered only once stored: an id answered is one a restart still serves. A write
         # that fails (a full disk) leaves nothing behind (the atomic writer removes its file)
         # and reaches the client as 507.
-        services.save_database_file(db, target)
+        store.save_database(db, target)
         entry = self.registry.add(DatabaseEntry(db_id, name, "upload", db, path=target))
         self._prune()
         return entry, report
@@ -193,8 +195,6 @@ class UploadStore:
                   gate: Any) -> Iterator[None]:
         """The build an upload starts, bounded by the engine's plan of it (refused naming the
         layer or field that drives it) and its memory reserved in the server's gate."""
-        from tomoscope.service import bounds, work
-
         if limits is None:
             yield
             return

@@ -3,7 +3,7 @@ system and asterisms (docs/database.md#comparison-profiles)."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -99,3 +99,31 @@ def comparison_profiles(
                               cn2dh=np.asarray(c.cn2dh, dtype=np.float64).reshape(-1),
                               errors=evaluated[i], info=dict(c.info or {}))
             for i, c in enumerate(cands)]
+
+
+def evaluate_comparisons(candidates: Sequence[Any], system: SystemConfig,
+                         asterisms_arcmin: NDArray[np.float64], rtol: float | None = None
+                         ) -> list[ComparisonProfile]:
+    """``candidates`` (anything with ``name``, ``kind``, ``heights_m``, ``cn2dh``, ``info``: the
+    candidate sets, or the comparison profiles of another database) evaluated for ``system``.
+
+    Candidates sharing an altitude grid go through the engine in one call.
+    """
+    groups: dict[bytes, list[int]] = {}
+    for i, c in enumerate(candidates):
+        key = np.ascontiguousarray(c.heights_m, dtype=np.float64).tobytes()
+        groups.setdefault(key, []).append(i)
+    evaluated: dict[int, ErrorTable] = {}
+    for idx in groups.values():
+        h = np.asarray(candidates[idx[0]].heights_m, dtype=np.float64)
+        j = np.stack([np.asarray(candidates[i].cn2dh, dtype=np.float64).reshape(-1)
+                      for i in idx])
+        r = evaluate_chunk(h, j, system.to_dict(), asterisms_arcmin, rtol)
+        for row, i in enumerate(idx):
+            evaluated[i] = ErrorTable(asterisms_arcmin.copy(),
+                                      *(r[k][row:row + 1] for k in _RESULT_KINDS))
+    return [ComparisonProfile(name=str(c.name), kind=str(c.kind),
+                              heights_m=np.asarray(c.heights_m, dtype=np.float64),
+                              cn2dh=np.asarray(c.cn2dh, dtype=np.float64).reshape(-1),
+                              errors=evaluated[i], info=dict(c.info or {}))
+            for i, c in enumerate(candidates)]

@@ -11,11 +11,11 @@ import numpy as np
 from fastapi import APIRouter, Request, Response
 from pydantic import TypeAdapter
 
-from tomoscope.api.deps import EnginePoolDep, EntryDep, RegistryDep
+from tomoscope.api.deps import ENGINE_WORK, EnginePoolDep, EntryDep, RegistryDep
+from tomoscope.api.http import accepts_gzip, etag_matches
 from tomoscope.api.models import ComparisonOut, DatabaseSummary, MedianProfile, SystemModel, Table
 from tomoscope.api.registry import DatabaseEntry
 from tomoscope.api.routers.common import errors_at, profile_parameters
-from tomoscope.api.static import accepts_gzip, etag_matches
 from tomoscope.database.model import ErrorTable
 from tomoscope.fourier import tomographic_error
 
@@ -151,7 +151,7 @@ def _median_profile(entry: DatabaseEntry) -> MedianProfile:
     return out
 
 
-@router.get("/{db}/median-profile", operation_id="get_median_profile")
+@router.get("/{db}/median-profile", operation_id="get_median_profile", dependencies=[ENGINE_WORK])
 async def get_median_profile(entry: EntryDep, pool: EnginePoolDep) -> MedianProfile:
     """The database's median profile and its errors for the database's system."""
-    return await pool.run(median_profile, entry)
+    return await pool.run(lambda: median_profile(entry))

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter
 from pydantic import Field
 
 from tomoscope import __version__
+from tomoscope.api.deps import StateDep
 from tomoscope.api.models import Health
 from tomoscope.fourier import ENGINE_VERSION
 
@@ -24,17 +25,16 @@ class HealthOut(Health):
 
 
 @router.get("/health", operation_id="health")
-def health(request: Request) -> HealthOut:
+def health(state: StateDep) -> HealthOut:
     """Liveness, whether the engine is warm, the versions of the package and engine, and the
     plotly.js the dashboard uses."""
-    jobs = request.app.state.jobs
     return HealthOut(
         status="ok",
         version=__version__,
         engine_version=ENGINE_VERSION,
-        plotly_version=request.app.state.plotly_version,
-        plotly_url=request.app.state.plotly_url,
-        plotly_bundle=request.app.state.plotly_bundle,
-        warm=jobs.warm.is_set(),
-        warm_up_s=None if jobs.warm_up_s is None else round(jobs.warm_up_s, 3),
+        plotly_version=state.assets.plotly_version,
+        plotly_url=state.assets.plotly_url,
+        plotly_bundle=state.assets.plotly_bundle,
+        warm=state.warm_up.warm.is_set(),
+        warm_up_s=None if state.warm_up.seconds is None else round(state.warm_up.seconds, 3),
     )

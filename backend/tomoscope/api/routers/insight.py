@@ -13,7 +13,7 @@ import numpy as np
 from fastapi import APIRouter, HTTPException, Path, Query, Request
 
 from tomoscope.api import contract
-from tomoscope.api.deps import EnginePoolDep, EntryDep, unprocessable
+from tomoscope.api.deps import ENGINE_WORK, EnginePoolDep, EntryDep, unprocessable
 from tomoscope.api.registry import DatabaseEntry
 from tomoscope.api.routers import studies
 from tomoscope.service.results import (
@@ -36,7 +36,8 @@ def _explain(entry: DatabaseEntry, row: int) -> ExplainResult:
     return ExplainResult(database=entry.id, id=str(db.profiles.ids[row]), **res.to_dict())
 
 
-@router.get("/profiles/{profile_id}/explain", operation_id="explain_profile")
+@router.get("/profiles/{profile_id}/explain", operation_id="explain_profile",
+            dependencies=[ENGINE_WORK])
 async def explain_profile(
     request: Request,
     entry: EntryDep,
@@ -63,7 +64,7 @@ async def explain_profile(
                                  ("explain", row), lambda: _explain(entry, row), est.bytes)
 
 
-@router.get("/scaling-fit", operation_id="scaling_fit")
+@router.get("/scaling-fit", operation_id="scaling_fit", dependencies=[ENGINE_WORK])
 async def scaling_fit(
     request: Request,
     entry: EntryDep,

@@ -12,8 +12,8 @@ from fastapi.concurrency import run_in_threadpool
 from sse_starlette.sse import EventSourceResponse
 
 from tomoscope.api import contract
-from tomoscope.api.deps import JobsDep, RegistryDep, TokenDep
-from tomoscope.api.jobs import TERMINAL, Job
+from tomoscope.api.deps import ENGINE_WORK, JobsDep, RegistryDep
+from tomoscope.api.jobs import TERMINAL, Job, JobStatus
 from tomoscope.api.models import JobOut
 from tomoscope.service import work
 from tomoscope.service.errors import InvalidRequest
@@ -39,12 +39,12 @@ def _job(jobs: JobsDep, job_id: str) -> Job:
 
 
 @router.post(
-    "", operation_id="create_job", status_code=202,
+    "", operation_id="create_job", status_code=202, dependencies=[ENGINE_WORK],
     openapi_extra=contract.json_body(JobRequest, "the database, system overrides, asterisms"),
     responses={422: {"description": "bad input or over a work limit; `loc` names the field"}},
 )
 async def create_job(
-    request: Request, registry: RegistryDep, jobs: JobsDep, response: Response, _: TokenDep,
+    request: Request, registry: RegistryDep, jobs: JobsDep, response: Response,
 ) -> JobOut:
     """Queue the computation of ``database``'s errors for another system (or return the job that
     already did it: jobs are cached by configuration). 429 + Retry-After when the queue is full.
@@ -63,7 +63,7 @@ async def create_job(
     except InvalidRequest as exc:
         raise contract.unprocessable(exc) from None
     job = jobs.submit(entry, plan.system, plan.asterisms_arcmin)
-    if job.status == "done":
+    if job.status == JobStatus.DONE:
         response.status_code = 200
     return _out(job)
 
@@ -74,8 +74,8 @@ def get_job(job_id: JobIdPath, jobs: JobsDep) -> JobOut:
     return _out(_job(jobs, job_id))
 
 
-@router.delete("/{job_id}", operation_id="cancel_job")
-def cancel_job(job_id: JobIdPath, jobs: JobsDep, _: TokenDep) -> JobOut:
+@router.delete("/{job_id}", operation_id="cancel_job", dependencies=[ENGINE_WORK])
+def cancel_job(job_id: JobIdPath, jobs: JobsDep) -> JobOut:
     """Cancel a queued or running job (a finished one is left as it is)."""
     job = jobs.cancel(job_id)
     if job is None:

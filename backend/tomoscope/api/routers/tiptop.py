@@ -11,35 +11,27 @@ POST answers 404 with the message saying which extra to install.
 from __future__ import annotations
 
 import json
-import threading
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from fastapi import APIRouter, HTTPException, Path, Query, Request, Response
+from fastapi import APIRouter, HTTPException, Path, Query, Response
 from sse_starlette.sse import EventSourceResponse
 
-from tomoscope.api.deps import EntryDep, TokenDep, unprocessable
-from tomoscope.api.jobs import Busy, TipTopJob, TipTopJobs
+from tomoscope.api.deps import ENGINE_WORK, EntryDep, StateDep, unprocessable
+from tomoscope.api.engine_pool import Busy
+from tomoscope.api.jobs import JobStatus
 from tomoscope.api.routers.jobs import progress_events
 from tomoscope.api.routers.profiles import ProfileIdPath, _comparison
+from tomoscope.api.state import AppState
+from tomoscope.api.tiptop_jobs import TipTopJob
 
 router = APIRouter(tags=["tiptop"])
 
 JobIdPath = Annotated[str, Path(pattern=r"^[0-9a-f]{1,64}$", description="TipTop job id")]
-_CREATE = threading.Lock()
 
 
-def _jobs(request: Request) -> TipTopJobs:
-    """The app's TipTop jobs, made at the first use (nothing to restore: kept in memory)."""
-    with _CREATE:
-        jobs = getattr(request.app.state, "tiptop_jobs", None)
-        if jobs is None:
-            jobs = request.app.state.tiptop_jobs = TipTopJobs()
-        return jobs  # type: ignore[no-any-return]
-
-
-def _job(request: Request, job_id: str) -> TipTopJob:
-    job = _jobs(request).get(job_id)
+def _job(state: AppState, job_id: str) -> TipTopJob:
+    job = state.tiptop_jobs.get(job_id)
     if job is None:
         raise HTTPException(404, f"unknown TipTop job {job_id!r}")
     return job
@@ -57,16 +49,15 @@ def tiptop_status() -> dict[str, Any]:
 
 @router.post(
     "/databases/{db}/profiles/{profile_id}/tiptop", operation_id="tiptop_budget",
-    status_code=202,
+    status_code=202, dependencies=[ENGINE_WORK],
     responses={404: {"description": "unknown profile, or TipTop not installed (the message "
                                     "names the extra)"}},
 )
 def tiptop_budget(
-    request: Request,
+    state: StateDep,
     response: Response,
     entry: EntryDep,
     profile_id: ProfileIdPath,
-    _: TokenDep,
     asterism: Annotated[float | None, Query(
         ge=0, le=10, description="Θ in arcmin (default: the database's system)")] = None,
     band: Annotated[Literal["V", "J", "H", "K"], Query(
@@ -95,7 +86,7 @@ def tiptop_budget(
     if theta > 10:
         raise unprocessable(["query", "asterism"], "must be at most 10 arcmin")
     lam = SCIENCE_BANDS_M[band]
-    jobs = _jobs(request)
+    jobs = state.tiptop_jobs
     jid = jobs.job_id(entry.id, profile_id, theta, lam, db.system.to_dict(),
                       np.asarray(j).tolist(), tiptop.version())
     heights, cn2dh, system = np.asarray(h, float), np.asarray(j, float), db.system
@@ -111,15 +102,15 @@ def tiptop_budget(
     except Busy as exc:
         raise HTTPException(exc.status_code, str(exc),
                             {"Retry-After": str(exc.retry_after)}) from None
-    if job.status == "done":
+    if job.status == JobStatus.DONE:
         response.status_code = 200
     return job.to_dict()
 
 
 @router.get("/tiptop/jobs/{job_id}", operation_id="get_tiptop_job")
-def get_tiptop_job(request: Request, job_id: JobIdPath) -> dict[str, Any]:
+def get_tiptop_job(state: StateDep, job_id: JobIdPath) -> dict[str, Any]:
     """Status (queued, running, done, failed), progress 0..1, and the budget once done."""
-    return _job(request, job_id).to_dict()
+    return _job(state, job_id).to_dict()
 
 
 def _event(job: TipTopJob) -> dict[str, Any]:
@@ -133,9 +124,9 @@ def _event(job: TipTopJob) -> dict[str, Any]:
     response_class=EventSourceResponse,
     responses={200: {"content": {"text/event-stream": {}}, "description": "progress events"}},
 )
-async def tiptop_job_events(request: Request, job_id: JobIdPath) -> EventSourceResponse:
+async def tiptop_job_events(state: StateDep, job_id: JobIdPath) -> EventSourceResponse:
     """Server-sent events: ``progress`` (the job, with ``eta_s``) at once and at each change,
     then ``end`` with the final status."""
-    job = _job(request, job_id)
+    job = _job(state, job_id)
 
     return progress_events(job, _event)

@@ -19,7 +19,8 @@ from fastapi import APIRouter, Request
 from fastapi.concurrency import run_in_threadpool
 
 from tomoscope.api import contract
-from tomoscope.api.deps import EnginePoolDep
+from tomoscope.api.deps import LARGE_ENGINE_WORK, EnginePoolDep
+from tomoscope.api.engine_pool import run_engine
 from tomoscope.atmosphere.reference import reference_profile
 from tomoscope.service import tomography as service
 from tomoscope.service.errors import InvalidRequest
@@ -40,6 +41,7 @@ BODY: dict[str, Any] = {"requestBody": {
     "/tomography",
     operation_id="tomography",
     openapi_extra=BODY,
+    dependencies=[LARGE_ENGINE_WORK],
     responses={422: {"description": "bad input or over a work limit; `loc` names the field"}},
 )
 async def tomography(request: Request, pool: EnginePoolDep,
@@ -55,8 +57,8 @@ async def tomography(request: Request, pool: EnginePoolDep,
         parsed = await run_in_threadpool(service.parse, obj, contract.limits(request))
     except InvalidRequest as exc:
         raise contract.unprocessable(exc) from None
-    results = await contract.run_engine(request, pool, parsed.estimated_bytes, service.evaluate,
-                                        parsed)
+    results = await run_engine(request, pool, parsed.estimated_bytes,
+                               lambda cancelled: service.evaluate(parsed, cancelled=cancelled))
     return results if parsed.many else results[0]
 
 

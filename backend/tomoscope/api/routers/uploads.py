@@ -8,7 +8,7 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, File, HTTPException, Query, Request, UploadFile
 
 from tomoscope.api import contract
-from tomoscope.api.deps import EnginePoolDep, RegistryDep, SettingsDep, TokenDep
+from tomoscope.api.deps import LARGE_ENGINE_WORK, EnginePoolDep, RegistryDep, SettingsDep, StateDep
 from tomoscope.api.models import UploadOut
 from tomoscope.api.registry import DEFAULT_ID
 from tomoscope.api.uploads import UploadRejected, UploadStore, sniff_format
@@ -24,13 +24,14 @@ UploadFormat = Literal["auto", "csv", "fits", "ini", "scidar", "csv-wide", "csv-
 their short names ``csv``, ``fits``, ``ini`` (the kind resolved from the content)."""
 
 
-@router.post("", operation_id="upload_profiles", status_code=201)
+@router.post("", operation_id="upload_profiles", status_code=201,
+             dependencies=[LARGE_ENGINE_WORK])
 async def upload_profiles(
     request: Request,
     settings: SettingsDep,
     registry: RegistryDep,
     pool: EnginePoolDep,
-    _: TokenDep,
+    state: StateDep,
     file: Annotated[UploadFile, File(description="profile file: CSV (wide or long), FITS "
                                      "(table, ESO image, tomoscope's own), TipTop ini, JSON, "
                                      "Stereo-SCIDAR text")],
@@ -45,7 +46,7 @@ async def upload_profiles(
     profiles, altitude bins or (for the errors computed at once) work; 507 when the server's
     storage is full (nothing is stored then).
     """
-    store: UploadStore = request.app.state.uploads
+    store: UploadStore = state.uploads
     head = await file.read(CHUNK)
     fmt = sniff_format(head, format)
     path = store.incoming_path(fmt)
