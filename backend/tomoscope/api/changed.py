@@ -62,6 +62,15 @@ class Changed:
         return self.version
 
 
+def update(job: Any, **changes: Any) -> None:
+    """Set ``changes`` on ``job`` (anything with a ``changed: Changed``) under its lock, then
+    wake whoever waits for its next change."""
+    with job.changed:
+        for k, v in changes.items():
+            setattr(job, k, v)
+        job.changed.notify()
+
+
 def _resolve(fut: asyncio.Future[None]) -> None:
     if not fut.done():
         fut.set_result(None)

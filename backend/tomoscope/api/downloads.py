@@ -12,7 +12,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tomoscope.atmosphere import profile as prof
+from tomoscope.atmosphere.formats.tiptop_ini import tiptop_parameter_file
 from tomoscope.fourier import SystemConfig
+from tomoscope.fourier.system import p3_noise_gain
 
 MEDIA_TYPES = {
     "json": "application/json",
@@ -128,8 +130,6 @@ def profile_ini(
     asterism, as in its JSON) adds tomoscope's figures at that asterism as comments, the noise
     also in TipTop's closed-loop convention, which is what TipTop reports for this file.
     """
-    from tomoscope.atmosphere.formats.tiptop_ini import tiptop_parameter_file
-    from tomoscope.fourier.system import p3_noise_gain
 
     built = [float(a) for a in (asterisms_arcmin or [system.asterism_diameter_arcmin])]
     theta = next((a for a in built if abs(a - system.asterism_diameter_arcmin) < 1e-9), built[0])

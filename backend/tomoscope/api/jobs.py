@@ -39,7 +39,7 @@ from typing import Any
 import numba
 
 from tomoscope import __version__, atomic
-from tomoscope.api.changed import Changed
+from tomoscope.api.changed import Changed, update
 from tomoscope.api.engine_pool import Busy
 from tomoscope.api.registry import SERVED_NAME, DatabaseEntry, DatabaseRegistry
 from tomoscope.database import store
@@ -380,14 +380,8 @@ class JobManager:
         return job
 
     # -- the work --------------------------------------------------------------------------------
-    def _set(self, job: Job, **changes: Any) -> None:
-        with job.changed:
-            for k, v in changes.items():
-                setattr(job, k, v)
-            job.changed.notify()
-
     def _finish(self, job: Job, status: JobStatus, error: str | None = None) -> None:
-        self._set(job, status=status, error=error, finished=time.time())
+        update(job, status=status, error=error, finished=time.time())
         self._persist_or_log(job)
 
     @contextlib.contextmanager
@@ -425,7 +419,7 @@ class JobManager:
         if job.cancel_event.is_set():
             self._finish(job, JobStatus.CANCELLED)
             return
-        self._set(job, status=JobStatus.RUNNING, started=time.time())
+        update(job, status=JobStatus.RUNNING, started=time.time())
         self._persist_or_log(job)
         try:
             if entry is None:
@@ -437,7 +431,7 @@ class JobManager:
                 if job.cancel_event.is_set():
                     raise Cancelled()
                 # The last few per cent are saving and registering the result.
-                self._set(job, progress=round(0.95 * fraction, 4))
+                update(job, progress=round(0.95 * fraction, 4))
 
             workdir = self.work_dir / job.id
             with self._reserved(job, entry):
@@ -463,7 +457,7 @@ class JobManager:
                 return
             self.registry.add(DatabaseEntry(self.result_id(job.id), name, "job", db, path=path))
             shutil.rmtree(workdir, ignore_errors=True)
-            self._set(job, progress=1.0, result_database=self.result_id(job.id))
+            update(job, progress=1.0, result_database=self.result_id(job.id))
             self._finish(job, JobStatus.DONE)
         except Cancelled:
             self._finish(job, JobStatus.CANCELLED)

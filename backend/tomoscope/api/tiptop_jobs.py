@@ -13,7 +13,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
-from tomoscope.api.changed import Changed
+from tomoscope.api.changed import Changed, update
 from tomoscope.api.engine_pool import Busy
 from tomoscope.api.jobs import ACTIVE, JobStatus, eta_seconds
 
@@ -83,21 +83,15 @@ class TipTopJobs:
         self._executor.submit(self._run, job, work)
         return job
 
-    def _set(self, job: TipTopJob, **changes: Any) -> None:
-        with job.changed:
-            for k, v in changes.items():
-                setattr(job, k, v)
-            job.changed.notify()
-
     def _run(self, job: TipTopJob,
              work: Callable[[Callable[[float], None]], dict[str, Any]]) -> None:
-        self._set(job, status=JobStatus.RUNNING, started=time.time())
+        update(job, status=JobStatus.RUNNING, started=time.time())
         try:
-            result = work(lambda f: self._set(job, progress=round(min(max(f, 0.0), 0.99), 4)))
-            self._set(job, result=result, progress=1.0, status=JobStatus.DONE, finished=time.time())
+            result = work(lambda f: update(job, progress=round(min(max(f, 0.0), 0.99), 4)))
+            update(job, result=result, progress=1.0, status=JobStatus.DONE, finished=time.time())
         except Exception as exc:  # a job must end in a status the client can read
             log.exception("TipTop job %s failed", job.id)
-            self._set(job, status=JobStatus.FAILED, error=f"{type(exc).__name__}: {exc}",
+            update(job, status=JobStatus.FAILED, error=f"{type(exc).__name__}: {exc}",
                       finished=time.time())
 
     def shutdown(self) -> None:

@@ -12,10 +12,13 @@ from typing import Annotated
 import numpy as np
 from fastapi import APIRouter, HTTPException, Path, Query, Request
 
+from tomoscope.analysis._engine import engine_evaluator
+from tomoscope.analysis.contribution import layer_group_costs, paper_scaling_fit
 from tomoscope.api import contract
 from tomoscope.api.deps import ENGINE_WORK, EnginePoolDep, EntryDep, unprocessable
 from tomoscope.api.registry import DatabaseEntry
 from tomoscope.api.routers import studies
+from tomoscope.service import work
 from tomoscope.service.results import (
     ExplainResult,
     PaperFitItem,
@@ -27,9 +30,6 @@ router = APIRouter(prefix="/databases/{db}", tags=["analyses"])
 
 
 def _explain(entry: DatabaseEntry, row: int) -> ExplainResult:
-    from tomoscope.analysis._engine import engine_evaluator
-    from tomoscope.analysis.contribution import layer_group_costs
-
     db = entry.db
     res = layer_group_costs(db.profiles.heights_m, db.profiles.cn2dh[row],
                             db.errors.asterisms_arcmin, engine_evaluator(db.system))
@@ -53,7 +53,6 @@ async def explain_profile(
     except KeyError:
         raise HTTPException(
             404, f"unknown profile id {profile_id!r} in database {entry.id!r}") from None
-    from tomoscope.service import work
 
     db = entry.db
     # one profile with each of five altitude groups removed and alone: eleven evaluations
@@ -92,7 +91,6 @@ async def scaling_fit(
 def paper_fit(entry: DatabaseEntry, raw: ScalingResult, lo: float, hi: float,
               ) -> PaperScalingFitResult:
     """The answer of ``/scaling-fit`` from that of ``/scaling`` (the report draws it too)."""
-    from tomoscope.analysis.contribution import paper_scaling_fit
 
     theta = np.asarray(raw.asterisms_arcmin, dtype=float)
     errors = np.array([[np.nan if v is None else v for v in it.total_nm] for it in raw.items])

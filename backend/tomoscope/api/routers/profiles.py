@@ -20,6 +20,9 @@ from tomoscope.api.models import (
 )
 from tomoscope.api.registry import DatabaseEntry, finite_list
 from tomoscope.api.routers.common import errors_at, row_parameters
+from tomoscope.api.routers.databases import list_comparisons
+from tomoscope.atmosphere.formats.tiptop_ini import SCIENCE_BANDS_M
+from tomoscope.atmosphere.reference import ESO35_NAMES, reference_profile
 
 router = APIRouter(prefix="/databases/{db}/profiles", tags=["profiles"])
 
@@ -136,8 +139,6 @@ def get_profile(entry: EntryDep, profile_id: ProfileIdPath) -> Response:
 def _comparison(entry: DatabaseEntry, profile_id: str) -> dict[str, Any] | None:
     """A comparison profile of the database (ESO 35-layer, category mean, cluster), or an ESO
     reference profile by name, as the download needs it; None if ``profile_id`` is neither."""
-    from tomoscope.api.routers.databases import list_comparisons
-    from tomoscope.atmosphere.reference import ESO35_NAMES, reference_profile
 
     eso = {n.lower() for n in ESO35_NAMES}
     found = next((c for c in list_comparisons(entry) if c.name == profile_id), None)
@@ -176,7 +177,6 @@ def download_profile(
     """One profile as a file: JSON, CSV (wide), FITS table (system in the header) or a TipTop
     parameter file of the profile and the system. ``profile_id`` may also name a comparison
     profile of the database or an ESO reference profile (``eso35-median``, ``eso35-q1`` …)."""
-    from tomoscope.atmosphere.formats.tiptop_ini import SCIENCE_BANDS_M
 
     try:
         i: int | None = entry.db.index_of(profile_id)

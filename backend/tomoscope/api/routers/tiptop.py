@@ -24,6 +24,8 @@ from tomoscope.api.routers.jobs import progress_events
 from tomoscope.api.routers.profiles import ProfileIdPath, _comparison
 from tomoscope.api.state import AppState
 from tomoscope.api.tiptop_jobs import TipTopJob
+from tomoscope.atmosphere.formats.tiptop_ini import SCIENCE_BANDS_M
+from tomoscope.service import tiptop
 
 router = APIRouter(tags=["tiptop"])
 
@@ -40,7 +42,6 @@ def _job(state: AppState, job_id: str) -> TipTopJob:
 @router.get("/tiptop", operation_id="tiptop_status")
 def tiptop_status() -> dict[str, Any]:
     """Whether TipTop can run here (the ``tiptop`` extra), its version, and what to install."""
-    from tomoscope.service import tiptop
 
     ok = tiptop.available()
     return {"available": ok, "version": tiptop.version() if ok else None,
@@ -66,8 +67,6 @@ def tiptop_budget(
     """Queue TipTop's full budget (fitting, aliasing, spatio-temporal, servo-lag, tomography,
     noise, total), Strehl and PSF metrics for one profile (also a comparison or ESO reference
     profile) with the database's system; tomoscope's own figures come with the result."""
-    from tomoscope.atmosphere.formats.tiptop_ini import SCIENCE_BANDS_M
-    from tomoscope.service import tiptop
 
     if not tiptop.available():
         raise HTTPException(404, tiptop.EXTRA_MESSAGE)
