@@ -8,7 +8,7 @@ import logging
 import threading
 
 from tomoscope.api.registry import DEFAULT_ID, DatabaseRegistry
-from tomoscope.fourier.engine import prime, warm_up
+from tomoscope.fourier import engine
 
 log = logging.getLogger("tomoscope.api")
 
@@ -37,7 +37,7 @@ class EngineWarmUp:
 
     def _run(self) -> None:
         try:
-            self.seconds = warm_up()
+            self.seconds = engine.warm_up()
             log.info("engine kernels ready in %.1f s", self.seconds)
             self._prime()
         except Exception:  # the requests that need the engine will report it
@@ -51,5 +51,5 @@ class EngineWarmUp:
         entry = self.registry.get(DEFAULT_ID)
         if entry is None:
             return
-        seconds = prime(entry.db.profiles.heights_m, entry.db.system, PRIME_ASTERISM_ARCMIN)
+        seconds = engine.prime(entry.db.profiles.heights_m, entry.db.system, PRIME_ASTERISM_ARCMIN)
         log.info("engine primed for the default database in %.2f s", seconds)
