@@ -6,7 +6,8 @@ A route that runs the engine (or starts or stops work that does) declares so whe
 declared, with ``dependencies=[ENGINE_WORK]`` (or :data:`LARGE_ENGINE_WORK` for the ones whose
 bodies may be up to ``max_body_bytes``); a router whose every route does may declare it for all
 of them, at ``APIRouter(dependencies=...)`` or ``include_router(..., dependencies=...)``.
-:class:`RouteGuard` reads those declarations from the app's routes: they are the one list.
+:class:`RouteGuard`, the schema's token marks and the tests read those declarations (from the
+routes and what their routers were included with): they are the one list.
 """
 
 from __future__ import annotations
