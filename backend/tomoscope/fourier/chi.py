@@ -13,7 +13,9 @@ from tomoscope.fourier.scratch import SCRATCH
 
 TABLE_GROUP_BLOCKS = 8
 """Blocks of a chunk's tables made by one matrix product (on one thread, into a temporary of
-n_table × TABLE_GROUP_BLOCKS · lanes samples: 34 MB at 6′ on the default database)."""
+TABLE_TILE_ROWS × TABLE_GROUP_BLOCKS · lanes samples, 1 MB)."""
+TABLE_TILE_ROWS = 256
+"""Table samples of a group's product at a time (its temporary stays in the core's cache)."""
 
 
 SERIAL_BELOW = 2
@@ -64,8 +66,10 @@ class Tables:
         lanes = self.lanes
 
         # up to TABLE_GROUP_BLOCKS blocks in one product (samples × layers by layers × 512),
-        # then each block's columns copied out: twice the rate of one product per block; fewer
-        # when a small chunk would otherwise leave a thread idle
+        # TABLE_TILE_ROWS samples at a time, each tile's columns copied out to the blocks while
+        # the tile is in the core's cache: a third faster than one product per block, and a
+        # fifth faster than the whole group's product copied out from memory; fewer blocks when
+        # a small chunk would otherwise leave a thread idle
         per = max(1, min(TABLE_GROUP_BLOCKS, -(-n_blocks // table_threads())))
 
         def group(g: int) -> None:
@@ -76,11 +80,15 @@ class Tables:
                 np.matmul(cos_tt, jb, out=self.re[b0])
                 np.matmul(sin_tt, jb, out=self.im[b0])
                 return
-            tmp = SCRATCH.take((n_table, (b1 - b0) * lanes))
+            rows = min(TABLE_TILE_ROWS, n_table)
+            tmp = SCRATCH.take((rows, (b1 - b0) * lanes))
             try:
-                for t, dst in ((cos_tt, self.re), (sin_tt, self.im)):
-                    np.matmul(t, jb, out=tmp)
-                    dst[b0:b1] = tmp.reshape(n_table, b1 - b0, lanes).transpose(1, 0, 2)
+                for i0 in range(0, n_table, rows):
+                    i1 = min(i0 + rows, n_table)
+                    t = tmp[: i1 - i0]
+                    for src, dst in ((cos_tt, self.re), (sin_tt, self.im)):
+                        np.matmul(src[i0:i1], jb, out=t)
+                        dst[b0:b1, i0:i1] = t.reshape(i1 - i0, b1 - b0, lanes).transpose(1, 0, 2)
             finally:
                 SCRATCH.give(tmp)
 

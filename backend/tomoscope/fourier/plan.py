@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tomoscope.fourier import dispatch, quadrature, sizing, unrolled
-from tomoscope.fourier.chi import SERIAL_BELOW, TABLE_GROUP_BLOCKS, lane_count
+from tomoscope.fourier.chi import SERIAL_BELOW, TABLE_GROUP_BLOCKS, TABLE_TILE_ROWS, lane_count
 from tomoscope.fourier.geometry import layer_geometry
 from tomoscope.fourier.levels import PLAN_CACHE_BYTES
 from tomoscope.fourier.phase import PHASE_ROUND
@@ -214,7 +214,8 @@ class EnginePlan:
             "phase_made": PHASE_MAKE_BYTES * self.n_sensed * n_made,
             "phase": PHASE_KEPT_BYTES * self.n_sensed * n_made,
             "tables": sizing.TABLE_PEAK_BYTES * padded * t,
-            "temporaries": 8 * per * lanes * (t + self.n_sensed) * groups if blocks > 1 else 0.0,
+            "temporaries": (8 * per * lanes * (min(t, TABLE_TILE_ROWS) + self.n_sensed) * groups
+                            if blocks > 1 else 0.0),
             "gathered": gathered,
             "pool": sizing.TABLE_PEAK_BYTES * self.pool * t,
             "plans": min(PLAN_KEPT_BYTES * kept, PLAN_CACHE_BYTES) + PLAN_MAKE_BYTES * making,
