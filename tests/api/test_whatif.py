@@ -15,7 +15,8 @@ from served import wait_job
 
 from tomoscope.api import jobs as jobs_module
 from tomoscope.api.app import create_app
-from tomoscope.api.routers.whatif import percentile_rank
+from tomoscope.api.routers import whatif
+from tomoscope.api.routers.whatif import percentile_rank, track_groups
 from tomoscope.database import build
 from tomoscope.fourier import engine, tomographic_error
 
@@ -226,4 +227,92 @@ def test_percentile_track_is_the_rank_over_the_whole_database(client, api_db):
     assert t["database_p10_nm"][0] <= t["database_median_nm"][0] <= t["database_p90_nm"][0]
     # The tomographic error grows with the asterism (DESIGN.md section 3).
     assert t["database_median_nm"][0] < t["database_median_nm"][1] < t["database_median_nm"][2]
+
+    # the same track streamed: one point per diameter, smallest first, equal to the answer
+    with client.stream("POST", f"{API}/databases/default/whatif/track",
+                       headers={"Accept": "text/event-stream"},
+                       json={"profile": pid, "diameters_arcmin": diam[::-1],
+                             "system": {"n_lgs": 4}}) as s:
+        assert s.status_code == 200 and s.headers["content-type"].startswith("text/event-stream")
+        events = sse_events(s.iter_lines())
+    assert [n for n, _ in events] == ["point"] * 3 + ["result"]
+    points = [d for _, d in events[:3]]
+    assert [p["diameter_arcmin"] for p in points] == sorted(diam)
+    result = events[-1][1]
+    assert result["diameters_arcmin"] == diam[::-1]
+    for p in points:
+        k = p["index"]
+        for f in ("total_nm", "percentile", "database_p10_nm", "database_median_nm",
+                  "database_p90_nm"):
+            assert p[f] == result[f][k]
+            # the JSON answer of the first request, diameters in the other order
+            np.testing.assert_allclose(p[f], t[f][diam.index(p["diameter_arcmin"])],
+                                       rtol=1e-12)
+
+
+def sse_events(lines) -> list[tuple[str | None, object]]:
+    """(event, decoded data) of a server-sent event stream."""
+    events, name = [], None
+    for line in lines:
+        if line.startswith("event:"):
+            name = line.split(":", 1)[1].strip()
+        elif line.startswith("data:"):
+            events.append((name, json.loads(line.split(":", 1)[1])))
+    return events
+
+
+def test_track_groups_put_the_smallest_diameter_first_and_alone():
+    d = [float(x) for x in np.round(np.linspace(0.5, 6.0, 12), 3)]
+    groups = track_groups(d[::-1])
+    flat = [d[::-1][k] for g in groups for k in g]
+    assert flat == sorted(d) and len(groups[0]) == 1
+    assert 2 < len(groups) < len(d)  # shared tables, and points before the last
+
+
+def test_a_track_whose_client_goes_stops_at_the_next_chunk(live, api_db, monkeypatch):
+    """Over uvicorn: the client reads the first point of a streamed track and closes the
+    stream; the engine call under way then stops at its next chunk and none follows."""
+    calls: list[list[float]] = []
+    stopped: list[BaseException] = []
+    held = threading.Semaphore(0)
+    asked: list = []
+    real = whatif.tomographic_error
+
+    def counted(*args, **kwargs):
+        calls.append(list(args[3]))
+        asked.append(kwargs["cancelled"])
+        if len(calls) > 1:
+            assert held.acquire(timeout=60), "the test never released the second group"
+        try:
+            return real(*args, **kwargs)
+        except BaseException as exc:
+            stopped.append(exc)
+            raise
+
+    monkeypatch.setattr(whatif, "tomographic_error", counted)
+    pid = str(api_db.profiles.ids[0])
+    with live.stream("POST", f"{API}/databases/default/whatif/track",
+                     headers={"Accept": "text/event-stream"},
+                     json={"profile": pid}, timeout=120) as s:
+        first = None
+        for line in s.iter_lines():
+            if line.startswith("data:"):
+                first = json.loads(line.split(":", 1)[1])
+                break
+        t0 = time.monotonic()
+        while len(calls) < 2:  # the second group's call is under way (held)
+            assert time.monotonic() - t0 < 60
+            time.sleep(0.01)
+    assert first is not None and first["diameter_arcmin"] == 0.5 and first["index"] == 0
+    t0 = time.monotonic()
+    while not asked[-1]():  # the server has seen the client go
+        assert time.monotonic() - t0 < 30, "the server never saw the client go"
+        time.sleep(0.02)
+    held.release()
+    t0 = time.monotonic()
+    while not stopped:
+        assert time.monotonic() - t0 < 60
+        time.sleep(0.02)
+    assert isinstance(stopped[0], engine.Cancelled)
+    assert len(calls) == 2 < len(track_groups(list(whatif.TRACK_DIAMETERS)))
 

@@ -14,19 +14,27 @@ standard error of a one-per-stratum sample, estimated by collapsing pairs of nei
 
 from __future__ import annotations
 
+import asyncio
+import json
+import threading
 import time
+from collections.abc import AsyncIterator
 from typing import Any
 
 import numpy as np
 from fastapi import APIRouter, Request
 from numpy.typing import NDArray
+from sse_starlette.sse import EventSourceResponse
 
 from tomoscope.api import contract
 from tomoscope.api.deps import EnginePoolDep, EntryDep, SettingsDep, unprocessable
+from tomoscope.api.jobs import Busy
 from tomoscope.api.registry import DatabaseEntry
 from tomoscope.fourier import tomographic_error
+from tomoscope.fourier.engine import Cancelled
 from tomoscope.fourier.system import SystemConfig
 from tomoscope.service import bounds
+from tomoscope.service.admission import Overloaded
 from tomoscope.service.errors import InvalidRequest
 from tomoscope.service.limits import Limits
 from tomoscope.service.models import (
@@ -179,30 +187,147 @@ async def whatif_sample(req: WhatIfSampleRequest, request: Request, entry: Entry
     return await contract.run_engine(request, pool, est.bytes, _sample, entry, req, system, sel)
 
 
-def _track(entry: DatabaseEntry, row: int, system: SystemConfig,
-           diameters: list[float], cancelled: Any = None) -> TrackOut:
+TRACK_GROWTH = 2.0
+"""The track's diameters are computed in ascending groups, one engine call each: the smallest
+alone (the first point comes soon), then groups whose widest is at most TRACK_GROWTH times the
+previous group's widest (or at most TRACK_GROUP_ARCMIN). A call's χ tables are as long as its
+widest diameter needs and serve every diameter of the call: one call for all twelve would make
+them once but give no point before the last; one call per diameter would make them for each
+(6.5 times the samples over 0.5-6′); the groups make 2.25 times them."""
+TRACK_GROUP_ARCMIN = 1.0
+
+
+def track_groups(diameters: list[float]) -> list[list[int]]:
+    """Indices of ``diameters`` in the engine calls of the track, ascending (see TRACK_GROWTH)."""
+    order = sorted(range(len(diameters)), key=lambda k: diameters[k])
+    groups: list[list[int]] = [order[:1]]
+    widest = diameters[order[0]]
+    current: list[int] = []
+    for k in order[1:]:
+        d = diameters[k]
+        if current and d > max(TRACK_GROWTH * widest, TRACK_GROUP_ARCMIN):
+            groups.append(current)
+            widest = diameters[current[-1]]
+            current = []
+        current.append(k)
+    if current:
+        groups.append(current)
+    return groups
+
+
+def _track_point(tot: NDArray[np.float64], row: int, k: int, diameter: float
+                 ) -> dict[str, float | int]:
+    """The track at one diameter from the whole database's errors there (column ``tot``)."""
+    q = np.quantile(tot, [0.1, 0.5, 0.9])
+    return {"index": k, "diameter_arcmin": diameter, "total_nm": float(tot[row]),
+            "percentile": percentile_rank(tot, float(tot[row])),
+            "database_p10_nm": float(q[0]), "database_median_nm": float(q[1]),
+            "database_p90_nm": float(q[2])}
+
+
+def _track(entry: DatabaseEntry, row: int, system: SystemConfig, diameters: list[float],
+           cancelled: Any = None, emit: Any = None) -> TrackOut:
+    """The track, group by group (:func:`track_groups`); ``emit(point)`` is called with each
+    diameter's point as soon as its group is done (the points the answer is made of)."""
     t0 = time.perf_counter()
     db = entry.db
-    res = tomographic_error(db.profiles.heights_m, db.profiles.cn2dh, system, diameters,
-                            cancelled=cancelled)
-    tot = res.total_nm
-    q = np.quantile(tot, [0.1, 0.5, 0.9], axis=0)
+    points: list[dict[str, float | int]] = [{} for _ in diameters]
+    for group in track_groups(diameters):
+        if cancelled is not None and cancelled():
+            raise Cancelled()
+        res = tomographic_error(db.profiles.heights_m, db.profiles.cn2dh, system,
+                                [diameters[k] for k in group], cancelled=cancelled)
+        for j, k in enumerate(group):
+            points[k] = _track_point(res.total_nm[:, j], row, k, diameters[k])
+            if emit is not None:
+                emit(points[k])
     return TrackOut(
         database=entry.id, profile=str(db.profiles.ids[row]),
         system=SystemModel.model_validate(system.to_dict()), diameters_arcmin=list(diameters),
-        total_nm=tot[row].tolist(),
-        percentile=[percentile_rank(tot[:, k], float(tot[row, k])) for k in range(len(diameters))],
-        database_p10_nm=q[0].tolist(), database_median_nm=q[1].tolist(),
-        database_p90_nm=q[2].tolist(), n_database=len(db),
-        elapsed_s=round(time.perf_counter() - t0, 3),
+        total_nm=[float(p["total_nm"]) for p in points],
+        percentile=[float(p["percentile"]) for p in points],
+        database_p10_nm=[float(p["database_p10_nm"]) for p in points],
+        database_median_nm=[float(p["database_median_nm"]) for p in points],
+        database_p90_nm=[float(p["database_p90_nm"]) for p in points],
+        n_database=len(db), elapsed_s=round(time.perf_counter() - t0, 3),
     )
 
 
-@router.post("/track", operation_id="percentile_track")
+def _track_events(request: Request, pool: Any, nbytes: int, entry: DatabaseEntry, row: int,
+                  system: SystemConfig, diameters: list[float]) -> EventSourceResponse:
+    """The track as server-sent events: a ``point`` per diameter as it is computed (the
+    diameter's index, value and the answer's fields there), then ``result`` (the JSON answer),
+    or one ``error`` (``status``, ``detail``, ``retry_after``). When the client goes, the work
+    stops at the engine's next chunk."""
+    gate = contract.memory_gate(request)
+    gone = threading.Event()
+
+    async def stream() -> AsyncIterator[dict[str, Any]]:
+        loop = asyncio.get_running_loop()
+        queue: asyncio.Queue[dict[str, Any]] = asyncio.Queue()
+
+        def emit(point: dict[str, Any]) -> None:
+            loop.call_soon_threadsafe(queue.put_nowait, point)
+
+        def work() -> TrackOut:
+            with gate.reserve(nbytes):
+                if gone.is_set():
+                    raise Cancelled()
+                return _track(entry, row, system, diameters, cancelled=gone.is_set, emit=emit)
+
+        task = asyncio.ensure_future(pool.run(work))
+        try:
+            while True:
+                get = asyncio.ensure_future(queue.get())
+                done, _ = await asyncio.wait({task, get}, return_when=asyncio.FIRST_COMPLETED)
+                if get in done:
+                    yield {"event": "point", "data": json.dumps(get.result())}
+                    continue
+                get.cancel()
+                while not queue.empty():
+                    yield {"event": "point", "data": json.dumps(queue.get_nowait())}
+                try:
+                    out = task.result()
+                except (Overloaded, Busy) as exc:
+                    yield {"event": "error", "data": json.dumps(
+                        {"status": 503, "detail": str(exc), "retry_after": exc.retry_after})}
+                    return
+                except Cancelled:
+                    return
+                except Exception as exc:  # the stream's status line is sent: say it here
+                    yield {"event": "error", "data": json.dumps(
+                        {"status": 500, "detail": f"the track failed: {type(exc).__name__}"})}
+                    return
+                yield {"event": "result", "data": out.model_dump_json()}
+                return
+        finally:
+            # the client went (the stream was closed) or the track ended: no more chunks
+            gone.set()
+            if not task.done():
+                task.add_done_callback(lambda t: t.cancelled() or t.exception())
+
+    return EventSourceResponse(stream(), sep="\n", headers={"X-Accel-Buffering": "no"})
+
+
+def wants_events(request: Request) -> bool:
+    return "text/event-stream" in request.headers.get("accept", "")
+
+
+@router.post("/track", operation_id="percentile_track",
+             responses={200: {"content": {"text/event-stream": {}},
+                              "description": "the track (JSON), or its points as they come "
+                                             "(server-sent events, with Accept: "
+                                             "text/event-stream)"}})
 async def percentile_track(req: TrackRequest, request: Request, entry: EntryDep,
-                           pool: EnginePoolDep, settings: SettingsDep) -> TrackOut:
+                           pool: EnginePoolDep, settings: SettingsDep) -> Any:
     """A profile's percentile rank over the whole database against the asterism diameter
-    (default 0.5′-6′ in 12 steps), every profile computed by the engine for each diameter."""
+    (default 0.5′-6′ in 12 steps), every profile computed by the engine for each diameter.
+
+    With ``Accept: text/event-stream`` the answer is a stream of server-sent events: a
+    ``point`` event per diameter as soon as it is computed (smallest diameters first), then a
+    ``result`` event with the whole answer (the same JSON as without the header), or an
+    ``error`` event. Closing the stream (or, without it, the connection) stops the work at the
+    engine's next chunk: a track the dashboard no longer wants does not run on."""
     diameters = list(req.diameters_arcmin or TRACK_DIAMETERS)
     loc: list[Any] = ["body", "diameters_arcmin"]
     for k, a in enumerate(diameters):
@@ -217,6 +342,7 @@ async def percentile_track(req: TrackRequest, request: Request, entry: EntryDep,
     est = _bound(entry, system, diameters, len(entry.db), contract.limits(request), fields,
                  f"the track ({len(entry.db)} profiles × {len(diameters)} diameters)",
                  whole_database=True)
+    if wants_events(request):
+        return _track_events(request, pool, est.bytes, entry, row, system, diameters)
     return await contract.run_engine(request, pool, est.bytes, _track, entry, row, system,
                                      diameters)
-
