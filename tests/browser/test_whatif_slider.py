@@ -144,7 +144,13 @@ def test_percentile_track_of_the_selected_profile(page, table) -> None:  # noqa:
     pid = table["ids"][9]
     open_with_profile(page, pid)
     page.locator("#wi-track").click()
-    page.wait_for_selector("#wi-plot-track[data-drawn]", state="attached", timeout=180_000)
+    # drawn point by point as the diameters come (smallest first), then whole
+    page.wait_for_selector("#wi-plot-track[data-points]", state="attached", timeout=180_000)
+    first = int(page.locator("#wi-plot-track").get_attribute("data-points"))
+    page.wait_for_selector("#whatif-card[data-track='drawn']",
+                           state="attached", timeout=180_000)
+    page.wait_for_selector("#wi-plot-track[data-points='12']", state="attached")
+    assert 1 <= first <= 12
     trace = page.locator("#wi-plot-track").evaluate(
         "d => { const t = d.data.find(t => (t.name || '').endsWith(' percentile'));"
         " return {x: t.x, y: t.y}; }")
