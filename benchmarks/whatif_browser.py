@@ -6,9 +6,12 @@ is warm, opens the dashboard with a profile selected and moves the asterism-diam
 - a move: the time from the slider's input event to the sample's answer drawn (histogram, r0
   plot and the selected profile's percentile);
 - a release: the time from the change event to the whole database's answer drawn (job, its
-  table fetched, the plots redrawn with every profile).
+  table fetched, the plots redrawn with every profile);
+- the percentile track of the selected profile (its button): the time from the click to its
+  first point drawn and to all 12 drawn.
 
-Then the same in-process reference as ``benchmarks/whatif.py``. Run:
+Then the same in-process reference as ``benchmarks/whatif.py`` (the default database × 1, 2,
+4′), every figure beside it as a ratio. Run:
 ``python benchmarks/whatif_browser.py [--moves 8] [--releases 3]``.
 """
 
@@ -26,7 +29,7 @@ from pathlib import Path
 import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from whatif import machine, reference_s, vm_hwm_mib  # noqa: E402
+from whatif import REFERENCE, beside, machine, reference_s, vm_hwm_mib  # noqa: E402
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"]
@@ -46,6 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     base = f"http://127.0.0.1:{args.port}"
     moves: list[float] = []
     releases: list[float] = []
+    track: dict[str, float] = {}
     try:
         with httpx.Client(base_url=base, timeout=60) as c:
             t0 = time.monotonic()
@@ -105,6 +109,20 @@ def main(argv: list[str] | None = None) -> int:
                     check();
                   })""", th)
                 releases.append(ms)
+            track = page.evaluate("""() => new Promise((resolve) => {
+                const div = document.querySelector('#wi-plot-track');
+                const t0 = performance.now();
+                let first = null;
+                document.querySelector('#wi-track').click();
+                const check = () => {
+                  const n = Number(div.dataset.points || 0);
+                  if (n >= 1 && first === null) first = performance.now() - t0;
+                  if (n >= 12 && document.querySelector('#whatif-card').dataset.track === 'drawn')
+                    resolve({first, all: performance.now() - t0});
+                  else requestAnimationFrame(check);
+                };
+                check();
+              })""")
             browser.close()
         print(f"sample answer after a move ({len(moves)} moves, 0.6-5.8′): median "
               f"{statistics.median(moves):.0f} ms, max {max(moves):.0f} ms (target 300 ms); "
@@ -116,8 +134,15 @@ def main(argv: list[str] | None = None) -> int:
         proc.terminate()
         proc.wait(30)
     ref = reference_s()
-    print(f"reference (this process): 1024 profiles × 1, 2, 4′, 6 LGS: {ref:.2f} s "
-          f"(~0.32 s on the quiet machine)")
+    print(f"percentile track drawn: first point {track['first']:.0f} ms, all 12 "
+          f"{track['all']:.0f} ms")
+    print(f"{REFERENCE}: {ref:.2f} s; machine now: {machine()}")
+    print("  " + beside("track", track["all"] / 1000, ref))
+    print("  " + beside("first point", track["first"] / 1000, ref))
+    for m in releases:
+        print("  " + beside("release", m / 1000, ref))
+    print("  " + beside("sample", statistics.median(moves) / 1000, ref)
+          + f" (median of {len(moves)} moves; max {max(moves) / 1000:.3f} s)")
     return 0
 
 
