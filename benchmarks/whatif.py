@@ -157,6 +157,11 @@ def main(argv: list[str] | None = None) -> int:
             h = c.get(f"{API}/health").json()
             print(f"first what-if job (3 LGS, 2 rad², 3′, {job['status']}): {t_first:.2f} s "
                   f"(target 15 s); warm: {h['warm']} after {h['warm_up_s']} s of compilation")
+            t = time.perf_counter()
+            while not h["warm"]:  # what follows is measured on the warm server
+                time.sleep(0.2)
+                h = c.get(f"{API}/health").json()
+            print(f"warm {time.perf_counter() - t:.1f} s after the first job")
             body["asterisms_arcmin"] = [2.5]
             t = time.perf_counter()
             job = wait_job(c, c.post(f"{API}/jobs", json=body).json())

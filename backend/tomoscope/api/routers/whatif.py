@@ -187,13 +187,14 @@ async def whatif_sample(req: WhatIfSampleRequest, request: Request, entry: Entry
     return await contract.run_engine(request, pool, est.bytes, _sample, entry, req, system, sel)
 
 
-TRACK_GROWTH = 2.0
+TRACK_GROWTH = 4.0
 """The track's diameters are computed in ascending groups, one engine call each: the smallest
 alone (the first point comes soon), then groups whose widest is at most TRACK_GROWTH times the
-previous group's widest (or at most TRACK_GROUP_ARCMIN). A call's χ tables are as long as its
-widest diameter needs and serve every diameter of the call: one call for all twelve would make
-them once but give no point before the last; one call per diameter would make them for each
-(6.5 times the samples over 0.5-6′); the groups make 2.25 times them."""
+previous group's widest (or at most TRACK_GROUP_ARCMIN): 0.5′, 1-2′, 2.5-6′ by default. A call's
+χ tables are as long as its widest diameter needs and serve every diameter of the call: one call
+for all twelve would make them once but give no point before the last; one call per diameter
+would make them for each (6.5 times the samples over 0.5-6′); these groups make 1.4 times them
+(a track's tables are about a seventh of its time in one call)."""
 TRACK_GROUP_ARCMIN = 1.0
 
 
