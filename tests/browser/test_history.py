@@ -190,7 +190,8 @@ def test_the_percentile_track_has_a_title_progress_and_cancel(page, table) -> No
     page.unroute("**/whatif/track")
     # asked again, it is drawn: the profile's error and percentile beside the database's band
     page.locator("#wi-track").click()
-    page.wait_for_selector("#wi-plot-track[data-drawn]", state="attached", timeout=180_000)
+    # drawn point by point: all 12 diameters
+    page.wait_for_selector("#wi-plot-track[data-points='12']", state="attached", timeout=180_000)
     traces = page.locator("#wi-plot-track").evaluate(
         "d => Object.fromEntries(d.data.map(t => [t.name, {x: t.x, y: t.y}]))")
     x = traces["database median"]["x"]
