@@ -277,6 +277,7 @@ def _track_events(request: Request, pool: Any, nbytes: int, entry: DatabaseEntry
                 return _track(entry, row, system, diameters, cancelled=gone.is_set, emit=emit)
 
         task = asyncio.ensure_future(pool.run(work))
+        get: asyncio.Future[dict[str, Any]] | None = None
         try:
             while True:
                 get = asyncio.ensure_future(queue.get())
@@ -304,6 +305,8 @@ def _track_events(request: Request, pool: Any, nbytes: int, entry: DatabaseEntry
         finally:
             # the client went (the stream was closed) or the track ended: no more chunks
             gone.set()
+            if get is not None and not get.done():
+                get.cancel()
             if not task.done():
                 task.add_done_callback(lambda t: t.cancelled() or t.exception())
 
