@@ -8,8 +8,9 @@
 // released, or when a link or Back/Forward brings a what-if, the whole database is computed by
 // a job (cancellable, with progress and a time estimate; a newer state cancels the job under
 // way) and those plots show every profile. The percentile track (`state.track`, POST
-// …/whatif/track) draws a profile's percentile and error against the asterism diameter over
-// the whole database, beside the database's p10, median and p90.
+// …/whatif/track, read as server-sent events) draws a profile's percentile and error against
+// the asterism diameter over the whole database, beside the database's p10, median and p90,
+// point by point as the diameters are computed; closing the stream stops the server's work.
 
 import { API, ApiError, adaptTable, request } from "./api.js";
 import { app, commit, draw, requestSystem, showError, systemKey } from "./app.js";
