@@ -194,7 +194,7 @@ previous group's widest (or at most TRACK_GROUP_ARCMIN): 0.5′, 1-2′, 2.5-6�
 χ tables are as long as its widest diameter needs and serve every diameter of the call: one call
 for all twelve would make them once but give no point before the last; one call per diameter
 would make them for each (6.5 times the samples over 0.5-6′); these groups make 1.4 times them
-(a track's tables are about a seventh of its time in one call)."""
+(benchmarks/README.md: the same time as one call, within the machine's noise)."""
 TRACK_GROUP_ARCMIN = 1.0
 
 
