@@ -92,34 +92,46 @@ def test_an_upload_whose_build_would_not_fit_is_refused(server: Served) -> None:
 
 def test_requests_whose_clients_gave_up_are_cancelled(server: Served,
                                                       monkeypatch: pytest.MonkeyPatch) -> None:
-    """Two whole-database tracks whose clients leave after 0.5 s stop at the engine's next
-    chunk (both end in Cancelled): the engine pool is free again, and the next request is
-    answered."""
-    from tomoscope.api.routers import whatif
+    """A whole-database track and a compression study of 300 profiles, one on each engine
+    thread, whose clients leave after 0.5 s stop at the engine's next chunk (both end in
+    Cancelled, and the study's answer is not kept): the engine pool is free again, and the next
+    request is answered."""
+    from tomoscope.api.routers import studies, whatif
     from tomoscope.fourier.engine import Cancelled
 
     ended: list[str] = []
-    real = whatif._track
 
-    def track(*args: Any, **kw: Any) -> Any:
-        try:
-            return real(*args, **kw)
-        except Cancelled:
-            ended.append("cancelled")
-            raise
+    def watched(module: Any, name: str) -> None:
+        real = getattr(module, name)
 
-    monkeypatch.setattr(whatif, "_track", track)
+        def run(*args: Any, **kw: Any) -> Any:
+            try:
+                return real(*args, **kw)
+            except Cancelled:
+                ended.append(name)
+                raise
+
+        monkeypatch.setattr(module, name, run)
+
+    watched(whatif, "_track")
+    watched(studies, "_compression")
     with server.client() as c:
         pid = c.get(f"{API}/databases/default/profiles",
                     params={"limit": 1}).json()["items"][0]["id"]
-    body = {"profile": pid, "system": {"n_lgs": 3}}  # ~11 chunks of 1024 profiles × 12 Θ
+    track = ("whatif/track", {"profile": pid, "system": {"n_lgs": 3}})  # ~11 chunks × 12 Θ
+    # one call of the sample, then one per compressed profile and N: 1500 more chunks (4 s)
+    study = {"asterism": 2, "sample": 300}
 
-    def give_up() -> None:
+    def give_up(path: str, body: dict[str, Any] | None) -> None:
         with pytest.raises(httpx.TimeoutException):
-            httpx.post(f"{server.url}{API}/databases/default/whatif/track", json=body,
-                       timeout=0.5)
+            url = f"{server.url}{API}/databases/default/{path}"
+            if body is None:
+                httpx.get(url, params=study, timeout=0.5)
+            else:
+                httpx.post(url, json=body, timeout=0.5)
 
-    threads = [threading.Thread(target=give_up) for _ in range(2)]
+    threads = [threading.Thread(target=give_up, args=a)
+               for a in (track, ("compression", None))]
     for t in threads:
         t.start()
     for t in threads:
@@ -128,6 +140,9 @@ def test_requests_whose_clients_gave_up_are_cancelled(server: Served,
     t0 = time.monotonic()
     while pool._inflight and time.monotonic() - t0 < 40:
         time.sleep(0.05)
-    assert pool._inflight == 0 and ended == ["cancelled", "cancelled"]
+    assert pool._inflight == 0
+    assert sorted(ended) == ["_compression", "_track"]
+    entry = server.app.state.registry.get("default")
+    assert not [k for k in entry.cache.keys() if "compression" in k]
     with server.client() as c:
         assert c.post(f"{API}/tomography", json=ONE).status_code == 200

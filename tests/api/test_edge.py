@@ -1,5 +1,6 @@
 """The HTTP edge against a real uvicorn server (the configuration of ``tomoscope serve``) on
-loopback: a bounded request head (431), a deadline for it (idle and slow sockets closed), a bound
+loopback: a bounded request head (431), deadlines for it and for the body (idle, slow and stalled
+sockets closed), a bound
 on open connections, HEAD wherever GET is, a correct ``Allow`` on 405, a duplicate Host refused,
 a client gone in the middle of its body logged as one line. After each case the server answers
 ``POST /tomography``; nothing is logged as a traceback."""
@@ -9,6 +10,7 @@ from __future__ import annotations
 import logging
 import os
 import socket
+import threading
 import time
 from collections.abc import Iterator
 
@@ -21,6 +23,7 @@ from tomoscope.api.settings import Settings
 
 API = "/api/v1"
 HEAD_TIMEOUT_S = 1.0
+BODY_TIMEOUT_S = 1.0
 MAX_CONNECTIONS = 32
 TOMOGRAPHY = {"profile": {"heights_m": [0.0, 8000.0], "cn2dh": [2e-13, 1e-13]}}
 
@@ -28,7 +31,8 @@ TOMOGRAPHY = {"profile": {"heights_m": [0.0, 8000.0], "cn2dh": [2e-13, 1e-13]}}
 @pytest.fixture(scope="module")
 def edge(api_db_path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
     settings = Settings(db_path=api_db_path, state_dir=tmp_path_factory.mktemp("edge"),
-                        head_timeout_s=HEAD_TIMEOUT_S, max_connections=MAX_CONNECTIONS)
+                        head_timeout_s=HEAD_TIMEOUT_S, body_timeout_s=BODY_TIMEOUT_S,
+                        max_connections=MAX_CONNECTIONS)
     with Served(create_app(settings)) as served:
         # the engine's kernels compile in the background at start (holding the interpreter
         # for a while): the timings below are of the edge, after that
@@ -92,6 +96,51 @@ def test_a_socket_sending_nothing_or_half_a_head_is_closed(alive: Served) -> Non
         elapsed = time.monotonic() - t0
     assert answer.startswith(b"HTTP/1.1 408 "), answer[:200]
     assert elapsed < HEAD_TIMEOUT_S + 1.0
+
+
+def test_a_body_stalled_or_trickled_is_cut_off_while_health_answers(alive: Served) -> None:
+    """One client sends a head and part of its body, then nothing; another sends its body a
+    byte every 0.1 s. Both are answered 408 and closed about BODY_TIMEOUT_S after their head,
+    and /health answers promptly throughout."""
+    head = (b"POST " + API.encode() + b"/tomography HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+            b"Content-Type: application/json\r\nContent-Length: 1000\r\n\r\n")
+    stop = threading.Event()
+    answers: dict[str, bytes] = {}
+
+    def trickle(s: socket.socket) -> None:
+        try:
+            while not stop.wait(0.1):
+                s.sendall(b" ")
+        except OSError:  # closed by the server: the deadline
+            pass
+
+    with connect(alive) as stalled, connect(alive) as slow:
+        stalled.sendall(head + b'{"profile": ')
+        slow.sendall(head)
+        t0 = time.monotonic()
+        writer = threading.Thread(target=trickle, args=(slow,))
+        writer.start()
+        readers = [threading.Thread(target=lambda k=k, s=s: answers.__setitem__(k, read_all(s)))
+                   for k, s in (("stalled", stalled), ("slow", slow))]
+        for r in readers:
+            r.start()
+        slowest_health = 0.0
+        with httpx.Client(base_url=alive.url, timeout=30) as c:
+            while any(r.is_alive() for r in readers) and time.monotonic() - t0 < 10:
+                t1 = time.monotonic()
+                assert c.get(f"{API}/health").status_code == 200
+                slowest_health = max(slowest_health, time.monotonic() - t1)
+                time.sleep(0.05)
+        for r in readers:
+            r.join()
+        elapsed = time.monotonic() - t0
+        stop.set()
+        writer.join()
+    for k in ("stalled", "slow"):
+        assert answers[k].startswith(b"HTTP/1.1 408 "), (k, answers[k][:200])
+        assert b"body" in answers[k]
+    assert BODY_TIMEOUT_S - 0.1 < elapsed < BODY_TIMEOUT_S + 1.5, elapsed
+    assert slowest_health < 0.5, slowest_health
 
 
 def _fds() -> int:

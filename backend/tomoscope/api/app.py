@@ -590,9 +590,9 @@ def server_config(app: FastAPI, settings: Settings, log_level: str = "info") -> 
         app, host=settings.host, port=settings.port, log_level=log_level, proxy_headers=False,
         timeout_keep_alive=settings.keep_alive_s, lifespan="on",
         # the HTTP edge (tomoscope.api.edge): h11 always (httptools would ignore the bound on
-        # the head), its head bounded, a deadline for it and a bound on connections
+        # the head), its head bounded, deadlines for it and the body, a bound on connections
         http=edge_protocol(settings.head_timeout_s, settings.max_connections,
-                           settings.max_header_bytes),
+                           settings.max_header_bytes, settings.body_timeout_s),
         h11_max_incomplete_event_size=settings.max_header_bytes)
 
 

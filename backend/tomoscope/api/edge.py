@@ -10,6 +10,10 @@ uvicorn has no setting for is in :class:`EdgeProtocol`, a small subclass of its 
 - a deadline for a request's head: a connection that sends nothing after opening, or does not
   finish a head it began within ``head_timeout_s``, is closed (408 when it had sent part of a
   head), whatever the keep-alive;
+- a deadline for a request's body: a body not received whole within ``body_timeout_s`` of the
+  end of its head (a client that stalls, or trickles it) is answered 408 and its connection
+  closed; the time the server itself stops reading (uvicorn's flow control, while the
+  application has not taken what came) does not count against the client;
 - a bound on open connections: past ``max_connections``, the connection that has waited longest
   for a head is closed to make room (the newcomer if none is waiting), so that slow or idle
   sockets never exhaust the process's file descriptors.
@@ -45,16 +49,19 @@ def connection_bound(wanted: int) -> int:
 
 
 class EdgeProtocol(H11Protocol):
-    """uvicorn's h11 protocol with a head deadline, a connection bound and 431 for a head over
-    the bound (see the module docstring). Configured by :func:`edge_protocol`."""
+    """uvicorn's h11 protocol with head and body deadlines, a connection bound and 431 for a
+    head over the bound (see the module docstring). Configured by :func:`edge_protocol`."""
 
     head_timeout_s: float = 10.0
+    body_timeout_s: float = 120.0
     max_connections: int = 1000
     max_head_bytes: int = 32 * 1024
 
     def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
         super().connection_made(transport)
         self._head_timer: asyncio.TimerHandle | None = None
+        self._body_timer: asyncio.TimerHandle | None = None
+        self._body_due = 0.0
         self._waiting_since: float | None = time.monotonic()
         self._arm_head_timer()
         self._make_room()
@@ -83,6 +90,10 @@ class EdgeProtocol(H11Protocol):
         if self.conn.their_state is not h11.IDLE:
             self._disarm_head_timer()
             self._waiting_since = None
+        if self.conn.their_state is h11.SEND_BODY:
+            self._arm_body_timer()
+        else:
+            self._disarm_body_timer()
 
     def on_response_complete(self) -> None:
         super().on_response_complete()
@@ -94,6 +105,7 @@ class EdgeProtocol(H11Protocol):
 
     def connection_lost(self, exc: Exception | None) -> None:
         self._disarm_head_timer()
+        self._disarm_body_timer()
         super().connection_lost(exc)
 
     def _head_timed_out(self) -> None:
@@ -106,6 +118,35 @@ class EdgeProtocol(H11Protocol):
                         f"request head not received within {self.head_timeout_s:g} s")
         else:
             self.transport.close()
+
+    # -- the body deadline -----------------------------------------------------------------------
+    def _arm_body_timer(self) -> None:
+        if self._body_timer is None:
+            self._body_due = self.loop.time() + self.body_timeout_s
+            self._body_timer = self.loop.call_at(self._body_due, self._body_timed_out)
+
+    def _disarm_body_timer(self) -> None:
+        if self._body_timer is not None:
+            self._body_timer.cancel()
+            self._body_timer = None
+
+    def _body_timed_out(self) -> None:
+        self._body_timer = None
+        if self.transport.is_closing() or self.conn.their_state is not h11.SEND_BODY:
+            return
+        if self.flow is not None and self.flow.read_paused:
+            # the server stopped reading (the application has not taken what came): that time
+            # is not the client's; look again a moment later
+            self._body_timer = self.loop.call_later(min(1.0, self.body_timeout_s),
+                                                    self._body_timed_out)
+            return
+        log.warning("request body not received within %g s from %s: 408", self.body_timeout_s,
+                    self.client[0] if self.client else "?")
+        if self.cycle is not None and self.cycle.response_started:
+            self.transport.close()  # an answer is under way: it cannot be replaced
+            return
+        _close_with(self.transport, 408, "Request Timeout",
+                    f"request body not received within {self.body_timeout_s:g} s")
 
     # -- the connection bound --------------------------------------------------------------------
     def _make_room(self) -> None:
@@ -142,11 +183,12 @@ def _close_with(transport: asyncio.Transport, status: int, reason: str, text: st
     transport.close()
 
 
-def edge_protocol(head_timeout_s: float, max_connections: int, max_head_bytes: int
-                  ) -> type[EdgeProtocol]:
+def edge_protocol(head_timeout_s: float, max_connections: int, max_head_bytes: int,
+                  body_timeout_s: float = EdgeProtocol.body_timeout_s) -> type[EdgeProtocol]:
     """An :class:`EdgeProtocol` class with these bounds (uvicorn instantiates it per
     connection; the class carries the configuration)."""
     attrs: dict[str, Any] = {"head_timeout_s": float(head_timeout_s),
+                             "body_timeout_s": float(body_timeout_s),
                              "max_connections": connection_bound(max_connections),
                              "max_head_bytes": int(max_head_bytes)}
     return type("TomoscopeEdgeProtocol", (EdgeProtocol,), attrs)

@@ -105,6 +105,10 @@ class Settings(BaseSettings):
         default=10.0, gt=0,
         description="Seconds a connection may take to send a request's head, from its opening "
         "or from the head's first byte; then it is closed (408 if part of a head came).")
+    body_timeout_s: float = Field(
+        default=120.0, gt=0,
+        description="Seconds a request's body may take to arrive whole, from the end of its "
+        "head (a body of max_body_bytes at 140 KB/s); then 408 and the connection closed.")
     max_connections: int = Field(
         default=1000, ge=16,
         description="Open connections at most (lowered to the descriptor limit less a "

@@ -4,8 +4,9 @@ Thin wrappers over :mod:`tomoscope.analysis.scaling` (error against asterism dia
 power-law fit, Farley et al. 2019 §4.1), :mod:`tomoscope.analysis.averaging` (what averaging
 does to the error, §4.4) and :mod:`tomoscope.analysis.compression` (error against the number of
 equivalent layers, Fusco et al. 1999). Unlike the other analyses these call the engine, so they
-run on the engine pool (503 + Retry-After when it is full, like ``POST /tomography``) and their
-answers are kept in memory per database and parameters (databases never change).
+run on the engine pool (503 + Retry-After when it is full, like ``POST /tomography``), are
+cancelled at the engine's next chunk when their client goes away (499), and their answers are
+kept in memory per database and parameters (databases never change).
 """
 
 from __future__ import annotations
@@ -19,8 +20,8 @@ from fastapi import APIRouter, HTTPException, Query, Request
 from tomoscope.api import contract
 from tomoscope.api.deps import EnginePoolDep, EntryDep, SettingsDep, asterism_column, unprocessable
 from tomoscope.api.registry import DatabaseEntry, finite_list
+from tomoscope.fourier import SystemConfig, tomographic_error
 from tomoscope.service import work
-from tomoscope.service.admission import Overloaded
 from tomoscope.service.errors import InvalidRequest
 from tomoscope.service.limits import Limits
 from tomoscope.service.results import (
@@ -55,25 +56,39 @@ MAX_COMPRESSION_N = 12
 # --- cache -------------------------------------------------------------------------------------
 
 
+Cancel = Callable[[], bool]
+"""Asked by the engine between chunks: true once the request's client has gone."""
+
+
 async def _cached(request: Request, pool: Any, entry: DatabaseEntry, key: tuple[Any, ...],
-                  fn: Callable[[], Any], nbytes: int) -> Any:
-    """``fn()``'s result, computed once per database and key on the engine pool with its
-    estimated memory ``nbytes`` reserved in the server's memory gate (concurrent requests for
-    the same key wait for the first one's result)."""
+                  fn: Callable[[Cancel], Any], nbytes: int) -> Any:
+    """``fn(cancelled)``'s result, computed once per database and key on the engine pool with
+    its estimated memory ``nbytes`` reserved in the server's memory gate, and cancelled at the
+    engine's next chunk when the client goes away (499; nothing is kept). Concurrent requests
+    for the same key wait for the first one's result; when the first is cancelled, the next
+    computes it under its own client's cancellation."""
     key = ("studies", *key)
     hit = entry.cache.get(key)
     if hit is not None:  # a cached answer takes no engine thread
         return hit
-    gate = contract.memory_gate(request)
 
-    def run() -> Any:
-        with gate.reserve(nbytes):
-            return entry.cache.get_or_compute(key, fn)
+    def compute(cancelled: Cancel) -> Any:
+        return entry.cache.get_or_compute(key, lambda: fn(cancelled))
 
-    try:
-        return await pool.run(run)
-    except Overloaded as exc:
-        raise contract.busy(exc) from None
+    return await contract.run_engine(request, pool, nbytes, compute)
+
+
+def _evaluator(system: SystemConfig, cancelled: Cancel | None,
+               rtol: float | None = None) -> Callable[..., Any]:
+    """The analyses' engine evaluator (total error), with the request's cancellation."""
+    extra: dict[str, Any] = {} if rtol is None else {"rtol": rtol}
+
+    def evaluate(heights_m: Any, cn2dh: Any, asterisms_arcmin: Any) -> Any:
+        res = tomographic_error(heights_m, cn2dh, system, asterisms_arcmin,
+                                cancelled=cancelled, **extra)
+        return np.asarray(res.total_nm, dtype=float)
+
+    return evaluate
 
 
 def _list(values: Any) -> list[Any]:
@@ -115,7 +130,8 @@ def _scaling_targets(entry: DatabaseEntry, ids: str | None) -> list[tuple[str, s
     return out
 
 
-def _scaling(entry: DatabaseEntry, targets: list[tuple[str, str, str]]) -> ScalingResult:
+def _scaling(entry: DatabaseEntry, targets: list[tuple[str, str, str]],
+             cancelled: Cancel | None = None) -> ScalingResult:
     from tomoscope.analysis.scaling import (
         DEFAULT_DIAMETERS_ARCMIN,
         RESIDUAL_THRESHOLD,
@@ -125,17 +141,19 @@ def _scaling(entry: DatabaseEntry, targets: list[tuple[str, str, str]]) -> Scali
     db = entry.db
     theta = np.asarray(DEFAULT_DIAMETERS_ARCMIN, dtype=float)
     comparisons = {c.name: c for c in db.comparisons}
+    ev = _evaluator(db.system, cancelled)
     # Database profiles share one altitude grid: one engine call for all of them.
     rows = [db.index_of(i) for i, _, kind in targets if kind == "profile"]
     fits: dict[str, tuple[Any, int]] = {}
     if rows:
-        f = asterism_scaling(db.profiles.heights_m, db.profiles.cn2dh[rows], db.system, theta)
+        f = asterism_scaling(db.profiles.heights_m, db.profiles.cn2dh[rows], db.system, theta,
+                             evaluate=ev)
         for k, (i, _, _) in enumerate(t for t in targets if t[2] == "profile"):
             fits[i] = (f, k)
     for i, _, kind in targets:
         if kind != "profile":
             c = comparisons[i]
-            fits[i] = (asterism_scaling(c.heights_m, c.cn2dh, db.system, theta), 0)
+            fits[i] = (asterism_scaling(c.heights_m, c.cn2dh, db.system, theta, evaluate=ev), 0)
     items = []
     for i, name, kind in targets:
         f, k = fits[i]
@@ -205,20 +223,22 @@ async def scaling(
     nbytes = _bound(lambda: _bound_scaling(entry, targets, contract.limits(request)))
     key = ("scaling", tuple(t[0] for t in targets))
     return await _cached(request, pool, entry, key,  # type: ignore[no-any-return]
-                         lambda: _scaling(entry, targets), nbytes)
+                         lambda cancelled: _scaling(entry, targets, cancelled), nbytes)
 
 
 # --- averaging ---------------------------------------------------------------------------------
 
 
-def _averaging(entry: DatabaseEntry, col: int, n: int) -> AveragingResult:
+def _averaging(entry: DatabaseEntry, col: int, n: int,
+               cancelled: Cancel | None = None) -> AveragingResult:
     from tomoscope.analysis.averaging import averaging_study
 
     db, p = entry.db, entry.parameters
     a = float(db.errors.asterisms_arcmin[col])
     s = averaging_study(db.profiles.heights_m, db.profiles.cn2dh, db.errors.total_nm[:, col], a,
                         r0_m=p["r0_m"].to_numpy(), theta0_arcsec=p["theta0_arcsec"].to_numpy(),
-                        n=n, system=db.system, ids=db.profiles.ids.tolist())
+                        n=n, system=db.system, evaluate=_evaluator(db.system, cancelled),
+                        ids=db.profiles.ids.tolist())
 
     def stats(kind: str) -> AveragedStats:
         st = s.stats[kind]
@@ -252,7 +272,8 @@ async def averaging(
         entry.db.profiles.heights_m, entry.db.system, asterism, 2 * n, contract.limits(request),
         ("query", "n"), f"averaging {n} profiles"))
     return await _cached(request, pool, entry,  # type: ignore[no-any-return]
-                         ("averaging", col, n), lambda: _averaging(entry, col, n), est.bytes)
+                         ("averaging", col, n),
+                         lambda cancelled: _averaging(entry, col, n, cancelled), est.bytes)
 
 
 # --- compression -------------------------------------------------------------------------------
@@ -276,12 +297,12 @@ def _n_layers(text: str | None, n_input: int) -> list[int]:
 
 
 def _compression(entry: DatabaseEntry, asterism: float, ns: list[int], sample: int, seed: int,
-                 method: str, profile: str | None = None) -> CompressionResult:
-    from tomoscope.analysis._engine import engine_evaluator
+                 method: str, profile: str | None = None,
+                 cancelled: Cancel | None = None) -> CompressionResult:
     from tomoscope.analysis.compression import compression_sweep
 
     db = entry.db
-    ev = engine_evaluator(db.system, rtol=COMPRESSION_RTOL)
+    ev = _evaluator(db.system, cancelled, rtol=COMPRESSION_RTOL)
     s = compression_sweep(db.profiles.heights_m, db.profiles.cn2dh, [asterism], n_layers=ns,
                           sample=sample, seed=seed, method=method, evaluate=ev)
     one = None
@@ -369,6 +390,6 @@ async def compression(
                                                contract.limits(request)))
     key = ("compression", float(asterism), tuple(ns), sample, seed, method, profile)
     return await _cached(request, pool, entry, key,  # type: ignore[no-any-return]
-                         lambda: _compression(entry, float(asterism), ns, sample, seed, method,
-                                              profile),
+                         lambda cancelled: _compression(entry, float(asterism), ns, sample,
+                                                        seed, method, profile, cancelled),
                          nbytes)
