@@ -8,7 +8,8 @@ at 60 and 90 km and NGS) on a stratified sample of the shipped database, the per
 and the builds an upload and ``tomoscope build`` start. Each case runs cold (the engine's
 caches emptied, as for a new request): once under tracemalloc for the memory, once for the
 time. The time estimate is scaled to this machine now by the engine's own recent calls
-(``machine_speed``): the factor in force is printed with each case, and the machine's load.
+(``machine_speed``), first set by the warm-up's measure (``warmup.measure_speed``): the factor
+in force is printed with each case, and the machine's load.
 
     PYTHONPATH=backend python benchmarks/bounds.py [--quick]
 
@@ -82,10 +83,11 @@ def main() -> None:
     db = load_database(default_database_path())
     h, J = db.profiles.heights_m, db.profiles.cn2dh
     rng = np.random.default_rng(0)
-    # kernels compiled, and the engine's speed factor measured by a few ordinary calls
-    for k in (6, 5):
-        tomographic_error(h, J[:385], SystemConfig(n_lgs=k), [2.0])
-    print(f"speed factor after warm-up: {plan.speed_factor():.2f} (measured / nominal time)")
+    # kernels compiled, and the engine's speed factor measured as a server's warm-up does
+    from tomoscope.fourier.warmup import measure_speed
+
+    tomographic_error(h, J[:64], SystemConfig(n_lgs=6), [2.0])
+    print(f"speed factor after warm-up: {measure_speed():.2f} (measured / nominal time)")
 
     cases: list[tuple[str, Callable[[], Any], Any]] = []
     sample = np.sort(rng.choice(len(db), 385, replace=False))

@@ -12,6 +12,7 @@ from tomoscope.cache import MemoryCache
 from tomoscope.fourier import kernels
 from tomoscope.fourier.quadrature import MIDDLE_OCTAVES, PolarRule, middle_octaves, polar_rule
 from tomoscope.fourier.reference import REG_FLOOR
+from tomoscope.fourier.refine import START_LEVEL
 from tomoscope.fourier.slots import slots
 from tomoscope.fourier.spectrum import piston_filter, sh_response2, von_karman_unit_psd
 from tomoscope.fourier.system import SystemConfig
@@ -36,6 +37,28 @@ def interp_plan(u: NDArray[np.float64], du: float, n_table: int):
     return i, np.ascontiguousarray(w), u < 0
 
 
+PLAN_BLOCK_ELEMENTS = 1 << 14
+"""Node × slot elements of an interpolation plan made at a time: the temporaries of making it
+(positions, floors, the Lagrange factors: about 80 bytes an element) stay near 1 MiB
+beside the plan itself, whatever the level."""
+
+
+def interp_plan_of(fx: NDArray[np.float64], fy: NDArray[np.float64],
+                   vecs: NDArray[np.float64], du: float, n_table: int):
+    """:func:`interp_plan` of u = fx v_x + fy v_y (nodes × slots), made PLAN_BLOCK_ELEMENTS
+    at a time into the arrays it returns (each element's values are those of one call)."""
+    n, m = fx.size, vecs.shape[0]
+    idx = np.empty((n, m), dtype=np.int64)
+    w = np.empty((n, m, kernels.INTERP_POINTS))
+    cj = np.empty((n, m), dtype=bool)
+    rows = max(1, PLAN_BLOCK_ELEMENTS // max(m, 1))
+    for r0 in range(0, n, rows):
+        r = slice(r0, r0 + rows)
+        u = np.outer(fx[r], vecs[:, 0]) + np.outer(fy[r], vecs[:, 1])
+        idx[r], w[r], cj[r] = interp_plan(u, du, n_table)
+    return idx, w, cj
+
+
 @dataclass
 class NodeData:
     rule: PolarRule
@@ -54,6 +77,9 @@ def node_data(system: SystemConfig, level: int, middle: int = MIDDLE_OCTAVES) ->
     return NodeData(rule, phi0, pist, eps)
 
 
+KEPT_THROUGH = START_LEVEL + 1
+"""Levels whose interpolation plans are kept between chunks and calls (every profile is
+evaluated at them); those of the deeper levels are made when a refinement reaches them."""
 NODE_CACHE_BYTES = 32 * 1024 * 1024
 PLAN_CACHE_BYTES = 160 * 1024 * 1024
 """Memory kept for spectra at the nodes and for interpolation plans, shared by every thread
@@ -79,7 +105,7 @@ def level_data(
     Two caches: the spectra at the nodes (small) per system, and the interpolation plan (the
     large part: an index and weights per node and table sample) per node set, asterism and
     table, so that systems differing only in noise, wavelength, L0 or subaperture (the jobs a
-    user asks for) share it.
+    user asks for) share it; the plans of levels past KEPT_THROUGH are not kept.
     """
     middle = middle_octaves(asterism)
     node_key = (
@@ -97,11 +123,17 @@ def level_data(
 
     def interpolation() -> tuple[Any, ...]:
         sl = slots(system, asterism, general)
-        u = np.outer(nd.rule.fx, sl["vecs"][:, 0]) + np.outer(nd.rule.fy, sl["vecs"][:, 1])
-        return (sl, *interp_plan(u, du, n_table))
+        return (sl, *interp_plan_of(nd.rule.fx, nd.rule.fy, sl["vecs"], du, n_table))
 
-    plan_key = (system.cutoff_frequency, system.n_lgs, level, asterism, du, n_table, general)
-    sl, idx, w, cj = cached(PLANS, plan_key, interpolation)
+    if level > KEPT_THROUGH:
+        # a deeper level serves the few profiles refined past the first two: made for them
+        # and dropped after, so that a call holds at most one such plan (the plan's memory
+        # counts it so: tomoscope.fourier.plan)
+        sl, idx, w, cj = interpolation()
+    else:
+        plan_key = (system.cutoff_frequency, system.n_lgs, level, asterism, du, n_table,
+                    general)
+        sl, idx, w, cj = cached(PLANS, plan_key, interpolation)
     return nd, sl, idx, w, cj
 
 

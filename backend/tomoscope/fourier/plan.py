@@ -11,14 +11,17 @@ before accepting it (``plan_call``).
 Memory: the peak the call allocates (numpy arrays, as tracemalloc counts them), made of the
 profiles' line-of-sight copies and answers, the phase table (while made and kept), one chunk's
 χ tables with its products' temporaries or its gathered copies, the refinement pool, and the
-interpolation plans (the one being made, and those kept in the engine's plan cache). Time:
+interpolation plans (those of the first two levels, kept in the engine's plan cache; one of a
+deeper level, made for the refined profiles and dropped after; the temporaries of the block of
+one being made). Time:
 the same sizes times unit costs (:data:`NOMINAL`), scaled to this machine now by the engine's
 own recent calls in this process (the median of their measured over nominal times:
 :func:`machine_speed`), with a stated margin (:data:`MARGIN`).
 
 Both count the levels a profile is refined to on average, not the finest level for every
 profile: profiles that refine deeper cost more, and the estimate says so with a margin
-(:func:`refined_share`, :func:`deepest_level`).
+(:func:`refined_share`, :func:`deepest_level`). The time is in this machine's units from the
+start: a server's warm-up measures the speed factor (``warmup.measure_speed``).
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ from numpy.typing import ArrayLike, NDArray
 from tomoscope.fourier import dispatch, quadrature, sizing, unrolled
 from tomoscope.fourier.chi import SERIAL_BELOW, TABLE_GROUP_BLOCKS, lane_count
 from tomoscope.fourier.geometry import layer_geometry
-from tomoscope.fourier.levels import PLAN_CACHE_BYTES
+from tomoscope.fourier.levels import KEPT_THROUGH, PLAN_BLOCK_ELEMENTS, PLAN_CACHE_BYTES
 from tomoscope.fourier.phase import PHASE_ROUND
 from tomoscope.fourier.quadrature import MAX_LEVEL, middle_octaves, polar_rule
 from tomoscope.fourier.refine import START_LEVEL
@@ -61,11 +64,17 @@ def refined_share(asterism_arcmin: float, airmass: float = 1.0) -> float:
                + REFINED_PER_AIRMASS * (airmass - 1.0))
 
 
-def deepest_level(n_refined: float) -> int:
-    """Finest level whose interpolation plans the memory estimate counts, for the number of
-    profiles expected to be refined: none, level START_LEVEL + 1; some, + 3; enough that one
-    of them likely reaches the finest level, MAX_LEVEL."""
-    if n_refined < 1.0:
+LIKELY_SHARE = 0.1
+"""A call of few profiles counts their refinement when this share of profiles refines: one
+profile of a what-if request at 6′ is refined about one time in six."""
+
+
+def deepest_level(n_refined: float, share: float = 0.0) -> int:
+    """Finest level whose interpolation plan the memory estimate counts, for the number of
+    profiles expected to be refined (of a share ``share`` of them): none, level
+    START_LEVEL + 1; some (or a call of few profiles, one of which is likely refined), + 3;
+    enough that one of them likely reaches the finest level, MAX_LEVEL."""
+    if n_refined < 1.0 and share < LIKELY_SHARE:
         return START_LEVEL + 1
     if n_refined * FINEST_SHARE < 1.0:
         return START_LEVEL + 3
@@ -74,8 +83,9 @@ def deepest_level(n_refined: float) -> int:
 
 # bytes per element of each array family at its peak (temporaries included)
 PHASE_MAKE_BYTES = 24  # the phase, then cos and sin: three live at once
+PHASE_GRID_BYTES = 8  # per table sample: the grid u the phase is made of
 PHASE_KEPT_BYTES = 16  # cos and sin
-PLAN_MAKE_BYTES = 80  # u, position, index, offsets, 4 weights and a temporary
+PLAN_MAKE_BYTES = 80  # u, position, index, offsets, 4 weights and a temporary (one block)
 PLAN_KEPT_BYTES = 41  # index (8), 4 Lagrange weights (32), conjugation flag (1)
 PROFILE_BYTES = 8 * 2  # the line-of-sight copy of J and its sensed part, per layer
 ANSWER_BYTES = 8 * 9  # variances, estimate, level and the answers made of them, per asterism
@@ -178,9 +188,9 @@ class EnginePlan:
         """The peak's parts in bytes: ``inputs`` (the profiles' copies and answers) beside the
         larger of ``phase_made`` (the phase table while it is made) and the working set:
         ``phase`` kept, a chunk's ``tables``, their ``temporaries`` or ``gathered`` copies
-        (the larger), the ``pool`` and the interpolation ``plans`` (of the levels the expected
-        refinement reaches, or with ``every_level`` of all of them: the bound of a call whose
-        profiles all refine to the finest level)."""
+        (the larger), the ``pool`` and the interpolation ``plans`` (the first two levels' of
+        every asterism, the deepest level's the expected refinement reaches, or with
+        ``every_level`` the finest level's: the bound of a call whose profiles refine to it)."""
         n = self.n_profiles
         n_ast = int(self.asterisms_arcmin.size)
         t = float(self.n_table)
@@ -197,7 +207,8 @@ class EnginePlan:
         groups = min(threads, -(-blocks // per))
         x = self.system.airmass
         depths = [MAX_LEVEL if every_level
-                  else min(deepest_level(n * refined_share(float(a), x)), MAX_LEVEL)
+                  else min(deepest_level(n * refined_share(float(a), x),
+                                         refined_share(float(a), x)), MAX_LEVEL)
                   for a in self.asterisms_arcmin]
         if max(depths) > START_LEVEL + 1:  # some profiles refined: their tables gathered
             refined = min(dispatch.GATHER_ROWS, padded)
@@ -206,18 +217,22 @@ class EnginePlan:
                         if refined >= SERIAL_BELOW else 0.0)
         else:
             gathered = 0.0
-        kept = sum(sum(lv[START_LEVEL:d + 1]) for lv, d in zip(self.nodes, depths, strict=True)
-                   ) * self.n_slots
-        making = max(max(lv[START_LEVEL:d + 1]) for lv, d in zip(self.nodes, depths, strict=True)
-                     ) * self.n_slots
+        # the first two levels' plans are kept (every asterism's); a deeper one is made for
+        # the refined profiles and dropped after (levels.KEPT_THROUGH): one at a time
+        kept = sum(sum(lv[START_LEVEL:KEPT_THROUGH + 1]) for lv in self.nodes) * self.n_slots
+        deeper = max((lv[d] if d > KEPT_THROUGH else 0)
+                     for lv, d in zip(self.nodes, depths, strict=True)) * self.n_slots
+        largest = max(max(lv[START_LEVEL:d + 1])
+                      for lv, d in zip(self.nodes, depths, strict=True)) * self.n_slots
         parts.update({
-            "phase_made": PHASE_MAKE_BYTES * self.n_sensed * n_made,
+            "phase_made": (PHASE_MAKE_BYTES * self.n_sensed + PHASE_GRID_BYTES) * n_made,
             "phase": PHASE_KEPT_BYTES * self.n_sensed * n_made,
             "tables": sizing.TABLE_PEAK_BYTES * padded * t,
             "temporaries": 8 * per * lanes * (t + self.n_sensed) * groups if blocks > 1 else 0.0,
             "gathered": gathered,
             "pool": sizing.TABLE_PEAK_BYTES * self.pool * t,
-            "plans": min(PLAN_KEPT_BYTES * kept, PLAN_CACHE_BYTES) + PLAN_MAKE_BYTES * making,
+            "plans": (min(PLAN_KEPT_BYTES * kept, PLAN_CACHE_BYTES) + PLAN_KEPT_BYTES * deeper
+                      + PLAN_MAKE_BYTES * min(largest, PLAN_BLOCK_ELEMENTS)),
         })
         return parts
 
@@ -249,7 +264,7 @@ class EnginePlan:
             deeper = lv[START_LEVEL + 2:MAX_LEVEL]  # the next two levels
             evaluations += n * (lv[START_LEVEL] + lv[START_LEVEL + 1] + q * sum(deeper)
                                 + q * FINEST_SHARE * lv[MAX_LEVEL])
-            d = min(deepest_level(n * q), MAX_LEVEL)
+            d = min(deepest_level(n * q, q), MAX_LEVEL)
             planned += sum(lv[START_LEVEL:d + 1])
             levels_planned += d + 1 - START_LEVEL
             refined += q

@@ -60,6 +60,33 @@ def prime(heights_m: ArrayLike, system: SystemConfig | None = None,
     return time.perf_counter() - t0
 
 
+SPEED_STARS = (6, 5, 4)
+SPEED_PROFILES = 1024
+"""The calls that measure the machine's speed at warm-up: one chunk of profiles at 2′ for each
+number of stars (the real and the complex solve), long enough (0.1-0.2 s at nominal speed) that
+their fixed costs are small."""
+
+
+def measure_speed(system: SystemConfig | None = None) -> float:
+    """The engine's speed factor (measured over nominal time) set by a few ordinary evaluations,
+    so that the first estimates are in this machine's units rather than the reference's: each
+    call is made once unobserved (its phase table and interpolation plans made and kept), then
+    again, observed. Returns the factor in force after them."""
+    from tomoscope.fourier.engine import tomographic_error
+    from tomoscope.fourier.plan import speed_factor, unobserved
+
+    base = SystemConfig() if system is None else system
+    h = np.linspace(0.0, 20e3, 35)
+    rng = np.random.default_rng(0)
+    j = rng.uniform(1e-16, 5e-15, (SPEED_PROFILES, h.size)) * np.exp(-h / 6e3)
+    for k in SPEED_STARS:
+        s = base.replace(n_lgs=k)
+        with unobserved():
+            tomographic_error(h, j, s, [2.0])
+        tomographic_error(h, j, s, [2.0])
+    return speed_factor()
+
+
 WARM_EVEN = (*unrolled.CENTROSYMMETRIC_LANES, unrolled.MAX_UNROLLED + 2)
 WARM_ODD = (*unrolled.GENERAL_LANES, unrolled.MAX_UNROLLED + 1)
 """Numbers of stars whose evaluation runs every kernel of the default path: each written-out
@@ -97,8 +124,9 @@ def warm_up(system: SystemConfig | None = None,
     symmetric solve (even numbers of stars) and the complex one (odd). When the complex kernels
     are not in the on-disk cache yet (a fresh install), a child process compiles them into it
     while this one compiles the real ones (numba compiles one function at a time per process),
-    and this process then loads them. A server calls this at start, in the background, so that
-    no request pays the compilation; returns the seconds it took. ``progress(n_lgs, done,
+    and this process then loads them; then the machine's speed is measured
+    (:func:`measure_speed`). A server calls this at start, in the background, so that no
+    request pays the compilation; returns the seconds it took. ``progress(n_lgs, done,
     total)`` is called after each of the ``total`` small evaluations.
     """
     import subprocess
@@ -137,4 +165,5 @@ def warm_up(system: SystemConfig | None = None,
     from tomoscope.fourier.plan import prepare
 
     prepare()  # the plans' sizes for every number of stars: refusals stay prompt
+    measure_speed(system)  # the first estimates in this machine's units
     return time.perf_counter() - t0

@@ -26,13 +26,13 @@ from tomoscope.service.results import (
 router = APIRouter(prefix="/databases/{db}", tags=["analyses"])
 
 
-def _explain(entry: DatabaseEntry, row: int) -> ExplainResult:
-    from tomoscope.analysis._engine import engine_evaluator
+def _explain(entry: DatabaseEntry, row: int, cancelled: studies.Cancel | None = None
+             ) -> ExplainResult:
     from tomoscope.analysis.contribution import layer_group_costs
 
     db = entry.db
     res = layer_group_costs(db.profiles.heights_m, db.profiles.cn2dh[row],
-                            db.errors.asterisms_arcmin, engine_evaluator(db.system))
+                            db.errors.asterisms_arcmin, studies._evaluator(db.system, cancelled))
     return ExplainResult(database=entry.id, id=str(db.profiles.ids[row]), **res.to_dict())
 
 
@@ -60,7 +60,8 @@ async def explain_profile(
         db.profiles.heights_m, db.system, db.errors.asterisms_arcmin, 11,
         contract.limits(request), ("path", "profile_id"), "the explanation"))
     return await studies._cached(request, pool, entry,  # type: ignore[no-any-return]
-                                 ("explain", row), lambda: _explain(entry, row), est.bytes)
+                                 ("explain", row),
+                                 lambda cancelled: _explain(entry, row, cancelled), est.bytes)
 
 
 @router.get("/scaling-fit", operation_id="scaling_fit")
@@ -84,7 +85,8 @@ async def scaling_fit(
     nbytes = studies._bound(lambda: studies._bound_scaling(entry, targets,
                                                            contract.limits(request)))
     raw = await studies._cached(request, pool, entry, key,
-                                lambda: studies._scaling(entry, targets), nbytes)
+                                lambda cancelled: studies._scaling(entry, targets, cancelled),
+                                nbytes)
     return paper_fit(entry, raw, lo, hi)
 
 
