@@ -64,6 +64,39 @@ def test_the_plan_states_the_peak_within_a_factor_two(system: SystemConfig, n: i
     assert 0.5 * est <= peak <= est, (peak / MB, est / MB)
 
 
+def test_a_profile_refined_to_the_finest_level_is_bounded_and_its_deep_plans_not_kept() -> None:
+    """Two layers at 4′ with four stars refine to the finest level: the plans of the levels past
+    the first two are made for it and dropped (none is left in the plan cache), and the peak
+    stays within the plan's bound for a call refined to the finest level (``every_level``)."""
+    from tomoscope.fourier.levels import KEPT_THROUGH
+    from tomoscope.fourier.quadrature import MAX_LEVEL
+
+    h, j = np.array([0.0, 12e3]), np.array([2e-13, 1e-13])
+    system = SystemConfig(n_lgs=4)
+    assert tomographic_error(h, j, system, [4.0]).level.max() == MAX_LEVEL
+    peak = cold_peak(h, j, system, [4.0])
+    levels_kept = {key[2] for key in levels.PLANS.keys()}
+    assert levels_kept and max(levels_kept) <= KEPT_THROUGH, levels_kept
+    p = plan_call(h, system, [4.0], 1)
+    assert peak <= p.memory_bytes(every_level=True), (
+        peak / MB, p.memory_bytes(every_level=True) / MB)
+
+
+def test_an_interpolation_plan_made_in_blocks_is_the_one_made_at_once() -> None:
+    """Every element of the plan made block by block equals that of one call over all nodes."""
+    from tomoscope.fourier.levels import PLAN_BLOCK_ELEMENTS, interp_plan, interp_plan_of
+
+    rng = np.random.default_rng(2)
+    n, m = 3 * PLAN_BLOCK_ELEMENTS // 40 + 7, 40  # blocks of 409 nodes, the last partial
+    fx, fy = rng.uniform(-2.0, 2.0, n), rng.uniform(-2.0, 2.0, n)
+    vecs = rng.uniform(-1e-3, 1e-3, (m, 2))
+    du, n_table = 1e-5, 1000
+    whole = interp_plan(np.outer(fx, vecs[:, 0]) + np.outer(fy, vecs[:, 1]), du, n_table)
+    for a, b in zip(interp_plan_of(fx, fy, vecs, du, n_table), whole, strict=True):
+        assert a.dtype == b.dtype and a.flags.c_contiguous
+        np.testing.assert_array_equal(a, b)
+
+
 def refused(fn, *args, **kw) -> InvalidRequest:  # type: ignore[no-untyped-def]
     t0 = time.perf_counter()
     with pytest.raises(InvalidRequest) as err:

@@ -86,11 +86,13 @@ PHASE_MAKE_BYTES = 24  # the phase, then cos and sin: three live at once
 PHASE_GRID_BYTES = 8  # per table sample: the grid u the phase is made of
 PHASE_KEPT_BYTES = 16  # cos and sin
 PLAN_MAKE_BYTES = 80  # u, position, index, offsets, 4 weights and a temporary (one block)
+NODE_KEPT_BYTES = 48  # per node of a level: fx, fy, weight and three spectra, kept
+NODE_MAKE_BYTES = 48  # per node of the level being made: its temporaries
 PLAN_KEPT_BYTES = 41  # index (8), 4 Lagrange weights (32), conjugation flag (1)
 PROFILE_BYTES = 8 * 2  # the line-of-sight copy of J and its sensed part, per layer
 ANSWER_BYTES = 8 * 9  # variances, estimate, level and the answers made of them, per asterism
 STATE_BYTES = 8 * 7  # a chunk's refinement state, per profile and asterism
-BASE_BYTES = 256 * 1024  # node spectra, slots, small arrays
+BASE_BYTES = 256 * 1024  # slots, small arrays
 
 GENERAL_SOLVE = 0.1
 """Cost of the complex K × K solve per K³, in units of the real solve's per m³."""
@@ -190,7 +192,8 @@ class EnginePlan:
         ``phase`` kept, a chunk's ``tables``, their ``temporaries`` or ``gathered`` copies
         (the larger), the ``pool`` and the interpolation ``plans`` (the first two levels' of
         every asterism, the deepest level's the expected refinement reaches, or with
-        ``every_level`` the finest level's: the bound of a call whose profiles refine to it)."""
+        ``every_level`` the finest level's: the bound of a call whose profiles refine to it),
+        with the nodes and spectra of the levels counted)."""
         n = self.n_profiles
         n_ast = int(self.asterisms_arcmin.size)
         t = float(self.n_table)
@@ -222,8 +225,11 @@ class EnginePlan:
         kept = sum(sum(lv[START_LEVEL:KEPT_THROUGH + 1]) for lv in self.nodes) * self.n_slots
         deeper = max((lv[d] if d > KEPT_THROUGH else 0)
                      for lv, d in zip(self.nodes, depths, strict=True)) * self.n_slots
-        largest = max(max(lv[START_LEVEL:d + 1])
-                      for lv, d in zip(self.nodes, depths, strict=True)) * self.n_slots
+        largest_level = max(max(lv[START_LEVEL:d + 1])
+                            for lv, d in zip(self.nodes, depths, strict=True))
+        largest = largest_level * self.n_slots
+        n_nodes = sum(sum(lv[START_LEVEL:d + 1]) for lv, d in zip(self.nodes, depths,
+                                                                   strict=True))
         parts.update({
             "phase_made": (PHASE_MAKE_BYTES * self.n_sensed + PHASE_GRID_BYTES) * n_made,
             "phase": PHASE_KEPT_BYTES * self.n_sensed * n_made,
@@ -232,7 +238,8 @@ class EnginePlan:
             "gathered": gathered,
             "pool": sizing.TABLE_PEAK_BYTES * self.pool * t,
             "plans": (min(PLAN_KEPT_BYTES * kept, PLAN_CACHE_BYTES) + PLAN_KEPT_BYTES * deeper
-                      + PLAN_MAKE_BYTES * min(largest, PLAN_BLOCK_ELEMENTS)),
+                      + PLAN_MAKE_BYTES * min(largest, PLAN_BLOCK_ELEMENTS)
+                      + NODE_KEPT_BYTES * n_nodes + NODE_MAKE_BYTES * largest_level),
         })
         return parts
 
