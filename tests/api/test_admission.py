@@ -115,6 +115,15 @@ def test_requests_whose_clients_gave_up_are_cancelled(server: Served,
 
     watched(whatif, "_track")
     watched(studies, "_compression")
+    # admitted whatever the machine's load now (the estimates scale with it): this is about
+    # cancelling, not about the bound
+    from dataclasses import replace
+
+    from tomoscope.service.limits import Limits
+
+    state = server.app.state
+    monkeypatch.setattr(state, "limits", replace(Limits.from_settings(state.settings),
+                                                 max_request_seconds=3600.0), raising=False)
     with server.client() as c:
         pid = c.get(f"{API}/databases/default/profiles",
                     params={"limit": 1}).json()["items"][0]["id"]
