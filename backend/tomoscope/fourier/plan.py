@@ -64,6 +64,9 @@ def refined_share(asterism_arcmin: float, airmass: float = 1.0) -> float:
                + REFINED_PER_AIRMASS * (airmass - 1.0))
 
 
+FINEST_COUNTED = 0.3
+"""Profiles expected at the finest level from which its plan is counted: at 0.3, one of them
+appears in about one call in four (twelve stars at 3′ and 30°, 0.9 expected of 385: one did)."""
 LIKELY_SHARE = 0.1
 """A call of few profiles counts their refinement when this share of profiles refines: one
 profile of a what-if request at 6′ is refined about one time in six."""
@@ -73,10 +76,10 @@ def deepest_level(n_refined: float, share: float = 0.0) -> int:
     """Finest level whose interpolation plan the memory estimate counts, for the number of
     profiles expected to be refined (of a share ``share`` of them): none, level
     START_LEVEL + 1; some (or a call of few profiles, one of which is likely refined), + 3;
-    enough that one of them likely reaches the finest level, MAX_LEVEL."""
+    enough that one of them may reach the finest level (FINEST_COUNTED), MAX_LEVEL."""
     if n_refined < 1.0 and share < LIKELY_SHARE:
         return START_LEVEL + 1
-    if n_refined * FINEST_SHARE < 1.0:
+    if n_refined * FINEST_SHARE < FINEST_COUNTED:
         return START_LEVEL + 3
     return MAX_LEVEL
 
