@@ -87,9 +87,11 @@ def main() -> None:
     from tomoscope.fourier.warmup import measure_speed
 
     tomographic_error(h, J[:64], SystemConfig(n_lgs=6), [2.0])
-    print(f"speed factor after warm-up: {measure_speed():.2f} (measured / nominal time)")
+    print(f"speed factor after warm-up: {measure_speed():.2f} (measured / nominal time; "
+          "per number of stars: " + ", ".join(f"{k} {plan.speed_factor(k):.2f}"
+                                              for k in range(1, 13)) + ")")
 
-    cases: list[tuple[str, Callable[[], Any], Any]] = []
+    cases: list[tuple[str, Callable[[], Any], Any, int]] = []
     sample = np.sort(rng.choice(len(db), 385, replace=False))
     stars = (1, 2, 3, 4, 5, 6, 7, 8, 10, 12)
     grid = [(k, a, z, lgs) for k in stars for a in (0.5, 6.0) for z in (0.0, 60.0)
@@ -103,12 +105,12 @@ def main() -> None:
         if lgs == 60e3:
             name = name.replace("LGS", "LGS60")
         cases.append((name, lambda s=s, a=a: tomographic_error(h, J[sample], s, [a]),
-                      lambda s=s, a=a: plan.plan_call(h, s, [a], 385).cost()))
+                      lambda s=s, a=a: plan.plan_call(h, s, [a], 385).cost(), k))
     track = list(np.round(np.linspace(0.5, 6.0, 12), 3))
     for k in (3,) if args.quick else (3, 7):
         s = SystemConfig(n_lgs=k)
         cases.append((f"track {len(db)} x 12, {k} LGS", lambda s=s: tomographic_error(
-            h, J, s, track), lambda s=s: plan.plan_call(h, s, track, len(db)).cost()))
+            h, J, s, track), lambda s=s: plan.plan_call(h, s, track, len(db)).cost(), k))
     for name, hp, s in (
         ("one profile, 35 layers", np.linspace(0, 20e3, 35), SystemConfig()),
         ("one profile, 1000 layers", np.linspace(0, 25e3, 1000), SystemConfig()),
@@ -119,7 +121,7 @@ def main() -> None:
     ):
         jp = np.abs(rng.normal(1e-13, 3e-14, hp.size)) / hp.size * 10
         cases.append((name, lambda hp=hp, jp=jp, s=s: tomographic_error(hp, jp, s),
-                      lambda hp=hp, s=s: plan.plan_call(hp, s, None, 1).cost()))
+                      lambda hp=hp, s=s: plan.plan_call(hp, s, None, 1).cost(), s.n_lgs))
     # builds: an upload's (its errors at once) and a command's, on uploaded-like profiles
     import pandas as pd
 
@@ -135,16 +137,16 @@ def main() -> None:
         ast = [1.0, 2.0, 4.0]
         cases.append((f"build {n} x {L} layers, {k} LGS, 3 asterisms",
                       lambda ps=ps, s=s, ast=ast: build_database(ps, s, ast, comparisons=False),
-                      lambda hp=hp, n=n, s=s, ast=ast: build_cost(hp, n, s, ast)))
+                      lambda hp=hp, n=n, s=s, ast=ast: build_cost(hp, n, s, ast), k))
 
     print("mem, time: measured / estimated; speed: the factor of measured over nominal time in "
-          "force (estimates are twice nominal times it)")
+          "force for the case's number of stars (estimates are twice nominal times it)")
     print(f"{'case':44s} {'est MiB':>8s} {'peak MiB':>8s} {'mem':>5s} {'est s':>7s} "
           f"{'meas s':>7s} {'time':>5s} {'speed':>5s} {'load':>5s}")
     mem_r: list[float] = []
     time_r: list[float] = []
-    for name, run, estimate in cases:
-        factor = plan.speed_factor()
+    for name, run, estimate, n_stars in cases:
+        factor = plan.speed_factor(n_stars)
         est = estimate()
         peak, secs = measure(run)
         mr, tr = peak / est.bytes, secs / est.seconds

@@ -15,8 +15,8 @@ interpolation plans (those of the first two levels, kept in the engine's plan ca
 deeper level, made for the refined profiles and dropped after; the temporaries of the block of
 one being made). Time:
 the same sizes times unit costs (:data:`NOMINAL`), scaled to this machine now by the engine's
-own recent calls in this process (the median of their measured over nominal times:
-:func:`machine_speed`), with a stated margin (:data:`MARGIN`).
+own recent calls in this process of the same number of stars (the median of their measured
+over nominal times: :func:`machine_speed`), with a stated margin (:data:`MARGIN`).
 
 Both count the levels a profile is refined to on average, not the finest level for every
 profile: profiles that refine deeper cost more, and the estimate says so with a margin
@@ -296,7 +296,7 @@ class EnginePlan:
         """Estimated wall time on this machine now (:func:`machine_speed`); ``set_up=False``
         leaves out what an identical earlier call has made and kept (the phase table and the
         interpolation plans)."""
-        s = machine_speed() if speed is None else speed
+        s = machine_speed(self.system.n_lgs) if speed is None else speed
         work = sum(getattr(s, name) * count for name, count in self.terms(set_up).items())
         return float(min(work, 1e30))
 
@@ -305,7 +305,7 @@ class EnginePlan:
         expected = self.seconds(NOMINAL, set_up=False)
         set_up = self.seconds(NOMINAL, set_up=True) - expected
         if expected >= OBSERVE_ABOVE_S and set_up < 0.25 * expected:
-            _observe(elapsed_s / expected)
+            _observe(elapsed_s / expected, self.system.n_lgs)
 
     def cost(self, set_up: bool = True) -> Cost:
         return Cost(self.memory_bytes(), self.seconds(set_up=set_up))
@@ -410,19 +410,26 @@ SPEED_CALLS = 9
 """The speed factor is the median of the last SPEED_CALLS calls' measured over nominal times."""
 SPEED_RANGE = (0.3, 20.0)
 
-_SPEED: dict[str, Any] = {"recent": [], "paused": 0}
+_SPEED: dict[str, Any] = {"recent": [], "by_stars": {}, "paused": 0}
 _SPEED_LOCK = threading.Lock()
 
 
-def _observe(ratio: float) -> None:
+def _observe(ratio: float, n_stars: int | None = None) -> None:
+    """Keep a call's measured over nominal time: among the recent calls, and among those of
+    its number of stars (each kernel's speed against its nominal cost is its own, and changes
+    when a kernel does: the estimate follows what is measured)."""
     if not math.isfinite(ratio) or ratio <= 0:
         return
     with _SPEED_LOCK:
         if _SPEED["paused"]:
             return
-        recent = _SPEED["recent"]
-        recent.append(min(max(ratio, SPEED_RANGE[0]), SPEED_RANGE[1]))
-        del recent[:-SPEED_CALLS]
+        r = min(max(ratio, SPEED_RANGE[0]), SPEED_RANGE[1])
+        lists = [_SPEED["recent"]]
+        if n_stars is not None:
+            lists.append(_SPEED["by_stars"].setdefault(int(n_stars), []))
+        for recent in lists:
+            recent.append(r)
+            del recent[:-SPEED_CALLS]
 
 
 class unobserved:  # noqa: N801 - used as a context, like contextlib's
@@ -438,15 +445,26 @@ class unobserved:  # noqa: N801 - used as a context, like contextlib's
             _SPEED["paused"] -= 1
 
 
-def machine_speed() -> Speed:
+def machine_speed(n_stars: int | None = None) -> Speed:
     """NOMINAL scaled to this machine now: by the median of measured over nominal time of the
-    engine's last calls in this process (each call's plan observes its own time), times
-    MARGIN. Before any call has been measured, NOMINAL times MARGIN."""
-    return NOMINAL.scaled(MARGIN * speed_factor())
+    engine's last calls in this process of ``n_stars`` stars (each call's plan observes its own
+    time; the warm-up measures every number of stars: ``warmup.measure_speed``), of any number
+    when none of them was measured, times MARGIN. Before any call has been measured, NOMINAL
+    times MARGIN."""
+    return NOMINAL.scaled(MARGIN * speed_factor(n_stars))
 
 
-def speed_factor() -> float:
-    """The factor of measured over nominal time of the recent calls (1 before any call)."""
+def speed_factor(n_stars: int | None = None) -> float:
+    """The factor of measured over nominal time of the recent calls of ``n_stars`` stars, or
+    of any number (1 before any call)."""
     with _SPEED_LOCK:
-        recent = sorted(_SPEED["recent"])
+        recent = sorted(_SPEED["by_stars"].get(n_stars) or _SPEED["recent"])
     return float(recent[len(recent) // 2]) if recent else 1.0
+
+
+def observe_primed(plan: EnginePlan, elapsed_s: float) -> None:
+    """Keep the measured over nominal time of a call whose set-up an identical call made just
+    before (the warm-up's measure: its calls are short, and their set-up known to be made)."""
+    expected = plan.seconds(NOMINAL, set_up=False)
+    if expected > 0:
+        _observe(elapsed_s / expected, plan.system.n_lgs)

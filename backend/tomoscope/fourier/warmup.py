@@ -60,30 +60,37 @@ def prime(heights_m: ArrayLike, system: SystemConfig | None = None,
     return time.perf_counter() - t0
 
 
-SPEED_STARS = (6, 5, 4)
-SPEED_PROFILES = 1024
-"""The calls that measure the machine's speed at warm-up: one chunk of profiles at 2′ for each
-number of stars (the real and the complex solve), long enough (0.1-0.2 s at nominal speed) that
-their fixed costs are small."""
+SPEED_STARS = tuple(range(1, 13))
+SPEED_PROFILES = 256
+"""The calls that measure the machine's speed at warm-up: one lane-kernel call of profiles at
+2′ for each number of stars of the dashboard's range (each kernel's speed against its nominal
+cost is its own), after a call of a few that makes its phase table and plans."""
 
 
 def measure_speed(system: SystemConfig | None = None) -> float:
-    """The engine's speed factor (measured over nominal time) set by a few ordinary evaluations,
-    so that the first estimates are in this machine's units rather than the reference's: each
-    call is made once unobserved (its phase table and interpolation plans made and kept), then
-    again, observed. Returns the factor in force after them."""
+    """The engine's speed factors (measured over nominal time, per number of stars and of all)
+    set by a few ordinary evaluations, so that the first estimates are in this machine's units
+    rather than the reference's: for each number of stars a call of a few profiles makes the
+    phase table and interpolation plans (unobserved), then one of SPEED_PROFILES is timed.
+    Returns the factor of all in force after them. A few seconds on 2 cores."""
+    import time
+
     from tomoscope.fourier.engine import tomographic_error
-    from tomoscope.fourier.plan import speed_factor, unobserved
+    from tomoscope.fourier.plan import make_plan, observe_primed, speed_factor, unobserved
 
     base = SystemConfig() if system is None else system
     h = np.linspace(0.0, 20e3, 35)
     rng = np.random.default_rng(0)
     j = rng.uniform(1e-16, 5e-15, (SPEED_PROFILES, h.size)) * np.exp(-h / 6e3)
+    ast = np.array([2.0])
     for k in SPEED_STARS:
         s = base.replace(n_lgs=k)
         with unobserved():
-            tomographic_error(h, j, s, [2.0])
-        tomographic_error(h, j, s, [2.0])
+            tomographic_error(h, j[:SERIAL_BELOW * 8], s, ast)
+            t0 = time.perf_counter()
+            tomographic_error(h, j, s, ast)
+            elapsed = time.perf_counter() - t0
+        observe_primed(make_plan(h, s, ast, SPEED_PROFILES, "auto"), elapsed)
     return speed_factor()
 
 
