@@ -61,7 +61,6 @@ class EdgeProtocol(H11Protocol):
         super().connection_made(transport)
         self._head_timer: asyncio.TimerHandle | None = None
         self._body_timer: asyncio.TimerHandle | None = None
-        self._body_due = 0.0
         self._waiting_since: float | None = time.monotonic()
         self._arm_head_timer()
         self._make_room()
@@ -122,8 +121,7 @@ class EdgeProtocol(H11Protocol):
     # -- the body deadline -----------------------------------------------------------------------
     def _arm_body_timer(self) -> None:
         if self._body_timer is None:
-            self._body_due = self.loop.time() + self.body_timeout_s
-            self._body_timer = self.loop.call_at(self._body_due, self._body_timed_out)
+            self._body_timer = self.loop.call_later(self.body_timeout_s, self._body_timed_out)
 
     def _disarm_body_timer(self) -> None:
         if self._body_timer is not None:
