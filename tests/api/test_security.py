@@ -124,6 +124,12 @@ def test_no_open_operation_runs_the_engine(public, api_db):
     parameters: none of them asks the engine for anything (its plan cache counts every
     evaluation), while a guarded one does."""
     with public.client() as c:
+        # the server's warm-up (kernels, the speed measure, priming) runs the engine in the
+        # background: over before the counts are compared
+        deadline = time.monotonic() + 300
+        while not c.get(f"{API}/health").json().get("warm"):
+            assert time.monotonic() < deadline, "the engine did not warm up"
+            time.sleep(0.2)
         doc = c.get("/openapi.json").json()
         called = []
         for path, item in doc["paths"].items():
