@@ -4,6 +4,7 @@ and the memory of a first large evaluation made ahead."""
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -60,6 +61,8 @@ def prime(heights_m: ArrayLike, system: SystemConfig | None = None,
     return time.perf_counter() - t0
 
 
+_MEASURED: list[bool] = []
+_MEASURED_LOCK = threading.Lock()
 SPEED_STARS = tuple(range(1, 13))
 SPEED_PROFILES = 256
 """The calls that measure the machine's speed at warm-up: one lane-kernel call of profiles at
@@ -72,12 +75,18 @@ def measure_speed(system: SystemConfig | None = None) -> float:
     set by a few ordinary evaluations, so that the first estimates are in this machine's units
     rather than the reference's: for each number of stars a call of a few profiles makes the
     phase table and interpolation plans (unobserved), then one of SPEED_PROFILES is timed.
-    Returns the factor of all in force after them. A few seconds on 2 cores."""
+    Returns the factor of all in force after them. A few seconds on 2 cores, once per process:
+    a later call (another app's warm-up in the same process) returns the factor kept, which the
+    engine's own calls keep up to date."""
     import time
 
     from tomoscope.fourier.engine import tomographic_error
     from tomoscope.fourier.plan import make_plan, observe_primed, speed_factor, unobserved
 
+    with _MEASURED_LOCK:
+        if _MEASURED:
+            return speed_factor()
+        _MEASURED.append(True)
     base = SystemConfig() if system is None else system
     h = np.linspace(0.0, 20e3, 35)
     rng = np.random.default_rng(0)
