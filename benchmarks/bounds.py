@@ -8,7 +8,8 @@ at 60 and 90 km and NGS) on a stratified sample of the shipped database, the per
 and the builds an upload and ``tomoscope build`` start. Each case runs cold (the engine's
 caches emptied, as for a new request): once under tracemalloc for the memory, once for the
 time. The time estimate is scaled to this machine now by the engine's own recent calls
-(``machine_speed``): the factor in force is printed with each case, and the machine's load.
+(``machine_speed``), first set by the warm-up's measure (``warmup.measure_speed``): the factor
+in force is printed with each case, and the machine's load.
 
     PYTHONPATH=backend python benchmarks/bounds.py [--quick]
 
@@ -82,12 +83,15 @@ def main() -> None:
     db = load_database(default_database_path())
     h, J = db.profiles.heights_m, db.profiles.cn2dh
     rng = np.random.default_rng(0)
-    # kernels compiled, and the engine's speed factor measured by a few ordinary calls
-    for k in (6, 5):
-        tomographic_error(h, J[:385], SystemConfig(n_lgs=k), [2.0])
-    print(f"speed factor after warm-up: {plan.speed_factor():.2f} (measured / nominal time)")
+    # kernels compiled, and the engine's speed factor measured as a server's warm-up does
+    from tomoscope.fourier.warmup import measure_speed
 
-    cases: list[tuple[str, Callable[[], Any], Any]] = []
+    tomographic_error(h, J[:64], SystemConfig(n_lgs=6), [2.0])
+    print(f"speed factor after warm-up: {measure_speed():.2f} (measured / nominal time; "
+          "per number of stars: " + ", ".join(f"{k} {plan.speed_factor(k):.2f}"
+                                              for k in range(1, 13)) + ")")
+
+    cases: list[tuple[str, Callable[[], Any], Any, int]] = []
     sample = np.sort(rng.choice(len(db), 385, replace=False))
     stars = (1, 2, 3, 4, 5, 6, 7, 8, 10, 12)
     grid = [(k, a, z, lgs) for k in stars for a in (0.5, 6.0) for z in (0.0, 60.0)
@@ -101,12 +105,12 @@ def main() -> None:
         if lgs == 60e3:
             name = name.replace("LGS", "LGS60")
         cases.append((name, lambda s=s, a=a: tomographic_error(h, J[sample], s, [a]),
-                      lambda s=s, a=a: plan.plan_call(h, s, [a], 385).cost()))
+                      lambda s=s, a=a: plan.plan_call(h, s, [a], 385).cost(), k))
     track = list(np.round(np.linspace(0.5, 6.0, 12), 3))
     for k in (3,) if args.quick else (3, 7):
         s = SystemConfig(n_lgs=k)
         cases.append((f"track {len(db)} x 12, {k} LGS", lambda s=s: tomographic_error(
-            h, J, s, track), lambda s=s: plan.plan_call(h, s, track, len(db)).cost()))
+            h, J, s, track), lambda s=s: plan.plan_call(h, s, track, len(db)).cost(), k))
     for name, hp, s in (
         ("one profile, 35 layers", np.linspace(0, 20e3, 35), SystemConfig()),
         ("one profile, 1000 layers", np.linspace(0, 25e3, 1000), SystemConfig()),
@@ -117,7 +121,7 @@ def main() -> None:
     ):
         jp = np.abs(rng.normal(1e-13, 3e-14, hp.size)) / hp.size * 10
         cases.append((name, lambda hp=hp, jp=jp, s=s: tomographic_error(hp, jp, s),
-                      lambda hp=hp, s=s: plan.plan_call(hp, s, None, 1).cost()))
+                      lambda hp=hp, s=s: plan.plan_call(hp, s, None, 1).cost(), s.n_lgs))
     # builds: an upload's (its errors at once) and a command's, on uploaded-like profiles
     import pandas as pd
 
@@ -133,16 +137,16 @@ def main() -> None:
         ast = [1.0, 2.0, 4.0]
         cases.append((f"build {n} x {L} layers, {k} LGS, 3 asterisms",
                       lambda ps=ps, s=s, ast=ast: build_database(ps, s, ast, comparisons=False),
-                      lambda hp=hp, n=n, s=s, ast=ast: build_cost(hp, n, s, ast)))
+                      lambda hp=hp, n=n, s=s, ast=ast: build_cost(hp, n, s, ast), k))
 
     print("mem, time: measured / estimated; speed: the factor of measured over nominal time in "
-          "force (estimates are twice nominal times it)")
+          "force for the case's number of stars (estimates are twice nominal times it)")
     print(f"{'case':44s} {'est MiB':>8s} {'peak MiB':>8s} {'mem':>5s} {'est s':>7s} "
           f"{'meas s':>7s} {'time':>5s} {'speed':>5s} {'load':>5s}")
     mem_r: list[float] = []
     time_r: list[float] = []
-    for name, run, estimate in cases:
-        factor = plan.speed_factor()
+    for name, run, estimate, n_stars in cases:
+        factor = plan.speed_factor(n_stars)
         est = estimate()
         peak, secs = measure(run)
         mr, tr = peak / est.bytes, secs / est.seconds

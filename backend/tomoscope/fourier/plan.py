@@ -11,14 +11,17 @@ before accepting it (``plan_call``).
 Memory: the peak the call allocates (numpy arrays, as tracemalloc counts them), made of the
 profiles' line-of-sight copies and answers, the phase table (while made and kept), one chunk's
 χ tables with its products' temporaries or its gathered copies, the refinement pool, and the
-interpolation plans (the one being made, and those kept in the engine's plan cache). Time:
+interpolation plans (those of the first two levels, kept in the engine's plan cache; one of a
+deeper level, made for the refined profiles and dropped after; the temporaries of the block of
+one being made). Time:
 the same sizes times unit costs (:data:`NOMINAL`), scaled to this machine now by the engine's
-own recent calls in this process (the median of their measured over nominal times:
-:func:`machine_speed`), with a stated margin (:data:`MARGIN`).
+own recent calls in this process of the same number of stars (the median of their measured
+over nominal times: :func:`machine_speed`), with a stated margin (:data:`MARGIN`).
 
 Both count the levels a profile is refined to on average, not the finest level for every
 profile: profiles that refine deeper cost more, and the estimate says so with a margin
-(:func:`refined_share`, :func:`deepest_level`).
+(:func:`refined_share`, :func:`deepest_level`). The time is in this machine's units from the
+start: a server's warm-up measures the speed factor (``warmup.measure_speed``).
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ from numpy.typing import ArrayLike, NDArray
 from tomoscope.fourier import dispatch, quadrature, sizing, unrolled
 from tomoscope.fourier.chi import SERIAL_BELOW, TABLE_GROUP_BLOCKS, TABLE_TILE_ROWS, lane_count
 from tomoscope.fourier.geometry import layer_geometry
-from tomoscope.fourier.levels import PLAN_CACHE_BYTES
+from tomoscope.fourier.levels import KEPT_THROUGH, PLAN_BLOCK_ELEMENTS, PLAN_CACHE_BYTES
 from tomoscope.fourier.phase import PHASE_ROUND
 from tomoscope.fourier.quadrature import MAX_LEVEL, middle_octaves, polar_rule
 from tomoscope.fourier.refine import START_LEVEL
@@ -61,26 +64,38 @@ def refined_share(asterism_arcmin: float, airmass: float = 1.0) -> float:
                + REFINED_PER_AIRMASS * (airmass - 1.0))
 
 
-def deepest_level(n_refined: float) -> int:
-    """Finest level whose interpolation plans the memory estimate counts, for the number of
-    profiles expected to be refined: none, level START_LEVEL + 1; some, + 3; enough that one
-    of them likely reaches the finest level, MAX_LEVEL."""
-    if n_refined < 1.0:
+FINEST_COUNTED = 0.3
+"""Profiles expected at the finest level from which its plan is counted: at 0.3, one of them
+appears in about one call in four (twelve stars at 3′ and 30°, 0.9 expected of 385: one did)."""
+LIKELY_SHARE = 0.1
+"""A call of few profiles counts their refinement when this share of profiles refines: one
+profile of a what-if request at 6′ is refined about one time in six."""
+
+
+def deepest_level(n_refined: float, share: float = 0.0) -> int:
+    """Finest level whose interpolation plan the memory estimate counts, for the number of
+    profiles expected to be refined (of a share ``share`` of them): none, level
+    START_LEVEL + 1; some (or a call of few profiles, one of which is likely refined), + 3;
+    enough that one of them may reach the finest level (FINEST_COUNTED), MAX_LEVEL."""
+    if n_refined < 1.0 and share < LIKELY_SHARE:
         return START_LEVEL + 1
-    if n_refined * FINEST_SHARE < 1.0:
+    if n_refined * FINEST_SHARE < FINEST_COUNTED:
         return START_LEVEL + 3
     return MAX_LEVEL
 
 
 # bytes per element of each array family at its peak (temporaries included)
 PHASE_MAKE_BYTES = 24  # the phase, then cos and sin: three live at once
+PHASE_GRID_BYTES = 8  # per table sample: the grid u the phase is made of
 PHASE_KEPT_BYTES = 16  # cos and sin
-PLAN_MAKE_BYTES = 80  # u, position, index, offsets, 4 weights and a temporary
+PLAN_MAKE_BYTES = 80  # u, position, index, offsets, 4 weights and a temporary (one block)
+NODE_KEPT_BYTES = 48  # per node of a level: fx, fy, weight and three spectra, kept
+NODE_MAKE_BYTES = 48  # per node of the level being made: its temporaries
 PLAN_KEPT_BYTES = 41  # index (8), 4 Lagrange weights (32), conjugation flag (1)
 PROFILE_BYTES = 8 * 2  # the line-of-sight copy of J and its sensed part, per layer
 ANSWER_BYTES = 8 * 9  # variances, estimate, level and the answers made of them, per asterism
 STATE_BYTES = 8 * 7  # a chunk's refinement state, per profile and asterism
-BASE_BYTES = 256 * 1024  # node spectra, slots, small arrays
+BASE_BYTES = 256 * 1024  # slots, small arrays
 
 GENERAL_SOLVE = 0.1
 """Cost of the complex K × K solve per K³, in units of the real solve's per m³."""
@@ -178,9 +193,10 @@ class EnginePlan:
         """The peak's parts in bytes: ``inputs`` (the profiles' copies and answers) beside the
         larger of ``phase_made`` (the phase table while it is made) and the working set:
         ``phase`` kept, a chunk's ``tables``, their ``temporaries`` or ``gathered`` copies
-        (the larger), the ``pool`` and the interpolation ``plans`` (of the levels the expected
-        refinement reaches, or with ``every_level`` of all of them: the bound of a call whose
-        profiles all refine to the finest level)."""
+        (the larger), the ``pool`` and the interpolation ``plans`` (the first two levels' of
+        every asterism, the deepest level's the expected refinement reaches, or with
+        ``every_level`` the finest level's: the bound of a call whose profiles refine to it),
+        with the nodes and spectra of the levels counted)."""
         n = self.n_profiles
         n_ast = int(self.asterisms_arcmin.size)
         t = float(self.n_table)
@@ -197,7 +213,8 @@ class EnginePlan:
         groups = min(threads, -(-blocks // per))
         x = self.system.airmass
         depths = [MAX_LEVEL if every_level
-                  else min(deepest_level(n * refined_share(float(a), x)), MAX_LEVEL)
+                  else min(deepest_level(n * refined_share(float(a), x),
+                                         refined_share(float(a), x)), MAX_LEVEL)
                   for a in self.asterisms_arcmin]
         if max(depths) > START_LEVEL + 1:  # some profiles refined: their tables gathered
             refined = min(dispatch.GATHER_ROWS, padded)
@@ -206,19 +223,27 @@ class EnginePlan:
                         if refined >= SERIAL_BELOW else 0.0)
         else:
             gathered = 0.0
-        kept = sum(sum(lv[START_LEVEL:d + 1]) for lv, d in zip(self.nodes, depths, strict=True)
-                   ) * self.n_slots
-        making = max(max(lv[START_LEVEL:d + 1]) for lv, d in zip(self.nodes, depths, strict=True)
-                     ) * self.n_slots
+        # the first two levels' plans are kept (every asterism's); a deeper one is made for
+        # the refined profiles and dropped after (levels.KEPT_THROUGH): one at a time
+        kept = sum(sum(lv[START_LEVEL:KEPT_THROUGH + 1]) for lv in self.nodes) * self.n_slots
+        deeper = max((lv[d] if d > KEPT_THROUGH else 0)
+                     for lv, d in zip(self.nodes, depths, strict=True)) * self.n_slots
+        largest_level = max(max(lv[START_LEVEL:d + 1])
+                            for lv, d in zip(self.nodes, depths, strict=True))
+        largest = largest_level * self.n_slots
+        n_nodes = sum(sum(lv[START_LEVEL:d + 1]) for lv, d in zip(self.nodes, depths,
+                                                                   strict=True))
         parts.update({
-            "phase_made": PHASE_MAKE_BYTES * self.n_sensed * n_made,
+            "phase_made": (PHASE_MAKE_BYTES * self.n_sensed + PHASE_GRID_BYTES) * n_made,
             "phase": PHASE_KEPT_BYTES * self.n_sensed * n_made,
             "tables": sizing.TABLE_PEAK_BYTES * padded * t,
             "temporaries": (8 * per * lanes * (min(t, TABLE_TILE_ROWS) + self.n_sensed) * groups
                             if blocks > 1 else 0.0),
             "gathered": gathered,
             "pool": sizing.TABLE_PEAK_BYTES * self.pool * t,
-            "plans": min(PLAN_KEPT_BYTES * kept, PLAN_CACHE_BYTES) + PLAN_MAKE_BYTES * making,
+            "plans": (min(PLAN_KEPT_BYTES * kept, PLAN_CACHE_BYTES) + PLAN_KEPT_BYTES * deeper
+                      + PLAN_MAKE_BYTES * min(largest, PLAN_BLOCK_ELEMENTS)
+                      + NODE_KEPT_BYTES * n_nodes + NODE_MAKE_BYTES * largest_level),
         })
         return parts
 
@@ -250,7 +275,7 @@ class EnginePlan:
             deeper = lv[START_LEVEL + 2:MAX_LEVEL]  # the next two levels
             evaluations += n * (lv[START_LEVEL] + lv[START_LEVEL + 1] + q * sum(deeper)
                                 + q * FINEST_SHARE * lv[MAX_LEVEL])
-            d = min(deepest_level(n * q), MAX_LEVEL)
+            d = min(deepest_level(n * q, q), MAX_LEVEL)
             planned += sum(lv[START_LEVEL:d + 1])
             levels_planned += d + 1 - START_LEVEL
             refined += q
@@ -272,7 +297,7 @@ class EnginePlan:
         """Estimated wall time on this machine now (:func:`machine_speed`); ``set_up=False``
         leaves out what an identical earlier call has made and kept (the phase table and the
         interpolation plans)."""
-        s = machine_speed() if speed is None else speed
+        s = machine_speed(self.system.n_lgs) if speed is None else speed
         work = sum(getattr(s, name) * count for name, count in self.terms(set_up).items())
         return float(min(work, 1e30))
 
@@ -281,7 +306,7 @@ class EnginePlan:
         expected = self.seconds(NOMINAL, set_up=False)
         set_up = self.seconds(NOMINAL, set_up=True) - expected
         if expected >= OBSERVE_ABOVE_S and set_up < 0.25 * expected:
-            _observe(elapsed_s / expected)
+            _observe(elapsed_s / expected, self.system.n_lgs)
 
     def cost(self, set_up: bool = True) -> Cost:
         return Cost(self.memory_bytes(), self.seconds(set_up=set_up))
@@ -386,19 +411,26 @@ SPEED_CALLS = 9
 """The speed factor is the median of the last SPEED_CALLS calls' measured over nominal times."""
 SPEED_RANGE = (0.3, 20.0)
 
-_SPEED: dict[str, Any] = {"recent": [], "paused": 0}
+_SPEED: dict[str, Any] = {"recent": [], "by_stars": {}, "paused": 0}
 _SPEED_LOCK = threading.Lock()
 
 
-def _observe(ratio: float) -> None:
+def _observe(ratio: float, n_stars: int | None = None) -> None:
+    """Keep a call's measured over nominal time: among the recent calls, and among those of
+    its number of stars (each kernel's speed against its nominal cost is its own, and changes
+    when a kernel does: the estimate follows what is measured)."""
     if not math.isfinite(ratio) or ratio <= 0:
         return
     with _SPEED_LOCK:
         if _SPEED["paused"]:
             return
-        recent = _SPEED["recent"]
-        recent.append(min(max(ratio, SPEED_RANGE[0]), SPEED_RANGE[1]))
-        del recent[:-SPEED_CALLS]
+        r = min(max(ratio, SPEED_RANGE[0]), SPEED_RANGE[1])
+        lists = [_SPEED["recent"]]
+        if n_stars is not None:
+            lists.append(_SPEED["by_stars"].setdefault(int(n_stars), []))
+        for recent in lists:
+            recent.append(r)
+            del recent[:-SPEED_CALLS]
 
 
 class unobserved:  # noqa: N801 - used as a context, like contextlib's
@@ -414,15 +446,26 @@ class unobserved:  # noqa: N801 - used as a context, like contextlib's
             _SPEED["paused"] -= 1
 
 
-def machine_speed() -> Speed:
+def machine_speed(n_stars: int | None = None) -> Speed:
     """NOMINAL scaled to this machine now: by the median of measured over nominal time of the
-    engine's last calls in this process (each call's plan observes its own time), times
-    MARGIN. Before any call has been measured, NOMINAL times MARGIN."""
-    return NOMINAL.scaled(MARGIN * speed_factor())
+    engine's last calls in this process of ``n_stars`` stars (each call's plan observes its own
+    time; the warm-up measures every number of stars: ``warmup.measure_speed``), of any number
+    when none of them was measured, times MARGIN. Before any call has been measured, NOMINAL
+    times MARGIN."""
+    return NOMINAL.scaled(MARGIN * speed_factor(n_stars))
 
 
-def speed_factor() -> float:
-    """The factor of measured over nominal time of the recent calls (1 before any call)."""
+def speed_factor(n_stars: int | None = None) -> float:
+    """The factor of measured over nominal time of the recent calls of ``n_stars`` stars, or
+    of any number (1 before any call)."""
     with _SPEED_LOCK:
-        recent = sorted(_SPEED["recent"])
+        recent = sorted(_SPEED["by_stars"].get(n_stars) or _SPEED["recent"])
     return float(recent[len(recent) // 2]) if recent else 1.0
+
+
+def observe_primed(plan: EnginePlan, elapsed_s: float) -> None:
+    """Keep the measured over nominal time of a call whose set-up an identical call made just
+    before (the warm-up's measure: its calls are short, and their set-up known to be made)."""
+    expected = plan.seconds(NOMINAL, set_up=False)
+    if expected > 0:
+        _observe(elapsed_s / expected, plan.system.n_lgs)

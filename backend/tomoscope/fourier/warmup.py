@@ -4,6 +4,7 @@ and the memory of a first large evaluation made ahead."""
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -60,6 +61,48 @@ def prime(heights_m: ArrayLike, system: SystemConfig | None = None,
     return time.perf_counter() - t0
 
 
+_MEASURED: list[bool] = []
+_MEASURED_LOCK = threading.Lock()
+SPEED_STARS = tuple(range(1, 13))
+SPEED_PROFILES = 256
+"""The calls that measure the machine's speed at warm-up: one lane-kernel call of profiles at
+2′ for each number of stars of the dashboard's range (each kernel's speed against its nominal
+cost is its own), after a call of a few that makes its phase table and plans."""
+
+
+def measure_speed(system: SystemConfig | None = None) -> float:
+    """The engine's speed factors (measured over nominal time, per number of stars and of all)
+    set by a few ordinary evaluations, so that the first estimates are in this machine's units
+    rather than the reference's: for each number of stars a call of a few profiles makes the
+    phase table and interpolation plans (unobserved), then one of SPEED_PROFILES is timed.
+    Returns the factor of all in force after them. A few seconds on 2 cores, once per process:
+    a later call (another app's warm-up in the same process) returns the factor kept, which the
+    engine's own calls keep up to date."""
+    import time
+
+    from tomoscope.fourier.engine import tomographic_error
+    from tomoscope.fourier.plan import make_plan, observe_primed, speed_factor, unobserved
+
+    with _MEASURED_LOCK:
+        if _MEASURED:
+            return speed_factor()
+        _MEASURED.append(True)
+    base = SystemConfig() if system is None else system
+    h = np.linspace(0.0, 20e3, 35)
+    rng = np.random.default_rng(0)
+    j = rng.uniform(1e-16, 5e-15, (SPEED_PROFILES, h.size)) * np.exp(-h / 6e3)
+    ast = np.array([2.0])
+    for k in SPEED_STARS:
+        s = base.replace(n_lgs=k)
+        with unobserved():
+            tomographic_error(h, j[:SERIAL_BELOW * 8], s, ast)
+            t0 = time.perf_counter()
+            tomographic_error(h, j, s, ast)
+            elapsed = time.perf_counter() - t0
+        observe_primed(make_plan(h, s, ast, SPEED_PROFILES, "auto"), elapsed)
+    return speed_factor()
+
+
 WARM_EVEN = (*unrolled.CENTROSYMMETRIC_LANES, unrolled.MAX_UNROLLED + 2)
 WARM_ODD = (*unrolled.GENERAL_LANES, unrolled.MAX_UNROLLED + 1)
 """Numbers of stars whose evaluation runs every kernel of the default path: each written-out
@@ -97,8 +140,9 @@ def warm_up(system: SystemConfig | None = None,
     symmetric solve (even numbers of stars) and the complex one (odd). When the complex kernels
     are not in the on-disk cache yet (a fresh install), a child process compiles them into it
     while this one compiles the real ones (numba compiles one function at a time per process),
-    and this process then loads them. A server calls this at start, in the background, so that
-    no request pays the compilation; returns the seconds it took. ``progress(n_lgs, done,
+    and this process then loads them; then the machine's speed is measured
+    (:func:`measure_speed`). A server calls this at start, in the background, so that no
+    request pays the compilation; returns the seconds it took. ``progress(n_lgs, done,
     total)`` is called after each of the ``total`` small evaluations.
     """
     import subprocess
@@ -137,4 +181,5 @@ def warm_up(system: SystemConfig | None = None,
     from tomoscope.fourier.plan import prepare
 
     prepare()  # the plans' sizes for every number of stars: refusals stay prompt
+    measure_speed(system)  # the first estimates in this machine's units
     return time.perf_counter() - t0
