@@ -25,7 +25,12 @@ from tomoscope.cli import limits as cli_limits
 from tomoscope.cli.errors import CLIError
 from tomoscope.cli.files import check_out, read_json_input
 from tomoscope.database import build as dbbuild
-from tomoscope.database.store import DatabaseError, load_database, save_database
+from tomoscope.database.store import (
+    LARGE_DATABASE_PROFILES,
+    DatabaseError,
+    load_database,
+    save_database,
+)
 from tomoscope.fourier.system import SystemConfig, SystemConfigError
 from tomoscope.service.errors import InvalidRequest, from_validation_error
 from tomoscope.service.jsonio import decode_json
@@ -57,6 +62,10 @@ def register(subparsers: Any) -> None:
                      help="Dask distributed scheduler to run the chunks on")
     p.add_argument("--chunk-size", type=int, default=dbbuild.DEFAULT_CHUNK_SIZE, metavar="N",
                    help=f"profiles per task (default {dbbuild.DEFAULT_CHUNK_SIZE})")
+    p.add_argument("--layout", choices=("auto", "deflated", "stored"), default="auto",
+                   help="database file layout: 'deflated' (compressed, half the size), 'stored' "
+                   "(uncompressed, opened by memory map without reading every profile), or "
+                   f"'auto': stored from {LARGE_DATABASE_PROFILES} profiles (default)")
     p.add_argument("--no-comparisons", action="store_true",
                    help="skip the comparison profiles (ESO 35-layer, categories, clusters)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or messages")
@@ -157,9 +166,18 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     try:
         with dbbuild.terminal_progress(None if not args.quiet else _NoTTY()) as bar:
+            said = [-1]
+
             def progress(done: int, total: int) -> None:
                 if bar is not None:
                     bar(done, total)
+                elif not args.quiet and total >= 20 * args.chunk_size:
+                    # no terminal (a log file): one line every 5 % of a long build
+                    step = int(20 * done / total)
+                    if step > said[0]:
+                        said[0] = step
+                        log(f"{done} of {total} profiles ({100 * done / total:.0f} %, "
+                            f"{time.perf_counter() - t0:.0f} s)")
                 if throttle > 0 and done < total:
                     time.sleep(throttle)
 
@@ -171,8 +189,10 @@ def run(args: argparse.Namespace) -> int:
         raise CLIError(str(exc)) from exc
     finally:
         executor.close()
+    compress = (args.layout == "deflated"
+                or (args.layout == "auto" and len(db) < LARGE_DATABASE_PROFILES))
     try:
-        save_database(db, out)
+        save_database(db, out, compress=compress)
     except OSError as exc:  # a full disk, a read-only mount, a folder removed meanwhile
         raise CLIError(f"--out: cannot write {out}: {exc.strerror or exc} (the finished "
                        f"chunks are kept in {workdir})") from None

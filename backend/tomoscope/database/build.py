@@ -189,8 +189,11 @@ def build_database(
     runner, owned = as_chunk_executor(executor)
     try:
         sys_dict = system.to_dict()
-        args = [(t.index, (profiles.heights_m, profiles.cn2dh[t.start:t.stop], sys_dict, ast,
-                           rtol)) for t in todo]
+        # a generator: each chunk's profiles are sliced (read, when the set is memory-mapped)
+        # only when the executor sends that chunk
+        heights = np.asarray(profiles.heights_m)
+        args = ((t.index, (heights, np.asarray(profiles.cn2dh[t.start:t.stop]), sys_dict, ast,
+                           rtol)) for t in todo)
         for index, result in runner.run(evaluate_chunk, args):
             task = tasks[index]
             if resume is not None:

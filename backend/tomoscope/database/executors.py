@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -60,7 +60,7 @@ class ChunkExecutor(Protocol):
     name: str
 
     def run(self, fn: Callable[..., Any],
-            tasks: Sequence[tuple[int, tuple[Any, ...]]]) -> Iterator[tuple[int, Any]]: ...
+            tasks: Iterable[tuple[int, tuple[Any, ...]]]) -> Iterator[tuple[int, Any]]: ...
 
     def close(self) -> None: ...
 
@@ -71,7 +71,7 @@ class InProcessExecutor:
     name = "in-process"
 
     def run(self, fn: Callable[..., Any],
-            tasks: Sequence[tuple[int, tuple[Any, ...]]]) -> Iterator[tuple[int, Any]]:
+            tasks: Iterable[tuple[int, tuple[Any, ...]]]) -> Iterator[tuple[int, Any]]:
         for index, args in tasks:
             yield index, fn(*args)
 
@@ -103,7 +103,7 @@ class FuturesExecutor:
         self.executor = executor
 
     def run(self, fn: Callable[..., Any],
-            tasks: Sequence[tuple[int, tuple[Any, ...]]]) -> Iterator[tuple[int, Any]]:
+            tasks: Iterable[tuple[int, tuple[Any, ...]]]) -> Iterator[tuple[int, Any]]:
         futures: dict[Future[Any], int] = {self.executor.submit(fn, *args): index
                                            for index, args in tasks}
         try:
@@ -122,11 +122,17 @@ class DaskExecutor:
     """Chunks on a Dask distributed cluster, given its scheduler address or a ``Client``.
 
     Workers must have tomoscope installed (they import :func:`evaluate_chunk`). Each task's
-    profiles travel with it, so workers need no access to the input files.
+    profiles travel with it, so workers need no access to the input files. At most
+    ``in_flight`` tasks (default: two per worker thread, at least four) are on the cluster at
+    a time: the next chunk is sent when one comes back, so the cluster never holds more than
+    a few chunks of profiles and results, whatever the size of the build.
     """
 
     def __init__(self, scheduler: str | None = None, *, client: Any = None,
-                 timeout_s: float = 30.0) -> None:
+                 timeout_s: float = 30.0, in_flight: int | None = None) -> None:
+        if in_flight is not None and in_flight < 1:
+            raise ValueError(f"in_flight: must be >= 1, got {in_flight}")
+        self.in_flight = in_flight
         import distributed
 
         self._distributed = distributed
@@ -143,19 +149,46 @@ class DaskExecutor:
         self.client = client
         self.name = f"dask({client.scheduler.address})"
 
+    def _window(self) -> int:
+        if self.in_flight is not None:
+            return self.in_flight
+        try:
+            threads = sum(self.client.nthreads().values())
+        except Exception:  # a scheduler that does not say: a small fixed window
+            threads = 2
+        return max(4, 2 * int(threads))
+
     def run(self, fn: Callable[..., Any],
-            tasks: Sequence[tuple[int, tuple[Any, ...]]]) -> Iterator[tuple[int, Any]]:
-        futures = {}
-        for index, args in tasks:
+            tasks: Iterable[tuple[int, tuple[Any, ...]]]) -> Iterator[tuple[int, Any]]:
+        pending = iter(tasks)
+        running: dict[str, tuple[int, Any]] = {}
+        queue = self._distributed.as_completed()
+
+        def submit_next() -> bool:
+            nxt = next(pending, None)
+            if nxt is None:
+                return False
+            index, args = nxt
             # pure=False: a chunk must really be computed, never served from another build's key
             fut = self.client.submit(fn, *args, pure=False, key=f"tomoscope-chunk-{index}-"
                                      f"{os.getpid()}-{time.monotonic_ns()}")
-            futures[fut.key] = (index, fut)
+            running[fut.key] = (index, fut)
+            queue.add(fut)
+            return True
+
         try:
-            for fut in self._distributed.as_completed([f for _, f in futures.values()]):
-                yield futures[fut.key][0], fut.result()
+            for _ in range(self._window()):
+                if not submit_next():
+                    break
+            while running:
+                fut = next(queue)
+                index, _ = running.pop(fut.key)
+                result = fut.result()
+                fut.release()
+                submit_next()  # one in, one out: the window stays full until the end
+                yield index, result
         finally:
-            for _, fut in futures.values():
+            for _, fut in running.values():
                 fut.cancel()
 
     def close(self) -> None:

@@ -25,6 +25,22 @@ cannot run code. Members:
 ``comparison.<i>.heights_m`` / ``.cn2dh`` / ``.total_nm`` / ``.tomography_nm`` / ``.noise_nm``
     The i-th comparison profile on its own altitude grid and its errors (1, A).
 
+Stored (uncompressed) files are opened by memory map
+----------------------------------------------------
+``save_database(..., compress=False)`` writes every member *stored*, with its array data aligned
+to 64 bytes inside the file (the ``.npy`` header of each member is padded to get there; any zip
+or NumPy reader still reads it). :func:`load_database` maps such members read-only
+(``numpy.memmap``) instead of reading them when the file is at least :data:`MMAP_MIN_BYTES` (or
+``mmap=True``): a database of 10^6 profiles opens in a fraction of a second and only the pages
+used are read. Stored files written otherwise (``numpy.savez``) are mapped too where a member's
+data happens to be aligned, and read as usual where not.
+
+A mapped open checks the zip layout, each member's ``.npy`` header against the header's dtype
+and shape, its extent against the file size, the header checksum, and the SHA-256 of every
+member except the profile arrays (``profiles.cn2dh``, ``profiles.wind_speed_m_s``), whose
+checking would read every profile: :func:`verify_database` checks those too (``tomoscope
+build`` and the service verify what they write; verification is for files from elsewhere).
+
 Loading checks, in this order, that the file is a zip with the header (else *foreign*), that the
 zip members are intact (else *truncated or damaged*), the schema version, the checksum, and the
 engine version (else :class:`StaleDatabaseError`, which tools that only read can bypass with
@@ -63,13 +79,21 @@ from tomoscope.paths import data_dir
 FORMAT_NAME = "tomoscope-error-database"
 HEADER_MEMBER = "tomoscope.header"
 SUPPORTED_SCHEMAS = (SCHEMA_VERSION,)
+MMAP_MIN_BYTES = 64 * 1024 * 1024
+"""A stored database file at least this large is memory-mapped by default."""
+LARGE_DATABASE_PROFILES = 50_000
+"""From this many profiles ``tomoscope build`` writes the database stored (memory-mappable)
+unless told otherwise; below it, deflated (half the size)."""
+_ALIGN = 64
+_MAP_MIN_MEMBER_BYTES = 1 << 20
+_UNVERIFIED_WHEN_MAPPED = ("profiles.cn2dh", "profiles.wind_speed_m_s")
 DEFAULT_DATABASE_NAME = "default.npz"
 """File name of the shipped default database inside :func:`tomoscope.paths.data_dir`."""
 
 _ZIP_MAGIC = b"PK\x03\x04"
 _ERROR_KINDS = ("total_nm", "tomography_nm", "noise_nm")
 # db.info keys set by load_database (or stored elsewhere in the header), not saved as info.
-_TRANSIENT_INFO = ("build", "stale", "path", "tomoscope_version")
+_TRANSIENT_INFO = ("build", "stale", "path", "tomoscope_version", "mapped")
 
 
 class DatabaseError(ValueError):
@@ -128,7 +152,39 @@ def _write_npz(fh: Any, arrays: dict[str, NDArray[Any]], header: dict[str, Any],
     header_bytes = json.dumps(header, sort_keys=True, default=_json_default).encode("utf-8")
     members: dict[str, Any] = {HEADER_MEMBER: np.frombuffer(header_bytes, dtype=np.uint8),
                                **arrays}
-    (np.savez_compressed if compress else np.savez)(fh, **members)
+    if compress or not (hasattr(fh, "seekable") and fh.seekable()):
+        (np.savez_compressed if compress else np.savez)(fh, **members)
+    else:
+        _write_stored_aligned(fh, members)
+
+
+def _write_stored_aligned(fh: Any, members: Mapping[str, NDArray[Any]]) -> None:
+    """An uncompressed ``.npz`` whose members' array data start on a 64-byte boundary of the
+    file, so that :func:`load_database` can map them (``numpy.savez`` leaves them where the zip
+    headers end)."""
+    from numpy.lib import format as npformat
+
+    with zipfile.ZipFile(fh, mode="w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for name, value in members.items():
+            a = np.asarray(value)
+            if a.dtype.hasobject:
+                raise ValueError(f"{name}: object arrays cannot be stored")
+            a = np.ascontiguousarray(a)
+            info = zipfile.ZipInfo(name + ".npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_STORED
+            info.file_size = a.nbytes + 4096  # an upper bound: decides zip64 before writing
+            with zf.open(info, mode="w", force_zip64=a.nbytes > 1 << 30) as out:
+                start = fh.tell()  # the local header is written: the member's data starts here
+                d = npformat.header_data_from_array_1_0(a)
+                text = repr({k: d[k] for k in sorted(d)}).encode("latin1")
+                # magic (6) + version (2) + length (2) + text + padding + newline, ending aligned
+                used = start + 10 + len(text) + 1
+                text += b" " * ((-used) % _ALIGN) + b"\n"
+                out.write(b"\x93NUMPY\x01\x00" + len(text).to_bytes(2, "little") + text)
+                view = memoryview(a.reshape(-1).view(np.uint8)) if a.size else memoryview(b"")
+                step = 64 << 20
+                for i in range(0, len(view), step):
+                    out.write(view[i:i + step])
 
 
 def _to_arrays(db: ErrorDatabase) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
@@ -198,7 +254,8 @@ def _column_array(col: pd.Series) -> NDArray[Any]:
 def _digest(a: NDArray[Any]) -> str:
     h = hashlib.sha256()
     h.update(f"{a.dtype.str}{a.shape}".encode())
-    h.update(np.ascontiguousarray(a).tobytes())
+    # the bytes as a view, not a copy (a 10^6-profile table is most of a GiB)
+    h.update(np.ascontiguousarray(a).reshape(-1).view(np.uint8).data)
     return h.hexdigest()
 
 
@@ -236,7 +293,8 @@ def read_header(path: str | os.PathLike[str]) -> dict[str, Any]:
         return _header(src, npz)
 
 
-def load_database(path: str | os.PathLike[str], *, allow_stale: bool = False) -> ErrorDatabase:
+def load_database(path: str | os.PathLike[str], *, allow_stale: bool = False,
+                  mmap: bool | None = None) -> ErrorDatabase:
     """Load and verify a database written by :func:`save_database`.
 
     Parameters
@@ -244,6 +302,9 @@ def load_database(path: str | os.PathLike[str], *, allow_stale: bool = False) ->
     path : file to read.
     allow_stale : when True, a file computed by another engine version is returned (with
         ``info["stale"] = True``) instead of raising :class:`StaleDatabaseError`.
+    mmap : map the stored members read-only instead of reading them (see the module's
+        documentation); ``None`` maps a stored file of at least :data:`MMAP_MIN_BYTES`.
+        ``info["mapped"]`` lists the members mapped.
 
     Raises
     ------
@@ -261,7 +322,8 @@ def load_database(path: str | os.PathLike[str], *, allow_stale: bool = False) ->
             known = ", ".join(str(s) for s in SUPPORTED_SCHEMAS)
             raise DatabaseError(src, f"unknown database schema version {schema!r} (this "
                                      f"tomoscope {__version__} reads {known}); upgrade tomoscope")
-        arrays = _read_arrays(src, npz, header)
+        mapped = _mapped_members(src, header) if _wants_map(src, mmap) else {}
+        arrays = _read_arrays(src, npz, header, mapped)
     engine_version = str(header.get("engine_version"))
     stale = engine_version != ENGINE_VERSION
     if stale and not allow_stale:
@@ -276,7 +338,77 @@ def load_database(path: str | os.PathLike[str], *, allow_stale: bool = False) ->
         raise DatabaseError(src, f"inconsistent database contents: {exc}") from exc
     if stale:
         db.info["stale"] = True
+    if mapped:
+        db.info["mapped"] = sorted(mapped)
     return db
+
+
+def verify_database(path: str | os.PathLike[str]) -> None:
+    """Check every member's checksum, the profile arrays included (a mapped open skips those);
+    :class:`DatabaseError` naming the member when one differs."""
+    src = Path(path)
+    with _open_npz(src) as npz:
+        _read_arrays(src, npz, _header(src, npz), {})
+
+
+def _wants_map(src: Path, mmap: bool | None) -> bool:
+    if mmap is not None:
+        return bool(mmap)
+    try:
+        return src.stat().st_size >= MMAP_MIN_BYTES
+    except OSError:
+        return False
+
+
+def _mapped_members(src: Path, header: Mapping[str, Any]) -> dict[str, NDArray[Any]]:
+    """Read-only maps of the file's stored members whose data are aligned for their dtype.
+
+    Members deflated or misaligned are left out (they are read as usual); a member whose
+    ``.npy`` header disagrees with the database header, or that runs past the end of the
+    file, is a :class:`DatabaseError`.
+    """
+    from numpy.lib import format as npformat
+
+    expected = header.get("arrays")
+    if not isinstance(expected, dict):
+        return {}
+    out: dict[str, NDArray[Any]] = {}
+    size = src.stat().st_size
+    with zipfile.ZipFile(src) as zf, open(src, "rb") as fh:
+        for info in zf.infolist():
+            name = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
+            spec = expected.get(name)
+            if spec is None or info.compress_type != zipfile.ZIP_STORED:
+                continue
+            fh.seek(info.header_offset)
+            local = fh.read(30)
+            if len(local) < 30 or local[:4] != _ZIP_MAGIC:
+                raise DatabaseError(src, f"truncated or damaged database file: member {name!r} "
+                                         "has no local header")
+            n_name = int.from_bytes(local[26:28], "little")
+            n_extra = int.from_bytes(local[28:30], "little")
+            fh.seek(info.header_offset + 30 + n_name + n_extra)
+            try:
+                version = npformat.read_magic(fh)
+                read = (npformat.read_array_header_1_0 if version == (1, 0)
+                        else npformat.read_array_header_2_0)
+                shape, fortran, dtype = read(fh, max_header_size=1 << 20)
+            except ValueError as exc:
+                raise DatabaseError(src, f"damaged database file: member {name!r}: {exc}"
+                                    ) from exc
+            offset = fh.tell()
+            if (dtype.hasobject or dtype.str != spec.get("dtype")
+                    or list(shape) != list(spec.get("shape", []))):
+                raise DatabaseError(src, f"damaged database file: member {name!r} is not the "
+                                         "array its header lists")
+            nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+            if offset + nbytes > size:
+                raise DatabaseError(src, f"truncated database file: member {name!r} runs past "
+                                         "the end of the file")
+            if nbytes < _MAP_MIN_MEMBER_BYTES or fortran or offset % max(dtype.alignment, 1):
+                continue  # small members are read: a map each would cost more than it saves
+            out[name] = np.memmap(src, dtype=dtype, mode="r", offset=offset, shape=shape)
+    return out
 
 
 class _NpzContext:
@@ -326,7 +458,8 @@ def _header(src: Path, npz: Any) -> dict[str, Any]:
     return header
 
 
-def _read_arrays(src: Path, npz: Any, header: dict[str, Any]) -> dict[str, NDArray[Any]]:
+def _read_arrays(src: Path, npz: Any, header: dict[str, Any],
+                 mapped: Mapping[str, NDArray[Any]]) -> dict[str, NDArray[Any]]:
     expected = header.get("arrays")
     if not isinstance(expected, dict):
         raise DatabaseError(src, "damaged database file: header has no array list")
@@ -337,11 +470,19 @@ def _read_arrays(src: Path, npz: Any, header: dict[str, Any]) -> dict[str, NDArr
     arrays: dict[str, NDArray[Any]] = {}
     digests: dict[str, str] = {}
     for name, spec in expected.items():
-        try:
-            a = npz[name]
-        except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError) as exc:
-            raise DatabaseError(src, f"truncated or damaged database file: member {name!r} "
-                                     f"unreadable ({exc})") from exc
+        if name in mapped:
+            a = mapped[name]
+            if name in _UNVERIFIED_WHEN_MAPPED:
+                # reading it to hash it is what mapping avoids; verify_database checks it
+                arrays[name] = a
+                digests[name] = str(spec.get("sha256"))
+                continue
+        else:
+            try:
+                a = npz[name]
+            except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError) as exc:
+                raise DatabaseError(src, f"truncated or damaged database file: member "
+                                         f"{name!r} unreadable ({exc})") from exc
         d = _digest(a)
         if d != spec.get("sha256"):
             raise DatabaseError(src, f"damaged database file: checksum mismatch in {name!r}")
@@ -370,12 +511,15 @@ def _from_arrays(src: Path, header: dict[str, Any],
     for c in meta.columns:
         if meta[c].dtype.kind == "U":
             meta[c] = meta[c].astype(object)
-    profiles = ProfileSet(
-        heights_m=arrays["profiles.heights_m"],
-        cn2dh=arrays["profiles.cn2dh"],
-        meta=meta,
-        wind_speed_m_s=arrays.get("profiles.wind_speed_m_s"),
-    )
+    if isinstance(arrays["profiles.cn2dh"], np.memmap):
+        profiles = _mapped_profile_set(arrays, meta)
+    else:
+        profiles = ProfileSet(
+            heights_m=arrays["profiles.heights_m"],
+            cn2dh=arrays["profiles.cn2dh"],
+            meta=meta,
+            wind_speed_m_s=arrays.get("profiles.wind_speed_m_s"),
+        )
     n = len(profiles)
     parameters = pd.DataFrame({c: arrays[f"parameters.{c}"] for c in header["parameter_columns"]})
     errors = _errors_from(arrays, "errors.")
@@ -407,6 +551,39 @@ def _from_arrays(src: Path, header: dict[str, Any],
         comparisons=comparisons,
         info=info,
     )
+
+
+def _mapped_profile_set(arrays: Mapping[str, NDArray[Any]], meta: pd.DataFrame) -> ProfileSet:
+    """A :class:`ProfileSet` over mapped arrays, without the per-value checks of its
+    constructor (they would read every profile): the file was checked when it was written, and
+    the shapes, the ids and the altitudes are checked here."""
+    from tomoscope.atmosphere.profileset import META_COLUMNS
+
+    heights = np.asarray(arrays["profiles.heights_m"], dtype=np.float64)
+    cn2dh = arrays["profiles.cn2dh"]
+    wind = arrays.get("profiles.wind_speed_m_s")
+    if heights.ndim != 1 or cn2dh.ndim != 2 or cn2dh.shape[1] != heights.size:
+        raise ValueError(f"profiles.cn2dh: shape {cn2dh.shape} for {heights.size} altitudes")
+    if not (np.all(np.isfinite(heights)) and np.all(np.diff(heights) > 0)):
+        raise ValueError("profiles.heights_m: altitudes must be finite and increasing")
+    if wind is not None and wind.shape != cn2dh.shape:
+        raise ValueError("profiles.wind_speed_m_s: must have the shape of cn2dh")
+    missing = [c for c in META_COLUMNS if c not in meta.columns]
+    if missing or len(meta) != cn2dh.shape[0]:
+        raise ValueError(f"meta: {len(meta)} rows for {cn2dh.shape[0]} profiles, missing "
+                         f"columns {missing}")
+    meta = meta.reset_index(drop=True)
+    meta["id"] = meta["id"].astype(str)
+    dup = meta["id"].duplicated()
+    if dup.any():
+        raise ValueError(f"id: duplicate profile id {meta['id'][dup].iloc[0]!r}")
+    ps = object.__new__(ProfileSet)
+    ps.heights_m = heights
+    ps.cn2dh = cn2dh
+    ps.meta = meta
+    ps.wind_speed_m_s = wind
+    ps._id_index = None
+    return ps
 
 
 def database_bytes(db: ErrorDatabase) -> bytes:
