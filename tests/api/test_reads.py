@@ -242,3 +242,92 @@ def test_bad_analysis_parameters_name_the_field(session_client):
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "error_pct"]
     r = session_client.get(f"{API}/databases/default/distribution", params={"bins": 1})
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["query", "bins"]
+
+
+# -- a large database: aggregates of every profile, points decimated ------------------------------
+@pytest.fixture(scope="module")
+def large_client(api_db_path, tmp_path_factory):
+    """The test database served as a large one (threshold and subset lowered by settings)."""
+    from fastapi.testclient import TestClient
+
+    from tomoscope.api.app import create_app
+
+    from tests.api.conftest import make_settings
+
+    s = make_settings(api_db_path, tmp_path_factory.mktemp("large-state"),
+                      large_database_profiles=50, decimated_points=40)
+    with TestClient(create_app(s), raise_server_exceptions=False) as c:
+        yield c
+
+
+def test_large_database_statistics_are_those_of_every_profile(large_client, api_db):
+    r = large_client.get(f"{API}/databases/default/table?points=auto").json()
+    n = len(api_db)
+    assert r["decimated"] and r["n_profiles"] == n and 30 <= r["n_points"] <= 40
+    rows = np.asarray(r["rows"])
+    assert np.all(np.diff(rows) > 0)
+    assert r["ids"] == api_db.profiles.ids[rows].tolist()
+    ast = api_db.errors.asterisms_arcmin
+    mid = api_db.errors.total_nm[:, (ast.size - 1) // 2]
+    # stratified by the error at the middle asterism: both extremes are among the points
+    assert {int(np.argmin(mid)), int(np.argmax(mid))} <= set(rows.tolist())
+    for i, a in enumerate(ast):
+        col = api_db.errors.total_nm[:, i]
+        h = r["histograms"][i]
+        assert h["asterism_arcmin"] == a and h["n"] == n
+        edges = np.asarray(h["edges"])
+        assert edges[0] == col.min() and edges[-1] == pytest.approx(col.max(), rel=1e-12)
+        assert h["counts"] == np.histogram(col, bins=edges)[0].tolist()
+        assert h["median"] == pytest.approx(np.median(col), rel=1e-12)
+        assert h["quartiles"] == pytest.approx(np.quantile(col, [0.25, 0.5, 0.75]), rel=1e-12)
+        # the bin's representative is the profile nearest its centre
+        centres = (edges[:-1] + edges[1:]) / 2
+        for b, pid in enumerate(h["representative"]):
+            if pid is None:
+                assert h["counts"][b] == 0
+                continue
+            inside = (col >= edges[b]) & ((col < edges[b + 1]) | (b == len(centres) - 1))
+            nearest = np.min(np.abs(col[inside] - centres[b]))
+            assert abs(col[api_db.index_of(pid)] - centres[b]) == pytest.approx(nearest)
+        want = [stats.percentileofscore(col, v, kind="mean") for v in col[rows]]
+        assert r["percentiles"]["total_nm"][f"{a:g}"] == pytest.approx(want, rel=1e-12)
+    r0 = api_db.parameters["r0_m"].to_numpy()
+    assert r["percentiles"]["r0_m"] == pytest.approx(
+        [stats.percentileofscore(r0, v, kind="mean") for v in r0[rows]], rel=1e-12)
+    # in Strehl units (H band): the same histogram of the transformed errors
+    hs = large_client.get(f"{API}/databases/default/histograms?units=H").json()["histograms"]
+    strehl = np.exp(-((2 * np.pi * api_db.errors.total_nm[:, 0] / 1650.0) ** 2))
+    assert hs[0]["counts"] == np.histogram(strehl, bins=np.asarray(hs[0]["edges"]))[0].tolist()
+    assert hs[0]["median"] == pytest.approx(np.median(strehl), rel=1e-12)
+    # the full table is still there for who asks for it
+    full = large_client.get(f"{API}/databases/default/table").json()
+    assert len(full["ids"]) == n and "decimated" not in full
+
+
+def test_zoomed_window_sends_every_point_inside(large_client, api_db):
+    r0 = api_db.parameters["r0_m"].to_numpy()
+    err = api_db.errors.total_nm[:, 1]
+    lo, hi = (float(v) for v in np.quantile(r0, [0.3, 0.6]))
+    ylo, yhi = (float(v) for v in np.quantile(err, [0.1, 0.9]))
+    q = (f"asterism={api_db.errors.asterisms_arcmin[1]:g}&x=r0_m&x_min={lo!r}&x_max={hi!r}"
+         f"&y_min={ylo!r}&y_max={yhi!r}")
+    r = large_client.get(f"{API}/databases/default/points?{q}").json()
+    want = np.flatnonzero((r0 >= lo) & (r0 <= hi) & (err >= ylo) & (err <= yhi))
+    assert 0 < want.size <= 40 and not r["decimated"]
+    assert r["rows"] == want.tolist() and r["n_points"] == want.size
+    few = large_client.get(f"{API}/databases/default/points?{q}&limit=5").json()
+    assert few["decimated"] and len(few["rows"]) == 5 and set(few["rows"]) <= set(want.tolist())
+
+
+@pytest.mark.parametrize(("query", "field"), [
+    ("asterism=2&x_min=1&x_max=0.5", "x_max"),
+    ("asterism=2&y_min=9&y_max=1", "y_max"),
+    ("asterism=3.3", "asterism"),
+    ("asterism=2&limit=41", "limit"),
+    ("asterism=2&x=seeing", "x"),
+    ("asterism=2&x_min=nan", "x_min"),
+])
+def test_points_window_bad_input_names_the_field(large_client, query, field):
+    r = large_client.get(f"{API}/databases/default/points?{query}")
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"][-1] == field

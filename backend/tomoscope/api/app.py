@@ -790,7 +790,11 @@ def warm_first_paint(app: FastAPI) -> None:
     try:
         entry = app.state.registry.get(DEFAULT_ID)
         if entry is not None and entry.has_errors:
-            entry.table_bytes(True)
+            settings = app.state.settings
+            if len(entry.db) >= settings.large_database_profiles:  # what ?points=auto sends
+                databases.decimated_bytes(entry, settings.decimated_points)
+            else:
+                entry.table_bytes(True)
             databases.comparisons_bytes(entry)
         app.state.plotly_gzip.gzip_bytes()
     except Exception:  # the requests themselves will report it, with their context

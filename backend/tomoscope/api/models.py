@@ -57,6 +57,48 @@ class Table(BaseModel):
     noise_nm: dict[str, list[float | None]]
 
 
+class HistogramOut(BaseModel):
+    """Histogram of every profile's error at one asterism (equal bins over [min, max])."""
+
+    asterism_arcmin: float
+    units: Literal["nm", "J", "H", "K"]
+    n: int
+    edges: list[float]
+    counts: list[int]
+    median: float | None
+    quartiles: list[float | None]
+    representative: list[str | None]
+    """Per bin, the id of the profile whose error is nearest the bin's centre."""
+
+
+class PointPercentiles(BaseModel):
+    """Each sent row's mid-rank percentile among every profile of the database."""
+
+    total_nm: dict[str, list[float | None]]
+    r0_m: list[float | None]
+    theta0_arcsec: list[float | None]
+    heff_m: list[float | None]
+    gl_fraction: list[float | None]
+
+
+class Points(Table):
+    """Some rows of the table (``rows``: their positions in it), with their percentiles among
+    every profile; ``histograms`` (of every profile) when the rows are a decimated subset."""
+
+    n_points: int
+    decimated: bool
+    rows: list[int]
+    percentiles: PointPercentiles
+    histograms: list[HistogramOut] | None = None
+
+
+class Histograms(BaseModel):
+    database: str
+    n_profiles: int
+    kind: Literal["total", "tomography", "noise"]
+    histograms: list[HistogramOut]
+
+
 class ProfileParameters(BaseModel):
     """Integrated parameters at 500 nm, zenith (DESIGN.md section 1)."""
 

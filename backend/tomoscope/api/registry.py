@@ -201,15 +201,169 @@ class DatabaseEntry:
         """The table's ETag (a hash of its JSON: the same after it was rebuilt)."""
         return self._table()[2]
 
+    # -- large databases: aggregates over every profile, points decimated ----------------------
+    def _sorted_column(self, name: str) -> NDArray[np.float64]:
+        def build() -> NDArray[np.float64]:
+            v = self.parameters[name].to_numpy(dtype=float)
+            return np.sort(v[np.isfinite(v)])
+
+        return self.cache.get_or_compute(("sorted", name), build)  # type: ignore[no-any-return]
+
+    def parameter_percentile(self, name: str, value: NDArray[np.float64]) -> NDArray[Any]:
+        """Mid-rank percentile (as :meth:`percentile`) of parameter values among every
+        profile's (NaN stays NaN)."""
+        col = self._sorted_column(name)
+        v = np.asarray(value, dtype=float)
+        left = np.searchsorted(col, v, side="left")
+        right = np.searchsorted(col, v, side="right")
+        out = 50.0 * (left + right) / max(col.size, 1)
+        return np.where(np.isfinite(v), out, np.nan)
+
+    def stratified_rows(self, n_points: int,
+                        among: NDArray[np.intp] | None = None) -> NDArray[np.intp]:
+        """At most ``n_points`` rows, evenly spaced in the order of the total error at the
+        middle asterism (the first and the last included): the subset's error distribution is
+        the database's to 1/n_points. ``among`` restricts the choice to those rows."""
+        rows = np.arange(len(self.db)) if among is None else np.asarray(among, dtype=np.intp)
+        if rows.size <= n_points:
+            return rows
+        errs = self.db.errors.total_nm
+        mid = (errs.shape[1] - 1) // 2 if errs.shape[1] else None
+        if mid is None:
+            order = rows
+        else:
+            key = np.asarray(errs[rows, mid], dtype=float)
+            order = rows[np.argsort(key, kind="stable")]
+        pick = np.unique(np.round(np.linspace(0, order.size - 1, n_points)).astype(np.intp))
+        return np.sort(order[pick])
+
+    def points_payload(self, rows: NDArray[np.intp], *, complete: bool) -> dict[str, Any]:
+        """The table's columns at ``rows`` (a subset), with each row's percentiles among every
+        profile (errors per asterism, r0, θ0, h̄, ground fraction) and ``rows`` themselves."""
+        db, p, meta = self.db, self.parameters, self.db.profiles.meta
+        errs = db.errors
+        keys = [asterism_key(a) for a in errs.asterisms_arcmin]
+        rows = np.asarray(rows, dtype=np.intp)
+
+        def at(a: Any) -> NDArray[np.float64]:
+            return np.asarray(a[rows], dtype=float)
+
+        total = {k: at(errs.total_nm[:, i]) for i, k in enumerate(keys)}
+        par = {c: p[c].to_numpy()[rows] for c in ("r0_m", "seeing_arcsec", "theta0_arcsec",
+                                                  "heff_m", "gl_fraction")}
+        return {
+            "database": self.id,
+            "n_profiles": len(db),
+            "n_points": int(rows.size),
+            "decimated": not complete,
+            "rows": rows.tolist(),
+            "ids": meta["id"].to_numpy()[rows].astype(str).tolist(),
+            "time": meta["time"].iloc[rows].fillna("").astype(str).tolist(),
+            "night": meta["night"].iloc[rows].fillna("").astype(str).tolist(),
+            **{c: finite_list(v) for c, v in par.items()},
+            "tau0_ms": finite_list(p["tau0_ms"].to_numpy()[rows]) if "tau0_ms" in p else None,
+            "asterisms_arcmin": errs.asterisms_arcmin.tolist(),
+            "total_nm": {k: finite_list(v) for k, v in total.items()},
+            "tomography_nm": {k: finite_list(at(errs.tomography_nm[:, i]))
+                              for i, k in enumerate(keys)},
+            "noise_nm": {k: finite_list(at(errs.noise_nm[:, i])) for i, k in enumerate(keys)},
+            "percentiles": {
+                "total_nm": {k: finite_list(self.percentile(i, total[k]))
+                             for i, k in enumerate(keys)},
+                **{c: finite_list(self.parameter_percentile(c, par[c]))
+                   for c in ("r0_m", "theta0_arcsec", "heff_m", "gl_fraction")},
+            },
+        }
+
+    def histograms(self, units: str = "nm", kind: str = "total") -> list[dict[str, Any]]:
+        """Per asterism, the histogram of every profile's error (``units``: nm or the Strehl
+        ratio in band J, H or K): equal bins over [min, max], their number by the
+        Freedman-Diaconis rule clamped to [10, 80] (the dashboard's own), the counts, the
+        median and quartiles, and for each bin the profile nearest its centre."""
+        def build() -> list[dict[str, Any]]:
+            errs = self.db.errors
+            arr = {"total": errs.total_nm, "tomography": errs.tomography_nm,
+                   "noise": errs.noise_nm}[kind]
+            ids = self.db.profiles.ids
+            return [dict(histogram_of(np.asarray(arr[:, i], dtype=float), units, ids),
+                         asterism_arcmin=float(a))
+                    for i, a in enumerate(errs.asterisms_arcmin)]
+
+        return self.cache.get_or_compute(("histograms", units, kind),  # type: ignore[no-any-return]
+                                         build)
+
+
+BANDS_NM = {"J": 1250.0, "H": 1650.0, "K": 2200.0}
+"""Science bands of the Strehl ratios (central wavelengths, nm), as in the dashboard."""
+
+
+def in_units(error_nm: NDArray[np.float64], units: str) -> NDArray[np.float64]:
+    """Errors in nm, or as Strehl ratios in a band (Maréchal: exp(-(2π σ/λ)²))."""
+    if units == "nm":
+        return error_nm
+    lam = BANDS_NM[units]
+    return np.asarray(np.exp(-((2.0 * np.pi * error_nm / lam) ** 2)))
+
+
+def fd_bins(sorted_finite: NDArray[np.float64]) -> int:
+    """Freedman-Diaconis bin count clamped to [10, 80] (10 when the spread is zero)."""
+    n = sorted_finite.size
+    if n < 2:
+        return 10
+    q1, q3 = np.quantile(sorted_finite, [0.25, 0.75])
+    iqr, span = q3 - q1, sorted_finite[-1] - sorted_finite[0]
+    if not (iqr > 0 and span > 0):
+        return 10
+    return int(max(10, min(80, round(span / (2.0 * iqr / np.cbrt(n))))))
+
+
+def histogram_of(error_nm: NDArray[np.float64], units: str,
+                 ids: NDArray[Any]) -> dict[str, Any]:
+    """One histogram of :meth:`DatabaseEntry.histograms` (bins as the dashboard bins a column:
+    ``min(n - 1, floor((v - lo) / width))``)."""
+    v = in_units(error_nm, units)
+    finite = np.isfinite(v)
+    s = np.sort(v[finite])
+    if s.size == 0:
+        return {"units": units, "n": 0, "edges": [], "counts": [], "median": None,
+                "quartiles": [None, None, None], "representative": []}
+    nbins = fd_bins(s)
+    lo, hi = float(s[0]), float(s[-1])
+    if hi == lo:
+        hi = lo + 1.0
+    width = (hi - lo) / nbins
+    edges = lo + width * np.arange(nbins + 1)
+    rows = np.flatnonzero(finite)
+    b = np.minimum(nbins - 1, np.floor((v[rows] - lo) / width).astype(np.intp))
+    counts = np.bincount(b, minlength=nbins)
+    centres = lo + width * (np.arange(nbins) + 0.5)
+    dist = np.abs(v[rows] - centres[b])
+    order = np.lexsort((dist, b))  # by bin, nearest the centre first
+    first = order[np.r_[True, b[order][1:] != b[order][:-1]]]
+    rep: list[str | None] = [None] * nbins
+    for r in first:
+        rep[int(b[r])] = str(ids[rows[r]])
+    q = np.quantile(s, [0.25, 0.5, 0.75])
+    return {"units": units, "n": int(s.size), "edges": edges.tolist(),
+            "counts": counts.astype(int).tolist(), "median": float(q[1]),
+            "quartiles": [float(x) for x in q], "representative": rep}
+
 
 def file_memory_bytes(path: Path) -> int:
     """Memory a database file takes once loaded: its arrays' uncompressed sizes (an npz is a
-    zip of arrays, each entry's size in its header), or the file's size."""
+    zip of arrays, each entry's size in its header) but those it maps, or the file's size."""
     import zipfile
 
+    from tomoscope.database.store import MMAP_MIN_BYTES
+
     try:
+        mapped = path.stat().st_size >= MMAP_MIN_BYTES
         with zipfile.ZipFile(path) as zf:
-            return int(sum(i.file_size for i in zf.infolist()))
+            # a large stored file is memory-mapped: its big stored members take no memory
+            # until read, and then the system's page cache, which it can take back
+            return int(sum(i.file_size for i in zf.infolist()
+                           if not (mapped and i.compress_type == zipfile.ZIP_STORED
+                                   and i.file_size >= 1 << 20)))
     except (OSError, zipfile.BadZipFile, ValueError):
         try:
             return int(path.stat().st_size)

@@ -93,6 +93,15 @@ class Settings(BaseSettings):
         default=256 * 1024 * 1024, gt=0,
         description="Memory kept for answers computed once per database (tables, comparisons, "
         "analyses, studies) and static files' gzip forms; least recently used out first.")
+    large_database_profiles: int = Field(
+        default=50_000, ge=0,
+        description="From this many profiles a database is 'large': GET /databases/{db}/table"
+        "?points=auto sends a stratified subset of its points with the histograms of every "
+        "profile, and the dashboard draws from those.")
+    decimated_points: int = Field(
+        default=20_000, ge=10, le=200_000,
+        description="Points sent of a large database (the subset of ?points=auto, and at most "
+        "this many of a zoomed window of GET /databases/{db}/points).")
     keep_alive_s: int = Field(
         default=75, gt=0,
         description="Seconds an idle keep-alive connection stays open. Longer than clients and "

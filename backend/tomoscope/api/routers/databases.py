@@ -5,14 +5,30 @@ from __future__ import annotations
 import gzip
 import hashlib
 from collections.abc import Callable
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
-from fastapi import APIRouter, Request, Response
+import orjson
+from fastapi import APIRouter, Query, Request, Response
 from pydantic import TypeAdapter
 
-from tomoscope.api.deps import EnginePoolDep, EntryDep, RegistryDep
-from tomoscope.api.models import ComparisonOut, DatabaseSummary, MedianProfile, SystemModel, Table
+from tomoscope.api.deps import (
+    EnginePoolDep,
+    EntryDep,
+    RegistryDep,
+    SettingsDep,
+    asterism_column,
+    unprocessable,
+)
+from tomoscope.api.models import (
+    ComparisonOut,
+    DatabaseSummary,
+    Histograms,
+    MedianProfile,
+    Points,
+    SystemModel,
+    Table,
+)
 from tomoscope.api.registry import DatabaseEntry
 from tomoscope.api.routers.common import errors_at, profile_parameters
 from tomoscope.api.static import accepts_gzip, etag_matches
@@ -39,15 +55,87 @@ def get_system(entry: EntryDep) -> SystemModel:
     return SystemModel.model_validate(entry.db.system.to_dict())
 
 
-@router.get("/{db}/table", operation_id="get_database_table", response_model=Table)
-def get_table(entry: EntryDep, request: Request) -> Response:
+@router.get("/{db}/table", operation_id="get_database_table", response_model=Table | Points)
+def get_table(
+    entry: EntryDep, request: Request, settings: SettingsDep,
+    points: Annotated[Literal["all", "auto"], Query(
+        description="'all': every profile (the default); 'auto': every profile below the "
+        "server's large-database threshold, above it a stratified subset of the points with "
+        "the histograms of every profile (the Points schema)")] = "all",
+) -> Response:
     """Columnar arrays of every profile: ids, times, parameters and errors per asterism.
 
     The JSON (and its gzip form) is built once per database and served from memory, with an
     ETag so a browser revalidates instead of downloading it again.
     """
+    if points == "auto" and len(entry.db) >= settings.large_database_profiles:
+        raw, gz_bytes, etag = decimated_bytes(entry, settings.decimated_points)
+        return _cached_answer(request, etag, lambda gz: gz_bytes if gz else raw)
     etag = entry.table_etag
     return _cached_answer(request, etag, lambda gz: entry.table_bytes(gz))
+
+
+def decimated_bytes(entry: DatabaseEntry, n_points: int) -> tuple[bytes, bytes, str]:
+    """The decimated table of a large database (JSON, gzip, ETag), built once: a stratified
+    subset of ``n_points`` rows, their percentiles among every profile, and the histograms of
+    every profile in nm."""
+    def build() -> tuple[bytes, bytes, str]:
+        rows = entry.stratified_rows(n_points)
+        payload = entry.points_payload(rows, complete=rows.size == len(entry.db))
+        payload["histograms"] = entry.histograms("nm") if entry.has_errors else None
+        raw = orjson.dumps(payload)
+        return (raw, gzip.compress(raw, compresslevel=1, mtime=0),
+                '"' + hashlib.sha256(raw).hexdigest()[:32] + '"')
+
+    return entry.cache.get_or_compute(("decimated", n_points), build)
+
+
+@router.get("/{db}/histograms", operation_id="get_database_histograms")
+def get_histograms(
+    entry: EntryDep,
+    units: Literal["nm", "J", "H", "K"] = "nm",
+    kind: Literal["total", "tomography", "noise"] = "total",
+) -> Histograms:
+    """Histograms of every profile's error at each asterism, computed on the server (in nm, or
+    as Strehl ratios in band J, H or K): what the dashboard draws for a large database."""
+    if not entry.has_errors:
+        raise unprocessable(["path", "db"], f"database {entry.id!r} has no error table yet: "
+                                            "start a job")
+    return Histograms.model_validate({"database": entry.id, "n_profiles": len(entry.db),
+                                      "kind": kind, "histograms": entry.histograms(units, kind)})
+
+
+PointsX = Literal["r0_m", "theta0_arcsec", "heff_m", "gl_fraction"]
+
+
+@router.get("/{db}/points", operation_id="get_database_points", response_model=Points)
+def get_points(
+    entry: EntryDep, settings: SettingsDep,
+    asterism: Annotated[float, Query(description="Θ in arcmin of the error axis")],
+    x: PointsX = "r0_m",
+    x_min: Annotated[float, Query(allow_inf_nan=False)] = -1e300,
+    x_max: Annotated[float, Query(allow_inf_nan=False)] = 1e300,
+    y_min: Annotated[float, Query(allow_inf_nan=False, description="total error, nm")] = -1e300,
+    y_max: Annotated[float, Query(allow_inf_nan=False, description="total error, nm")] = 1e300,
+    limit: Annotated[int | None, Query(ge=1, description="at most this many (default and "
+                                       "ceiling: the server's decimated_points)")] = None,
+) -> Response:
+    """The profiles inside a window of (parameter ``x``, total error at ``asterism``): every
+    one when they are at most ``limit``, else a stratified subset of them (``decimated``)."""
+    col = asterism_column(entry, asterism, ["query", "asterism"])
+    if not x_min < x_max:
+        raise unprocessable(["query", "x_max"], "x_max must be greater than x_min")
+    if not y_min < y_max:
+        raise unprocessable(["query", "y_max"], "y_max must be greater than y_min")
+    cap = settings.decimated_points
+    if limit is not None and limit > cap:
+        raise unprocessable(["query", "limit"], f"at most {cap} points per request")
+    xv = entry.parameters[x].to_numpy(dtype=float)
+    yv = np.asarray(entry.db.errors.total_nm[:, col], dtype=float)
+    inside = np.flatnonzero((xv >= x_min) & (xv <= x_max) & (yv >= y_min) & (yv <= y_max))
+    rows = entry.stratified_rows(limit or cap, among=inside)
+    payload = entry.points_payload(rows, complete=rows.size == inside.size)
+    return Response(orjson.dumps(payload), media_type="application/json")
 
 
 @router.get("/{db}/comparisons", operation_id="list_comparisons",
