@@ -249,10 +249,9 @@ def test_bad_analysis_parameters_name_the_field(session_client):
 def large_client(api_db_path, tmp_path_factory):
     """The test database served as a large one (threshold and subset lowered by settings)."""
     from fastapi.testclient import TestClient
+    from tests.api.conftest import make_settings
 
     from tomoscope.api.app import create_app
-
-    from tests.api.conftest import make_settings
 
     s = make_settings(api_db_path, tmp_path_factory.mktemp("large-state"),
                       large_database_profiles=50, decimated_points=40)
