@@ -253,8 +253,9 @@ async function loadBundle(key, dbId, summary) {
   if (app.bundles.has(key)) return app.bundles.get(key);
   setStatus(`loading the table of ${summary?.name ?? dbId}…`, true);
   const enc = encodeURIComponent(dbId);
+  // a large database: its histograms of every profile and a stratified subset of the points
   const [rawTable, rawComparisons] = await Promise.all([
-    request(`/databases/${enc}/table`),
+    request(`/databases/${enc}/table${summary?.large ? "?points=auto" : ""}`),
     request(`/databases/${enc}/comparisons`).catch((err) => {
       showError(`comparison profiles of ${dbId} (plots are drawn without them)`, err);
       return [];
@@ -263,14 +264,25 @@ async function loadBundle(key, dbId, summary) {
   performance.mark("tomoscope:table-fetched");
   const table = adaptTable(rawTable);
   if (table.asterisms.length === 0) throw new ApiError(`database ${dbId} has no error table yet`);
+  // decimated: t.n points drawn of t.nTotal profiles; every statistic is the server's, of all
+  table.nTotal = rawTable.n_profiles ?? table.n;
+  table.decimated = Boolean(rawTable.decimated);
+  table.histograms = rawTable.histograms ?? null;
   const comparisons = adaptComparisons(rawComparisons, table.asterisms);
   const bundle = { key, dbId, summary, table, comparisons, tag: describeSystem(summary?.system) };
   // Percentile ranks (the API's mid-rank definition) on first use: the first paint needs none.
-  lazy(bundle, "pct", () => table.total.map((col) => percentileRanks(col)));
-  lazy(bundle, "pctR0", () => percentileRanks(table.r0_m));
-  lazy(bundle, "pctTheta0", () => percentileRanks(table.theta0_arcsec));
-  lazy(bundle, "pctHeff", () => percentileRanks(table.heff_m));
-  lazy(bundle, "pctGl", () => percentileRanks(table.gl_fraction));
+  // Of a subset of the points, the server's ranks among every profile.
+  const serverPct = rawTable.percentiles ?? null;
+  const ranks = (name, values) => (serverPct ? Float64Array.from(serverPct[name], (v) => v ?? NaN) : percentileRanks(values));
+  lazy(bundle, "pct", () => table.asterisms.map((a, k) => {
+    if (!serverPct) return percentileRanks(table.total[k]);
+    const key = Object.keys(serverPct.total_nm).find((s) => Math.abs(Number(s) - a) < 1e-9);
+    return Float64Array.from(serverPct.total_nm[key], (v) => v ?? NaN);
+  }));
+  lazy(bundle, "pctR0", () => ranks("r0_m", table.r0_m));
+  lazy(bundle, "pctTheta0", () => ranks("theta0_arcsec", table.theta0_arcsec));
+  lazy(bundle, "pctHeff", () => ranks("heff_m", table.heff_m));
+  lazy(bundle, "pctGl", () => ranks("gl_fraction", table.gl_fraction));
   performance.mark("tomoscope:table-ready");
   app.bundles.set(key, bundle);
   return bundle;
@@ -455,7 +467,8 @@ async function render() {
   renderSelectionInfo();
   renderPicker();
   bindPlotClicks();
-  setStatus(`${t.n} profiles · ${bundle.tag} · Θ = ${t.asterisms.map(fmt).join(", ")}′`);
+  const drawn = t.decimated ? ` (${t.n} of them drawn as points; statistics of all)` : "";
+  setStatus(`${t.nTotal ?? t.n} profiles${drawn} · ${bundle.tag} · Θ = ${t.asterisms.map(fmt).join(", ")}′`);
   if (!document.body.dataset.ready) performance.mark("tomoscope:all-plots-drawn");
   document.body.dataset.ready = "true";
   document.body.dataset.view = s.view;
@@ -516,18 +529,27 @@ async function renderHistograms() {
   strehl.textContent = STREHL_NOTE;
   // The log-normal fits come after the first paint; the bars do not wait for them.
   const fits = app.firstPaintDone ? await distributions(b).catch(() => null) : null;
+  // a decimated table: the bars are the server's histograms of every profile
+  const aggregates = t.decimated ? await histogramsOf(b, app.state.units) : null;
   await Promise.all(cards.map((card, k) => {
     const div = card.querySelector(".plot");
     const [w, h] = size(div);
     const fit = fits?.[k]?.lognormal ?? null;
+    const aggregate = aggregates?.find((g) => Math.abs(g.asterism_arcmin - t.asterisms[k]) < 1e-9) ?? null;
     const key = JSON.stringify([b.key, k, app.state.units, w, h, Boolean(fit)]);
-    return part(div, key, () => histogramFigure(t, k, b.comparisons, { units: app.state.units, width: w, height: h, fit }));
+    return part(div, key, () => histogramFigure(t, k, b.comparisons, { units: app.state.units, width: w, height: h, fit, aggregate }));
   }));
   if (!app.firstPaintDone) performance.mark("tomoscope:histograms-drawn");
   if (!fits && app.firstPaintDone === false) {
     // draw the fits in as soon as they are known
     distributions(b).then(() => app.current === b && scheduleRender()).catch((err) => showError("log-normal fits", err));
   }
+}
+
+/** The server's histograms of every profile (in nm they came with the decimated table). */
+function histogramsOf(b, units) {
+  if (units === "nm" && b.table.histograms) return Promise.resolve(b.table.histograms);
+  return analysis(`/databases/${encodeURIComponent(b.dbId)}/histograms?units=${units}`).then((r) => r.histograms);
 }
 
 /** /distribution of every asterism (histogram, quartiles with intervals, log-normal fit). */
@@ -577,15 +599,25 @@ async function renderPercentiles() {
   const [w, h] = size(div);
   const key = JSON.stringify([b.key, s.pa, s.pb, w, h]);
   await part(div, key, async () => {
-    const r = await percentileShift(b, s.pa, s.pb);
+    let r = await percentileShift(b, s.pa, s.pb);
     if (app.current !== b) return null;
+    if (b.table.decimated) {
+      // the points drawn at their percentiles among every profile; the movers by id
+      const t = b.table;
+      const ia = asterismIndex(t, s.pa, 0);
+      const ib = asterismIndex(t, s.pb, 0);
+      const mv = r.movers ?? { index: [], id: [] };
+      r = { ...r, percentile_a: Array.from(b.pct[ia]), percentile_b: Array.from(b.pct[ib]),
+        movers: { ...mv, index: (mv.id ?? []).map((id) => t.index.get(String(id)) ?? -1) } };
+    }
     div._shift = r;
     return percentileFigure(b.table, r, { width: w, height: h, nAsterisms: b.table.asterisms.length, gl: app.gl });
   });
 }
 
 export function percentileShift(b, pa, pb) {
-  return analysis(`/databases/${encodeURIComponent(b.dbId)}/percentiles?a=${pa}&b=${pb}&n_named=5`);
+  const full = b.table.decimated ? "&full=false" : "";
+  return analysis(`/databases/${encodeURIComponent(b.dbId)}/percentiles?a=${pa}&b=${pb}&n_named=5${full}`);
 }
 
 // -- selection -----------------------------------------------------------------------------------

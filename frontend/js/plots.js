@@ -159,16 +159,20 @@ function minMax(values) {
  * @param {object} t  adapted table
  * @param {number} k  asterism index
  * @param {object[]} comparisons  adapted comparison profiles
- * @param {{units: string, width: number, height: number, fit?: {mu: number, sigma: number}}} opt
+ * @param {{units: string, width: number, height: number, fit?: {mu: number, sigma: number},
+ *   aggregate?: object}} opt  aggregate: the server's histogram of every profile at this
+ *   asterism and in these units (GET …/histograms), drawn instead of binning the table's points
  */
 export function histogramFigure(t, k, comparisons, opt) {
   const units = opt.units ?? "nm";
   const values = units === "nm" ? t.total[k] : Float64Array.from(t.total[k], (v) => inUnits(v, units));
-  const sorted = sortedFinite(values); // one sort for the bin count and the median
-  const h = histogram(values, binCount(sorted, true));
+  const agg = opt.aggregate ?? null;
+  const sorted = agg ? null : sortedFinite(values); // one sort for the bin count and the median
+  const h = agg ? aggregateHistogram(agg) : histogram(values, binCount(sorted, true));
+  const nAll = agg ? agg.n : sorted.length;
   const fmtv = units === "nm" ? ".0f" : ".3f";
   // A click on a bar selects the member whose error is nearest the bar's centre.
-  const representative = h.members.map((rows, b) => {
+  const representative = agg ? agg.representative.map((id) => (id === null ? -1 : t.index.get(id) ?? -1)) : h.members.map((rows, b) => {
     let best = -1;
     let dist = Infinity;
     for (const r of rows) {
@@ -184,7 +188,7 @@ export function histogramFigure(t, k, comparisons, opt) {
   const width = h.edges.length > 1 ? h.edges[1] - h.edges[0] : 1;
   const data = [{
     type: "bar",
-    name: `${t.n} profiles`,
+    name: `${t.nTotal ?? t.n} profiles`,
     x: Array.from(h.centres),
     y: Array.from(h.counts),
     width: width * 0.98,
@@ -196,14 +200,14 @@ export function histogramFigure(t, k, comparisons, opt) {
     // expected counts per bin of the fitted log-normal: n · width · pdf(x)
     const { mu, sigma } = opt.fit;
     const xs = Array.from({ length: 120 }, (_, i) => h.edges[0] + ((h.edges[h.edges.length - 1] - h.edges[0]) * i) / 119);
-    const n = sorted.length;
+    const n = nAll;
     data.push({
       type: "scatter", mode: "lines", name: `log-normal fit (median ${Math.exp(mu).toFixed(0)} nm, σ_ln ${sigma.toFixed(2)})`,
       x: xs, y: xs.map((x) => (x > 0 ? (n * width * Math.exp(-((Math.log(x) - mu) ** 2) / (2 * sigma * sigma))) / (x * sigma * Math.sqrt(2 * Math.PI)) : 0)),
       line: { color: COLOURS.fit, width: 1.6 }, hoverinfo: "skip",
     });
   }
-  const med = quantileSorted(sorted, 0.5);
+  const med = agg ? agg.median : quantileSorted(sorted, 0.5);
   data.push(verticalLines([med], [`database median ${med.toFixed(units === "nm" ? 0 : 3)}`], top, {
     name: `database median (${med.toFixed(units === "nm" ? 0 : 3)}${units === "nm" ? " nm" : ""})`,
     line: { color: COLOURS.median, width: 2, dash: "dash" },
@@ -250,6 +254,14 @@ export function histogramFigure(t, k, comparisons, opt) {
   return { data, layout, meta: { kind: "histogram", k, values } };
 }
 
+/** A histogram of the server (edges, counts) in the shape of stats.histogram (no members). */
+function aggregateHistogram(agg) {
+  const edges = Float64Array.from(agg.edges);
+  const counts = Int32Array.from(agg.counts);
+  const centres = Float64Array.from(counts, (_, i) => (edges[i] + edges[i + 1]) / 2);
+  return { edges, centres, counts, members: [] };
+}
+
 export const DENSITY_PARAMS = {
   r0: { column: "r0_m", api: "r0_m", scale: 100, title: "r0 at 500 nm (cm)", fmt: ".1f", unit: "cm" },
   theta0: { column: "theta0_arcsec", api: "theta0_arcsec", scale: 1, title: "θ0 at 500 nm (″)", fmt: ".2f", unit: "″" },
@@ -291,7 +303,7 @@ export function densityFigure(t, k, comparisons, dens, opt) {
   const data = [{
     type: opt.gl ? "scattergl" : "scatter",
     mode: "markers",
-    name: `${t.n} profiles`,
+    name: t.decimated ? `${t.n} of ${t.nTotal} profiles` : `${t.n} profiles`,
     x,
     y,
     hovertext: t.ids,

@@ -18,16 +18,14 @@ import pytest
 from browser_helpers import CHROMIUM, CHROMIUM_ARGS, LAPTOP, free_port, get_json, tomoscope_command
 
 
-@pytest.fixture(scope="session")
-def server(small_db_path: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    """Base URL of a running ``tomoscope serve --db <small db> --port <free port>``."""
+def serve(db_path: Path, state: Path, env_extra: dict[str, str] | None = None) -> Iterator[str]:
+    """``tomoscope serve --db <db_path>`` on a free port until the generator is closed."""
     port = free_port()
-    state = tmp_path_factory.mktemp("serve-state")
     log_path = state / "server.log"
-    env = {**os.environ, "TOMOSCOPE_STATE_DIR": str(state)}
+    env = {**os.environ, "TOMOSCOPE_STATE_DIR": str(state), **(env_extra or {})}
     with open(log_path, "wb") as log:
         proc = subprocess.Popen(
-            [*tomoscope_command(), "serve", "--db", str(small_db_path), "--port", str(port),
+            [*tomoscope_command(), "serve", "--db", str(db_path), "--port", str(port),
              "--log-level", "warning"],
             stdout=log, stderr=subprocess.STDOUT, env=env,
         )
@@ -55,6 +53,25 @@ def server(small_db_path: Path, tmp_path_factory: pytest.TempPathFactory) -> Ite
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+
+
+@pytest.fixture(scope="session")
+def server(small_db_path: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    """Base URL of a running ``tomoscope serve --db <small db> --port <free port>``."""
+    yield from serve(small_db_path, tmp_path_factory.mktemp("serve-state"))
+
+
+LARGE_FROM = 50
+DECIMATED_POINTS = 40
+
+
+@pytest.fixture(scope="session")
+def large_server(small_db_path: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    """The small database served as a large one: the server's threshold lowered to
+    :data:`LARGE_FROM` profiles, :data:`DECIMATED_POINTS` points sent."""
+    yield from serve(small_db_path, tmp_path_factory.mktemp("serve-large-state"),
+                     {"TOMOSCOPE_LARGE_DATABASE_PROFILES": str(LARGE_FROM),
+                      "TOMOSCOPE_DECIMATED_POINTS": str(DECIMATED_POINTS)})
 
 
 @pytest.fixture(scope="session")

@@ -341,3 +341,36 @@ def test_the_selected_profile_and_a_plot_are_exported(page, table) -> None:  # n
         data = Path(png.path()).read_bytes()
         assert data.startswith(b"\x89PNG\r\n\x1a\n") and len(data) > 10_000
     assert page.console.errors == [], page.console.errors
+
+
+def test_a_large_database_paints_from_the_servers_aggregates(page, large_server, table) -> None:  # noqa: ANN001
+    """Above the server's threshold (lowered here to 50 profiles) the first paint is drawn from
+    the histograms of every profile and a stratified subset of the points."""
+    from conftest import DECIMATED_POINTS
+
+    requests: list[str] = []
+    page.on("request", lambda r: requests.append(r.url))
+    page.goto(large_server + "/")
+    page.wait_for_selector(READY, state="attached")
+    assert page.console.errors == []
+    n = len(table["ids"])
+    assert any(u.endswith("/databases/default/table?points=auto") for u in requests)
+    assert not any(u.endswith("/databases/default/table") for u in requests)
+    assert page.evaluate(
+        "performance.getEntriesByName('tomoscope:first-meaningful-paint').length") == 1
+    agg = get_json(large_server + "/api/v1/databases/default/histograms")["histograms"]
+    cards = page.locator("#histograms .card")
+    assert cards.count() == len(agg)
+    for k, h in enumerate(agg):
+        bars = cards.nth(k).locator(".plot").evaluate("d => d.data[0].y")
+        assert bars == h["counts"] and sum(bars) == n  # every profile, binned by the server
+        assert cards.nth(k).locator(".plot .bars path").count() > 0
+    shown = page.locator("#plot-density").evaluate("d => d.data[0].x.length")
+    assert DECIMATED_POINTS * 0.75 <= shown < n
+    assert f"{n} profiles ({shown} of them drawn" in page.locator("#status").inner_text()
+    # a bar selects a profile that is among the points drawn
+    page.locator("#histograms .card .plot").first.evaluate(
+        "d => d.emit('plotly_click', {points: [{curveNumber: 0, pointNumber: 0,"
+        " customdata: d.data[0].customdata.find(r => r >= 0), data: d.data[0]}]})")
+    chosen = wait_selected(page)
+    assert chosen in table["ids"]

@@ -35,6 +35,9 @@ class DatabaseSummary(BaseModel):
     source: Literal["default", "job", "upload"]
     has_errors: bool
     stale: bool
+    large: bool = False
+    """At least the server's large-database threshold of profiles: the dashboard draws it
+    from ``GET /databases/{db}/table?points=auto`` (aggregates and a subset of the points)."""
 
 
 class Table(BaseModel):

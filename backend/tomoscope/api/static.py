@@ -197,7 +197,10 @@ def first_paint_preloads(app: FastAPI, api_prefix: str) -> list[str]:
     entry = registry.get(DEFAULT_ID) if registry is not None else None
     paths = [f"{api_prefix}/databases"]
     if entry is not None and entry.has_errors:
-        paths += [f"{api_prefix}/databases/{DEFAULT_ID}/table",
+        settings = getattr(app.state, "settings", None)
+        large = settings is not None and len(entry.db) >= settings.large_database_profiles
+        # a large database's first paint is drawn from its aggregates and decimated points
+        paths += [f"{api_prefix}/databases/{DEFAULT_ID}/table" + ("?points=auto" if large else ""),
                   f"{api_prefix}/databases/{DEFAULT_ID}/comparisons"]
     return paths
 

@@ -125,6 +125,8 @@ def percentiles(
     a: Annotated[float, Query(description="first Θ in arcmin")],
     b: Annotated[float, Query(description="second Θ in arcmin")],
     n_named: Annotated[int, Query(ge=0, le=200)] = 10,
+    full: Annotated[bool, Query(description="false: the named profiles only, without every "
+                                            "profile's two percentiles")] = True,
 ) -> out_models.PercentileShiftResult:
     """Percentile of every profile at asterism ``a`` against ``b``; the profiles that change rank
     most are named."""
@@ -137,9 +139,9 @@ def percentiles(
         errs = entry.db.errors
         res = percentile_shift(errs.total_nm, errs.asterisms_arcmin, a, b, n_named=n_named,
                                ids=entry.db.profiles.ids.tolist())
-        return dict(res.to_dict())
+        return dict(res.to_dict(full=full))
 
-    payload = _cached(entry, ("pct", a, b, n_named), run)
+    payload = _cached(entry, ("pct", a, b, n_named, full), run)
     return _result(out_models.PercentileShiftResult, entry, "percentiles", payload)
 
 

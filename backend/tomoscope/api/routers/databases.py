@@ -39,14 +39,18 @@ router = APIRouter(prefix="/databases", tags=["databases"])
 
 
 @router.get("", operation_id="list_databases")
-def list_databases(registry: RegistryDep) -> list[DatabaseSummary]:
+def list_databases(registry: RegistryDep, settings: SettingsDep) -> list[DatabaseSummary]:
     """Every database served: the default one, finished job results and uploads."""
-    return [DatabaseSummary.model_validate(s) for s in registry.summaries()]
+    return [_summary(s, settings.large_database_profiles) for s in registry.summaries()]
 
 
 @router.get("/{db}", operation_id="get_database")
-def get_database(entry: EntryDep) -> DatabaseSummary:
-    return DatabaseSummary.model_validate(entry.summary())
+def get_database(entry: EntryDep, settings: SettingsDep) -> DatabaseSummary:
+    return _summary(entry.summary(), settings.large_database_profiles)
+
+
+def _summary(s: dict[str, Any], large_from: int) -> DatabaseSummary:
+    return DatabaseSummary.model_validate({**s, "large": s["n_profiles"] >= large_from})
 
 
 @router.get("/{db}/system", operation_id="get_database_system")
@@ -80,9 +84,13 @@ def decimated_bytes(entry: DatabaseEntry, n_points: int) -> tuple[bytes, bytes, 
     subset of ``n_points`` rows, their percentiles among every profile, and the histograms of
     every profile in nm."""
     def build() -> tuple[bytes, bytes, str]:
-        rows = entry.stratified_rows(n_points)
+        hist = entry.histograms("nm") if entry.has_errors else None
+        # the profile each bar selects is among the points sent
+        reps = [entry.db.profiles.row_of(pid) for h in hist or [] for pid in h["representative"]
+                if pid is not None]
+        rows = np.union1d(entry.stratified_rows(n_points), np.asarray(reps, dtype=np.intp))
         payload = entry.points_payload(rows, complete=rows.size == len(entry.db))
-        payload["histograms"] = entry.histograms("nm") if entry.has_errors else None
+        payload["histograms"] = hist
         raw = orjson.dumps(payload)
         return (raw, gzip.compress(raw, compresslevel=1, mtime=0),
                 '"' + hashlib.sha256(raw).hexdigest()[:32] + '"')
