@@ -82,3 +82,29 @@ def test_dask_client_can_be_given(dask_scheduler: str, profiles, in_process) -> 
 def test_unreachable_scheduler_is_a_clear_error() -> None:
     with pytest.raises(ConnectionError, match="scheduler: cannot connect to tcp://127.0.0.1:9"):
         DaskExecutor("tcp://127.0.0.1:9", timeout_s=2)
+
+
+def test_dask_build_keeps_only_a_window_of_chunks_on_the_cluster(dask_scheduler: str, profiles,
+                                                                  in_process) -> None:
+    """Chunks are sent as others come back: the scheduler never holds the whole build."""
+    ex = DaskExecutor(dask_scheduler, in_flight=2)
+    seen: list[int] = []
+
+    def count(dask_scheduler) -> int:  # noqa: ANN001 - runs on the scheduler
+        return sum(1 for k in dask_scheduler.tasks if str(k).startswith("tomoscope-chunk"))
+
+    def progress(done: int, total: int) -> None:
+        seen.append(ex.client.run_on_scheduler(count))
+
+    try:
+        db = build_database(profiles, None, AST, chunk_size=CHUNK, comparisons=False,
+                            executor=ex, progress=progress)
+    finally:
+        ex.close()
+    assert_same_numbers(db, in_process)
+    n_chunks = -(-N // CHUNK)
+    assert len(seen) == n_chunks + 1
+    # two in flight, plus at most the one just come back that the scheduler has not yet let go
+    assert max(seen) <= 3 < n_chunks
+    with pytest.raises(ValueError, match="in_flight"):
+        DaskExecutor(client=object(), in_flight=0)

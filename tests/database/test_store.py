@@ -270,3 +270,66 @@ def test_default_database_path_follows_data_dir(tmp_path: Path,
                                                 monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("TOMOSCOPE_DATA_DIR", str(tmp_path))
     assert default_database_path() == tmp_path / "default.npz"
+
+
+# -- stored files, opened by memory map ---------------------------------------------------------
+@pytest.fixture
+def map_every_member(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Map members of any size (by default only those of 1 MiB and more are mapped)."""
+    monkeypatch.setattr(store, "_MAP_MIN_MEMBER_BYTES", 1)
+
+
+def test_stored_file_is_memory_mapped_and_equal(tmp_path: Path, map_every_member) -> None:
+    db = constructed_db(40)
+    path = save_database(db, tmp_path / "db.npz", compress=False)
+    with zipfile.ZipFile(path) as z:
+        assert {i.compress_type for i in z.infolist()} == {zipfile.ZIP_STORED}
+    mapped = load_database(path, mmap=True)
+    assert {"profiles.cn2dh", "profiles.wind_speed_m_s", "errors.total_nm"} <= set(
+        mapped.info["mapped"])
+    for a in (mapped.profiles.cn2dh, mapped.errors.total_nm):
+        assert isinstance(a, np.memmap) and not a.flags.writeable
+        # the array data start on a 64-byte boundary of the file
+        assert (a.offset if hasattr(a, "offset") else 0) % 64 == 0
+    assert_same(db, mapped)
+    assert_same(db, load_database(path, mmap=False))  # read as usual, the same numbers
+    with np.load(path, allow_pickle=False) as z:  # a plain .npz for any reader
+        np.testing.assert_array_equal(z["profiles.cn2dh"], db.profiles.cn2dh)
+    # what a mapped database saves again is the same file's contents
+    again = save_database(mapped, tmp_path / "again.npz", compress=False)
+    assert read_header(again)["checksum"] == read_header(path)["checksum"]
+
+
+def test_mapped_open_checks_what_it_maps_and_verify_checks_the_profiles(
+        tmp_path: Path, map_every_member) -> None:
+    path = save_database(constructed_db(40), tmp_path / "db.npz", compress=False)
+    good = path.read_bytes()
+
+    def flip(member: str) -> None:
+        data = bytearray(good)
+        a = load_database(path, mmap=True)
+        arr = {"errors.total_nm": a.errors.total_nm, "profiles.cn2dh": a.profiles.cn2dh}[member]
+        data[arr.offset + 5] ^= 0x01
+        del a, arr
+        path.write_bytes(bytes(data))
+
+    flip("errors.total_nm")
+    with pytest.raises(DatabaseError, match="checksum mismatch in 'errors.total_nm'"):
+        load_database(path, mmap=True)
+    path.write_bytes(good)
+    flip("profiles.cn2dh")
+    # the profile arrays are not read (nor hashed) by a mapped open; a full check sees them
+    assert load_database(path, mmap=True).info["mapped"]
+    with pytest.raises(DatabaseError, match="checksum mismatch in 'profiles.cn2dh'"):
+        store.verify_database(path)
+    with pytest.raises(DatabaseError, match="profiles.cn2dh"):
+        load_database(path, mmap=False)  # read: the zip's own CRC sees it first
+
+
+@pytest.mark.parametrize("fraction", [0.5, 0.9, 0.999])
+def test_truncated_stored_file(tmp_path: Path, fraction: float, map_every_member) -> None:
+    path = save_database(constructed_db(40), tmp_path / "db.npz", compress=False)
+    data = path.read_bytes()
+    path.write_bytes(data[: int(len(data) * fraction)])
+    with pytest.raises(DatabaseError, match="truncated or damaged"):
+        load_database(path, mmap=True)

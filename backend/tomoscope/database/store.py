@@ -348,7 +348,9 @@ def verify_database(path: str | os.PathLike[str]) -> None:
     :class:`DatabaseError` naming the member when one differs."""
     src = Path(path)
     with _open_npz(src) as npz:
-        _read_arrays(src, npz, _header(src, npz), {})
+        header = _header(src, npz)
+        # mapped members are hashed page by page, never held whole in memory
+        _read_arrays(src, npz, header, _mapped_members(src, header), verify_all=True)
 
 
 def _wants_map(src: Path, mmap: bool | None) -> bool:
@@ -459,7 +461,8 @@ def _header(src: Path, npz: Any) -> dict[str, Any]:
 
 
 def _read_arrays(src: Path, npz: Any, header: dict[str, Any],
-                 mapped: Mapping[str, NDArray[Any]]) -> dict[str, NDArray[Any]]:
+                 mapped: Mapping[str, NDArray[Any]],
+                 verify_all: bool = False) -> dict[str, NDArray[Any]]:
     expected = header.get("arrays")
     if not isinstance(expected, dict):
         raise DatabaseError(src, "damaged database file: header has no array list")
@@ -472,7 +475,7 @@ def _read_arrays(src: Path, npz: Any, header: dict[str, Any],
     for name, spec in expected.items():
         if name in mapped:
             a = mapped[name]
-            if name in _UNVERIFIED_WHEN_MAPPED:
+            if name in _UNVERIFIED_WHEN_MAPPED and not verify_all:
                 # reading it to hash it is what mapping avoids; verify_database checks it
                 arrays[name] = a
                 digests[name] = str(spec.get("sha256"))
