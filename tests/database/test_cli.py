@@ -121,14 +121,30 @@ def test_export_profiles_is_a_build_input(built: Path, tmp_path: Path, capsys) -
                                rtol=1e-12, atol=0)
 
 
-def test_build_from_a_database_reuses_its_profiles(built: Path, tmp_path: Path, capsys) -> None:
+def test_build_from_a_database_reuses_its_profiles(built: Path, tmp_path: Path, capsys,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    import zipfile
+
+    from tomoscope.database import store
+
     out = tmp_path / "other-system.npz"
     code, _, err = run_cli(["build", str(built), "--out", str(out), "--asterisms", "2",
-                            "--no-comparisons", "--quiet"], capsys)
+                            "--no-comparisons", "--quiet", "--layout", "stored"], capsys)
     assert code == 0, err
     a, b = load_database(built), load_database(out)
     np.testing.assert_array_equal(a.profiles.cn2dh, b.profiles.cn2dh)
     assert b.asterisms_arcmin.tolist() == [2.0]
+    with zipfile.ZipFile(out) as z:
+        assert {i.compress_type for i in z.infolist()} == {zipfile.ZIP_STORED}
+    # a stored database, mapped, is a build input too: the same numbers again
+    monkeypatch.setattr(store, "_MAP_MIN_MEMBER_BYTES", 1)
+    monkeypatch.setattr(store, "MMAP_MIN_BYTES", 1)
+    again = tmp_path / "again.npz"
+    code, _, err = run_cli(["build", str(out), "--out", str(again), "--asterisms", "2",
+                            "--no-comparisons", "--quiet"], capsys)
+    assert code == 0, err
+    assert "profiles.cn2dh" in load_database(out).info["mapped"]  # as the build opened it
+    np.testing.assert_array_equal(load_database(again).errors.total_nm, b.errors.total_nm)
 
 
 def test_export_without_db_uses_the_default(small_db_path: Path, tmp_path: Path,
