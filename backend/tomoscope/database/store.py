@@ -181,7 +181,7 @@ def _write_stored_aligned(fh: Any, members: Mapping[str, NDArray[Any]]) -> None:
                 used = start + 10 + len(text) + 1
                 text += b" " * ((-used) % _ALIGN) + b"\n"
                 out.write(b"\x93NUMPY\x01\x00" + len(text).to_bytes(2, "little") + text)
-                view = memoryview(a.reshape(-1).view(np.uint8)) if a.size else memoryview(b"")
+                view = a.reshape(-1).view(np.uint8).data if a.size else memoryview(b"")
                 step = 64 << 20
                 for i in range(0, len(view), step):
                     out.write(view[i:i + step])
