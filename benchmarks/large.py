@@ -234,27 +234,13 @@ def check_against_pool(profiles: Path, built: Path, k: int) -> tuple[float, floa
 # ---------------------------------------------------------------------------------------------
 # 4. serving
 # ---------------------------------------------------------------------------------------------
-def first_paint_requests(base: str) -> list[str]:
-    """The requests the dashboard makes before its first paint, for the server's default
-    database: the page and its scripts, the list, then the table and what the histograms need."""
-    import httpx
-
-    with httpx.Client(base_url=base, timeout=120) as c:
-        page = c.get("/").text
-        dbs = c.get(f"{API}/databases").json()
+def http_first_paint(base: str) -> tuple[float, dict[str, int]]:
+    """Seconds from the first request to the last byte of what the first paint needs, cold (a
+    fresh server), with the page's own concurrency: the page, then at once everything its head
+    lists (scripts, module preloads, style sheets, and the preloaded API answers: the list of
+    databases, the default database's table (decimated for a large one) and comparisons)."""
     import re
-
-    scripts = re.findall(r'<script[^>]+src="([^"]+)"', page)
-    css = re.findall(r'<link[^>]+href="([^"]+\.css[^"]*)"', page)
-    db = next(d for d in dbs if d["is_default"])
-    return [*scripts, *css, db["id"], str(db["n_profiles"])]
-
-
-def http_first_paint(base: str, large_above: int) -> tuple[float, dict[str, int]]:
-    """Seconds from the first request to the last byte of what the first paint needs, cold
-    (a fresh server), with the dashboard's concurrency: page, then scripts + the list, then
-    the table (decimated for a large database) + comparisons + histograms."""
-    import re
+    from concurrent.futures import ThreadPoolExecutor
 
     import httpx
 
@@ -263,33 +249,19 @@ def http_first_paint(base: str, large_above: int) -> tuple[float, dict[str, int]
     with httpx.Client(base_url=base, timeout=120, headers=hdr) as c:
         t = time.perf_counter()
         page = c.get("/")
+        page.raise_for_status()
         sizes["/"] = len(page.content)
-        scripts = re.findall(r'<script[^>]+src="([^"]+)"', page.text)
-        modules = re.findall(r'import[^"\']+["\'](\./[^"\']+\.js)["\']', page.text)
+        paths = re.findall(r'<script[^>]+src="([^"]+)"', page.text)
+        paths += re.findall(r'<link[^>]+href="([^"]+)"', page.text)
 
-        def get(path: str) -> Any:
-            r = c.get(path)
+        def get(path: str) -> None:
+            r = c.get(path.replace("&amp;", "&"))
             r.raise_for_status()
             sizes[path] = len(r.content)
-            return r
 
-        with httpx.Client(base_url=base, timeout=120, headers=hdr) as c2:
-            from concurrent.futures import ThreadPoolExecutor
-
-            with ThreadPoolExecutor(8) as pool:
-                futs = [pool.submit(get, s) for s in scripts + modules]
-                dbs = get(f"{API}/databases").json()
-                db = next(d for d in dbs if d["is_default"])
-                enc = db["id"]
-                large = db["n_profiles"] > large_above
-                table = f"{API}/databases/{enc}/table" + ("?points=decimated" if large else "")
-                later = [table, f"{API}/databases/{enc}/comparisons"]
-                if large:
-                    later.append(f"{API}/databases/{enc}/histograms")
-                futs += [pool.submit(get, p) for p in later]
-                for f in futs:
-                    f.result()
-            del c2
+        with ThreadPoolExecutor(8) as pool:
+            for f in [pool.submit(get, p) for p in dict.fromkeys(paths)]:
+                f.result()
         return time.perf_counter() - t, sizes
 
 
@@ -317,9 +289,6 @@ def browser_first_paint(base: str) -> float | None:
 def serve_and_measure(db: Path, port: int, browser: bool) -> dict[str, Any]:
     import httpx
 
-    from tomoscope.api.settings import Settings
-
-    large_above = int(Settings().large_database_profiles)
     state = tempfile.mkdtemp(prefix="tomoscope-large-serve-")
     env = {**os.environ, "TOMOSCOPE_STATE_DIR": state, "PYTHONPATH": str(ROOT / "backend")}
     t0 = time.monotonic()
@@ -339,8 +308,8 @@ def serve_and_measure(db: Path, port: int, browser: bool) -> dict[str, Any]:
                         raise RuntimeError("server exited") from None
                     time.sleep(0.05)
             out["up_s"] = time.monotonic() - t0
-            out["http_first_paint_s"], out["sizes"] = http_first_paint(base, large_above)
-            out["http_first_paint_again_s"], _ = http_first_paint(base, large_above)
+            out["http_first_paint_s"], out["sizes"] = http_first_paint(base)
+            out["http_first_paint_again_s"], _ = http_first_paint(base)
             if browser:
                 out["browser_first_paint_s"] = browser_first_paint(base)
             dbs = c.get(f"{API}/databases").json()
@@ -407,7 +376,8 @@ def main(argv: list[str] | None = None) -> int:
         say(f"fresh server answering after {s['up_s']:.2f} s; first paint over HTTP, cold: "
             f"{s['http_first_paint_s']:.2f} s = {s['http_first_paint_s'] / ref:.2f} x "
             f"reference (target 2 s); again: {s['http_first_paint_again_s']:.2f} s; bytes "
-            + ", ".join(f"{k} {v}" for k, v in s["sizes"].items() if "/api/" in k))
+            + ", ".join(f"{k} {v}" for k, v in s["sizes"].items() if "/api/" in k)
+            + f" (gzipped); {len(s['sizes'])} requests")
         if s.get("browser_first_paint_s") is not None:
             say(f"first paint in Chromium (after the HTTP ones): "
                 f"{s['browser_first_paint_s']:.2f} s")
