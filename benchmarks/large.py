@@ -155,6 +155,17 @@ def vm_hwm(pid: int) -> int:
     return 0
 
 
+def rss_anon(pid: int) -> int:
+    """Anonymous resident memory (what the process holds, not the file pages it maps)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("RssAnon:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return 0
+
+
 def build_on_dask(profiles: Path, out: Path, log: Path) -> dict[str, Any]:
     env = {**os.environ, "PYTHONPATH": str(ROOT / "backend")}
     work = Path(tempfile.mkdtemp(prefix="tomoscope-large-dask-"))
@@ -317,6 +328,10 @@ def serve_and_measure(db: Path, port: int, browser: bool) -> dict[str, Any]:
             pid = c.get(f"{API}/databases/{did}/profiles?limit=1").json()
             pid = (pid.get("items") or pid.get("profiles"))[0]["id"] if isinstance(pid, dict) \
                 else pid[0]["id"]
+            say(f"fresh server answering after {out['up_s']:.2f} s; first paint over HTTP, "
+                f"cold: {out['http_first_paint_s']:.2f} s, again "
+                f"{out['http_first_paint_again_s']:.2f} s; Chromium "
+                f"{out.get('browser_first_paint_s')} s")
             times = []
             for a in (1.7, 2.9, 4.4):
                 t = time.perf_counter()
@@ -324,10 +339,12 @@ def serve_and_measure(db: Path, port: int, browser: bool) -> dict[str, Any]:
                            json={"system": {"n_lgs": 3, "noise_rad2": 2.0},
                                  "asterism_arcmin": a, "profile": pid})
                 times.append(time.perf_counter() - t)
-                r.raise_for_status()
+                if r.status_code != 200:
+                    raise SystemExit(f"what-if sample: HTTP {r.status_code}: {r.text[:300]}")
             out["sample_s"] = times
             out["n_sample"] = r.json().get("n_sample")
             out["server_hwm"] = vm_hwm(proc.pid)
+            out["server_anon"] = rss_anon(proc.pid)
     finally:
         proc.terminate()
         proc.wait(30)
@@ -383,7 +400,8 @@ def main(argv: list[str] | None = None) -> int:
                 f"{s['browser_first_paint_s']:.2f} s")
         say("what-if slider sample (" + str(s["n_sample"]) + " profiles + the selected one): "
             + ", ".join(f"{x * 1000:.0f}" for x in s["sample_s"]) + " ms (target 300 ms); "
-            f"server peak resident {s['server_hwm'] / gib:.2f} GiB")
+            f"server peak resident {s['server_hwm'] / gib:.2f} GiB (mapped file pages "
+            f"included), anonymous at the end {s['server_anon'] / gib:.2f} GiB")
         say(f"machine at the end: {machine()}")
     print(json.dumps(results, default=float))
     return 0

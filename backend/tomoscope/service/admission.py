@@ -21,10 +21,13 @@ from contextlib import contextmanager
 
 
 def resident_bytes() -> int:
-    """Resident set size of this process (Linux ``/proc``; 0 where it cannot be read)."""
+    """Resident memory this process holds: its resident set less the file pages it maps
+    (Linux ``/proc``; 0 where it cannot be read). A memory-mapped database's pages belong to
+    the system's page cache, which takes them back when it needs them: they are not counted."""
     try:
         with open("/proc/self/statm", encoding="ascii") as fh:
-            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+            fields = fh.read().split()
+            return (int(fields[1]) - int(fields[2])) * os.sysconf("SC_PAGE_SIZE")
     except (OSError, ValueError, IndexError):
         return 0
 
