@@ -9,7 +9,7 @@ import { ApiError, adaptComparisons, adaptTable, request } from "./api.js";
 import { runJob } from "./jobs.js";
 import { setMarker } from "./marker.js";
 import {
-  COLOURS, DENSITY_PARAMS, STREHL_NOTE, densityFigure, exportFigure, fmt, histogramFigure, percentileFigure, profileFigure, relabel,
+  COLOURS, DENSITY_PARAMS, STREHL_NOTE, bindWindowPoints, densityFigure, exportFigure, fmt, histogramFigure, percentileFigure, profileFigure, relabel,
 } from "./plots.js";
 import { formatHash, parseHash } from "./state.js";
 import { BANDS, inUnits, percentileRanks } from "./stats.js";
@@ -583,6 +583,12 @@ async function renderDensity() {
     renderCorrelations(r.correlations);
     return densityFigure(t, k, b.comparisons, r.density, { units: s.units, x: s.x, width: w, height: h, gl: app.gl });
   });
+  if (t.decimated && div.on) {
+    bindWindowPoints(div, () => (app.current?.table.decimated ? {
+      t: app.current.table, k: asterismIndex(app.current.table, app.state.a, 0), x: app.state.x, units: app.state.units,
+      points: (q) => request(`/databases/${encodeURIComponent(app.current.dbId)}/points?${q}`),
+    } : null));
+  }
 }
 
 function renderCorrelations(list) {

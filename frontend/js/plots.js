@@ -815,3 +815,47 @@ function lowest(g) {
 export function fmt(a) {
   return Number(a).toLocaleString("en", { maximumFractionDigits: 3 });
 }
+
+export const WINDOW_TRACE = "every profile in this window";
+
+/**
+ * Of a large database, whose density plot shows a subset of the points: on a zoom, every
+ * profile inside the window (GET …/points) drawn as one more trace; removed on a reset.
+ * @param {HTMLElement} div  the density plot
+ * @param {() => ({t: object, k: number, x: string, units: string,
+ *   points: (query: string) => Promise<object>} | null)} context  what the plot shows now
+ */
+export function bindWindowPoints(div, context) {
+  if (div.dataset.windowBound) return;
+  div.dataset.windowBound = "true";
+  div.on("plotly_relayout", async (ev) => {
+    const ctx = context();
+    if (!ctx || !ctx.t.decimated) return;
+    const old = () => (div.data ?? []).findIndex((tr) => String(tr.name ?? "").startsWith(WINDOW_TRACE));
+    const xr = ev["xaxis.range[0]"] !== undefined ? [ev["xaxis.range[0]"], ev["xaxis.range[1]"]] : ev["xaxis.range"];
+    const yr = ev["yaxis.range[0]"] !== undefined ? [ev["yaxis.range[0]"], ev["yaxis.range[1]"]] : ev["yaxis.range"];
+    if (!xr || !yr) {
+      if (ev["xaxis.autorange"] && old() >= 0) await Plotly.deleteTraces(div, old());
+      return;
+    }
+    const par = DENSITY_PARAMS[ctx.x] ?? DENSITY_PARAMS.r0;
+    // the error axis in nm: a Strehl ratio S is exp(-(2π σ/λ)²), decreasing in σ
+    const toNm = (v) => (ctx.units in BANDS ? (BANDS[ctx.units] / (2 * Math.PI)) * Math.sqrt(-Math.log(Math.min(1, Math.max(1e-300, v)))) : v);
+    const [e0, e1] = [toNm(yr[0]), toNm(yr[1])].sort((a, b) => a - b);
+    const a = ctx.t.asterisms[ctx.k];
+    const q = `asterism=${a}&x=${par.api}&x_min=${Math.min(...xr) / par.scale}&x_max=${Math.max(...xr) / par.scale}&y_min=${e0}&y_max=${e1}`;
+    const r = await ctx.points(q);
+    const key = Object.keys(r.total_nm).find((s) => Math.abs(Number(s) - a) < 1e-9);
+    const trace = {
+      type: "scattergl", mode: "markers",
+      name: `${WINDOW_TRACE} (${r.n_points}${r.decimated ? ", a stratified subset" : ""})`,
+      x: r[par.column].map((v) => v * par.scale),
+      y: r.total_nm[key].map((v) => inUnits(v, ctx.units)),
+      hovertext: r.ids,
+      marker: { size: 4, color: COLOURS.points, opacity: 0.6 },
+      hovertemplate: "%{hovertext}<extra></extra>",
+    };
+    if (old() >= 0) await Plotly.deleteTraces(div, old());
+    await Plotly.addTraces(div, trace);
+  });
+}

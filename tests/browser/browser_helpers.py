@@ -16,6 +16,12 @@ READY = "body[data-ready='true']"
 LAPTOP = {"width": 1440, "height": 900}
 
 
+LARGE_FROM = 50
+"""The ``large_server`` fixture's threshold of a large database (profiles)."""
+DECIMATED_POINTS = 40
+"""The points it sends of a large database."""
+
+
 def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))

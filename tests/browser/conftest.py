@@ -15,7 +15,16 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from browser_helpers import CHROMIUM, CHROMIUM_ARGS, LAPTOP, free_port, get_json, tomoscope_command
+from browser_helpers import (
+    CHROMIUM,
+    CHROMIUM_ARGS,
+    DECIMATED_POINTS,
+    LAPTOP,
+    LARGE_FROM,
+    free_port,
+    get_json,
+    tomoscope_command,
+)
 
 
 def serve(db_path: Path, state: Path, env_extra: dict[str, str] | None = None) -> Iterator[str]:
@@ -59,10 +68,6 @@ def serve(db_path: Path, state: Path, env_extra: dict[str, str] | None = None) -
 def server(small_db_path: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     """Base URL of a running ``tomoscope serve --db <small db> --port <free port>``."""
     yield from serve(small_db_path, tmp_path_factory.mktemp("serve-state"))
-
-
-LARGE_FROM = 50
-DECIMATED_POINTS = 40
 
 
 @pytest.fixture(scope="session")

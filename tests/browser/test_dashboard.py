@@ -346,7 +346,7 @@ def test_the_selected_profile_and_a_plot_are_exported(page, table) -> None:  # n
 def test_a_large_database_paints_from_the_servers_aggregates(page, large_server, table) -> None:  # noqa: ANN001
     """Above the server's threshold (lowered here to 50 profiles) the first paint is drawn from
     the histograms of every profile and a stratified subset of the points."""
-    from conftest import DECIMATED_POINTS
+    from browser_helpers import DECIMATED_POINTS
 
     requests: list[str] = []
     page.on("request", lambda r: requests.append(r.url))
@@ -374,3 +374,22 @@ def test_a_large_database_paints_from_the_servers_aggregates(page, large_server,
         " customdata: d.data[0].customdata.find(r => r >= 0), data: d.data[0]}]})")
     chosen = wait_selected(page)
     assert chosen in table["ids"]
+    # a zoom on the density plot draws every profile of the window, asked of the server
+    k = (len(table["asterisms_arcmin"]) - 1) // 2  # the asterism the density shows first
+    key = f"{table['asterisms_arcmin'][k]:g}"
+    r0 = np.asarray(table["r0_m"]) * 100  # the plot's cm
+    err = np.asarray(table["total_nm"][key])
+    # quantiles between data points: no point on a bound, where cm and m could round apart
+    x0, x1 = (float(v) for v in np.quantile(r0, [0.305, 0.605]))
+    y0, y1 = (float(v) for v in np.quantile(err, [0.15, 0.85]))
+    page.locator("#plot-density").evaluate(
+        f"d => Plotly.relayout(d, {{'xaxis.range': [{x0}, {x1}], 'yaxis.range': [{y0}, {y1}]}})")
+    page.wait_for_function(
+        "() => document.querySelector('#plot-density').data"
+        ".some(t => String(t.name).startsWith('every profile in this window'))")
+    got = page.locator("#plot-density").evaluate(
+        "d => d.data.find(t => String(t.name).startsWith('every profile in this window'))"
+        ".hovertext")
+    inside = (r0 >= x0) & (r0 <= x1) & (err >= y0) & (err <= y1)
+    assert 0 < inside.sum() <= DECIMATED_POINTS
+    assert sorted(got) == sorted(np.asarray(table["ids"])[inside].tolist())
