@@ -262,7 +262,9 @@ def large_client(api_db_path, tmp_path_factory):
 def test_large_database_statistics_are_those_of_every_profile(large_client, api_db):
     r = large_client.get(f"{API}/databases/default/table?points=auto").json()
     n = len(api_db)
-    assert r["decimated"] and r["n_profiles"] == n and 30 <= r["n_points"] <= 40
+    # 40 stratified rows and the profile each bar selects
+    assert r["decimated"] and r["n_profiles"] == n and 40 <= r["n_points"] < n
+    assert {p for h in r["histograms"] for p in h["representative"] if p} <= set(r["ids"])
     rows = np.asarray(r["rows"])
     assert np.all(np.diff(rows) > 0)
     assert r["ids"] == api_db.profiles.ids[rows].tolist()
