@@ -159,16 +159,20 @@ function minMax(values) {
  * @param {object} t  adapted table
  * @param {number} k  asterism index
  * @param {object[]} comparisons  adapted comparison profiles
- * @param {{units: string, width: number, height: number, fit?: {mu: number, sigma: number}}} opt
+ * @param {{units: string, width: number, height: number, fit?: {mu: number, sigma: number},
+ *   aggregate?: object}} opt  aggregate: the server's histogram of every profile at this
+ *   asterism and in these units (GET …/histograms), drawn instead of binning the table's points
  */
 export function histogramFigure(t, k, comparisons, opt) {
   const units = opt.units ?? "nm";
   const values = units === "nm" ? t.total[k] : Float64Array.from(t.total[k], (v) => inUnits(v, units));
-  const sorted = sortedFinite(values); // one sort for the bin count and the median
-  const h = histogram(values, binCount(sorted, true));
+  const agg = opt.aggregate ?? null;
+  const sorted = agg ? null : sortedFinite(values); // one sort for the bin count and the median
+  const h = agg ? aggregateHistogram(agg) : histogram(values, binCount(sorted, true));
+  const nAll = agg ? agg.n : sorted.length;
   const fmtv = units === "nm" ? ".0f" : ".3f";
   // A click on a bar selects the member whose error is nearest the bar's centre.
-  const representative = h.members.map((rows, b) => {
+  const representative = agg ? agg.representative.map((id) => (id === null ? -1 : t.index.get(id) ?? -1)) : h.members.map((rows, b) => {
     let best = -1;
     let dist = Infinity;
     for (const r of rows) {
@@ -184,7 +188,7 @@ export function histogramFigure(t, k, comparisons, opt) {
   const width = h.edges.length > 1 ? h.edges[1] - h.edges[0] : 1;
   const data = [{
     type: "bar",
-    name: `${t.n} profiles`,
+    name: `${t.nTotal ?? t.n} profiles`,
     x: Array.from(h.centres),
     y: Array.from(h.counts),
     width: width * 0.98,
@@ -196,14 +200,14 @@ export function histogramFigure(t, k, comparisons, opt) {
     // expected counts per bin of the fitted log-normal: n · width · pdf(x)
     const { mu, sigma } = opt.fit;
     const xs = Array.from({ length: 120 }, (_, i) => h.edges[0] + ((h.edges[h.edges.length - 1] - h.edges[0]) * i) / 119);
-    const n = sorted.length;
+    const n = nAll;
     data.push({
       type: "scatter", mode: "lines", name: `log-normal fit (median ${Math.exp(mu).toFixed(0)} nm, σ_ln ${sigma.toFixed(2)})`,
       x: xs, y: xs.map((x) => (x > 0 ? (n * width * Math.exp(-((Math.log(x) - mu) ** 2) / (2 * sigma * sigma))) / (x * sigma * Math.sqrt(2 * Math.PI)) : 0)),
       line: { color: COLOURS.fit, width: 1.6 }, hoverinfo: "skip",
     });
   }
-  const med = quantileSorted(sorted, 0.5);
+  const med = agg ? agg.median : quantileSorted(sorted, 0.5);
   data.push(verticalLines([med], [`database median ${med.toFixed(units === "nm" ? 0 : 3)}`], top, {
     name: `database median (${med.toFixed(units === "nm" ? 0 : 3)}${units === "nm" ? " nm" : ""})`,
     line: { color: COLOURS.median, width: 2, dash: "dash" },
@@ -250,6 +254,14 @@ export function histogramFigure(t, k, comparisons, opt) {
   return { data, layout, meta: { kind: "histogram", k, values } };
 }
 
+/** A histogram of the server (edges, counts) in the shape of stats.histogram (no members). */
+function aggregateHistogram(agg) {
+  const edges = Float64Array.from(agg.edges);
+  const counts = Int32Array.from(agg.counts);
+  const centres = Float64Array.from(counts, (_, i) => (edges[i] + edges[i + 1]) / 2);
+  return { edges, centres, counts, members: [] };
+}
+
 export const DENSITY_PARAMS = {
   r0: { column: "r0_m", api: "r0_m", scale: 100, title: "r0 at 500 nm (cm)", fmt: ".1f", unit: "cm" },
   theta0: { column: "theta0_arcsec", api: "theta0_arcsec", scale: 1, title: "θ0 at 500 nm (″)", fmt: ".2f", unit: "″" },
@@ -291,7 +303,7 @@ export function densityFigure(t, k, comparisons, dens, opt) {
   const data = [{
     type: opt.gl ? "scattergl" : "scatter",
     mode: "markers",
-    name: `${t.n} profiles`,
+    name: t.decimated ? `${t.n} of ${t.nTotal} profiles` : `${t.n} profiles`,
     x,
     y,
     hovertext: t.ids,
@@ -802,4 +814,48 @@ function lowest(g) {
 
 export function fmt(a) {
   return Number(a).toLocaleString("en", { maximumFractionDigits: 3 });
+}
+
+export const WINDOW_TRACE = "every profile in this window";
+
+/**
+ * Of a large database, whose density plot shows a subset of the points: on a zoom, every
+ * profile inside the window (GET …/points) drawn as one more trace; removed on a reset.
+ * @param {HTMLElement} div  the density plot
+ * @param {() => ({t: object, k: number, x: string, units: string,
+ *   points: (query: string) => Promise<object>} | null)} context  what the plot shows now
+ */
+export function bindWindowPoints(div, context) {
+  if (div.dataset.windowBound) return;
+  div.dataset.windowBound = "true";
+  div.on("plotly_relayout", async (ev) => {
+    const ctx = context();
+    if (!ctx || !ctx.t.decimated) return;
+    const old = () => (div.data ?? []).findIndex((tr) => String(tr.name ?? "").startsWith(WINDOW_TRACE));
+    const xr = ev["xaxis.range[0]"] !== undefined ? [ev["xaxis.range[0]"], ev["xaxis.range[1]"]] : ev["xaxis.range"];
+    const yr = ev["yaxis.range[0]"] !== undefined ? [ev["yaxis.range[0]"], ev["yaxis.range[1]"]] : ev["yaxis.range"];
+    if (!xr || !yr) {
+      if (ev["xaxis.autorange"] && old() >= 0) await Plotly.deleteTraces(div, old());
+      return;
+    }
+    const par = DENSITY_PARAMS[ctx.x] ?? DENSITY_PARAMS.r0;
+    // the error axis in nm: a Strehl ratio S is exp(-(2π σ/λ)²), decreasing in σ
+    const toNm = (v) => (ctx.units in BANDS ? (BANDS[ctx.units] / (2 * Math.PI)) * Math.sqrt(-Math.log(Math.min(1, Math.max(1e-300, v)))) : v);
+    const [e0, e1] = [toNm(yr[0]), toNm(yr[1])].sort((a, b) => a - b);
+    const a = ctx.t.asterisms[ctx.k];
+    const q = `asterism=${a}&x=${par.api}&x_min=${Math.min(...xr) / par.scale}&x_max=${Math.max(...xr) / par.scale}&y_min=${e0}&y_max=${e1}`;
+    const r = await ctx.points(q);
+    const key = Object.keys(r.total_nm).find((s) => Math.abs(Number(s) - a) < 1e-9);
+    const trace = {
+      type: "scattergl", mode: "markers",
+      name: `${WINDOW_TRACE} (${r.n_points}${r.decimated ? ", a stratified subset" : ""})`,
+      x: r[par.column].map((v) => v * par.scale),
+      y: r.total_nm[key].map((v) => inUnits(v, ctx.units)),
+      hovertext: r.ids,
+      marker: { size: 4, color: COLOURS.points, opacity: 0.6 },
+      hovertemplate: "%{hovertext}<extra></extra>",
+    };
+    if (old() >= 0) await Plotly.deleteTraces(div, old());
+    await Plotly.addTraces(div, trace);
+  });
 }

@@ -151,7 +151,7 @@ def test_requests_whose_clients_gave_up_are_cancelled(server: Served,
         time.sleep(0.05)
     assert pool._inflight == 0
     assert sorted(ended) == ["_compression", "_track"]
-    entry = server.app.state.registry.get("default")
+    entry = server.app.state.tomoscope.registry.get("default")
     assert not [k for k in entry.cache.keys() if "compression" in k]
     with server.client() as c:
         assert c.post(f"{API}/tomography", json=ONE).status_code == 200

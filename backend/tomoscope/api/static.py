@@ -96,7 +96,10 @@ def first_paint_preloads(app: FastAPI, entry: DatabaseEntry | None) -> list[str]
     """
     paths = [str(app.url_path_for("list_databases"))]
     if entry is not None and entry.has_errors:
-        paths += [str(app.url_path_for("get_table", db=DEFAULT_ID)),
+        large = len(entry.db) >= state_of(app).settings.large_database_profiles
+        # a large database's first paint is drawn from its aggregates and decimated points
+        paths += [str(app.url_path_for("get_table", db=DEFAULT_ID))
+                  + ("?points=auto" if large else ""),
                   str(app.url_path_for("get_comparisons", db=DEFAULT_ID))]
     return paths
 
@@ -195,11 +198,14 @@ async def warm_first_paint(app: FastAPI) -> None:
             log.warning("could not prepare the dashboard's first answer %s (%d)", path, status)
 
 
-async def _get(app: FastAPI, path: str) -> int:
-    """The status of ``GET path`` answered by the whole app, as a browser on a served host."""
+async def _get(app: FastAPI, target: str) -> int:
+    """The status of ``GET target`` (a path and its query) answered by the whole app, as a
+    browser on a served host."""
+    path, _, query = target.partition("?")
     scope: Scope = {
         "type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": "GET",
-        "scheme": "http", "path": path, "raw_path": path.encode(), "query_string": b"",
+        "scheme": "http", "path": path, "raw_path": path.encode(),
+        "query_string": query.encode(),
         "root_path": "", "client": None, "server": None,
         "headers": [(b"host", _served_host(state_of(app).settings.served_hosts).encode()),
                     (b"accept-encoding", b"gzip")],
