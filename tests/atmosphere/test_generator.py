@@ -15,6 +15,7 @@ import pytest
 from scipy.stats import spearmanr
 
 from tomoscope.atmosphere import generator as gen
+from tomoscope.atmosphere import layers as layer_model
 from tomoscope.atmosphere import profile as prof
 from tomoscope.atmosphere.generator import (
     LAYER_WINDOWS_M,
@@ -23,6 +24,7 @@ from tomoscope.atmosphere.generator import (
     generate_paranal,
     paranal_sample,
 )
+from tomoscope.atmosphere.nights import Latent
 
 # (quantity prefix) -> (kind, tolerance): "rel" relative to the target, "abs" absolute. Only the
 # targets the generator is fitted to are asserted; TipTop's per-profile ground fraction and
@@ -221,9 +223,9 @@ def test_gaussian_layer_on_the_grid() -> None:
     # One layer of FWHM 1.2 km at 6.1 km on the 250 m grid: total conserved, centroid at the
     # centre, variance σ² + Δh²/12 (Sheppard's correction for binning).
     h = np.arange(4, 100) * 250.0
-    edges = gen._bin_edges(np.arange(100) * 250.0)[4:]
-    mass = gen._gaussian_layers(np.array([[6100.0]]), np.array([[1200.0]]), np.array([[2e-14]]),
-                                edges)[0]
+    edges = layer_model.bin_edges(np.arange(100) * 250.0)[4:]
+    mass = layer_model.gaussian_layers(np.array([[6100.0]]), np.array([[1200.0]]),
+                                       np.array([[2e-14]]), edges)[0]
     sigma = 1200.0 / (2 * np.sqrt(2 * np.log(2)))
     assert mass.sum() == pytest.approx(2e-14, rel=1e-12)
     mean = (mass * h).sum() / mass.sum()
@@ -231,8 +233,8 @@ def test_gaussian_layer_on_the_grid() -> None:
     assert mean == pytest.approx(6100.0, abs=1.0)
     assert var == pytest.approx(sigma**2 + 250.0**2 / 12, rel=0.01)
     # A layer straddling the 1 km boundary keeps its whole J on the free-atmosphere bins.
-    edge_layer = gen._gaussian_layers(np.array([[1000.0]]), np.array([[1600.0]]),
-                                      np.array([[1e-14]]), edges)
+    edge_layer = layer_model.gaussian_layers(np.array([[1000.0]]), np.array([[1600.0]]),
+                                             np.array([[1e-14]]), edges)
     assert edge_layer.sum() == pytest.approx(1e-14, rel=1e-12)
 
 
@@ -298,13 +300,13 @@ def test_number_of_layers_varies(default_sample: gen.ParanalSample) -> None:
     distinct = [np.unique(layers.n_layers[nights == n]).size for n in np.unique(nights)]
     assert np.mean(np.asarray(distinct) >= 3) > 0.9
     assert np.ptp(layers.n_layers) >= 4
-    strong = layers.pair_fraction >= gen.LAYER_VISIBLE_FRACTION
+    strong = layers.pair_fraction >= layer_model.LAYER_VISIBLE_FRACTION
     per_night = np.bincount(layers.lives.night[np.unique(layers.pair_layer[strong])],
                             minlength=83)
     assert per_night.std() > 0.5 * np.sqrt(per_night.mean())
     # A window is empty where no layer lives: P = exp(-occupancy) (Poisson), measured.
     empty = (layers.fraction == 0).mean()
-    assert empty == pytest.approx(np.exp(-gen.LAYER_OCCUPANCY), abs=0.05)
+    assert empty == pytest.approx(np.exp(-layer_model.LAYER_OCCUPANCY), abs=0.05)
 
 
 def _increment_var(values: np.ndarray, night_idx: np.ndarray) -> float:
@@ -329,7 +331,7 @@ def test_ground_layer_has_a_fast_component(default_sample: gen.ParanalSample) ->
     lat = {x.name: x for x in gen._LATENTS}
     slow, fast, free = lat["ln_jg"], lat["ln_jg_fast"], lat["ln_jf"]
 
-    def ou(x: gen._Latent) -> np.ndarray:
+    def ou(x: Latent) -> np.ndarray:
         return 2.0 * (1.0 - x.night_share) * (1.0 - np.exp(-dt / x.tau_s))
 
     phi = gen.GL_FAST_SHARE

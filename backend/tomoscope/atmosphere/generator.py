@@ -28,11 +28,20 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-import pandas as pd
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import expit, logit, ndtr, ndtri
+from scipy.special import expit, logit, ndtr
 
+from tomoscope.atmosphere import nights
 from tomoscope.atmosphere import profile as prof
+from tomoscope.atmosphere.layers import (
+    LAYER_WINDOWS_M,
+    ThinLayers,
+    bin_edges,
+    gaussian_layers,
+    layer_lives,
+    live_pairs,
+    thin_layers,
+)
 from tomoscope.atmosphere.profileset import ProfileSet
 
 GENERATOR_VERSION = "3"
@@ -96,30 +105,8 @@ GL_SCALE_HEIGHT_MEDIAN_M = 300.0
 """e-folding height of the rest of the ground layer over the bins between the lowest and 1 km."""
 GL_SCALE_HEIGHT_LN_SIGMA = 0.3
 
-# Free atmosphere: a smooth background and thin layers that form, drift and dissipate.
-LAYER_WINDOWS_M = (
-    (1000.0, 4000.0),
-    (3000.0, 7000.0),
-    (5000.0, 10000.0),
-    (10000.0, 17000.0),
-    (17000.0, 25000.0),
-)
-LAYER_ALTITUDE_MEDIAN_M = (1600.0, 3500.0, 6900.0, 13000.0, 17900.0)
-LAYER_ALTITUDE_LOGIT_SIGMA = 1.0
-"""Spread of a layer's birth altitude inside its window, in logit units about the published
-median altitude (TipTop's model). Not published: a modelling choice."""
-LAYER_DRIFT_LOGIT_PER_H = 0.25
-"""σ of a layer's altitude drift in logit units per hour (about 0.3-0.5 km/h mid-window):
-Stereo-SCIDAR sequences show layers rising and sinking by kilometres over a night."""
-LAYER_FWHM_RANGE_M = (800.0, 1600.0)
-"""Thin-layer FWHM, uniform in this range (TipTop's statistical model)."""
-LAYER_LIFETIME_MEDIAN_H = 2.0
-LAYER_LIFETIME_LN_SIGMA = 0.5
-"""A layer's life: log-normal, median 2 h. Its strength rises and falls as sin²(π t / life)."""
-LAYER_OCCUPANCY = 2.0
-"""Mean number of live layers per window at any time; layers are born at random (Poisson)
-times at the rate that gives it, so the number of layers varies from profile to profile and
-night to night (a window is empty e^-2 = 14 % of the time). A modelling choice."""
+# Free atmosphere: a smooth background and thin layers that form, drift and dissipate (their
+# windows, lives and widths are in tomoscope.atmosphere.layers; their fitted weights are here).
 LAYER_LOGW_MU = (-3.7172, -3.6259, -1.7405, -1.3636, -2.6438)
 LAYER_LOGW_SIGMA = (2.5, 1.9447, 2.5, 2.5, 0.05)
 """ln of a layer's peak weight in the composition of its part of the free atmosphere; fitted
@@ -127,8 +114,6 @@ LAYER_LOGW_SIGMA = (2.5, 1.9447, 2.5, 2.5, 0.05)
 fraction of the free atmosphere has TipTop's medians and 95th percentiles (3.0, 2.4, 3.0, 4.3,
 0.4 % and 26, 20, 21, 21, 2.8 % of Σ J at TipTop's median ground fraction 0.625, i.e. 8.0, 6.4,
 8.0, 11.5, 1.1 % and 69, 53, 56, 56, 7.5 % of the free atmosphere)."""
-LAYER_VISIBLE_FRACTION = 0.01
-"""A layer carrying at least 1 % of Σ J is counted as present (``ThinLayers.n_layers``)."""
 BACKGROUND_LOGW_MU = (-2.3, -3.768)
 BACKGROUND_LOGW_SIGMA = 0.5
 """ln-weights of the smooth background's lower part (exponential decay above 1 km, in the lower
@@ -165,16 +150,6 @@ WIND_JET_ALTITUDE_M = 12000.0
 WIND_JET_ALTITUDE_SIGMA_M = 1500.0
 WIND_JET_THICKNESS_M = 4800.0
 """Bufton's T = 4.8 km."""
-
-# Time structure.
-NIGHT_HOURS_RANGE = (5.0, 11.0)
-"""Length of the observed part of a night, uniform: counts per night are proportional to it."""
-CAMPAIGN_NIGHTS_RANGE = (3, 8)
-CAMPAIGN_GAP_DAYS_RANGE = (18, 60)
-FIRST_NIGHT = "2016-04-20"
-"""Stereo-SCIDAR campaigns at Paranal started in April 2016 (Osborn et al. 2018)."""
-NIGHT_START_UTC_HOURS = (23.0, 24.5)
-"""Start of a night's sequence, uniform (evening twilight at Paranal, UTC-4)."""
 
 
 @dataclass(frozen=True)
@@ -239,77 +214,22 @@ F1_LOGIT_SIGMA = float(np.sqrt(LN_J_GL_SIGMA**2 + LN_J_FA_SIGMA**2
 """σ of logit f1, which follows from the two spreads and their correlation."""
 
 
-@dataclass(frozen=True)
-class _Latent:
-    """One family of latent Gaussian processes: correlation time and share of nightly variance."""
-
-    name: str
-    size: int
-    tau_s: float
-    night_share: float
-
-
 # Correlation times and the share of the variance that is night-to-night (the rest drifts within
 # the night). Paranal turbulence changes on time scales of tens of minutes to hours
 # (Osborn et al. 2018 show hour-long drifts of layers); the values are modelling choices.
 _LATENTS = (
-    _Latent("ln_jg", 1, 5400.0, 0.5),
-    _Latent("ln_jg_fast", 1, GL_FAST_TAU_S, 0.0),
-    _Latent("ln_jf", 1, 7200.0, 0.6),
-    _Latent("g0", 1, 1800.0, 0.5),
-    _Latent("gl_height", 1, 7200.0, 0.5),
-    _Latent("bg_w", 2, 3600.0, 0.5),
-    _Latent("upper", 1, 5400.0, 0.5),
-    _Latent("bg_height", 1, 10800.0, 0.8),
-    _Latent("wind_g", 1, 7200.0, 0.7),
-    _Latent("wind_j", 1, 10800.0, 0.8),
-    _Latent("jet_h", 1, 10800.0, 0.8),
+    nights.Latent("ln_jg", 1, 5400.0, 0.5),
+    nights.Latent("ln_jg_fast", 1, GL_FAST_TAU_S, 0.0),
+    nights.Latent("ln_jf", 1, 7200.0, 0.6),
+    nights.Latent("g0", 1, 1800.0, 0.5),
+    nights.Latent("gl_height", 1, 7200.0, 0.5),
+    nights.Latent("bg_w", 2, 3600.0, 0.5),
+    nights.Latent("upper", 1, 5400.0, 0.5),
+    nights.Latent("bg_height", 1, 10800.0, 0.8),
+    nights.Latent("wind_g", 1, 7200.0, 0.7),
+    nights.Latent("wind_j", 1, 10800.0, 0.8),
+    nights.Latent("jet_h", 1, 10800.0, 0.8),
 )
-
-
-@dataclass(frozen=True)
-class LayerLives:
-    """Every thin layer's life: one entry per layer (episode) drawn.
-
-    ``night`` (E,) night index, ``window`` (E,) 0-4, ``birth_s`` and ``life_s`` (E,) its birth
-    (seconds from the night's first profile; negative: born before it) and duration,
-    ``peak_weight`` (E,) its peak ln-weight latent (standard normal).
-    """
-
-    night: NDArray[np.int64]
-    window: NDArray[np.int64]
-    birth_s: NDArray[np.float64]
-    life_s: NDArray[np.float64]
-    peak_weight: NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class ThinLayers:
-    """The generator's thin free-atmosphere layers (truth, for calibration and tests).
-
-    Attributes
-    ----------
-    heights_m : (n_profiles, 5) Σ J-weighted altitude of the live layers of each window in
-        metres, NaN where none lives.
-    fwhm_m : (n_profiles, 5) their Σ J-weighted FWHM in metres, NaN where none lives.
-    fraction : (n_profiles, 5) strength of each window's live layers as a fraction of Σ J.
-    background_fraction : (n_profiles,) share of the free-atmosphere Σ J in the smooth background.
-    n_layers : (n_profiles,) number of live layers carrying at least LAYER_VISIBLE_FRACTION of Σ J.
-    lives : every layer drawn (:class:`LayerLives`).
-    pair_profile, pair_layer, pair_fraction, pair_height_m : (N,) every (profile, live layer)
-        pair: the layer's strength as a fraction of the profile's Σ J and its altitude.
-    """
-
-    heights_m: NDArray[np.float64]
-    fwhm_m: NDArray[np.float64]
-    fraction: NDArray[np.float64]
-    background_fraction: NDArray[np.float64]
-    n_layers: NDArray[np.int64]
-    lives: LayerLives
-    pair_profile: NDArray[np.int64]
-    pair_layer: NDArray[np.int64]
-    pair_fraction: NDArray[np.float64]
-    pair_height_m: NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -375,17 +295,17 @@ def paranal_sample(
     c = fitted
 
     # Night structure: lengths, counts, cadence, dates, start times.
-    night_hours = rng.uniform(*NIGHT_HOURS_RANGE, size=n_nights)
+    night_hours = rng.uniform(*nights.NIGHT_HOURS_RANGE, size=n_nights)
     if counts is None:
-        counts = _share(DEFAULT_N_PROFILES if n_profiles is None else n_profiles, night_hours)
+        counts = nights.share(DEFAULT_N_PROFILES if n_profiles is None else n_profiles, night_hours)
     cadence_s = night_hours * 3600.0 / np.maximum(counts, 1)
-    dates = _night_dates(rng, n_nights)
-    start_h = rng.uniform(*NIGHT_START_UTC_HOURS, size=n_nights)
+    dates = nights.night_dates(rng, n_nights)
+    start_h = rng.uniform(*nights.NIGHT_START_UTC_HOURS, size=n_nights)
 
     night_idx = np.repeat(np.arange(n_nights), counts)
     step_idx = np.concatenate([np.arange(c) for c in counts])
-    z = _latent_processes(rng, counts, cadence_s, night_idx, step_idx)
-    lives, life_draws = _layer_lives(rng, counts, cadence_s)
+    z = nights.latent_processes(rng, counts, cadence_s, night_idx, step_idx, _LATENTS)
+    lives, life_draws = layer_lives(rng, counts, cadence_s)
 
     # Ground layer (a slow and a fast part) and free atmosphere (tied to the slow part), two
     # log-normals correlated by RHO_GL_FA.
@@ -414,7 +334,7 @@ def paranal_sample(
 
     # The live layers of every profile: (profile, layer) pairs, the layer's weight in its part's
     # composition at that time, its altitude and width.
-    p_i, p_e, env, age_s = _live_pairs(lives, night_idx, step_idx, cadence_s)
+    p_i, p_e, env, age_s = live_pairs(lives, night_idx, step_idx, cadence_s)
     win = lives.window[p_e]
     w_pair = env * np.exp(np.asarray(c.layer_logw_mu)[win]
                           + np.asarray(c.layer_logw_sigma)[win] * lives.peak_weight[p_e])
@@ -439,7 +359,7 @@ def paranal_sample(
 
     free = ~low
     hf = h[free]
-    edges = _bin_edges(h)[np.flatnonzero(free)[0]:]
+    edges = bin_edges(h)[np.flatnonzero(free)[0]:]
     # The tropopause bump of the background follows the jet stream.
     jet_h = WIND_JET_ALTITUDE_M + WIND_JET_ALTITUDE_SIGMA_M * z["jet_h"][:, 0]
     bg_scale = BG_SCALE_HEIGHT_MEDIAN_M * np.exp(BG_SCALE_HEIGHT_LN_SIGMA * z["bg_height"][:, 0])
@@ -448,105 +368,17 @@ def paranal_sample(
     bg_lo /= bg_lo.sum(axis=1, keepdims=True)
     bg_up /= bg_up.sum(axis=1, keepdims=True)
     cn2dh[:, free] = bg_lo_j[:, None] * bg_lo + bg_up_j[:, None] * bg_up
-    layer_bins = _gaussian_layers(pair_h[:, None], pair_fwhm[:, None], pair_j[:, None], edges)
+    layer_bins = gaussian_layers(pair_h[:, None], pair_fwhm[:, None], pair_j[:, None], edges)
     # pairs are ordered by profile: sum each profile's layers in one pass
     starts = np.flatnonzero(np.r_[True, p_i[1:] != p_i[:-1]]) if p_i.size else p_i
     if p_i.size:
         cn2dh[np.ix_(p_i[starts], np.flatnonzero(free))] += np.add.reduceat(layer_bins, starts)
 
     wind = _winds(h, z, jet_h, c.wind_jet_median_m_s)
-    meta = _meta(dates, start_h, cadence_s, counts, night_idx, step_idx)
+    meta = nights.meta(dates, start_h, cadence_s, counts, night_idx, step_idx, SOURCE_LABEL)
     profiles = ProfileSet(h, cn2dh, meta, wind)
-    return ParanalSample(profiles, _thin_layers(n, p_i, p_e, win, pair_j, pair_h, pair_fwhm,
+    return ParanalSample(profiles, thin_layers(n, p_i, p_e, win, pair_j, pair_h, pair_fwhm,
                                                 j_total, (bg_lo_j + bg_up_j) / j_free, lives))
-
-
-def _layer_lives(
-    rng: np.random.Generator, counts: NDArray[np.int64], cadence_s: NDArray[np.float64]
-) -> tuple[LayerLives, dict[str, NDArray[np.float64]]]:
-    """Draw every layer of every night: Poisson births, log-normal lives, altitude and drift.
-
-    Births are uniform over the night's span extended back by PAD (a layer born before the
-    first profile may still be alive), at the rate LAYER_OCCUPANCY / E[life] per window, so the
-    number of live layers in a window at any time is Poisson with mean LAYER_OCCUPANCY.
-    """
-    mean_life_s = LAYER_LIFETIME_MEDIAN_H * 3600.0 * np.exp(0.5 * LAYER_LIFETIME_LN_SIGMA**2)
-    rate = LAYER_OCCUPANCY / mean_life_s
-    pad_s = LAYER_LIFETIME_MEDIAN_H * 3600.0 * np.exp(4.0 * LAYER_LIFETIME_LN_SIGMA)
-    span_s = counts * cadence_s + pad_s
-    n_win = len(LAYER_WINDOWS_M)
-    k = rng.poisson(rate * span_s[:, None] * np.ones(n_win))  # (nights, windows)
-    total = int(k.sum())
-    night = np.repeat(np.repeat(np.arange(counts.size), n_win), k.ravel())
-    window = np.repeat(np.tile(np.arange(n_win), counts.size), k.ravel())
-    birth = rng.uniform(size=total) * span_s[night] - pad_s
-    life = LAYER_LIFETIME_MEDIAN_H * 3600.0 * np.exp(
-        LAYER_LIFETIME_LN_SIGMA * rng.standard_normal(total))
-    peak = rng.standard_normal(total)
-    lo, hi = np.asarray(LAYER_WINDOWS_M).T
-    med = np.asarray(LAYER_ALTITUDE_MEDIAN_M)
-    x0 = logit((med - lo) / (hi - lo))[window] + LAYER_ALTITUDE_LOGIT_SIGMA * rng.standard_normal(
-        total)
-    drift = LAYER_DRIFT_LOGIT_PER_H / 3600.0 * rng.standard_normal(total)
-    fw_lo, fw_hi = LAYER_FWHM_RANGE_M
-    fwhm = rng.uniform(fw_lo, fw_hi, size=total)
-    lives = LayerLives(night.astype(np.int64), window.astype(np.int64), birth, life, peak)
-    return lives, {"x0": x0, "drift_per_s": drift, "fwhm_m": fwhm}
-
-
-def _live_pairs(
-    lives: LayerLives, night_idx: NDArray[np.intp], step_idx: NDArray[np.intp],
-    cadence_s: NDArray[np.float64],
-) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
-    """(profile, layer) pairs of every layer alive at a profile's time, ordered by profile.
-
-    Returns the profile and layer indices, the life envelope sin²(π age / life) and the age in s.
-    """
-    order = np.argsort(lives.night, kind="stable")
-    bounds = np.searchsorted(lives.night[order], np.arange(cadence_s.size + 1))
-    first = np.searchsorted(night_idx, np.arange(cadence_s.size + 1))
-    out_i, out_e, out_env, out_age = [], [], [], []
-    for night in range(cadence_s.size):
-        eps = order[bounds[night]:bounds[night + 1]]
-        rows = np.arange(first[night], first[night + 1])
-        if eps.size == 0 or rows.size == 0:
-            continue
-        t = step_idx[rows] * cadence_s[night]
-        age = t[:, None] - lives.birth_s[eps][None, :]
-        u = age / lives.life_s[eps][None, :]
-        r, e = np.nonzero((u > 0.0) & (u < 1.0))
-        out_i.append(rows[r])
-        out_e.append(eps[e])
-        out_env.append(np.sin(np.pi * u[r, e]) ** 2)
-        out_age.append(age[r, e])
-    if not out_i:
-        empty = np.zeros(0)
-        return empty.astype(np.int64), empty.astype(np.int64), empty, empty
-    return (np.concatenate(out_i).astype(np.int64), np.concatenate(out_e).astype(np.int64),
-            np.concatenate(out_env), np.concatenate(out_age))
-
-
-def _thin_layers(
-    n: int, p_i: NDArray[np.int64], p_e: NDArray[np.int64], win: NDArray[np.int64],
-    pair_j: NDArray[np.float64], pair_h: NDArray[np.float64], pair_fwhm: NDArray[np.float64],
-    j_total: NDArray[np.float64], background_fraction: NDArray[np.float64], lives: LayerLives,
-) -> ThinLayers:
-    """Per-window summaries of the live layers of every profile."""
-    n_win = len(LAYER_WINDOWS_M)
-    cell = p_i * n_win + win
-    size = n * n_win
-    jw = np.bincount(cell, pair_j, minlength=size).reshape(n, n_win)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        hw = np.bincount(cell, pair_j * pair_h, minlength=size).reshape(n, n_win) / jw
-        fw = np.bincount(cell, pair_j * pair_fwhm, minlength=size).reshape(n, n_win) / jw
-    hw[jw <= 0] = np.nan
-    fw[jw <= 0] = np.nan
-    frac = pair_j / j_total[p_i]
-    visible = np.bincount(p_i[frac >= LAYER_VISIBLE_FRACTION], minlength=n)
-    return ThinLayers(heights_m=hw, fwhm_m=fw, fraction=jw / j_total[:, None],
-                      background_fraction=background_fraction, n_layers=visible.astype(np.int64),
-                      lives=lives, pair_profile=p_i, pair_layer=p_e, pair_fraction=frac,
-                      pair_height_m=pair_h)
 
 
 def _check_grid(h: NDArray[np.float64]) -> None:
@@ -580,95 +412,6 @@ def _check_counts(
     return None
 
 
-def _share(total: int, weights: NDArray[np.float64]) -> NDArray[np.int64]:
-    """Split ``total`` into integer counts >= 1 proportional to ``weights`` (largest remainder)."""
-    n = weights.size
-    quota = (total - n) * weights / weights.sum()
-    counts = np.floor(quota).astype(np.int64)
-    left = int(total - n - counts.sum())
-    order = np.argsort(-(quota - counts), kind="stable")
-    counts[order[:left]] += 1
-    return counts + 1
-
-
-def _night_dates(rng: np.random.Generator, n_nights: int) -> NDArray[np.datetime64]:
-    """Nights in campaigns of consecutive nights separated by gaps, from FIRST_NIGHT."""
-    days: list[int] = []
-    day = 0
-    while len(days) < n_nights:
-        length = int(rng.integers(CAMPAIGN_NIGHTS_RANGE[0], CAMPAIGN_NIGHTS_RANGE[1] + 1))
-        days.extend(range(day, day + length))
-        day += length + int(rng.integers(*CAMPAIGN_GAP_DAYS_RANGE))
-    return np.datetime64(FIRST_NIGHT, "D") + np.asarray(days[:n_nights])
-
-
-def _latent_processes(
-    rng: np.random.Generator,
-    counts: NDArray[np.int64],
-    cadence_s: NDArray[np.float64],
-    night_idx: NDArray[np.intp],
-    step_idx: NDArray[np.intp],
-    latents: tuple[_Latent, ...] = _LATENTS,
-) -> dict[str, NDArray[np.float64]]:
-    """Standard-normal latents per profile: √s · (night offset) + √(1-s) · OU(τ) within the night.
-
-    The Ornstein-Uhlenbeck process is sampled exactly on the night's cadence Δt:
-    x[n+1] = ρ x[n] + √(1-ρ²) ε, ρ = exp(-Δt/τ), started from its stationary law, so every
-    latent is N(0, 1) for every profile and its autocorrelation is exp(-|t - t'|/τ).
-    """
-    n_nights, n_steps = counts.size, int(counts.max())
-    sizes = [lat.size for lat in latents]
-    k = sum(sizes)
-    tau = np.repeat([lat.tau_s for lat in latents], sizes)
-    share = np.repeat([lat.night_share for lat in latents], sizes)
-    # Per-night offsets stratified over the nights (each latent's offsets are one draw from
-    # each of n equal-probability strata, in random order): a database of n nights covers the
-    # climatology evenly, as a campaign spread over all seasons does, and its medians scatter
-    # less about the model's than n independent nights would.
-    strata = rng.permuted(np.tile(np.arange(n_nights), (k, 1)), axis=1).T
-    night = ndtri((strata + rng.uniform(size=(n_nights, k))) / n_nights)
-    eps = rng.standard_normal((n_steps, n_nights, k))
-    rho = np.exp(-cadence_s[:, None] / tau[None, :])
-    kick = np.sqrt(1.0 - rho**2)
-    ou = np.empty_like(eps)
-    ou[0] = eps[0]
-    for n in range(1, n_steps):
-        ou[n] = rho * ou[n - 1] + kick * eps[n]
-    z = np.sqrt(share) * night[night_idx] + np.sqrt(1.0 - share) * ou[step_idx, night_idx]
-    out: dict[str, NDArray[np.float64]] = {}
-    start = 0
-    for lat in latents:
-        out[lat.name] = z[:, start:start + lat.size]
-        start += lat.size
-    return out
-
-
-def _bin_edges(h: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Edges of the bins centred on the grid altitudes (half spacing beyond the ends)."""
-    mid = 0.5 * (h[1:] + h[:-1])
-    return np.concatenate([[h[0] - (mid[0] - h[0])], mid, [h[-1] + (h[-1] - mid[-1])]])
-
-
-def _gaussian_layers(
-    centre_m: NDArray[np.float64],
-    fwhm_m: NDArray[np.float64],
-    j: NDArray[np.float64],
-    edges: NDArray[np.float64],
-) -> NDArray[np.float64]:
-    """Gaussian layers integrated over the bins between ``edges``, renormalised to the grid.
-
-    A layer near the 1 km boundary or the top of the grid keeps its whole strength J on the
-    free-atmosphere bins (its tail beyond them is folded back by the renormalisation), so the
-    ground-layer fraction and the layer strengths stay exactly as drawn.
-    """
-    sigma = fwhm_m / (2.0 * np.sqrt(2.0 * np.log(2.0)))
-    centre = np.clip(centre_m, edges[0], edges[-1])
-    cdf = ndtr((edges[None, None, :] - centre[..., None]) / sigma[..., None])
-    mass = np.diff(cdf, axis=-1)
-    mass /= mass.sum(axis=-1, keepdims=True)
-    return np.einsum("pl,plb->pb", j, mass)
-
-
 def _winds(
     h: NDArray[np.float64], z: dict[str, NDArray[np.float64]], jet_h: NDArray[np.float64],
     jet_median_m_s: float = WIND_JET_MEDIAN_M_S,
@@ -678,29 +421,6 @@ def _winds(
     v_j = jet_median_m_s * np.exp(WIND_JET_LN_SIGMA * z["wind_j"][:, 0])
     shape = np.exp(-(((h[None, :] - jet_h[:, None]) / WIND_JET_THICKNESS_M) ** 2))
     return np.asarray(v_g[:, None] + v_j[:, None] * shape)
-
-
-def _meta(
-    dates: NDArray[np.datetime64],
-    start_h: NDArray[np.float64],
-    cadence_s: NDArray[np.float64],
-    counts: NDArray[np.int64],
-    night_idx: NDArray[np.intp],
-    step_idx: NDArray[np.intp],
-) -> pd.DataFrame:
-    width = max(2, len(str(counts.size)))
-    kwidth = max(4, len(str(int(counts.max()))))
-    offset_s = np.round(start_h[night_idx] * 3600.0 + step_idx * cadence_s[night_idx])
-    times = dates[night_idx].astype("datetime64[s]") + offset_s.astype(np.int64)
-    time_str = np.char.add(np.datetime_as_string(times, unit="s"), "Z")
-    ids = [f"N{n + 1:0{width}d}-{k + 1:0{kwidth}d}"
-           for n, k in zip(night_idx, step_idx, strict=True)]
-    return pd.DataFrame({
-        "id": ids,
-        "time": time_str,
-        "night": np.datetime_as_string(dates, unit="D")[night_idx],
-        "source": SOURCE_LABEL,
-    })
 
 
 # --- Calibration report ------------------------------------------------------------------------

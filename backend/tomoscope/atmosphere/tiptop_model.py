@@ -36,6 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.stats import norm
 
 from tomoscope.atmosphere import generator as gen
+from tomoscope.atmosphere import nights
 from tomoscope.atmosphere import profile as prof
 from tomoscope.atmosphere.profileset import ProfileSet
 
@@ -70,11 +71,11 @@ MAX_CONDITION_REDRAWS = 20
 """Redraws of the (r0, θ0) pair when no bump draw reaches it (counted in the sample)."""
 
 _LATENTS = (
-    gen._Latent("ln_r0", 1, 5400.0, 0.5),
-    gen._Latent("ln_theta0", 1, 7200.0, 0.6),
-    gen._Latent("wind_g", 1, 7200.0, 0.7),
-    gen._Latent("wind_j", 1, 10800.0, 0.8),
-    gen._Latent("jet_h", 1, 10800.0, 0.8),
+    nights.Latent("ln_r0", 1, 5400.0, 0.5),
+    nights.Latent("ln_theta0", 1, 7200.0, 0.6),
+    nights.Latent("wind_g", 1, 7200.0, 0.7),
+    nights.Latent("wind_j", 1, 10800.0, 0.8),
+    nights.Latent("jet_h", 1, 10800.0, 0.8),
 )
 
 
@@ -297,16 +298,16 @@ def tiptop_sample(
                              "from 0 m only")
     counts = gen._check_counts(n_nights, profiles_per_night, n_profiles)
     rng = np.random.Generator(np.random.PCG64(seed))
-    night_hours = rng.uniform(*gen.NIGHT_HOURS_RANGE, size=n_nights)
+    night_hours = rng.uniform(*nights.NIGHT_HOURS_RANGE, size=n_nights)
     if counts is None:
-        counts = gen._share(gen.DEFAULT_N_PROFILES if n_profiles is None else n_profiles,
+        counts = nights.share(gen.DEFAULT_N_PROFILES if n_profiles is None else n_profiles,
                             night_hours)
     cadence_s = night_hours * 3600.0 / np.maximum(counts, 1)
-    dates = gen._night_dates(rng, n_nights)
-    start_h = rng.uniform(*gen.NIGHT_START_UTC_HOURS, size=n_nights)
+    dates = nights.night_dates(rng, n_nights)
+    start_h = rng.uniform(*nights.NIGHT_START_UTC_HOURS, size=n_nights)
     night_idx = np.repeat(np.arange(n_nights), counts)
     step_idx = np.concatenate([np.arange(c) for c in counts])
-    z = gen._latent_processes(rng, counts, cadence_s, night_idx, step_idx, _LATENTS)
+    z = nights.latent_processes(rng, counts, cadence_s, night_idx, step_idx, _LATENTS)
 
     slope_sd = THETA0_R0_SLOPE * LN_R0_SIGMA
     indep_sd = np.sqrt(LN_THETA0_SIGMA**2 - slope_sd**2)
@@ -334,6 +335,5 @@ def tiptop_sample(
     cn2dh = weights * prof.cn2dh_total_from_r0(r0)[:, None]
     jet_h = gen.WIND_JET_ALTITUDE_M + gen.WIND_JET_ALTITUDE_SIGMA_M * z["jet_h"][:, 0]
     wind = gen._winds(m.grid, z, jet_h)
-    meta = gen._meta(dates, start_h, cadence_s, counts, night_idx, step_idx)
-    meta["source"] = SOURCE_LABEL
+    meta = nights.meta(dates, start_h, cadence_s, counts, night_idx, step_idx, SOURCE_LABEL)
     return TipTopSample(ProfileSet(m.grid.copy(), cn2dh, meta, wind), r0, theta0, redraws)
