@@ -149,7 +149,7 @@ def _run_tiptop(text: str, square_dm: bool) -> dict[str, float]:
 
 def _case(prof: dict[str, Any], theta: float, variant: str) -> tuple[str, Any, bool]:
     """(parameter file, tomoscope system, square-DM patch) of one case and variant."""
-    from tomoscope.atmosphere.formats.tiptop_ini import tiptop_parameter_file
+    from tomoscope.atmosphere.formats.tiptop_ini_write import tiptop_parameter_file
     from tomoscope.fourier import SystemConfig
 
     system = SystemConfig(asterism_diameter_arcmin=theta, noise_loop_delay_frames=2.0)

@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tomoscope.atmosphere import profile as prof
-from tomoscope.atmosphere.formats.tiptop_ini import tiptop_parameter_file
+from tomoscope.atmosphere.formats.tiptop_ini_write import tiptop_parameter_file
 from tomoscope.fourier import SystemConfig
 from tomoscope.fourier.system import p3_noise_gain
 
@@ -123,7 +123,7 @@ def profile_ini(
     errors: list[dict[str, Any]] | None = None,
 ) -> bytes:
     """A complete TipTop parameter file for this profile and the system of the errors
-    (:func:`tomoscope.atmosphere.formats.tiptop_ini.tiptop_parameter_file`), HO part only.
+    (:func:`tomoscope.atmosphere.formats.tiptop_ini_write.tiptop_parameter_file`), HO part only.
 
     The asterism written is the system's diameter if the database was built at it, else the
     first one built; the others are named in a comment. ``errors`` (the profile's errors per

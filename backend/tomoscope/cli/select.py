@@ -241,7 +241,7 @@ def _csv(doc: dict[str, Any]) -> str:
 
 
 def _ini_files(db: Any, doc: dict[str, Any]) -> list[tuple[str, str]]:
-    from tomoscope.atmosphere.formats.tiptop_ini import tiptop_parameter_file
+    from tomoscope.atmosphere.formats.tiptop_ini_write import tiptop_parameter_file
 
     prof = db.profiles
     files = []

@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
 def _profile_budget(args: argparse.Namespace, tiptop: Any) -> tuple[Any, str]:
     from tomoscope.atmosphere.formats.common import ProfileFormatError
     from tomoscope.atmosphere.formats.readwrite import read_profiles
-    from tomoscope.atmosphere.formats.tiptop_ini import SCIENCE_BANDS_M
+    from tomoscope.atmosphere.formats.tiptop_ini_write import SCIENCE_BANDS_M
     from tomoscope.fourier import SystemConfig
 
     try:

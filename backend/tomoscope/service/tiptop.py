@@ -3,7 +3,7 @@
 tomoscope computes the tomographic error and its propagated noise only. TipTop (PyPI
 ``astro-tiptop``, the optional ``tiptop`` extra: ``pip install 'tomoscope[tiptop]'``) adds the
 fitting, aliasing and temporal terms and a PSF. :func:`profile_budget` writes the profile's
-TipTop parameter file (:func:`tomoscope.atmosphere.formats.tiptop_ini.tiptop_parameter_file`),
+TipTop parameter file (:func:`tomoscope.atmosphere.formats.tiptop_ini_write.tiptop_parameter_file`),
 runs TipTop's own simulation on it (``tiptop.baseSimulation``, what ``overallSimulation`` runs,
 on the CPU) and reads its HO error breakdown, Strehl ratios and PSF metrics; :func:`run_ini`
 does the same for any TipTop parameter file.
@@ -187,7 +187,7 @@ def profile_budget(
     system's ``noise_loop_delay_frames`` (TipTop's 2 when open loop), and tomoscope's noise is
     given in both conventions. ``ini_out`` keeps a copy of the file (written atomically).
     """
-    from tomoscope.atmosphere.formats.tiptop_ini import (
+    from tomoscope.atmosphere.formats.tiptop_ini_write import (
         TIPTOP_LOOP_DELAY_FRAMES,
         tiptop_parameter_file,
     )

@@ -21,7 +21,7 @@ from tomoscope.api.models import (
 from tomoscope.api.registry import DatabaseEntry, finite_list
 from tomoscope.api.routers.common import errors_at, row_parameters
 from tomoscope.api.routers.databases import list_comparisons
-from tomoscope.atmosphere.formats.tiptop_ini import SCIENCE_BANDS_M
+from tomoscope.atmosphere.formats.tiptop_ini_write import SCIENCE_BANDS_M
 from tomoscope.atmosphere.reference import ESO35_NAMES, reference_profile
 
 router = APIRouter(prefix="/databases/{db}/profiles", tags=["profiles"])

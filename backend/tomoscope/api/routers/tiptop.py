@@ -24,7 +24,7 @@ from tomoscope.api.routers.jobs import progress_events
 from tomoscope.api.routers.profiles import ProfileIdPath, _comparison
 from tomoscope.api.state import AppState
 from tomoscope.api.tiptop_jobs import TipTopJob
-from tomoscope.atmosphere.formats.tiptop_ini import SCIENCE_BANDS_M
+from tomoscope.atmosphere.formats.tiptop_ini_write import SCIENCE_BANDS_M
 from tomoscope.service import tiptop
 
 router = APIRouter(tags=["tiptop"])

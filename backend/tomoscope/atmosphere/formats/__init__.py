@@ -8,7 +8,8 @@ module                 format                                      read / writte
 ``fits_table``         FITS binary tables                          both
 ``tomoscope_fits``     tomoscope's own FITS profile file           both
 ``fits_image``         ESO-style profile images (FITS)             read
-``tiptop_ini``         TipTop/P3 ``[atmosphere]`` ini sections     both
+``tiptop_ini``         TipTop/P3 ``[atmosphere]`` ini sections     read
+``tiptop_ini_write``   the same, and complete TipTop files         written
 ``json_profiles``      JSON                                        both
 =====================  ==========================================  ===============
 

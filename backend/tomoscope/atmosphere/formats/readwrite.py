@@ -31,7 +31,8 @@ from tomoscope.atmosphere.formats.fits_safety import WARNINGS_LOCK
 from tomoscope.atmosphere.formats.fits_table import _read_fits_table, _write_fits_table
 from tomoscope.atmosphere.formats.json_profiles import _write_json, read_json
 from tomoscope.atmosphere.formats.scidar import _read_scidar, _read_scidar_dir, _write_scidar
-from tomoscope.atmosphere.formats.tiptop_ini import read_tiptop_ini, write_tiptop_ini
+from tomoscope.atmosphere.formats.tiptop_ini import read_tiptop_ini
+from tomoscope.atmosphere.formats.tiptop_ini_write import write_tiptop_ini
 from tomoscope.atmosphere.formats.tomoscope_fits import _read_tomoscope, _write_tomoscope
 from tomoscope.atmosphere.profileset import ProfileSet
 
