@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 TOMOSCOPE = [sys.executable, "-m", "tomoscope.cli.main"]
-READ = ("import sys, time; from tomoscope.atmosphere.io import read_profiles; "
+READ = ("import sys, time; from tomoscope.atmosphere.formats import read_profiles; "
         "t = time.perf_counter(); ps, rep = read_profiles(sys.argv[1]); "
         "print(time.perf_counter() - t, len(ps), rep.n_read)")
 

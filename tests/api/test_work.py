@@ -241,7 +241,7 @@ def test_upload_becomes_a_database_with_errors(client, api_db, settings):
 
 
 def test_upload_takes_every_format_name_of_the_readers(client):
-    from tomoscope.atmosphere.io import READ_FORMATS
+    from tomoscope.atmosphere.formats import READ_FORMATS
 
     op = client.get("/openapi.json").json()["paths"][f"{API}/uploads"]["post"]
     param = next(p for p in op["parameters"] if p["name"] == "format")

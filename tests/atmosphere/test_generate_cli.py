@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from tomoscope.atmosphere import profile as prof
+from tomoscope.atmosphere.formats import read_profiles
 from tomoscope.atmosphere.generator import generate_paranal
-from tomoscope.atmosphere.io import read_profiles
 from tomoscope.cli import generate as cli
 from tomoscope.cli.main import CLIError
 

@@ -13,8 +13,7 @@ from astropy.io import fits
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tomoscope.atmosphere.generator import generate_paranal
-from tomoscope.atmosphere.io import (
+from tomoscope.atmosphere.formats import (
     ImportReport,
     ProfileFormatError,
     ReadLimits,
@@ -24,6 +23,7 @@ from tomoscope.atmosphere.io import (
     read_profiles,
     write_profiles,
 )
+from tomoscope.atmosphere.generator import generate_paranal
 from tomoscope.atmosphere.profileset import ProfileSet
 
 

@@ -14,7 +14,7 @@ import pytest
 from astropy.io import fits
 from fastapi.testclient import TestClient
 
-from tomoscope.atmosphere.io import read_profiles
+from tomoscope.atmosphere.formats import read_profiles
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 ESO_FILE = DATA / "cn2_eso_258292_2.fits"

@@ -17,8 +17,13 @@ import numpy as np
 import pytest
 from astropy.io import fits
 
+from tomoscope.atmosphere.formats import (
+    ImageOptions,
+    ProfileFormatError,
+    detect_format,
+    read_profiles,
+)
 from tomoscope.atmosphere.formats.fits_safety import MAX_FITS_BYTES
-from tomoscope.atmosphere.io import ImageOptions, ProfileFormatError, detect_format, read_profiles
 from tomoscope.atmosphere.reference import ESO35_NAMES, reference_profile
 from tomoscope.paths import data_dir
 

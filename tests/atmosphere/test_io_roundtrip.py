@@ -17,8 +17,7 @@ from astropy.io import fits
 
 from tomoscope.api import downloads
 from tomoscope.atmosphere import export_sim
-from tomoscope.atmosphere.generator import generate_paranal
-from tomoscope.atmosphere.io import (
+from tomoscope.atmosphere.formats import (
     FORMATS,
     ProfileFormatError,
     detect_format,
@@ -26,6 +25,7 @@ from tomoscope.atmosphere.io import (
     read_profiles,
     write_profiles,
 )
+from tomoscope.atmosphere.generator import generate_paranal
 from tomoscope.atmosphere.profileset import ProfileSet
 from tomoscope.fourier import SystemConfig
 from tomoscope.paths import data_dir

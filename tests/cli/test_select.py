@@ -15,7 +15,7 @@ from fastapi.testclient import TestClient
 
 from tomoscope.api.app import create_app
 from tomoscope.api.settings import Settings
-from tomoscope.atmosphere.io import read_profiles
+from tomoscope.atmosphere.formats import read_profiles
 from tomoscope.cli.main import main
 from tomoscope.database.store import default_database_path, load_database
 

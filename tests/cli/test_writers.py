@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from tomoscope.atmosphere.io import write_profiles
+from tomoscope.atmosphere.formats import write_profiles
 from tomoscope.cli.main import main
 
 
@@ -116,7 +116,7 @@ def test_tomo_hostile_files_are_one_line(payload: bytes, field: str, tmp_path: P
 def hostile_inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """A 1-profile CSV of 10⁶ altitude columns and 2 GB sparse files (no data on disk); the
     modules the commands import are imported here, so that the timings are of the refusals."""
-    import tomoscope.atmosphere.io  # noqa: F401
+    import tomoscope.atmosphere.formats  # noqa: F401
     import tomoscope.cli.build  # noqa: F401
     import tomoscope.cli.generate  # noqa: F401
     import tomoscope.service.tomography  # noqa: F401

@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from tomoscope.atmosphere.io import read_profiles, write_profiles
+from tomoscope.atmosphere.formats import read_profiles, write_profiles
 from tomoscope.cli.export import altitude_label, asterism_label
 from tomoscope.cli.main import main
 from tomoscope.database.build import build_database

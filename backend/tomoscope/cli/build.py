@@ -1,7 +1,7 @@
 """``tomoscope build PROFILES --out DB``: compute and store an error database (docs/database.md).
 
-PROFILES is a profile file in any format :func:`tomoscope.atmosphere.io.read_profiles` reads (the
-CSV of ``tomoscope export profiles`` included, or a directory of Stereo-SCIDAR nights), an
+PROFILES is a profile file in any format :func:`tomoscope.atmosphere.formats.read_profiles` reads
+(the CSV of ``tomoscope export profiles`` included, or a directory of Stereo-SCIDAR nights), an
 existing tomoscope database (its profiles are reused), or ``default`` (the shipped synthetic
 Paranal profiles). The partial results live in ``DB.partial/`` until the database is written, so
 an interrupted build resumes when rerun.
@@ -107,7 +107,7 @@ def read_profile_source(source: str) -> tuple[ProfileSet, dict[str, Any]]:
             raise CLIError(str(exc)) from exc
         return db.profiles, {"profiles": str(path), "format": "tomoscope-database"}
     # the readers (astropy among them) only when a file is read: not for `build default`
-    from tomoscope.atmosphere.io import read_profiles
+    from tomoscope.atmosphere.formats import read_profiles
 
     try:
         profiles, report = read_profiles(path)

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from tomoscope.atmosphere import generator
-from tomoscope.atmosphere.io import (
+from tomoscope.atmosphere.formats import (
     FORMATS,
     READ_FORMATS,
     ImageOptions,

@@ -1,6 +1,6 @@
 """A profile file as tomography requests: its profiles, and the AO system it states.
 
-The profiles are read by the importers (:func:`tomoscope.atmosphere.io.read_profiles`, the code
+The profiles are read by the importers (:func:`tomoscope.atmosphere.formats.read_profiles`, the code
 path of ``tomoscope import``), so every format they read is taken, with their import report.
 The system is what the file itself states, where a format has one:
 
@@ -31,9 +31,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from tomoscope.atmosphere.formats import read_profiles
 from tomoscope.atmosphere.formats.common import ImportReport, ProfileFormatError
 from tomoscope.atmosphere.formats.json_profiles import MAX_JSON_BYTES
-from tomoscope.atmosphere.io import read_profiles
 from tomoscope.service.models import SystemIn
 
 # FITS header card -> system field (the cards of the API's FITS download)
