@@ -78,27 +78,12 @@ def comparison_profiles(
 ) -> list[ComparisonProfile]:
     """Evaluate every comparison profile with the same engine, system and asterisms.
 
-    Candidates sharing an altitude grid (the database's own sets) go through the engine in one
-    call; the ESO 35-layer profiles, on their own grid, in another.
+    The ESO 35-layer profiles and the database's own sets, through :func:`evaluate_comparisons`:
+    the database's sets share its altitude grid and go through the engine in one call; the ESO
+    35-layer profiles, on their own grid, in another.
     """
     cands: list[Any] = [*eso35_profiles(), *database_comparison_sets(profiles, parameters, log)]
-    groups: dict[bytes, list[int]] = {}
-    for i, c in enumerate(cands):
-        key = np.ascontiguousarray(c.heights_m, dtype=np.float64).tobytes()
-        groups.setdefault(key, []).append(i)
-    evaluated: dict[int, ErrorTable] = {}
-    for idx in groups.values():
-        h = np.asarray(cands[idx[0]].heights_m, dtype=np.float64)
-        j = np.stack([np.asarray(cands[i].cn2dh, dtype=np.float64).reshape(-1) for i in idx])
-        r = evaluate_chunk(h, j, system.to_dict(), asterisms_arcmin, rtol)
-        for row, i in enumerate(idx):
-            evaluated[i] = ErrorTable(asterisms_arcmin.copy(),
-                                      *(r[k][row:row + 1] for k in _RESULT_KINDS))
-    return [ComparisonProfile(name=str(c.name), kind=str(c.kind),
-                              heights_m=np.asarray(c.heights_m, dtype=np.float64),
-                              cn2dh=np.asarray(c.cn2dh, dtype=np.float64).reshape(-1),
-                              errors=evaluated[i], info=dict(c.info or {}))
-            for i, c in enumerate(cands)]
+    return evaluate_comparisons(cands, system, asterisms_arcmin, rtol)
 
 
 def evaluate_comparisons(candidates: Sequence[Any], system: SystemConfig,
