@@ -1,14 +1,8 @@
 """Comparison profile sets placed on every error distribution (docs/database.md).
 
-- the ESO 35-layer median and seeing-quartile profiles (Sarazin et al. 2013, ESO-258292);
-- category means of the database in the style of Sarazin et al. (2017, ESO 2nd AO4ELT-era
-  "Defining reference turbulence profiles for E-ELT AO performance simulations"): *good* (weak
-  integrated turbulence), *high* (dominated by turbulence above the ground layer), *low*
-  (dominated by the ground layer) and *all*; the thresholds are not published, so they are
-  parameters here (:class:`CategoryThresholds`);
-- shape clusters in the style of Farley et al. (2018, MNRAS 481, 4030): hierarchical (Ward)
-  clustering of profiles normalised by their integrated Cn², each cluster represented by its
-  average profile and by its medoid, a real member.
+The sets (the ESO 35-layer median and seeing quartiles, the database's category means and its
+shape clusters) are made by :mod:`tomoscope.database.comparison_sets`, where each is described,
+and their names are importable from here as well.
 
 Farley et al. (2019, MNRAS 488, 213, Table 2) compare the tomographic error of these sets with the
 database's distribution: :func:`comparison_table` builds that table.

@@ -214,6 +214,14 @@ F1_LOGIT_SIGMA = float(np.sqrt(LN_J_GL_SIGMA**2 + LN_J_FA_SIGMA**2
 """σ of logit f1, which follows from the two spreads and their correlation."""
 
 
+WIND_LATENTS = (
+    nights.Latent("wind_g", 1, 7200.0, 0.7),
+    nights.Latent("wind_j", 1, 10800.0, 0.8),
+    nights.Latent("jet_h", 1, 10800.0, 0.8),
+)
+"""The latents of the winds (:func:`_winds`) and of the jet-stream altitude, which both
+generators draw last."""
+
 # Correlation times and the share of the variance that is night-to-night (the rest drifts within
 # the night). Paranal turbulence changes on time scales of tens of minutes to hours
 # (Osborn et al. 2018 show hour-long drifts of layers); the values are modelling choices.
@@ -226,9 +234,7 @@ _LATENTS = (
     nights.Latent("bg_w", 2, 3600.0, 0.5),
     nights.Latent("upper", 1, 5400.0, 0.5),
     nights.Latent("bg_height", 1, 10800.0, 0.8),
-    nights.Latent("wind_g", 1, 7200.0, 0.7),
-    nights.Latent("wind_j", 1, 10800.0, 0.8),
-    nights.Latent("jet_h", 1, 10800.0, 0.8),
+    *WIND_LATENTS,
 )
 
 

@@ -73,9 +73,7 @@ MAX_CONDITION_REDRAWS = 20
 _LATENTS = (
     nights.Latent("ln_r0", 1, 5400.0, 0.5),
     nights.Latent("ln_theta0", 1, 7200.0, 0.6),
-    nights.Latent("wind_g", 1, 7200.0, 0.7),
-    nights.Latent("wind_j", 1, 10800.0, 0.8),
-    nights.Latent("jet_h", 1, 10800.0, 0.8),
+    *gen.WIND_LATENTS,
 )
 
 
