@@ -301,15 +301,10 @@ def paranal_sample(
     c = fitted
 
     # Night structure: lengths, counts, cadence, dates, start times.
-    night_hours = rng.uniform(*nights.NIGHT_HOURS_RANGE, size=n_nights)
-    if counts is None:
-        counts = nights.share(DEFAULT_N_PROFILES if n_profiles is None else n_profiles, night_hours)
-    cadence_s = night_hours * 3600.0 / np.maximum(counts, 1)
-    dates = nights.night_dates(rng, n_nights)
-    start_h = rng.uniform(*nights.NIGHT_START_UTC_HOURS, size=n_nights)
-
-    night_idx = np.repeat(np.arange(n_nights), counts)
-    step_idx = np.concatenate([np.arange(c) for c in counts])
+    when = nights.schedule(rng, n_nights, counts,
+                           DEFAULT_N_PROFILES if n_profiles is None else n_profiles)
+    counts, cadence_s, night_idx, step_idx = (when.counts, when.cadence_s, when.night_idx,
+                                              when.step_idx)
     z = nights.latent_processes(rng, counts, cadence_s, night_idx, step_idx, _LATENTS)
     lives, life_draws = layer_lives(rng, counts, cadence_s)
 
@@ -381,8 +376,7 @@ def paranal_sample(
         cn2dh[np.ix_(p_i[starts], np.flatnonzero(free))] += np.add.reduceat(layer_bins, starts)
 
     wind = _winds(h, z, jet_h, c.wind_jet_median_m_s)
-    meta = nights.meta(dates, start_h, cadence_s, counts, night_idx, step_idx, SOURCE_LABEL)
-    profiles = ProfileSet(h, cn2dh, meta, wind)
+    profiles = ProfileSet(h, cn2dh, when.meta(SOURCE_LABEL), wind)
     return ParanalSample(profiles, thin_layers(n, p_i, p_e, win, pair_j, pair_h, pair_fwhm,
                                                 j_total, (bg_lo_j + bg_up_j) / j_free, lives))
 

@@ -101,27 +101,49 @@ def night_dates(rng: np.random.Generator, n_nights: int) -> NDArray[np.datetime6
 
 
 
-def meta(
-    dates: NDArray[np.datetime64],
-    start_h: NDArray[np.float64],
-    cadence_s: NDArray[np.float64],
-    counts: NDArray[np.int64],
-    night_idx: NDArray[np.intp],
-    step_idx: NDArray[np.intp],
-    source: str,
-) -> pd.DataFrame:
-    """Profile ids ``Nnn-kkkk``, ISO-8601 UTC times, night labels and the source label."""
-    width = max(2, len(str(counts.size)))
-    kwidth = max(4, len(str(int(counts.max()))))
-    offset_s = np.round(start_h[night_idx] * 3600.0 + step_idx * cadence_s[night_idx])
-    times = dates[night_idx].astype("datetime64[s]") + offset_s.astype(np.int64)
-    time_str = np.char.add(np.datetime_as_string(times, unit="s"), "Z")
-    ids = [f"N{n + 1:0{width}d}-{k + 1:0{kwidth}d}"
-           for n, k in zip(night_idx, step_idx, strict=True)]
-    return pd.DataFrame({
-        "id": ids,
-        "time": time_str,
-        "night": np.datetime_as_string(dates, unit="D")[night_idx],
-        "source": source,
-    })
+@dataclass(frozen=True)
+class Schedule:
+    """When a database's profiles were taken: ``counts`` (nights,) profiles per night,
+    ``cadence_s`` (nights,) seconds between them, ``dates`` and ``start_h`` (nights,) each night's
+    date and first profile's UTC hour, and per profile its night and step in the night."""
 
+    counts: NDArray[np.int64]
+    cadence_s: NDArray[np.float64]
+    dates: NDArray[np.datetime64]
+    start_h: NDArray[np.float64]
+    night_idx: NDArray[np.intp]
+    step_idx: NDArray[np.intp]
+
+    def meta(self, source: str) -> pd.DataFrame:
+        """Profile ids ``Nnn-kkkk``, ISO-8601 UTC times, night labels and the source label."""
+        counts, night_idx, step_idx = self.counts, self.night_idx, self.step_idx
+        width = max(2, len(str(counts.size)))
+        kwidth = max(4, len(str(int(counts.max()))))
+        offset_s = np.round(self.start_h[night_idx] * 3600.0
+                            + step_idx * self.cadence_s[night_idx])
+        times = self.dates[night_idx].astype("datetime64[s]") + offset_s.astype(np.int64)
+        time_str = np.char.add(np.datetime_as_string(times, unit="s"), "Z")
+        ids = [f"N{n + 1:0{width}d}-{k + 1:0{kwidth}d}"
+               for n, k in zip(night_idx, step_idx, strict=True)]
+        return pd.DataFrame({
+            "id": ids,
+            "time": time_str,
+            "night": np.datetime_as_string(self.dates, unit="D")[night_idx],
+            "source": source,
+        })
+
+
+def schedule(rng: np.random.Generator, n_nights: int, counts: NDArray[np.int64] | None,
+             n_profiles: int) -> Schedule:
+    """Night lengths (NIGHT_HOURS_RANGE), then ``n_profiles`` shared in proportion to them unless
+    ``counts`` are given, one cadence per night, the dates and the start times, drawn in this
+    order from ``rng``."""
+    night_hours = rng.uniform(*NIGHT_HOURS_RANGE, size=n_nights)
+    if counts is None:
+        counts = share(n_profiles, night_hours)
+    cadence_s = night_hours * 3600.0 / np.maximum(counts, 1)
+    dates = night_dates(rng, n_nights)
+    start_h = rng.uniform(*NIGHT_START_UTC_HOURS, size=n_nights)
+    night_idx = np.repeat(np.arange(n_nights), counts)
+    step_idx = np.concatenate([np.arange(c) for c in counts])
+    return Schedule(counts, cadence_s, dates, start_h, night_idx, step_idx)

@@ -296,16 +296,10 @@ def tiptop_sample(
                              "from 0 m only")
     counts = gen._check_counts(n_nights, profiles_per_night, n_profiles)
     rng = np.random.Generator(np.random.PCG64(seed))
-    night_hours = rng.uniform(*nights.NIGHT_HOURS_RANGE, size=n_nights)
-    if counts is None:
-        counts = nights.share(gen.DEFAULT_N_PROFILES if n_profiles is None else n_profiles,
-                            night_hours)
-    cadence_s = night_hours * 3600.0 / np.maximum(counts, 1)
-    dates = nights.night_dates(rng, n_nights)
-    start_h = rng.uniform(*nights.NIGHT_START_UTC_HOURS, size=n_nights)
-    night_idx = np.repeat(np.arange(n_nights), counts)
-    step_idx = np.concatenate([np.arange(c) for c in counts])
-    z = nights.latent_processes(rng, counts, cadence_s, night_idx, step_idx, _LATENTS)
+    when = nights.schedule(rng, n_nights, counts,
+                           gen.DEFAULT_N_PROFILES if n_profiles is None else n_profiles)
+    z = nights.latent_processes(rng, when.counts, when.cadence_s, when.night_idx, when.step_idx,
+                                _LATENTS)
 
     slope_sd = THETA0_R0_SLOPE * LN_R0_SIGMA
     indep_sd = np.sqrt(LN_THETA0_SIGMA**2 - slope_sd**2)
@@ -333,5 +327,5 @@ def tiptop_sample(
     cn2dh = weights * prof.cn2dh_total_from_r0(r0)[:, None]
     jet_h = gen.WIND_JET_ALTITUDE_M + gen.WIND_JET_ALTITUDE_SIGMA_M * z["jet_h"][:, 0]
     wind = gen._winds(m.grid, z, jet_h)
-    meta = nights.meta(dates, start_h, cadence_s, counts, night_idx, step_idx, SOURCE_LABEL)
+    meta = when.meta(SOURCE_LABEL)
     return TipTopSample(ProfileSet(m.grid.copy(), cn2dh, meta, wind), r0, theta0, redraws)
