@@ -122,6 +122,15 @@ class Job:
         }
 
 
+def stored_file(directory: Path, db_id: str, prefix: str, suffix: str) -> Path | None:
+    """The stored file of an id ``<prefix><alphanumerics>`` (a job result or an upload), if it
+    exists; ids are never paths."""
+    if not db_id.startswith(prefix) or not db_id[len(prefix):].isalnum():
+        return None
+    path = directory / f"{db_id}{suffix}"
+    return path if path.is_file() else None
+
+
 def remove_temporaries(directory: Path) -> list[Path]:
     """Delete the temporary files of interrupted atomic writes (``.<name>.*.tmp``) in a folder.
 
@@ -215,11 +224,9 @@ class JobManager:
         return self.db_dir / f"{self.result_id(jid)}{self._suffix}"
 
     def resolve(self, db_id: str) -> tuple[Path, str] | None:
-        """File of a job result id (``job-<hash>``), if it exists; ids are never paths."""
-        if not db_id.startswith("job-") or not db_id[4:].isalnum():
-            return None
-        path = self.db_dir / f"{db_id}{self._suffix}"
-        return (path, "job") if path.is_file() else None
+        """File of a job result id (``job-<hash>``), if it exists (:func:`stored_file`)."""
+        path = stored_file(self.db_dir, db_id, "job-", self._suffix)
+        return None if path is None else (path, "job")
 
     def _persist(self, job: Job) -> None:
         atomic.write_json_atomic(self.jobs_dir / f"{job.id}.json", job.to_dict())

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from tomoscope.api.jobs import remove_temporaries
+from tomoscope.api.jobs import remove_temporaries, stored_file
 from tomoscope.api.registry import SERVED_NAME, DatabaseEntry, DatabaseRegistry
 from tomoscope.atmosphere.formats import ReadLimits, read_profiles
 from tomoscope.atmosphere.profileset import ProfileSet
@@ -120,10 +120,9 @@ class UploadStore:
                 self.registry.list_stored(db_id, path, "upload")
 
     def resolve(self, db_id: str) -> tuple[Path, str] | None:
-        if not db_id.startswith("upload-") or not db_id[7:].isalnum():
-            return None
-        path = self.dir / f"{db_id}{self._suffix}"
-        return (path, "upload") if path.is_file() else None
+        """File of an upload id (``upload-<hash>``), if it exists (:func:`stored_file`)."""
+        path = stored_file(self.dir, db_id, "upload-", self._suffix)
+        return None if path is None else (path, "upload")
 
     def incoming_path(self, fmt: str) -> Path:
         return self.tmp / f"{uuid.uuid4().hex}.{fmt}"
