@@ -98,7 +98,7 @@ def main() -> None:
     if args.slow:
         _time("shape clusters (precomputed)", lambda: comparison.shape_clusters(
             j, h, 18, ids=ids), repeat=1)
-        from tomoscope.analysis.compression import compression_sweep
+        from tomoscope.analysis.compression_sweep import compression_sweep
 
         _time("compression sweep, 50 profiles", lambda: compression_sweep(
             h, j, ast, sample=50), repeat=1)

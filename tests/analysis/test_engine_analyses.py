@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from tomoscope.analysis import averaging as avg
-from tomoscope.analysis import compression as comp
+from tomoscope.analysis import compression_sweep as comp
 from tomoscope.analysis import scaling as sc
 from tomoscope.analysis.distribution import percentile_ranks
 from tomoscope.atmosphere.compression import equivalent_layers

@@ -9,7 +9,7 @@ from fastapi.testclient import TestClient
 
 from tomoscope.analysis._engine import engine_evaluator
 from tomoscope.analysis.averaging import averaging_study
-from tomoscope.analysis.compression import compression_sweep
+from tomoscope.analysis.compression_sweep import compression_sweep
 from tomoscope.analysis.scaling import DEFAULT_DIAMETERS_ARCMIN, asterism_scaling
 from tomoscope.api.routers.studies import COMPRESSION_RTOL
 
@@ -179,7 +179,7 @@ def test_compression_matches_the_analysis(session_client, api_db):
 
 
 def test_compression_defaults_and_bad_parameters(session_client, api_db, monkeypatch):
-    import tomoscope.analysis.compression as compression_module
+    import tomoscope.analysis.compression_sweep as compression_module
 
     seen = {}
 
@@ -206,7 +206,7 @@ def test_compression_defaults_and_bad_parameters(session_client, api_db, monkeyp
 
 
 def test_results_are_cached_per_parameters(client: TestClient, monkeypatch):
-    import tomoscope.analysis.compression as compression_module
+    import tomoscope.analysis.compression_sweep as compression_module
 
     params = {"asterism": 2, "n_layers": "1,2", "sample": 8}
     first = client.get(f"{API}/compression", params=params)

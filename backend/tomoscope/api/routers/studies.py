@@ -2,7 +2,7 @@
 
 Thin wrappers over :mod:`tomoscope.analysis.scaling` (error against asterism diameter and its
 power-law fit, Farley et al. 2019 §4.1), :mod:`tomoscope.analysis.averaging` (what averaging
-does to the error, §4.4) and :mod:`tomoscope.analysis.compression` (error against the number of
+does to the error, §4.4) and :mod:`tomoscope.analysis.compression_sweep` (error against the number of
 equivalent layers, Fusco et al. 1999). Unlike the other analyses these call the engine, so they
 run on the engine pool (503 + Retry-After when it is full, like ``POST /tomography``), are
 cancelled at the engine's next chunk when their client goes away (499), and their answers are
@@ -299,7 +299,7 @@ def _n_layers(text: str | None, n_input: int) -> list[int]:
 def _compression(entry: DatabaseEntry, asterism: float, ns: list[int], sample: int, seed: int,
                  method: str, profile: str | None = None,
                  cancelled: Cancel | None = None) -> CompressionResult:
-    from tomoscope.analysis.compression import compression_sweep
+    from tomoscope.analysis.compression_sweep import compression_sweep
 
     db = entry.db
     ev = _evaluator(db.system, cancelled, rtol=COMPRESSION_RTOL)
