@@ -5,8 +5,8 @@ power-law fit, Farley et al. 2019 §4.1), :mod:`tomoscope.analysis.averaging` (w
 does to the error, §4.4) and :mod:`tomoscope.analysis.compression_sweep` (error against the
 number of equivalent layers, Fusco et al. 1999). Unlike the other analyses these call the
 engine, so they run on the engine pool (503 + Retry-After when it is full, like ``POST
-/tomography``), are cancelled at the engine's next chunk when their client goes away (499), and their answers are
-kept in memory per database and parameters (databases never change).
+/tomography``), are cancelled at the engine's next chunk when their client goes away (499),
+and their answers are kept in memory per database and parameters (databases never change).
 """
 
 from __future__ import annotations
