@@ -5,6 +5,7 @@ the first what-if nor the first study pays them."""
 from __future__ import annotations
 
 import logging
+import sys
 import threading
 
 from tomoscope.api.registry import DEFAULT_ID, DatabaseRegistry
@@ -40,8 +41,11 @@ class EngineWarmUp:
             self.seconds = engine.warm_up()
             log.info("engine kernels ready in %.1f s", self.seconds)
             self._prime()
-        except Exception:  # the requests that need the engine will report it
-            log.warning("engine warm-up failed", exc_info=True)
+        except Exception as exc:  # the requests that need the engine will report it
+            if sys.is_finalizing() or "after interpreter shutdown" in str(exc):
+                log.info("engine warm-up stopped: the process is ending")
+            else:
+                log.warning("engine warm-up failed", exc_info=True)
         finally:
             self.warm.set()
 
