@@ -5,17 +5,31 @@ import json
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from tomoscope.analysis import correlation as corr
 from tomoscope.analysis import pairs as pr
 from tomoscope.analysis import percentiles as pc
 from tomoscope.analysis import selection as sel
-from tomoscope.analysis.distribution import percentile_ranks
+from tomoscope.analysis.distribution import midrank_scores, percentile_of, percentile_ranks
 
 
 def test_percentile_ranks_closed_form():
     np.testing.assert_allclose(percentile_ranks([30.0, 10.0, 20.0, 40.0]), [62.5, 12.5, 37.5, 87.5])
     np.testing.assert_allclose(percentile_ranks([1.0, 1.0]), [50.0, 50.0])
+
+
+def test_percentile_of_and_midrank_scores_are_scipys_mean_kind():
+    col = np.array([3.0, 1.0, 2.0, 2.0, 5.0, 2.0, 5.0])  # ties inside and at the top
+    probes = np.array([0.5, 1.0, 2.0, 2.5, 5.0, 6.0])
+    want = [stats.percentileofscore(col, v, kind="mean") for v in probes]
+    np.testing.assert_allclose(percentile_of(np.sort(col), probes), want, rtol=1e-12)
+    np.testing.assert_allclose([100 * midrank_scores(col, v).mean() for v in probes], want,
+                               rtol=1e-12)
+    np.testing.assert_allclose(percentile_ranks(col), percentile_of(np.sort(col), col),
+                               rtol=1e-12)
+    assert np.isnan(percentile_of(np.sort(col), [np.nan])).all()
+    assert np.isnan(percentile_of([], [1.0])).all()
 
 
 # -- percentile against percentile --------------------------------------------------------------

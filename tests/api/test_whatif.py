@@ -11,13 +11,14 @@ import time
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from scipy import stats
 from served import wait_job
 
 from tomoscope.api import jobs as jobs_module
 from tomoscope.api.app import create_app
 from tomoscope.api.changed import Changed
 from tomoscope.api.routers import whatif
-from tomoscope.api.routers.whatif import percentile_rank, track_groups
+from tomoscope.api.routers.whatif import track_groups
 from tomoscope.database import build
 from tomoscope.fourier import engine, tomographic_error
 
@@ -181,9 +182,10 @@ def test_sample_is_stratified_and_its_percentile_agrees_with_the_whole_database(
     # One profile per stratum of the built errors: the sample spans their range evenly.
     col = int(np.argmin(np.abs(api_db.errors.asterisms_arcmin - 2.7)))
     built = api_db.errors.total_nm[:, col]
-    ranks = np.array([percentile_rank(built, built[index[i]]) for i in s["ids"]])
+    ranks = np.array([stats.percentileofscore(built, built[index[i]], kind="mean")
+                      for i in s["ids"]])
     assert np.all(np.abs(np.sort(ranks) - (np.arange(32) + 0.5) * 100 / 32) <= 100 / 32 + 1)
-    truth = percentile_rank(tot, tot[row])
+    truth = stats.percentileofscore(tot, tot[row], kind="mean")
     est, se = s["selected"]["percentile"], s["selected"]["percentile_se"]
     assert se > 0 and abs(est - truth) <= 4 * se + 100 / 32
 

@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 from browser_helpers import READY, get_json, screenshot
 
+from tomoscope.analysis.distribution import percentile_of
+
 pytestmark = pytest.mark.browser
 
 MOVE = """(v) => { const s = document.querySelector('#wi-asterism_arcmin'); s.value = String(v);
@@ -19,10 +21,6 @@ def open_with_profile(page, pid: str) -> None:  # noqa: ANN001
     page.goto(page.base + f"/#profile={pid}")
     page.wait_for_selector(READY, state="attached")
     page.wait_for_selector(f"body[data-selected='{pid}']", state="attached")
-
-
-def percentile_rank(values: np.ndarray, v: float) -> float:
-    return float(50.0 * (np.sum(values < v) + np.sum(values <= v)) / values.size)
 
 
 def test_slider_sample_while_moving_and_the_whole_database_on_release(page, table) -> None:  # noqa: ANN001
@@ -72,7 +70,7 @@ def test_slider_sample_while_moving_and_the_whole_database_on_release(page, tabl
             got = t
     assert got is not None
     e = np.array(got["total_nm"]["3.3"])
-    want = percentile_rank(e, e[got["ids"].index(pid)])
+    want = float(percentile_of(np.sort(e), e[got["ids"].index(pid)]))
     status = page.locator("#whatif-status").inner_text()
     assert f"percentile {want:.1f} (whole database)" in status, status
     assert page.locator("#wi-cancel").is_hidden()
@@ -160,7 +158,7 @@ def test_percentile_track_of_the_selected_profile(page, table) -> None:  # noqa:
     e2 = np.array(table["total_nm"]["2"])
     k = trace["x"].index(2.0) if 2.0 in trace["x"] else None
     if k is not None:
-        want = percentile_rank(e2, e2[table["ids"].index(pid)])
+        want = float(percentile_of(np.sort(e2), e2[table["ids"].index(pid)]))
         assert abs(trace["y"][k] - want) <= 100 / e2.size + 1e-9
     assert "moves" in page.locator("#wi-track-note").inner_text()
     # no what-if yet: its distribution plots leave no empty space above the track

@@ -25,6 +25,7 @@ import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
 from tomoscope.analysis._serialize import to_json
+from tomoscope.analysis.distribution import percentile_of
 from tomoscope.database.comparison_sets import (
     CategoryThresholds,
     ClusterResult,
@@ -48,7 +49,6 @@ __all__ = [
     "comparison_candidates",
     "comparison_table",
     "eso35_candidates",
-    "percentile_of",
     "shape_clusters",
     "shape_features",
 ]
@@ -116,16 +116,6 @@ class ComparisonTable:
         return pd.DataFrame.from_records(recs)
 
 
-def percentile_of(database_nm: NDArray[np.float64], values_nm: ArrayLike) -> NDArray[np.float64]:
-    """Percentile (0-100) of each value in a sorted-or-not database column: the mean of the
-    strict and non-strict empirical CDFs, so ties count half."""
-    d = np.sort(np.asarray(database_nm, float))
-    v = np.asarray(values_nm, float)
-    lo = np.searchsorted(d, v, side="left")
-    hi = np.searchsorted(d, v, side="right")
-    return np.asarray(50.0 * (lo + hi) / d.size)
-
-
 def _match_columns(asterisms: NDArray[np.float64], entry_ast: NDArray[np.float64],
                    name: str) -> NDArray[np.intp]:
     idx = []
@@ -162,15 +152,19 @@ def comparison_table(
     if kind not in ("total", "tomography", "noise"):
         raise ValueError(f"kind: must be total, tomography or noise, got {kind!r}")
     q = np.percentile(e, [25, 50, 75], axis=0)
-    rows = [ComparisonRow("database", "database", e.shape[0], q[0], q[1], q[2],
-                          np.array([percentile_of(e[:, i], q[1, i]) for i in range(ast.size)]))]
+    ordered = np.sort(e, axis=0)
+
+    def pct_of(v: NDArray[np.float64]) -> NDArray[np.float64]:
+        return np.array([float(percentile_of(ordered[:, i], v[i])) for i in range(ast.size)])
+
+    rows = [ComparisonRow("database", "database", e.shape[0], q[0], q[1], q[2], pct_of(q[1]))]
     groups: dict[str, list[NDArray[np.float64]]] = {}
     for c in comparisons:
         vals = np.asarray(getattr(c.errors, f"{kind}_nm"), float).reshape(-1)
         cols = _match_columns(ast, np.asarray(c.errors.asterisms_arcmin, float).reshape(-1),
                               c.name)
         v = vals[cols]
-        pct = np.array([percentile_of(e[:, i], v[i]) for i in range(ast.size)])
+        pct = pct_of(v)
         rows.append(ComparisonRow(c.name, c.kind, 1, v, v.copy(), v.copy(), pct))
         groups.setdefault(c.kind, []).append(v)
     for g, vs in groups.items():
@@ -178,7 +172,7 @@ def comparison_table(
             continue
         arr = np.stack(vs)
         gq = np.percentile(arr, [25, 50, 75], axis=0)
-        pct = np.array([percentile_of(e[:, i], gq[1, i]) for i in range(ast.size)])
+        pct = pct_of(gq[1])
         rows.append(ComparisonRow(f"{g} (all {len(vs)})", "group", len(vs), gq[0], gq[1], gq[2],
                                   pct))
     return ComparisonTable(ast, kind, rows)

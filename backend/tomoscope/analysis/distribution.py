@@ -115,9 +115,34 @@ def _clean(errors_nm: ArrayLike, name: str = "errors_nm") -> NDArray[np.float64]
     return x
 
 
+def percentile_of(sorted_values: ArrayLike, values: ArrayLike) -> NDArray[np.float64]:
+    """Mid-rank percentile (0-100) of each of ``values`` among ``sorted_values`` (ascending,
+    finite): 100 (L + R) / (2 n) with L of them below the value and R at or below it, i.e.
+    ``scipy.stats.percentileofscore(kind="mean")``. Ties count half, so the median of n values
+    sits at 50 and the extremes at 50/n and 100 - 50/n. A NaN value (or an empty
+    ``sorted_values``) gives NaN. The one definition of a percentile in tomoscope: every route
+    computes it here, and the dashboard's ``percentileRanks`` (frontend/js/stats.js) is tested
+    against it."""
+    col = np.asarray(sorted_values, dtype=float)
+    v = np.asarray(values, dtype=float)
+    if col.size == 0:
+        return np.full(v.shape, np.nan)
+    left = np.searchsorted(col, v, side="left")
+    right = np.searchsorted(col, v, side="right")
+    return np.where(np.isnan(v), np.nan, 50.0 * (left + right) / col.size)
+
+
+def midrank_scores(values: ArrayLike, v: float) -> NDArray[np.float64]:
+    """Per value, 0 if it is above ``v``, ½ if equal, 1 if below: their mean is 1/100 of
+    :func:`percentile_of` of ``v`` among ``values``. A sample's standard error of that
+    percentile is the standard error of the mean of these scores."""
+    x = np.asarray(values, dtype=float)
+    return 0.5 * ((x < v).astype(float) + (x <= v).astype(float))
+
+
 def percentile_ranks(values: ArrayLike, axis: int = 0) -> NDArray[np.float64]:
-    """Percentile (0-100) of every value within its own column: 100 (rank − ½) / P with average
-    ranks for ties, i.e. the mean of the strict and non-strict empirical CDFs."""
+    """Percentile (0-100) of every value within its own column, as :func:`percentile_of`:
+    100 (rank − ½) / P with average ranks for ties."""
     x = np.asarray(values, dtype=float)
     if x.shape[axis] == 0:
         raise ValueError("values: no values")

@@ -27,6 +27,7 @@ import orjson
 import pandas as pd
 from numpy.typing import NDArray
 
+from tomoscope.analysis.distribution import percentile_of
 from tomoscope.cache import CacheView, MemoryCache
 from tomoscope.database.model import ErrorDatabase
 from tomoscope.database.store import DatabaseError
@@ -91,14 +92,9 @@ class DatabaseEntry:
     def percentile(self, asterism_index: int, value: NDArray[np.float64] | float) -> NDArray[Any]:
         """Percentile (0-100) of error values in this database's distribution at one asterism.
 
-        The mid-rank definition (``scipy.stats.percentileofscore(kind="mean")``): ties count half,
-        so the median profile sits at 50 and the extremes at 50/P and 100 - 50/P.
+        The mid-rank definition of :func:`~tomoscope.analysis.distribution.percentile_of`.
         """
-        col = self.sorted_total_nm[:, asterism_index]
-        v = np.asarray(value, dtype=float)
-        left = np.searchsorted(col, v, side="left")
-        right = np.searchsorted(col, v, side="right")
-        return np.asarray(50.0 * (left + right) / col.size)
+        return percentile_of(self.sorted_total_nm[:, asterism_index], value)
 
     @cached_property
     def parameter_rows(self) -> list[dict[str, float | None]]:
@@ -212,12 +208,7 @@ class DatabaseEntry:
     def parameter_percentile(self, name: str, value: NDArray[np.float64]) -> NDArray[Any]:
         """Mid-rank percentile (as :meth:`percentile`) of parameter values among every
         profile's (NaN stays NaN)."""
-        col = self._sorted_column(name)
-        v = np.asarray(value, dtype=float)
-        left = np.searchsorted(col, v, side="left")
-        right = np.searchsorted(col, v, side="right")
-        out = 50.0 * (left + right) / max(col.size, 1)
-        return np.where(np.isfinite(v), out, np.nan)
+        return percentile_of(self._sorted_column(name), value)
 
     def stratified_rows(self, n_points: int,
                         among: NDArray[np.intp] | None = None) -> NDArray[np.intp]:

@@ -26,6 +26,7 @@ from fastapi import APIRouter, Request
 from numpy.typing import NDArray
 from sse_starlette.sse import EventSourceResponse
 
+from tomoscope.analysis.distribution import midrank_scores, percentile_of
 from tomoscope.api import contract
 from tomoscope.api.deps import EnginePoolDep, EntryDep, SettingsDep, unprocessable
 from tomoscope.api.engine_pool import Busy
@@ -89,13 +90,6 @@ def _row(entry: DatabaseEntry, profile: str, loc: list[Any]) -> int:
                             ) from None
 
 
-def percentile_rank(values: NDArray[np.float64], v: float) -> float:
-    """Percentile rank of ``v`` among ``values`` (ties count half), as the dashboard's."""
-    below = np.count_nonzero(values < v)
-    equal_or_below = np.count_nonzero(values <= v)
-    return float(50.0 * (below + equal_or_below) / values.size)
-
-
 def strata(entry: DatabaseEntry, n: int, column: int) -> NDArray[np.int64]:
     """Rows of the stratified sample: one seeded draw from each of ``n`` equal strata of the
     errors at asterism ``column``, in ascending order of that error."""
@@ -152,7 +146,7 @@ def _sample(entry: DatabaseEntry, req: WhatIfSampleRequest, system: SystemConfig
     selected = None
     if sel_row is not None:
         e_sel = float(tot[-1])
-        y = 0.5 * ((errs < e_sel).astype(float) + (errs <= e_sel).astype(float))
+        y = midrank_scores(errs, e_sel)
         selected = SelectedOut(id=str(ids[sel_row]), total_nm=e_sel,
                                percentile=100.0 * float(y.mean()),
                                percentile_se=0.0 if whole else 100.0 * _collapsed_se(y))
@@ -221,7 +215,7 @@ def _track_point(tot: NDArray[np.float64], row: int, k: int, diameter: float
     """The track at one diameter from the whole database's errors there (column ``tot``)."""
     q = np.quantile(tot, [0.1, 0.5, 0.9])
     return {"index": k, "diameter_arcmin": diameter, "total_nm": float(tot[row]),
-            "percentile": percentile_rank(tot, float(tot[row])),
+            "percentile": float(percentile_of(np.sort(tot), tot[row])),
             "database_p10_nm": float(q[0]), "database_median_nm": float(q[1]),
             "database_p90_nm": float(q[2])}
 
