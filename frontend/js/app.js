@@ -5,77 +5,22 @@
 // Distributions are drawn from the database's columnar table; densities, percentile shifts, the
 // representative-profile search, fits and tables come from the API's analyses.
 
-import { ApiError, adaptComparisons, adaptTable, request } from "./api.js";
-import { runJob } from "./jobs.js";
-import { setMarker } from "./marker.js";
-import {
-  COLOURS, DENSITY_PARAMS, STREHL_NOTE, bindWindowPoints, densityFigure, exportFigure, fmt, histogramFigure, percentileFigure, profileFigure, relabel,
-} from "./plots.js";
+import { ApiError, request } from "./api.js";
+import { ensureBundle, loadBundle, refreshDatabases, systemKey } from "./bundles.js";
+import { $, fillSelect, setStatus, showError } from "./dom.js";
+import { loadPlotly, nextFrame, size } from "./draw.js";
+import { STREHL_NOTE, exportFigure, fmt } from "./figure.js";
+import { analysis, app, asterismIndex, part, systemTagText } from "./page.js";
+import { renderPicker } from "./picker.js";
+import { DENSITY_PARAMS, bindWindowPoints, densityFigure, histogramFigure, percentileFigure } from "./plots.js";
+import { placeMarkers, renderProfile, renderSelectionInfo, selectedSpec } from "./selection.js";
 import { formatHash, parseHash } from "./state.js";
-import { BANDS, inUnits, percentileRanks } from "./stats.js";
-import { drawExplain, drawStudy, STUDY_VIEWS } from "./views.js";
+import { BANDS } from "./stats.js";
+import { drawExplain, drawStudy } from "./views.js";
 import { initWhatIf, renderWhatIf } from "./whatif.js";
-import { tiptopSelection } from "./tiptop.js";
 
-const $ = (sel) => document.querySelector(sel);
-
-export const app = {
-  state: parseHash(location.hash),
-  databases: [],
-  baseDb: null, // the database whose profiles are shown (its own system = "as built")
-  current: null, // the bundle drawn now: {key, dbId, summary, table, comparisons, ...}
-  bundles: new Map(), // system key -> bundle: going back to a system is instant
-  profiles: new Map(), // "db/id" -> profile detail (promise)
-  median: new Map(), // db -> median profile (promise)
-  analyses: new Map(), // API path -> answer (promise); databases never change
-  drawn: new Map(), // plot div id -> key of what it shows
-  firstPaintDone: false,
-  gl: webglAvailable(),
-};
-
-/**
- * Whether plotly's WebGL traces can run here. They need WebGL and, since regl compiles its shaders
- * with `new Function`, a Content-Security-Policy that allows eval; otherwise the 10 000 points are
- * SVG (the same picture, several times slower to draw).
- */
-function webglAvailable() {
-  try {
-    // eslint-disable-next-line no-new-func
-    new Function("return 0");
-  } catch {
-    return false;
-  }
-  try {
-    return Boolean(document.createElement("canvas").getContext("webgl"));
-  } catch {
-    return false;
-  }
-}
-
-// -- small UI helpers ----------------------------------------------------------------------------
-
-function setStatus(text, busy = false) {
-  const el = $("#status");
-  el.textContent = text;
-  el.classList.toggle("busy", busy);
-  document.body.dataset.busy = busy ? "true" : "false";
-}
-
-/** Show an error in words; `context` says what the page was trying to do. */
-export function showError(context, err) {
-  const box = $("#errors");
-  const item = document.createElement("div");
-  item.className = "error";
-  const msg = err instanceof ApiError || err instanceof Error ? err.message : String(err);
-  const text = document.createElement("span");
-  text.textContent = `${context}: ${msg}`;
-  const close = document.createElement("button");
-  close.type = "button";
-  close.textContent = "dismiss";
-  close.addEventListener("click", () => item.remove());
-  item.append(text, close);
-  box.append(item);
-}
+// the page's state, for the tests (window has no handle on a module's bindings)
+export { app };
 
 let dragging = false; // a slider's motion under way: its one history entry is replaced as it moves
 
@@ -135,211 +80,6 @@ function fromAddress() {
   scheduleRender();
 }
 
-const nextFrame = () => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)));
-
-function plotConfig() {
-  return {
-    responsive: true,
-    displaylogo: false,
-    // the card's PNG button exports the figure with its title, key and selection
-    modeBarButtonsToRemove: ["lasso2d", "select2d", "toImage"],
-  };
-}
-
-/** Draw a figure into a plot div with the page's one plot config. */
-export async function draw(div, fig) {
-  div.classList.toggle("gl-under", Boolean(fig.meta?.gl));
-  await Plotly.react(div, fig.data, fig.layout, plotConfig());
-  // a graph drawn while its card was laid out at another width (the number of cards changed
-  // with the system) takes the card's width now, not the stale one plotly measured
-  const svg = div.querySelector(".main-svg");
-  if (svg && Math.abs(svg.getBoundingClientRect().width - div.clientWidth) > 2) await Plotly.Plots.resize(div);
-  // a key at the foot that came out taller than the room its builder counted: more room
-  const key = div.querySelector(".legend")?.getBoundingClientRect();
-  const xtitle = div.querySelector(".xtitle")?.getBoundingClientRect();
-  if (key && xtitle && fig.layout.legend?.yref === "container" && key.top < xtitle.bottom + 2) {
-    await Plotly.relayout(div, { "margin.b": (div.layout.margin?.b ?? 46) + Math.ceil(xtitle.bottom + 4 - key.top) });
-  }
-  div._meta = fig.meta;
-  div._fig = fig;
-  div.dataset.drawn = "true";
-  div.closest(".card")?.classList.remove("loading");
-}
-
-/** An analysis answer of the API, fetched once per path. */
-export function analysis(path) {
-  if (!app.analyses.has(path)) {
-    const p = request(path);
-    app.analyses.set(path, p);
-    p.catch(() => app.analyses.delete(path));
-  }
-  return app.analyses.get(path);
-}
-
-// -- plotly.js, served by the API from the plotly wheel under a versioned URL --------------------
-
-function scriptLoaded(el) {
-  return new Promise((resolve) => {
-    el.addEventListener("load", () => resolve(true), { once: true });
-    el.addEventListener("error", () => resolve(false), { once: true });
-  });
-}
-
-/**
- * plotly.js: the server writes its versioned `<script defer id="plotly-js">` into the page, so it
- * downloads while the page parses. Only where that is missing (the page served by another
- * static server) or failed is the URL asked from /health.
- */
-async function loadPlotly() {
-  if (window.Plotly) return;
-  const tag = document.getElementById("plotly-js");
-  if (tag && (await scriptLoaded(tag)) && window.Plotly) return;
-  const health = await request("/health");
-  const src = health.plotly_url
-    ?? (health.plotly_version ? `/vendor/plotly-${health.plotly_version}.min.js` : null);
-  if (!src) throw new ApiError("the server did not say where plotly.js is served (plotly_url in /health)");
-  const s = document.createElement("script");
-  s.src = src;
-  const loaded = scriptLoaded(s);
-  document.head.append(s);
-  if (!(await loaded) || !window.Plotly) throw new ApiError(`cannot load plotly.js from ${src}`);
-}
-
-// -- databases and systems -----------------------------------------------------------------------
-
-export function describeSystem(sys) {
-  if (!sys) return "system unknown";
-  const gs = sys.lgs_altitude_m === null || sys.lgs_altitude_m === undefined
-    ? `${sys.n_lgs} NGS`
-    : `${sys.n_lgs} LGS at ${fmt(sys.lgs_altitude_m / 1000)} km`;
-  const extra = [];
-  if (sys.zenith_deg) extra.push(`zenith ${fmt(sys.zenith_deg)}°`);
-  if (sys.outer_scale_m !== undefined && sys.outer_scale_m !== 25) extra.push(`L0 ${fmt(sys.outer_scale_m)} m`);
-  return [`${gs}`, `noise ${fmt(sys.noise_rad2)} rad²`, `D ${fmt(sys.telescope_diameter_m)} m`, ...extra].join(" · ");
-}
-
-/** A database's name in the list: job results carry their system and id, so two never read alike. */
-function databaseLabel(d) {
-  const ast = (d.asterisms_arcmin ?? []).map(fmt).join(", ");
-  if (d.source === "default" || d.is_default || !d.system) return `${d.name} (${d.n_profiles} profiles)`;
-  const base = String(d.name).split(" / ")[0];
-  return `${base} · Θ ${ast}′ · ${describeSystem(d.system)} (${d.n_profiles} profiles, ${d.id.slice(0, 8)})`;
-}
-
-export function systemKey(baseDb, sys) {
-  return JSON.stringify([baseDb, sys ?? null]);
-}
-
-async function refreshDatabases() {
-  try {
-    app.databases = await request("/databases");
-  } catch (err) {
-    showError("list of databases", err);
-  }
-  const sel = $("#db-select");
-  const shown = app.databases.filter((d) => d.has_errors !== false);
-  sel.replaceChildren(...shown.map((d) => {
-    const o = document.createElement("option");
-    o.value = d.id;
-    o.textContent = databaseLabel(d);
-    o.selected = d.id === app.baseDb;
-    return o;
-  }));
-  return app.databases;
-}
-
-/** Load (or take from the cache) the table and comparisons of one database. */
-async function loadBundle(key, dbId, summary) {
-  if (app.bundles.has(key)) return app.bundles.get(key);
-  setStatus(`loading the table of ${summary?.name ?? dbId}…`, true);
-  const enc = encodeURIComponent(dbId);
-  // a large database: its histograms of every profile and a stratified subset of the points
-  const [rawTable, rawComparisons] = await Promise.all([
-    request(`/databases/${enc}/table${summary?.large ? "?points=auto" : ""}`),
-    request(`/databases/${enc}/comparisons`).catch((err) => {
-      showError(`comparison profiles of ${dbId} (plots are drawn without them)`, err);
-      return [];
-    }),
-  ]);
-  performance.mark("tomoscope:table-fetched");
-  const table = adaptTable(rawTable);
-  if (table.asterisms.length === 0) throw new ApiError(`database ${dbId} has no error table yet`);
-  // decimated: t.n points drawn of t.nTotal profiles; every statistic is the server's, of all
-  table.nTotal = rawTable.n_profiles ?? table.n;
-  table.decimated = Boolean(rawTable.decimated);
-  table.histograms = rawTable.histograms ?? null;
-  const comparisons = adaptComparisons(rawComparisons, table.asterisms);
-  const bundle = { key, dbId, summary, table, comparisons, tag: describeSystem(summary?.system) };
-  // Percentile ranks (the API's mid-rank definition) on first use: the first paint needs none.
-  // Of a subset of the points, the server's ranks among every profile.
-  const serverPct = rawTable.percentiles ?? null;
-  const ranks = (name, values) => (serverPct ? Float64Array.from(serverPct[name], (v) => v ?? NaN) : percentileRanks(values));
-  lazy(bundle, "pct", () => table.asterisms.map((a, k) => {
-    if (!serverPct) return percentileRanks(table.total[k]);
-    const key = Object.keys(serverPct.total_nm).find((s) => Math.abs(Number(s) - a) < 1e-9);
-    return Float64Array.from(serverPct.total_nm[key], (v) => v ?? NaN);
-  }));
-  lazy(bundle, "pctR0", () => ranks("r0_m", table.r0_m));
-  lazy(bundle, "pctTheta0", () => ranks("theta0_arcsec", table.theta0_arcsec));
-  lazy(bundle, "pctHeff", () => ranks("heff_m", table.heff_m));
-  lazy(bundle, "pctGl", () => ranks("gl_fraction", table.gl_fraction));
-  performance.mark("tomoscope:table-ready");
-  app.bundles.set(key, bundle);
-  return bundle;
-}
-
-function lazy(obj, name, compute) {
-  Object.defineProperty(obj, name, {
-    configurable: true,
-    enumerable: true,
-    get() {
-      const value = compute();
-      Object.defineProperty(obj, name, { value, enumerable: true });
-      return value;
-    },
-  });
-}
-
-/** The bundle of (database, system): a job computes it if the system is not the one built. */
-async function ensureBundle(base, system) {
-  const key = systemKey(base.id, system);
-  if (app.bundles.has(key)) return app.bundles.get(key);
-  let dbId = base.id;
-  let summary = base;
-  if (system) {
-    const overrides = {};
-    if (system.n_lgs !== null && system.n_lgs !== undefined) overrides.n_lgs = system.n_lgs;
-    if (system.noise_rad2 !== null && system.noise_rad2 !== undefined) overrides.noise_rad2 = system.noise_rad2;
-    if (system.lgs_altitude_m !== undefined) overrides.lgs_altitude_m = system.lgs_altitude_m;
-    for (const k of ["zenith_deg", "outer_scale_m"]) {
-      if (system[k] !== null && system[k] !== undefined) overrides[k] = system[k];
-    }
-    const body = { database: base.id, system: overrides };
-    if (system.asterisms_arcmin?.length) body.asterisms_arcmin = system.asterisms_arcmin;
-    setStatus("computing the errors of every profile for the new system…", true);
-    showProgress(0, "queued");
-    try {
-      dbId = await runJob(body, showProgress);
-    } finally {
-      hideProgress();
-    }
-    summary = (await refreshDatabases()).find((d) => d.id === dbId) ?? { id: dbId, name: dbId };
-  }
-  return loadBundle(key, dbId, summary);
-}
-
-function showProgress(fraction, status) {
-  const wrap = $("#job-progress");
-  wrap.hidden = false;
-  const bar = wrap.querySelector("progress");
-  bar.value = Math.max(0, Math.min(1, fraction));
-  wrap.querySelector("span").textContent = `${status} ${(100 * bar.value).toFixed(0)} %`;
-}
-
-function hideProgress() {
-  $("#job-progress").hidden = true;
-}
-
 // -- the render path -----------------------------------------------------------------------------
 
 let rendering = null;
@@ -364,28 +104,6 @@ function scheduleRender() {
     rendering = null;
   })();
   return rendering;
-}
-
-export function asterismIndex(t, value, fallback) {
-  if (value !== null && value !== undefined) {
-    const i = t.asterisms.findIndex((a) => Math.abs(a - value) < 1e-9);
-    if (i >= 0) return i;
-  }
-  return fallback;
-}
-
-function fillSelect(sel, options, value) {
-  const want = options.map(([v, label]) => `${v}\u0000${label}`).join("\u0001");
-  if (sel.dataset.options !== want) {
-    sel.replaceChildren(...options.map(([v, label]) => {
-      const o = document.createElement("option");
-      o.value = String(v);
-      o.textContent = label;
-      return o;
-    }));
-    sel.dataset.options = want;
-  }
-  sel.value = String(value);
 }
 
 async function render() {
@@ -465,7 +183,7 @@ async function render() {
     await drawStudy(s.view);
   }
   renderSelectionInfo();
-  renderPicker();
+  renderPicker(selectProfile);
   bindPlotClicks();
   const drawn = t.decimated ? ` (${t.n} of them drawn as points; statistics of all)` : "";
   setStatus(`${t.nTotal ?? t.n} profiles${drawn} · ${bundle.tag} · Θ = ${t.asterisms.map(fmt).join(", ")}′`);
@@ -476,31 +194,12 @@ async function render() {
   else delete document.body.dataset.selected;
 }
 
-export function systemTagText(b) {
-  return `${b.tag} · database ${b.summary?.name ?? b.dbId}`;
-}
-
 function showTabs(view) {
   for (const sec of document.querySelectorAll("main > .view")) sec.hidden = sec.id !== `view-${view}`;
   for (const tab of document.querySelectorAll(".tabs a[data-view]")) {
     if (tab.dataset.view === view) tab.setAttribute("aria-current", "page");
     else tab.removeAttribute("aria-current");
   }
-}
-
-/** Redraw a plot when `key` differs from what it shows. */
-async function part(div, key, build) {
-  if (app.drawn.get(div.id) === key && div.dataset.drawn) return false;
-  const fig = await build();
-  if (!fig) return false;
-  await draw(div, fig);
-  app.drawn.set(div.id, key);
-  return true;
-}
-
-function size(div) {
-  // Sizes rounded to 20 px: a redraw (labels placed anew) only when the plot really changed.
-  return [Math.round((div.clientWidth || 400) / 20) * 20, Math.round((div.clientHeight || 300) / 20) * 20];
 }
 
 async function renderHistograms() {
@@ -642,230 +341,11 @@ export async function selectProfile(id) {
   performance.measure("tomoscope:selection", "tomoscope:select-start", "tomoscope:select-end");
 }
 
-/** Where the selected profile sits on a plot (data coordinates), or null. */
-export function selectedSpec(div) {
-  const b = app.current;
-  const id = app.state.profile;
-  const row = id ? b.table.index.get(id) : undefined;
-  if (row === undefined || !div?.dataset.drawn) return null;
-  const t = b.table;
-  const kind = div.dataset.kind;
-  if (kind === "histogram") return { kind: "line", x: inUnits(t.total[Number(div.dataset.asterismIndex)][row], app.state.units), label: id };
-  if (kind === "density") {
-    const par = DENSITY_PARAMS[app.state.x];
-    const k = asterismIndex(t, app.state.a, 0);
-    return { kind: "ring", x: t[par.column][row] * par.scale, y: inUnits(t.total[k][row], app.state.units), label: id };
-  }
-  if (kind === "percentiles" && div._shift) return { kind: "ring", x: div._shift.percentile_a[row], y: div._shift.percentile_b[row], label: id };
-  if (kind === "cumulative") {
-    const k = asterismIndex(t, app.state.a, 0);
-    return { kind: "ring", x: inUnits(t.total[k][row], app.state.units), y: app.state.units === "nm" ? b.pct[k][row] : 100 - b.pct[k][row], label: `${id} (Θ = ${fmt(t.asterisms[k])}′)` };
-  }
-  return null;
-}
-
-/** The selection marker on every distribution plot (HTML over the plot: no redraw). */
-function placeMarkers() {
-  for (const div of document.querySelectorAll("#view-distributions .plot[data-drawn], #plot-cumulative[data-drawn]")) {
-    if (div.dataset.kind === "profile" || div.dataset.kind === "explain") continue;
-    const spec = selectedSpec(div);
-    if (div.dataset.kind === "density") keepLabelsClear(div, spec);
-    setMarker(div, spec);
-  }
-}
-
-/**
- * The density's labels placed again clear of the selected profile's ring (only the annotations
- * are redrawn, not the points), or back where they were drawn when nothing is selected.
- */
-function keepLabelsClear(div, spec) {
-  const fig = div._fig;
-  if (!fig?.meta?.labels) return;
-  const key = JSON.stringify([app.drawn.get(div.id), spec?.x, spec?.y]);
-  if (div._labelKey === key) return;
-  div._labelKey = key;
-  const annotations = relabel(fig, spec) ?? fig.meta.labels.annotations;
-  Plotly.relayout(div, { annotations });
-}
-
-async function profileDetail(dbId, id) {
-  const key = `${dbId}/${id}`;
-  if (!app.profiles.has(key)) {
-    const p = request(`/databases/${encodeURIComponent(dbId)}/profiles/${encodeURIComponent(id)}`);
-    app.profiles.set(key, p);
-    p.catch(() => app.profiles.delete(key));
-  }
-  return app.profiles.get(key);
-}
-
-function medianProfile(dbId) {
-  if (!app.median.has(dbId)) {
-    const p = request(`/databases/${encodeURIComponent(dbId)}/median-profile`);
-    app.median.set(dbId, p);
-    p.catch(() => app.median.delete(dbId));
-  }
-  return app.median.get(dbId);
-}
-
-async function renderProfile() {
-  const b = app.current;
-  const s = app.state;
-  const div = $("#plot-profile");
-  div.dataset.kind = "profile";
-  const key = JSON.stringify([b.key, s.profile, s.overlay, s.median]);
-  if (app.drawn.get(div.id) === key && div.dataset.drawn) return;
-  const card = div.closest(".card");
-  card.classList.add("loading");
-  const waiting = [];
-  if (s.median && !app.median.has(b.dbId)) waiting.push("the database median profile");
-  if (s.profile && !app.profiles.has(`${b.dbId}/${s.profile}`)) waiting.push(`profile ${s.profile}`);
-  card.dataset.loadingText = waiting.length ? `loading ${waiting.join(" and ")}…` : "drawing…";
-  if (waiting.length) setStatus(`loading ${waiting.join(" and ")}…`, true);
-  const traces = [];
-  let title = "Profile";
-  let when = "none selected: click a point or a bar, or use the picker";
-  const jobs = [];
-  if (s.profile) {
-    jobs.push(profileDetail(b.dbId, s.profile).then((p) => {
-      traces.push({ order: 0, label: `profile ${s.profile}`, heights_m: p.heights_m, cn2dh: p.cn2dh, colour: COLOURS.selected, width: 2.5 });
-      title = `Profile ${s.profile}`;
-      when = [p.night && `night ${p.night}`, p.time].filter(Boolean).join(" · ");
-    }).catch((err) => showError(`profile ${s.profile}`, err)));
-  }
-  if (s.overlay.startsWith("profile:")) {
-    const other = s.overlay.slice("profile:".length);
-    jobs.push(profileDetail(b.dbId, other).then((p) => {
-      traces.push({ order: 1, label: `profile ${other}`, heights_m: p.heights_m, cn2dh: p.cn2dh, colour: COLOURS.other, dash: "dot", markerSize: 5 });
-    }).catch((err) => showError(`profile ${other}`, err)));
-  } else {
-    const overlay = b.comparisons.find((c) => c.name === s.overlay);
-    if (overlay) traces.push({ order: 1, label: overlay.name, heights_m: overlay.heights_m, cn2dh: overlay.cn2dh, colour: COLOURS[overlay.kind] ?? COLOURS.other, dash: "dot", markerSize: 6 });
-  }
-  if (s.median) {
-    jobs.push(medianProfile(b.dbId).then((m) => {
-      traces.push({ order: 2, label: "database median profile", heights_m: m.heights_m, cn2dh: m.cn2dh, colour: COLOURS.median, dash: "dash", width: 1.5 });
-    }).catch((err) => showError("median profile", err)));
-  }
-  await Promise.all(jobs);
-  if (JSON.stringify([app.current.key, app.state.profile, app.state.overlay, app.state.median]) !== key) return; // superseded
-  traces.sort((p, q) => p.order - q.order);
-  $("#profile-title").textContent = title;
-  $("#profile-when").textContent = when;
-  await draw(div, profileFigure(traces, { width: div.clientWidth }));
-  app.drawn.set(div.id, key);
-}
-
 function renderExplain() {
   const card = $("#card-explain");
   const id = app.state.profile;
   card.hidden = false;
   drawExplain(id).catch((err) => showError(`explaining profile ${id}`, err));
-}
-
-function renderSelectionInfo() {
-  const b = app.current;
-  const t = b.table;
-  const id = app.state.profile;
-  const row = id ? t.index.get(id) : undefined;
-  $("#selection-empty").hidden = row !== undefined;
-  $("#selection-body").hidden = row === undefined;
-  if (row === undefined) return;
-  $("#sel-id").textContent = id;
-  $("#sel-when").textContent = [t.night[row] && `night ${t.night[row]}`, t.time[row]].filter(Boolean).join(" · ");
-  const params = [
-    ["r0 (500 nm)", `${(t.r0_m[row] * 100).toFixed(1)} cm`, b.pctR0[row]],
-    ["θ0", `${t.theta0_arcsec[row].toFixed(2)}″`, b.pctTheta0[row]],
-    ["h̄", `${(t.heff_m[row] / 1000).toFixed(2)} km`, b.pctHeff[row]],
-    ["ground fraction (<1 km)", `${(100 * t.gl_fraction[row]).toFixed(0)} %`, b.pctGl[row]],
-  ];
-  $("#sel-params").replaceChildren(...params.map(([name, value, pct]) => rowOf([name, value, `${pct.toFixed(0)} %`])));
-  const band = app.state.units in BANDS ? app.state.units : null;
-  $("#sel-errors-head").replaceChildren(rowOf(["Θ", "total nm", "tomo nm", "noise nm", "pct", ...(band ? [`Strehl ${band}`] : [])], "th"));
-  $("#sel-errors").replaceChildren(...t.asterisms.map((a, k) => rowOf([
-    `${fmt(a)}′`,
-    `${t.total[k][row].toFixed(0)}`,
-    t.tomography ? `${t.tomography[k][row].toFixed(0)}` : "",
-    t.noise ? `${t.noise[k][row].toFixed(0)}` : "",
-    `${b.pct[k][row].toFixed(1)} %`,
-    ...(band ? [inUnits(t.total[k][row], band).toFixed(3)] : []),
-  ])));
-  for (const a of document.querySelectorAll("#sel-downloads a")) {
-    a.href = `/api/v1/databases/${encodeURIComponent(b.dbId)}/profiles/${encodeURIComponent(id)}/download?format=${a.dataset.format}`;
-  }
-  tiptopSelection(app, b, id);
-}
-
-export function rowOf(cells, tag = "td") {
-  const tr = document.createElement("tr");
-  for (const v of cells) {
-    const td = document.createElement(tag);
-    if (v instanceof Node) td.append(v);
-    else td.textContent = v ?? "";
-    tr.append(td);
-  }
-  return tr;
-}
-
-// -- representative-profile picker (POST /select) --------------------------------------------------
-
-let pickTimer = null;
-let pickSeq = 0;
-
-function renderPicker() {
-  const b = app.current;
-  const k = asterismIndex(b.table, Number($("#pick-asterism").value), 0);
-  const targets = ["error", "r0", "theta0"].map((s) => Number($(`#pick-${s}`).value));
-  const key = JSON.stringify([b.key, b.table.asterisms[k], targets]);
-  const list = $("#pick-results");
-  for (const li of list.querySelectorAll("li")) li.classList.toggle("current", li.dataset.id === app.state.profile);
-  if (list.dataset.key === key) return;
-  list.dataset.key = key;
-  for (const s of ["error", "r0", "theta0"]) $(`#pick-${s}-value`).textContent = `${$(`#pick-${s}`).value} %`;
-  clearTimeout(pickTimer);
-  const seq = ++pickSeq;
-  pickTimer = setTimeout(async () => {
-    try {
-      const r = await request(`/databases/${encodeURIComponent(b.dbId)}/select`, {
-        json: { asterisms_arcmin: [b.table.asterisms[k]], error_pct: targets[0], r0_pct: targets[1], theta0_pct: targets[2], n: 5 },
-      });
-      if (seq !== pickSeq) return;
-      const sel = r.selections[0];
-      list.replaceChildren(...sel.ids.map((id, i) => {
-        const li = document.createElement("li");
-        li.dataset.id = id;
-        li.classList.toggle("current", id === app.state.profile);
-        const btn = document.createElement("button");
-        btn.type = "button";
-        btn.textContent = id;
-        btn.addEventListener("click", () => selectProfile(id));
-        const info = document.createElement("span");
-        const p = sel.percentiles;
-        info.textContent = ` error ${p.error[i].toFixed(0)} %, r0 ${p.r0[i].toFixed(0)} %, θ0 ${p.theta0[i].toFixed(0)} % (off by ${sel.distance[i].toFixed(1)})`;
-        li.append(btn, info, pickStability(b, id, p.error[i]));
-        return li;
-      }));
-      list.dataset.asterism = String(b.table.asterisms[k]);
-      list.dataset.ready = key;
-    } catch (err) {
-      if (seq === pickSeq) showError("representative profile", err);
-    }
-  }, 120);
-}
-
-/** How the profile's error percentile moves over the database's asterisms (as `tomoscope select`
- * gives it): its percentile at the picked asterism, then its lowest and highest over all. */
-function pickStability(b, id, pct) {
-  const span = document.createElement("span");
-  span.className = "pick-stability";
-  const row = b.table.index.get(id);
-  const ast = b.table.asterisms;
-  if (row === undefined || ast.length < 2) return span;
-  const track = b.pct.map((col) => col[row]);
-  span.dataset.low = String(Math.min(...track));
-  span.dataset.high = String(Math.max(...track));
-  span.textContent = ` · p${pct.toFixed(0)} → p${Math.min(...track).toFixed(0)}..p${Math.max(...track).toFixed(0)} over ${fmt(Math.min(...ast))}-${fmt(Math.max(...ast))}′`;
-  span.title = ast.map((a, k) => `${fmt(a)}′: p${track[k].toFixed(1)}`).join(", ");
-  return span;
 }
 
 // -- the system shown (the what-if sliders of whatif.js ask for another through requestSystem) --
@@ -1000,7 +480,7 @@ function bindUI() {
   $("#pct-a").addEventListener("change", (ev) => commit({ pa: Number(ev.target.value) }));
   $("#pct-b").addEventListener("change", (ev) => commit({ pb: Number(ev.target.value) }));
   $("#pick-asterism").addEventListener("change", (ev) => commit({ a: Number(ev.target.value) }));
-  for (const s of ["#pick-error", "#pick-r0", "#pick-theta0"]) $(s).addEventListener("input", () => renderPicker());
+  for (const s of ["#pick-error", "#pick-r0", "#pick-theta0"]) $(s).addEventListener("input", () => renderPicker(selectProfile));
   $("#pick-best").addEventListener("click", () => {
     const first = $("#pick-results li");
     if (first) selectProfile(first.dataset.id);

@@ -1,156 +1,18 @@
-// Plotly figure builders. Each returns {data, layout}. On screen the card's header carries the
-// title and the system; exportFigure() adds both, a key and the selected profile for a PNG.
+// The distributions' Plotly figure builders (histograms, density, percentiles, profile,
+// cumulative). Each returns {data, layout}. On screen the card's header carries the title and
+// the system; exportFigure() (figure.js) adds both, a key and the selected profile for a PNG.
 // Layering: the 10 000 points are the first trace and SVG, so that every later trace (contour
 // lines, medians, comparison markers) is drawn above them; labels are annotations, placed by
 // layout.js so that none overlaps another.
+// What every figure shares (colours, the base layout, the key, the export) is figure.js; the
+// study views' figures are studyfigures.js.
 
+import {
+  COLOURS, KIND_LABEL, LABELLED, LABEL_SIZE, LANE_PX, baseLayout, errorAxisTitle, fmt, glUnder, groupByKind, keyBelow,
+  padRange, shortName, verticalLines,
+} from "./figure.js";
 import { isoLines, laneLabels, placeLabels } from "./layout.js";
-import { BANDS, binCount, histogram, inUnits, quantileSorted, sortedFinite } from "./stats.js";
-
-export const COLOURS = {
-  points: "#3b6ea8",
-  selected: "#e4572e",
-  median: "#222222",
-  eso35: "#7b3294",
-  category: "#1b9e77",
-  "cluster-mean": "#8c8c8c",
-  "cluster-medoid": "#b08fc7",
-  other: "#a6761d",
-  fit: "#d95f02",
-};
-
-export const KIND_LABEL = {
-  eso35: "ESO 35-layer",
-  category: "category means",
-  "cluster-mean": "cluster means",
-  "cluster-medoid": "cluster medoids",
-  other: "other",
-};
-
-/** Comparison kinds whose lines and markers carry a text label; 36 cluster labels would be clutter. */
-export const LABELLED = new Set(["eso35", "category"]);
-
-const FONT = { family: "system-ui, -apple-system, Segoe UI, Roboto, sans-serif", size: 12 };
-const LABEL_SIZE = 10;
-const LANE_PX = 15; // a label box is 14 px high (10 px text and its padding)
-
-/** Short label of a comparison profile ("eso35-q1" → "ESO Q1", "category-good" → "good"). */
-export function shortName(name) {
-  return String(name)
-    .replace(/^eso35[-_ ]?median$/i, "ESO median")
-    .replace(/^eso35[-_ ]?/i, "ESO ")
-    .replace(/^category[-_ ]?/i, "")
-    .replace(/\bq(\d)\b/i, "Q$1");
-}
-
-/** Axis title of an error axis in the units shown. */
-export function errorAxisTitle(units, what = "total tomographic error") {
-  // The Strehl ratio of the tomographic error alone (Maréchal): short enough for a narrow card;
-  // STREHL_NOTE says what it leaves out.
-  return units in BANDS ? `Strehl in ${units}, tomography only` : `${what} (nm)`;
-}
-
-/** What a Strehl ratio of this dashboard is, and the error-budget terms it leaves out. */
-export const STREHL_NOTE = "Strehl ratios are exp(−(2π σ/λ)²) (Maréchal) of the tomographic error σ alone "
-  + "(its WFS-noise propagation included); fitting, aliasing, temporal (servo-lag) and the other "
-  + "terms of an AO error budget are not in it, so a real system's Strehl is lower.";
-
-/**
- * Layout of a plot whose points are WebGL (scattergl) drawn *under* its SVG layers: plotly puts
- * its WebGL canvas above the SVG, so the page's style sheet stacks the canvas below (the graph
- * div has the class "gl-under") and the SVG backgrounds are transparent, letting the points show
- * through under the grid, contour lines, markers and labels.
- */
-function glUnder(layout, gl) {
-  if (!gl) return layout;
-  return { ...layout, paper_bgcolor: "rgba(0,0,0,0)", plot_bgcolor: "rgba(0,0,0,0)" };
-}
-
-/** The layout every figure starts from; `title` (optional) is drawn in the plot, left-aligned. */
-export function baseLayout(title) {
-  return {
-    font: FONT,
-    margin: { l: 58, r: 14, t: title ? 36 : 10, b: 46 },
-    ...(title ? { title: { text: title, x: 0, xref: "paper", xanchor: "left", y: 0.98, yref: "container", font: { size: 13 } } } : {}),
-    hovermode: "closest",
-    showlegend: false,
-    legend: { orientation: "h", yanchor: "top", y: -0.18, x: 0, font: { size: 11 } },
-    paper_bgcolor: "#fff",
-    plot_bgcolor: "#fbfbfd",
-    uirevision: "keep", // zoom survives re-selection and redraws of the same view
-    shapes: [],
-    annotations: [],
-  };
-}
-
-/**
- * A key at the foot of the figure (below the x-axis title) with the room it needs: its entries
- * packed into rows as plotly packs them (symbol, text and gap), counted from the names shown.
- * @param {number} width  the figure's width in px
- */
-function keyBelow(layout, data, width, size = 11) {
-  const names = data.filter((t) => t.showlegend !== false && t.name).map((t) => String(t.name));
-  const avail = Math.max(120, (width || 700) - (layout.margin?.l ?? 58) - 10);
-  let rows = names.length ? 1 : 0;
-  let x = 0;
-  for (const n of names) {
-    // plotly's entry: a 40 px symbol, the text (wider than textBox's label estimate) and a gap
-    const w = 56 + Math.ceil(n.length * size * 0.75);
-    if (x > 0 && x + w > avail) {
-      rows += 1;
-      x = 0;
-    }
-    x += w;
-  }
-  layout.showlegend = true;
-  layout.legend = { orientation: "h", yref: "container", y: 0, yanchor: "bottom", x: 0, font: { size } };
-  layout.margin = { ...layout.margin, b: 52 + rows * 21 };
-}
-
-function groupByKind(comparisons) {
-  const order = ["eso35", "category", "cluster-mean", "cluster-medoid"];
-  const m = new Map();
-  for (const c of comparisons) {
-    if (!m.has(c.kind)) m.set(c.kind, []);
-    m.get(c.kind).push(c);
-  }
-  return [...m.entries()].sort((a, b) => {
-    const ia = order.indexOf(a[0]);
-    const ib = order.indexOf(b[0]);
-    return (ia < 0 ? 99 : ia) - (ib < 0 ? 99 : ib);
-  });
-}
-
-/** Vertical lines at x = values, as one scatter trace (x, x, null, ...) from 0 to `top`. */
-function verticalLines(values, names, top, style, unitText) {
-  const x = [];
-  const y = [];
-  const text = [];
-  values.forEach((v, i) => {
-    if (!Number.isFinite(v)) return;
-    x.push(v, v, null);
-    y.push(0, top, null);
-    text.push(names[i], names[i], null);
-  });
-  return { type: "scatter", mode: "lines", x, y, text, hovertemplate: `%{text}: %{x:${unitText}}<extra></extra>`, ...style };
-}
-
-const padRange = (lo, hi, f = 0.04) => {
-  const d = (hi - lo || Math.abs(hi) || 1) * f;
-  return [lo - d, hi + d];
-};
-
-function minMax(values) {
-  let lo = Infinity;
-  let hi = -Infinity;
-  for (const v of values) {
-    if (Number.isFinite(v)) {
-      if (v < lo) lo = v;
-      if (v > hi) hi = v;
-    }
-  }
-  return [lo, hi];
-}
+import { BANDS, binCount, finiteRange, histogram, inUnits, quantileSorted, sortedFinite } from "./stats.js";
 
 /**
  * Histogram of total tomographic error (or Strehl) at one asterism, with the database median,
@@ -223,7 +85,7 @@ export function histogramFigure(t, k, comparisons, opt) {
     if (LABELLED.has(kind)) list.forEach((c, i) => Number.isFinite(xs[i]) && labels.push({ x: xs[i], text: shortName(c.name), kind }));
   }
   const layout = baseLayout();
-  const [lo, hi] = minMax([h.edges[0], h.edges[h.edges.length - 1], ...labels.map((l) => l.x)]);
+  const [lo, hi] = finiteRange([h.edges[0], h.edges[h.edges.length - 1], ...labels.map((l) => l.x)]);
   const range = padRange(lo, hi, 0.03);
   const m = layout.margin;
   const plotW = Math.max(50, (opt.width || 400) - m.l - m.r);
@@ -327,8 +189,8 @@ export function densityFigure(t, k, comparisons, dens, opt) {
   layout.margin = { ...layout.margin, t: 12, b: 50 + keyRows * 20 };
   const comps = comparisons.map((c) => ({ c, x: c[par.column] * par.scale, y: inUnits(c.total[k], units) }))
     .filter((p) => Number.isFinite(p.x) && Number.isFinite(p.y));
-  const [xlo, xhi] = minMax([...x, ...comps.map((p) => p.x)]);
-  const [ylo, yhi] = minMax([...y, ...comps.map((p) => p.y)]);
+  const [xlo, xhi] = finiteRange([...x, ...comps.map((p) => p.x)]);
+  const [ylo, yhi] = finiteRange([...y, ...comps.map((p) => p.y)]);
   const xr = padRange(xlo, xhi);
   const yr = padRange(ylo, yhi, 0.06);
   const m = layout.margin;
@@ -605,215 +467,6 @@ export function cumulativeFigure(t, comparisons, fits, opt) {
   layout.xaxis = { title: { text: errorAxisTitle(units), standoff: 4 }, zeroline: false };
   layout.yaxis = { title: { text: "profiles at or below (%)" }, range: [0, 100] };
   return { data, layout, meta: { kind: "cumulative" } };
-}
-
-/**
- * A figure as a PNG or the report wants it: the title and system line as a plotly title with
- * room above the plot, a key of every trace at the foot of the figure, and the selected profile
- * as a trace (on screen it is an HTML marker).
- * @param {{data: object[], layout: object}} fig
- * @param {{title: string, subtitle?: string, width?: number, selected?: {kind: string, x: number, y?: number, label: string}}} what  width: of the image (1100 px)
- */
-export function titledFigure(fig, what) {
-  const data = fig.data.map((tr) => ({ ...tr }));
-  const layout = JSON.parse(JSON.stringify(fig.layout));
-  const s = what.selected;
-  if (s && Number.isFinite(s.x)) {
-    if (s.kind === "line") {
-      const top = layout.yaxis?.range?.[1] ?? Math.max(...(data[0].y ?? [1]));
-      data.push({ type: "scatter", mode: "lines", name: `selected: ${s.label}`, x: [s.x, s.x], y: [0, top], line: { color: COLOURS.selected, width: 2.5 } });
-    } else {
-      data.push({ type: "scatter", mode: "markers", name: `selected: ${s.label}`, x: [s.x], y: [s.y], marker: { symbol: "circle-open", size: 16, color: COLOURS.selected, line: { width: 3, color: COLOURS.selected } } });
-    }
-  }
-  layout.paper_bgcolor = "#fff";
-  layout.plot_bgcolor = "#fbfbfd";
-  const extraTop = 66;
-  // the title's top 14 px below the image's edge (two lines: plotly anchors the first baseline)
-  const sub = what.subtitle ? `<br><sup>${what.subtitle}</sup>` : "";
-  layout.title = { text: `${what.title}${sub}`, x: 0.01, xanchor: "left", y: 1, yanchor: "top", yref: "container", pad: { t: 32 }, font: { size: 15 } };
-  layout.margin = { ...(layout.margin ?? {}), t: (layout.margin?.t ?? 10) + extraTop };
-  // the key at the foot of the image, below the x-axis title, for the image's width
-  keyBelow(layout, data, what.width ?? 1100);
-  return { data, layout };
-}
-
-/** The figure of a drawn graph div as a PNG wants it (see titledFigure). */
-export function exportFigure(div, what) {
-  return titledFigure({ data: div.data, layout: div.layout }, what);
-}
-
-// -- the study views' figures, from the API's answers (the report draws them too) --------------
-
-/** Pairs of similar r0 and θ0: the two errors of each pair at its mean r0 (GET /pairs). */
-export function pairsFigure(r, a, opt = {}) {
-  const x = [];
-  const y = [];
-  r.i.forEach((_, k) => {
-    const r0 = 50 * (r.r0_i_m[k] + r.r0_j_m[k]);
-    x.push(r0, r0, null);
-    y.push(r.error_i_nm[k], r.error_j_nm[k], null);
-  });
-  const data = [
-    { type: "scatter", mode: "lines", name: "pair (at their mean r0)", x, y, line: { color: "#999", width: 1.5 }, hoverinfo: "skip" },
-    { type: "scatter", mode: "markers", name: "profile A (higher error)", x: r.i.map((_, k) => 100 * r.r0_i_m[k]), y: r.error_i_nm, text: r.ids_i, customdata: r.ids_i, marker: { color: COLOURS.selected, size: 8 }, hovertemplate: "%{text}<br>r0 %{x:.1f} cm<br>%{y:.0f} nm<extra></extra>" },
-    { type: "scatter", mode: "markers", name: "profile B (lower error)", x: r.j.map((_, k) => 100 * r.r0_j_m[k]), y: r.error_j_nm, text: r.ids_j, customdata: r.ids_j, marker: { color: COLOURS.points, size: 8 }, hovertemplate: "%{text}<br>r0 %{x:.1f} cm<br>%{y:.0f} nm<extra></extra>" },
-  ];
-  const layout = baseLayout();
-  layout.xaxis = { title: { text: "r0 at 500 nm (cm)", standoff: 4 } };
-  layout.yaxis = { title: { text: `total tomographic error at Θ = ${fmt(a)}′ (nm)` } };
-  keyBelow(layout, data, opt.width);
-  return { data, layout, meta: { kind: "pairs" } };
-}
-
-const SCALING_PALETTE = ["#1b9e77", "#7b3294", "#66a61e", "#a6761d", "#666666", "#3b6ea8"];
-
-/**
- * Error against asterism diameter with the fitted σ² = α Θ^β + σ0² dotted (GET /scaling-fit),
- * and the database's quartiles at the diameters it was built at.
- * @param {{selected?: string|null, quartiles?: {asterisms: number[], q: number[][]}}} opt
- *   q[k] = [Q1, median, Q3] at asterisms[k]
- */
-export function scalingFigure(r, opt = {}) {
-  const x = r.asterisms_arcmin;
-  const data = [];
-  const q = opt.quartiles;
-  if (q && q.asterisms.length) {
-    data.push({
-      type: "scatter", mode: "markers", name: "database median and quartiles (Θ built)",
-      x: q.asterisms, y: q.q.map((v) => v[1]),
-      error_y: { type: "data", symmetric: false, array: q.q.map((v) => v[2] - v[1]), arrayminus: q.q.map((v) => v[1] - v[0]), color: "#222", thickness: 1.5, width: 6 },
-      marker: { symbol: "line-ew-open", size: 14, color: "#222", line: { width: 2, color: "#222" } },
-      hovertemplate: "database at %{x}′: median %{y:.0f} nm<extra></extra>",
-    });
-  }
-  r.items.forEach((s, i) => {
-    const colour = s.id === opt.selected ? COLOURS.selected : s.kind === "eso35" ? COLOURS.eso35 : SCALING_PALETTE[i % SCALING_PALETTE.length];
-    const name = s.kind === "profile" ? `profile ${s.name}` : shortName(s.name);
-    data.push({ type: "scatter", mode: "markers", name, legendgroup: s.id, x, y: s.total_nm, marker: { color: colour, size: 6 }, hovertemplate: `${name}: %{y:.0f} nm at %{x}′<extra></extra>` });
-    data.push({ type: "scatter", mode: "lines", name: `${name} fit`, legendgroup: s.id, showlegend: false, x, y: s.model_nm, line: { color: colour, dash: "dot", width: 1.5 }, hoverinfo: "skip" });
-  });
-  // one key entry for the dotted lines of every profile
-  data.push({ type: "scatter", mode: "lines", name: "dotted: fit σ² = α Θ^β + σ0²", x: [null], y: [null], line: { color: "#555", dash: "dot", width: 1.5 }, hoverinfo: "skip" });
-  const layout = baseLayout();
-  layout.xaxis = { title: { text: "asterism diameter Θ (arcmin)", standoff: 4 } };
-  layout.yaxis = { title: { text: "total tomographic error (nm)" } };
-  keyBelow(layout, data, opt.width);
-  return { data, layout, meta: { kind: "scaling" } };
-}
-
-/** The averaging study (GET /averaging): four panels against the number of profiles averaged. */
-export function averagingFigure(r, opt = {}) {
-  const panels = [
-    ["total_nm", "total error (nm)", 1, ".0f"],
-    ["r0_m", "r0 at 500 nm (cm)", 100, ".2f"],
-    ["theta0_arcsec", "θ0 at 500 nm (″)", 1, ".2f"],
-    ["gl_fraction", "ground fraction (< 1 km)", 1, ".2f"],
-  ];
-  const data = [];
-  panels.forEach(([key, , scale, f], i) => {
-    const ax = i === 0 ? "" : String(i + 1);
-    for (const [which, colour] of [["mean", COLOURS.eso35], ["median", COLOURS.category]]) {
-      data.push({
-        type: "scatter", mode: "lines+markers", name: `${which} profile of the N nearest`, legendgroup: which, showlegend: i === 0,
-        x: r.n, y: r[which][key].map((v) => (v == null ? null : v * scale)), xaxis: `x${ax}`, yaxis: `y${ax}`,
-        line: { color: colour }, marker: { size: 3, color: colour },
-        hovertemplate: `N = %{x}: %{y:${f}}<extra>${which}</extra>`,
-      });
-    }
-  });
-  data.push({
-    type: "scatter", mode: "lines", name: "median of the members' own errors", x: r.n, y: r.member_median_error_nm,
-    xaxis: "x", yaxis: "y", line: { color: "#999", dash: "dash" }, hovertemplate: "N = %{x}: %{y:.0f} nm<extra>members</extra>",
-  });
-  const layout = baseLayout();
-  layout.grid = { rows: 2, columns: 2, pattern: "independent", xgap: 0.15, ygap: 0.3 };
-  panels.forEach(([, label], i) => {
-    const ax = i === 0 ? "" : String(i + 1);
-    layout[`xaxis${ax}`] = { title: { text: "profiles averaged N", standoff: 4 } };
-    layout[`yaxis${ax}`] = { title: { text: label } };
-  });
-  keyBelow(layout, data, opt.width);
-  return { data, layout, meta: { kind: "averaging" } };
-}
-
-/**
- * Error percentiles of a sample compressed to N equivalent layers (GET /compression), the
- * uncompressed percentiles dashed, and the selected profile's own error when the answer has it.
- */
-export function compressionFigure(r, opt = {}) {
-  const n = r.n_layers;
-  const pct = r.percentiles_nm ?? {};
-  const shades = ["#6baed6", "#2171b5", "#08306b"];
-  const keys = Object.keys(pct);
-  const data = keys.map((q, i) => ({
-    type: "scatter", mode: "lines+markers", name: `${q} % of the sample, compressed`, legendgroup: q, x: n, y: pct[q],
-    line: { color: shades[i % 3], width: 2 }, marker: { size: 6 },
-  }));
-  (r.full_nm ?? []).forEach((v, i) => data.push({
-    type: "scatter", mode: "lines", name: `${keys[i] ?? ""} % uncompressed`, legendgroup: keys[i], x: [Math.min(...n), Math.max(...n)], y: [v, v],
-    line: { color: shades[i % 3], dash: "dash", width: 1.2 }, hovertemplate: `uncompressed ${keys[i]} %: %{y:.0f} nm<extra></extra>`,
-  }));
-  if (r.profile) {
-    const p = r.profile;
-    data.push({
-      type: "scatter", mode: "lines+markers", name: `profile ${p.id}, compressed`, x: n, y: p.error_nm,
-      line: { color: COLOURS.selected, width: 2.5 }, marker: { size: 7, color: COLOURS.selected },
-      hovertemplate: `${p.id}, N = %{x}: %{y:.0f} nm<extra></extra>`,
-    });
-    data.push({
-      type: "scatter", mode: "lines", name: `profile ${p.id}, uncompressed`, x: [Math.min(...n), Math.max(...n)], y: [p.full_nm, p.full_nm],
-      line: { color: COLOURS.selected, dash: "dash", width: 1.2 }, hovertemplate: `${p.id} uncompressed: %{y:.0f} nm<extra></extra>`,
-    });
-  }
-  const layout = baseLayout();
-  // N on a log axis, ticked at the N computed
-  layout.xaxis = {
-    title: { text: "number of equivalent layers N", standoff: 4 }, type: "log", tickvals: n, ticktext: n.map(String),
-    range: [Math.log10(Math.min(...n)) - 0.05, Math.log10(Math.max(...n)) + 0.05],
-  };
-  layout.yaxis = { title: { text: "total tomographic error (nm)" } };
-  keyBelow(layout, data, opt.width);
-  return { data, layout, meta: { kind: "compression" } };
-}
-
-/**
- * What each altitude range costs a profile (GET /profiles/{id}/explain): bars of σ² lost without
- * the range, the range's share of the Cn², ground at the bottom whatever the answer's order.
- */
-export function explainFigure(r, opt = {}) {
-  // the ranges from the ground up, by their lowest altitude
-  const groups = [...r.groups].sort((g, h) => lowest(g) - lowest(h));
-  const labels = groups.map((g) => g.label);
-  const data = r.asterisms_arcmin.map((a, k) => ({
-    type: "bar", orientation: "h", name: `Θ = ${fmt(a)}′`,
-    y: labels,
-    x: groups.map((g) => (g.cost_nm2[k] === null ? null : (100 * g.cost_nm2[k]) / r.full_nm[k] ** 2)),
-    customdata: groups.map((g) => [g.without_nm[k], g.alone_nm[k], 100 * g.cn2_share]),
-    hovertemplate: `Θ = ${fmt(a)}′, %{y}: %{x:.0f} % of σ²<br>without it %{customdata[0]:.0f} nm, alone %{customdata[1]:.0f} nm<br>%{customdata[2]:.0f} % of the Cn²<extra></extra>`,
-    marker: { color: ["#9ecae1", "#3b6ea8", "#08306b", "#666"][k % 4] },
-  }));
-  data.push({
-    type: "scatter", mode: "markers", name: "share of the Cn² (%)", y: labels, x: groups.map((g) => 100 * g.cn2_share),
-    marker: { symbol: "line-ns-open", size: 18, line: { width: 2.5, color: COLOURS.selected } }, hovertemplate: "%{y}: %{x:.0f} % of the Cn²<extra></extra>",
-  });
-  const layout = baseLayout();
-  layout.barmode = "group";
-  layout.margin = { l: 78, r: 14, t: 10, b: 46 };
-  layout.xaxis = { title: { text: "σ² lost without the range, % of σ²(full)", standoff: 4 }, zeroline: true };
-  // categories in this order, the ground at the bottom, on every redraw
-  layout.yaxis = { title: { text: "altitude range" }, type: "category", categoryorder: "array", categoryarray: labels, autorange: false, range: [-0.5, labels.length - 0.5] };
-  layout.uirevision = undefined;
-  keyBelow(layout, data, opt.width);
-  return { data, layout, meta: { kind: "explain" } };
-}
-
-function lowest(g) {
-  return Number.isFinite(g.lo_m) ? g.lo_m : 0;
-}
-
-export function fmt(a) {
-  return Number(a).toLocaleString("en", { maximumFractionDigits: 3 });
 }
 
 export const WINDOW_TRACE = "every profile in this window";

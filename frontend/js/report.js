@@ -1,12 +1,11 @@
 // The offline report's figures (tomoscope report): every figure drawn by the dashboard's own
 // builders from the API's answers, which the report embeds as JSON, with a title and a key.
-// The report inlines this module with plots.js and what it imports; it is not used by the page.
+// The report inlines this module and what it imports; it is not used by the page.
 
 import { adaptComparisons, adaptTable } from "./api.js";
-import {
-  averagingFigure, compressionFigure, cumulativeFigure, densityFigure, explainFigure, histogramFigure, pairsFigure,
-  percentileFigure, scalingFigure, titledFigure,
-} from "./plots.js";
+import { titledFigure } from "./figure.js";
+import { cumulativeFigure, densityFigure, histogramFigure, percentileFigure } from "./plots.js";
+import { averagingFigure, compressionFigure, explainFigure, pairsFigure, scalingFigure } from "./studyfigures.js";
 
 const D = JSON.parse(document.getElementById("tomoscope-data").textContent);
 const t = adaptTable(D.table);

@@ -66,12 +66,8 @@ export function quantile(values, q) {
   return quantileSorted(sortedFinite(values), q);
 }
 
-/**
- * Histogram with `nbins` equal bins over [min, max] of the finite values.
- * @returns {{edges: Float64Array, centres: Float64Array, counts: Int32Array,
- *   members: number[][]}} members: the row indices in each bin (to select a profile from a bar)
- */
-export function histogram(values, nbins) {
+/** [min, max] of the finite values ([Infinity, -Infinity] when there are none). */
+export function finiteRange(values) {
   let lo = Infinity;
   let hi = -Infinity;
   for (const v of values) {
@@ -80,6 +76,16 @@ export function histogram(values, nbins) {
       if (v > hi) hi = v;
     }
   }
+  return [lo, hi];
+}
+
+/**
+ * Histogram with `nbins` equal bins over [min, max] of the finite values.
+ * @returns {{edges: Float64Array, centres: Float64Array, counts: Int32Array,
+ *   members: number[][]}} members: the row indices in each bin (to select a profile from a bar)
+ */
+export function histogram(values, nbins) {
+  let [lo, hi] = finiteRange(values);
   if (!Number.isFinite(lo)) {
     return { edges: new Float64Array(0), centres: new Float64Array(0), counts: new Int32Array(0), members: [] };
   }

@@ -4,12 +4,15 @@
 
 import { request } from "./api.js";
 // app.js imports this module too: what is taken from it is used only when a view is drawn
-import { analysis, app, commit, draw, selectedSpec, selectProfile, showError } from "./app.js";
+import { commit, selectProfile } from "./app.js";
+import { showError, tableRow } from "./dom.js";
+import { draw } from "./draw.js";
+import { analysis, app } from "./page.js";
+import { selectedSpec } from "./selection.js";
 import { setMarker } from "./marker.js";
-import {
-  KIND_LABEL, STREHL_NOTE, averagingFigure, baseLayout, compressionFigure, cumulativeFigure, errorAxisTitle, explainFigure, fmt,
-  pairsFigure, scalingFigure, shortName,
-} from "./plots.js";
+import { KIND_LABEL, STREHL_NOTE, baseLayout, errorAxisTitle, fmt, shortName } from "./figure.js";
+import { cumulativeFigure } from "./plots.js";
+import { averagingFigure, compressionFigure, explainFigure, pairsFigure, scalingFigure } from "./studyfigures.js";
 import { BANDS, inUnits, quantileSorted, sortedFinite } from "./stats.js";
 
 export const STUDY_VIEWS = ["cumulative", "table", "pairs", "scaling", "averaging", "compression"];
@@ -54,21 +57,10 @@ export async function drawStudy(view) {
 
 function table(el, head, rows) {
   const thead = document.createElement("thead");
-  thead.append(tr(head, "th"));
+  thead.append(tableRow(head, "th"));
   const tbody = document.createElement("tbody");
-  tbody.append(...rows.map((r) => tr(r, "td")));
+  tbody.append(...rows.map((r) => tableRow(r)));
   el.replaceChildren(thead, tbody);
-}
-
-function tr(cells, tagName) {
-  const row = document.createElement("tr");
-  for (const c of cells) {
-    const el = document.createElement(tagName);
-    if (c instanceof Node) el.append(c);
-    else el.textContent = c ?? "";
-    row.append(el);
-  }
-  return row;
 }
 
 function profileButton(id) {

@@ -13,9 +13,13 @@
 // point by point as the diameters are computed; closing the stream stops the server's work.
 
 import { API, ApiError, adaptTable, request } from "./api.js";
-import { app, commit, draw, requestSystem, showError, systemKey } from "./app.js";
+import { commit, requestSystem } from "./app.js";
+import { systemKey } from "./bundles.js";
+import { showError } from "./dom.js";
+import { draw } from "./draw.js";
+import { app } from "./page.js";
 import { runJob } from "./jobs.js";
-import { COLOURS, baseLayout, fmt } from "./plots.js";
+import { COLOURS, baseLayout, fmt } from "./figure.js";
 import { SYSTEM_FIELDS } from "./state.js";
 import { histogram, quantile } from "./stats.js";
 

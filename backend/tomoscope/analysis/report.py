@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import html
 import json
+import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -35,8 +37,8 @@ _LABELS = {"r0_m": "r0 (m)", "theta0_arcsec": "θ0 (arcsec)", "heff_m": "h̄ (m)
 
 FRONTEND = Path(__file__).resolve().parents[1] / "frontend"
 """The dashboard (the package's link to the top-level frontend/)."""
-MODULES = ("stats.js", "layout.js", "api.js", "plots.js", "report.js")
-"""The dashboard's ES modules the report inlines, each after those it imports."""
+_IMPORT = re.compile(r'from\s+"\./([\w-]+\.js)"')
+"""A module's relative import, as the report's boot script rewrites it."""
 FIG_W, FIG_H = 1040, 420
 """Size of a figure as its builder lays it out (px); the title and key are added around it."""
 REFERENCE_PROFILES = ("eso35-median", "category-good", "category-high", "category-low",
@@ -66,9 +68,28 @@ def plotly_js() -> str:
     return (FRONTEND / "vendor" / "plotly-tomoscope.min.js").read_text("utf-8")
 
 
+@cache
+def report_modules() -> tuple[str, ...]:
+    """The dashboard's ES modules the report inlines: ``report.js`` and what it imports, read
+    from their import lines, each after those it imports."""
+    order: list[str] = []
+
+    def visit(name: str, path: tuple[str, ...]) -> None:
+        if name in path:
+            raise ValueError(f"frontend/js/{name}: circular import through {' -> '.join(path)}")
+        if name in order:
+            return
+        for dep in _IMPORT.findall((FRONTEND / "js" / name).read_text("utf-8")):
+            visit(dep, (*path, name))
+        order.append(name)
+
+    visit("report.js", ())
+    return tuple(order)
+
+
 def frontend_modules() -> dict[str, str]:
     """The sources of the dashboard's figure builders and what they import."""
-    return {name: (FRONTEND / "js" / name).read_text("utf-8") for name in MODULES}
+    return {name: (FRONTEND / "js" / name).read_text("utf-8") for name in report_modules()}
 
 
 # The page's one module script: the inlined modules loaded from blob URLs, each module's relative
@@ -129,7 +150,7 @@ class _Doc:
                 text = json.dumps(to_json(obj), allow_nan=False)
             return text.replace("</", "<\\/")  # keep "</script>" out of the inline script
 
-        boot = _BOOT % {"modules": json.dumps(list(MODULES))}
+        boot = _BOOT % {"modules": json.dumps(list(report_modules()))}
         return ("<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\">"
                 f"<title>{html.escape(title)}</title><style>{css}</style></head><body>"
                 # in the body: the bundle adds its style sheet to the document when it loads
