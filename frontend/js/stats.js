@@ -38,7 +38,8 @@ function countBelow(sorted, v, inclusive) {
  *
  * With L values below v and R values at or below it, the tied ranks are L+1 .. R, their mean is
  * (L + R + 1) / 2, so the percentile is 100 (L + R) / (2n): two binary searches in the sorted
- * column, the same computation as the API's (scipy.stats.percentileofscore, kind="mean").
+ * column, the same computation as the API's (tomoscope.analysis.distribution.percentile_of;
+ * tests/browser/test_figures.py holds the two equal).
  */
 export function percentileRanks(values) {
   const sorted = sortedFinite(values);
@@ -50,6 +51,25 @@ export function percentileRanks(values) {
     out[i] = (50 * (countBelow(sorted, v, false) + countBelow(sorted, v, true))) / m;
   }
   return out;
+}
+
+/**
+ * Percentile (0-100) of v among the finite `values`, by the same mid-rank definition as
+ * percentileRanks: 50 (L + R) / n with L of them below v and R at or below it. One pass, no sort:
+ * for one value (the what-if's selected profile). NaN for a NaN v or no finite values.
+ */
+export function percentileOf(values, v) {
+  if (!Number.isFinite(v)) return NaN;
+  let below = 0;
+  let atOrBelow = 0;
+  let n = 0;
+  for (const e of values) {
+    if (!Number.isFinite(e)) continue;
+    n += 1;
+    if (e < v) below += 1;
+    if (e <= v) atOrBelow += 1;
+  }
+  return n ? (50 * (below + atOrBelow)) / n : NaN;
 }
 
 /** Quantile q in [0, 1] of an ascending array with linear interpolation (numpy's default). */

@@ -12,86 +12,18 @@
 // the asterism diameter over the whole database, beside the database's p10, median and p90,
 // point by point as the diameters are computed; closing the stream stops the server's work.
 
-import { API, ApiError, adaptTable, request } from "./api.js";
+import { adaptTable, request } from "./api.js";
+// app.js imports this module too: what is taken from it is used only when the user acts
 import { commit, requestSystem } from "./app.js";
-import { systemKey } from "./bundles.js";
-import { showError } from "./dom.js";
+import { $, showError } from "./dom.js";
 import { draw } from "./draw.js";
-import { app } from "./page.js";
+import { COLOURS, baseLayout } from "./figure.js";
 import { runJob } from "./jobs.js";
-import { COLOURS, baseLayout, fmt } from "./figure.js";
+import { app } from "./page.js";
 import { SYSTEM_FIELDS } from "./state.js";
-import { histogram, quantile } from "./stats.js";
-
-const $ = (sel) => document.querySelector(sel);
-
-// One slider per field of the API's what-if request (`asterism_arcmin`, then `system.*`).
-const SLIDERS = [
-  { field: "asterism_arcmin", label: "asterism diameter Θ", min: 0.5, max: 6, step: 0.01, unit: "′" },
-  { field: "noise_rad2", label: "WFS noise", min: 0, max: 10, step: 0.05, unit: " rad²" },
-  { field: "n_lgs", label: "guide stars", min: 1, max: 12, step: 1, unit: "" },
-  { field: "lgs_altitude_m", label: "LGS altitude", min: 60000, max: 150000, step: 1000, unit: " km", shown: 1e-3 },
-  { field: "zenith_deg", label: "zenith angle", min: 0, max: 60, step: 1, unit: "°" },
-  { field: "outer_scale_m", label: "outer scale L0", min: 5, max: 100, step: 1, unit: " m" },
-];
-const AS_BUILT_DEFAULTS = { zenith_deg: 0, outer_scale_m: 25, lgs_altitude_m: 90000 };
-
-const w = {
-  ready: false,
-  moving: false, // a slider is being dragged: samples only, no job
-  inflight: false, // a sample request is on its way
-  pending: false, // the state moved since it was sent
-  sampleSeq: 0,
-  job: null, // {controller, key, id, started, reason}
-  cancelled: null, // key of a whole-database job the user cancelled (not restarted for it)
-  exact: null, // {key, table, dbId, want} of the last whole-database answer
-  shown: null, // what the two plots should show: {kind: "sample"|"database", key, ...}
-  drawn: null, // what they show
-  track: null, // {key, id, controller, started, result, timer}
-  trackCancelled: null,
-  trackDrawn: null,
-  profile: null, // the selection the plots were last brought to
-};
-
-const idOf = (field) => `wi-${field}`;
-
-/** Θ as a short number: 3.2 reads 3.2, not 3.20. */
-const short = (v, step) => String(Number(v.toFixed(step < 1 ? 2 : 0)));
-
-/** The bundle of the shown database as built: the sliders' "as built" values. */
-function built() {
-  return app.bundles.get(systemKey(app.baseDb, null)) ?? null;
-}
-
-/** Θ and system the state asks for, the database's own values filling what it leaves out. */
-function wanted() {
-  const b = built();
-  if (!b) return null;
-  const sys = b.summary?.system ?? {};
-  const ast = b.table.asterisms;
-  const wi = app.state.whatif;
-  const clamp = (v) => Math.min(6, Math.max(0.5, v));
-  const theta = clamp(wi?.asterism_arcmin ?? ast[Math.floor((ast.length - 1) / 2)] ?? 2);
-  const system = {};
-  for (const f of SYSTEM_FIELDS) {
-    const v = wi?.system?.[f];
-    if (v !== undefined) system[f] = v;
-    else if (f === "lgs_altitude_m") system[f] = sys[f] ?? null; // no altitude: natural guide stars
-    else system[f] = sys[f] ?? AS_BUILT_DEFAULTS[f];
-  }
-  return { theta, system };
-}
-
-function keyOf(want) {
-  return JSON.stringify([app.baseDb, want.system, want.theta]);
-}
-
-function describe(system, theta) {
-  const s = system;
-  const gs = s.lgs_altitude_m === null ? `${s.n_lgs} NGS` : `${s.n_lgs} LGS at ${fmt(s.lgs_altitude_m / 1000)} km`;
-  const ast = theta === undefined ? "" : `, Θ = ${short(theta, 0.01)}′`;
-  return `${gs}${ast}, noise ${s.noise_rad2} rad², z = ${s.zenith_deg}°, L0 = ${s.outer_scale_m} m`;
-}
+import { histogram, percentileOf, quantile } from "./stats.js";
+import { abortTrack, drawTrack, renderTrack } from "./track.js";
+import { SLIDERS, built, describe, idOf, keyOf, short, w, wanted } from "./whatifstate.js";
 
 /** The state the sliders say (every field, so that a link reproduces it whatever is built). */
 function fromSliders() {
@@ -218,7 +150,7 @@ export function renderWhatIf() {
     }
   }
   $("#wi-apply").disabled = !(wi && w.exact && w.exact.key === keyOf(want));
-  renderTrack(want);
+  renderTrack(want, paint);
   const show = Boolean(wi || app.state.track);
   if (card.classList.contains("wi-prewarm")) card.dataset.wanted = String(show);
   else card.hidden = !show;
@@ -366,13 +298,7 @@ function showExact(ex) {
   let selected = null;
   if (i !== undefined) {
     const v = errors[i];
-    let below = 0;
-    let equal = 0;
-    for (const e of errors) {
-      if (e < v) below += 1;
-      else if (e === v) equal += 1;
-    }
-    const pct = (100 * (below + 0.5 * equal)) / errors.length;
+    const pct = percentileOf(errors, v);
     summary = `${sel}: ${v.toFixed(1)} nm, percentile ${pct.toFixed(1)} (whole database)`;
     selected = { id: sel, nm: v, r0: t.r0_m[i] };
   }
@@ -540,35 +466,6 @@ function askTrack() {
   commit({ track: id });
 }
 
-function trackKey(want) {
-  return JSON.stringify([app.baseDb, app.state.track, want.system]);
-}
-
-function renderTrack(want) {
-  const id = app.state.track;
-  const section = $("#wi-track-section");
-  if (!id) {
-    if (w.track && !w.track.result) abortTrack();
-    section.hidden = true;
-    return;
-  }
-  section.hidden = false;
-  if (w.moving) return; // the system is on the move: the track follows when it is released
-  const key = trackKey(want);
-  if (w.track?.key === key || w.trackCancelled === key) return;
-  if (w.track && !w.track.result) abortTrack();
-  startTrack(id, want, key);
-}
-
-function abortTrack() {
-  const tr = w.track;
-  if (!tr) return;
-  tr.controller.abort();
-  clearInterval(tr.timer);
-  $("#wi-track-progress").hidden = true;
-  $("#wi-track-cancel").hidden = true;
-}
-
 function cancelTrack() {
   const tr = w.track;
   if (!tr || tr.result) return;
@@ -579,177 +476,6 @@ function cancelTrack() {
   $("#wi-note").textContent = `percentile track of ${tr.id} cancelled`;
   // no track in the state any more (a reload does not start it again); no history entry
   commit({ track: null }, { history: "replace" });
-}
-
-async function startTrack(id, want, key) {
-  const controller = new AbortController();
-  const n = built()?.table.n ?? 0;
-  const tr = { key, id, want, controller, started: performance.now(), result: null, timer: null, points: [], total: 12 };
-  w.track = tr;
-  $("#wi-track-title").textContent = `Percentile track of ${id} · ${describe(want.system)}`;
-  const prog = $("#wi-track-progress");
-  prog.hidden = false;
-  $("#wi-track-cancel").hidden = false;
-  const tick = () => {
-    const s = (performance.now() - tr.started) / 1000;
-    const got = tr.points.filter(Boolean).length;
-    prog.querySelector("span").textContent = `computing ${n} profiles × ${tr.total} diameters over the whole database: ${got} of ${tr.total} diameters done… ${s.toFixed(0)} s`;
-  };
-  tick();
-  tr.timer = setInterval(tick, 1000);
-  $("#wi-track-note").textContent = "";
-  const div = $("#wi-plot-track");
-  if (w.trackDrawn?.key !== key) {
-    div.hidden = true; // no empty plot, nor another's track, while it is computed
-    delete div.dataset.drawn;
-  }
-  delete div.dataset.points;
-  div.closest(".card").dataset.track = "computing";
-  const onPoint = (pt) => {
-    if (w.track !== tr) return;
-    tr.points[pt.index] = pt;
-    tick();
-    if (tr.drawPending) return;
-    tr.drawPending = true; // the points of one group come together: one drawing per frame
-    requestAnimationFrame(() => {
-      tr.drawPending = false;
-      if (w.track === tr && !tr.result) drawTrack(tr, partialTrack(tr));
-    });
-  };
-  try {
-    const path = `/databases/${encodeURIComponent(app.baseDb)}/whatif/track`;
-    const t = await streamTrack(path, { profile: id, system: want.system }, controller.signal, onPoint);
-    if (w.track !== tr) return;
-    tr.result = t;
-    tr.seconds = (performance.now() - tr.started) / 1000;
-    paint();
-  } catch (err) {
-    if (w.track === tr && !controller.signal.aborted) {
-      w.track = { ...tr, result: null, failed: true };
-      showError("percentile track", err);
-    }
-  } finally {
-    clearInterval(tr.timer);
-    if (w.track === tr || w.track?.failed) {
-      prog.hidden = true;
-      $("#wi-track-cancel").hidden = true;
-      div.closest(".card").dataset.track = tr.result ? "drawn" : "none";
-    }
-  }
-}
-
-/**
- * POST the track asking for its server-sent events: `onPoint(point)` for each diameter as it
- * is computed, the whole answer returned at the end. Aborting `signal` closes the stream,
- * and the server stops the work at the engine's next chunk.
- */
-async function streamTrack(path, body, signal, onPoint) {
-  let resp;
-  try {
-    resp = await fetch(API + path, {
-      method: "POST", signal, body: JSON.stringify(body),
-      headers: { Accept: "text/event-stream", "Content-Type": "application/json" },
-    });
-  } catch (err) {
-    if (signal.aborted) throw err;
-    throw new ApiError(`cannot reach the server for ${path} (${err.message})`);
-  }
-  if (!resp.ok) {
-    let reason = resp.statusText || "no reason given";
-    try {
-      const b = await resp.json();
-      reason = typeof b.detail === "string" ? b.detail : (b.detail ?? []).map((d) => d.msg ?? JSON.stringify(d)).join("; ") || reason;
-    } catch { /* no JSON body: the status text */ }
-    throw new ApiError(`${path}: HTTP ${resp.status}: ${reason}`, resp.status, resp.headers.get("Retry-After"));
-  }
-  if (!(resp.headers.get("Content-Type") || "").includes("text/event-stream")) return resp.json();
-  const reader = resp.body.pipeThrough(new TextDecoderStream()).getReader();
-  let buf = "";
-  for (;;) {
-    const { value, done } = await reader.read();
-    if (done) break;
-    buf += value.replace(/\r\n?/g, "\n");
-    let cut;
-    while ((cut = buf.indexOf("\n\n")) >= 0) {
-      const block = buf.slice(0, cut);
-      buf = buf.slice(cut + 2);
-      let name = "message";
-      const data = [];
-      for (const line of block.split("\n")) {
-        if (line.startsWith("event:")) name = line.slice(6).trim();
-        else if (line.startsWith("data:")) data.push(line.slice(5).trimStart());
-      }
-      if (!data.length) continue; // a keep-alive comment
-      const msg = JSON.parse(data.join("\n"));
-      if (name === "point") onPoint(msg);
-      else if (name === "result") {
-        reader.cancel().catch(() => {});
-        return msg;
-      } else if (name === "error") {
-        throw new ApiError(`${path}: HTTP ${msg.status}: ${msg.detail}`, msg.status, msg.retry_after ?? null);
-      }
-    }
-  }
-  throw new ApiError(`${path}: the stream ended before the track's answer`);
-}
-
-/** The track so far: the diameters computed, in ascending order, as the answer holds them. */
-function partialTrack(tr) {
-  const pts = tr.points.filter(Boolean).sort((a, b) => a.diameter_arcmin - b.diameter_arcmin);
-  const col = (f) => pts.map((p) => p[f]);
-  return {
-    partial: true, profile: tr.id, n_database: built()?.table.n ?? 0,
-    diameters_arcmin: col("diameter_arcmin"), total_nm: col("total_nm"), percentile: col("percentile"),
-    database_p10_nm: col("database_p10_nm"), database_median_nm: col("database_median_nm"),
-    database_p90_nm: col("database_p90_nm"),
-  };
-}
-
-function drawTrack(tr, t = tr.result) {
-  if (!t.partial) w.trackDrawn = tr;
-  const x = t.diameters_arcmin;
-  const hover = (what) => `Θ = %{x:.2f}′: ${what}<extra></extra>`;
-  const data = [
-    { type: "scatter", mode: "lines", x, y: t.database_p10_nm, name: "database p10", line: { color: "#9bb7d4", width: 1 },
-      legendgroup: "band", showlegend: false, hovertemplate: hover("p10 %{y:.0f} nm") },
-    { type: "scatter", mode: "lines", x, y: t.database_p90_nm, name: "database p10–p90", fill: "tonexty",
-      fillcolor: "rgba(59,110,168,0.15)", line: { color: "#9bb7d4", width: 1 }, legendgroup: "band",
-      hovertemplate: hover("p90 %{y:.0f} nm") },
-    { type: "scatter", mode: "lines", x, y: t.database_median_nm, name: "database median", line: { color: COLOURS.median, width: 1.5, dash: "dash" },
-      hovertemplate: hover("median %{y:.0f} nm") },
-    { type: "scatter", mode: "lines+markers", x, y: t.total_nm, name: `${t.profile} error`, line: { color: COLOURS.selected, width: 2 },
-      hovertemplate: hover(`${t.profile} %{y:.0f} nm`) },
-    { type: "scatter", mode: "lines+markers", x, y: t.percentile, yaxis: "y2", name: `${t.profile} percentile`,
-      line: { color: COLOURS.selected, width: 2, dash: "dot" }, marker: { symbol: "diamond" },
-      hovertemplate: hover(`${t.profile} at %{y:.1f} %`) },
-  ];
-  const layout = {
-    ...baseLayout(),
-    margin: { l: 64, r: 20, t: 10, b: 40 },
-    xaxis: { title: { text: "asterism diameter Θ (arcmin)" }, anchor: "y2", automargin: true },
-    yaxis: { title: { text: "total error (nm)" }, domain: [0.5, 1], automargin: true, rangemode: "tozero" },
-    // ticks at the band's edges and median: where the profile stands against them
-    yaxis2: { title: { text: "percentile (%)" }, domain: [0, 0.38], range: [0, 100], tickvals: [10, 50, 90], automargin: true },
-    showlegend: true,
-    legend: { orientation: "h", x: 0, y: -0.2, font: { size: 11 } },
-  };
-  const div = $("#wi-plot-track");
-  div.dataset.kind = "track";
-  div.hidden = false;
-  const count = x.length;
-  draw(div, { data, layout, meta: { kind: "track" } })
-    .then(() => {
-      // the points on the screen (the dashboard's tests and the benchmark read it)
-      if (w.track === tr || w.trackDrawn === tr) div.dataset.points = String(Math.max(count, Number(div.dataset.points || 0)));
-    })
-    .catch((err) => showError("percentile track", err));
-  $("#wi-track-title").textContent = `Percentile track of ${t.profile} · ${describe(tr.want.system)}`;
-  if (t.partial) {
-    $("#wi-track-note").textContent = `${count} of ${tr.total} diameters so far (smallest first), over the whole database (${t.n_database} profiles); the band is the database's p10–p90`;
-    return;
-  }
-  const moved = Math.max(...t.percentile) - Math.min(...t.percentile);
-  $("#wi-track-note").textContent = `over the whole database (${t.n_database} profiles) its percentile goes from ${t.percentile[0].toFixed(0)} % at ${fmt(x[0])}′ to ${t.percentile.at(-1).toFixed(0)} % at ${fmt(x.at(-1))}′ (moves ${moved.toFixed(0)} points); the band is the database's p10–p90 · computed in ${tr.seconds.toFixed(1)} s`;
 }
 
 /** The job in flight and what is drawn, for the page's own tests and the benchmark. */
