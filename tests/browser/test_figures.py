@@ -16,6 +16,8 @@ import numpy as np
 import pytest
 from browser_helpers import READY, SCREENSHOTS, get_json
 
+from tomoscope.analysis.distribution import percentile_of
+
 pytestmark = pytest.mark.browser
 
 WIDTHS = {"1280": {"width": 1280, "height": 800}, "1600": {"width": 1600, "height": 1000}}
@@ -324,6 +326,22 @@ def test_the_browsers_statistics_are_the_apis(browser, server, table):  # noqa: 
             iqr = np.subtract(*np.percentile(v, [75, 25]))
             fd = int(np.clip(np.round((v[-1] - v[0]) / (2 * iqr / np.cbrt(v.size))), 10, 80))
             assert pg.evaluate(f"async (v) => (await {mod}).binCount(v)", values) == fd
+        # the browser's mid-rank percentile is the API's one function (percentile_of), ties and
+        # NaN included: percentileRanks over a column, percentileOf of one value
+        rng = np.random.default_rng(3)
+        for col in ([3.0, 1.0, 2.0, 2.0, 5.0, 2.0, 5.0], [4.0, 4.0, 4.0],
+                    rng.integers(0, 12, 200).astype(float).tolist(),
+                    [2.0, None, 1.0, 2.0, 7.5]):
+            c = np.array([np.nan if x is None else x for x in col])
+            finite = np.sort(c[np.isfinite(c)])
+            got = pg.evaluate(f"""async (v) => {{ const S = await {mod};
+              const c = v.map(x => x ?? NaN);
+              return [Array.from(S.percentileRanks(c), x => Number.isNaN(x) ? null : x),
+                      c.map(x => S.percentileOf(c, x)).map(x => Number.isNaN(x) ? null : x)];
+              }}""", col)
+            want = percentile_of(finite, c)
+            for g in got:
+                np.testing.assert_allclose(np.array(g, dtype=float), want, rtol=1e-12)
         assert errors == []
     finally:
         ctx.close()
