@@ -1,7 +1,7 @@
 """One self-contained, offline HTML report of every analysis of an error database.
 
 Tables are plain HTML. Figures are drawn by the dashboard's own figure builders
-(``frontend/js/plots.js`` and the modules it imports, inlined as ES modules) from the same JSON
+(``frontend/js/report.js`` and the modules it imports, inlined as ES modules) from the same JSON
 answers the REST API gives the dashboard (computed here by the API's own functions on an
 in-memory entry), with the dashboard's plotly.js bundle inlined: the report and the dashboard
 cannot draw a figure differently, and the file opens anywhere without a network. Analyses that
