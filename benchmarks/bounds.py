@@ -8,8 +8,9 @@ at 60 and 90 km and NGS) on a stratified sample of the shipped database, the per
 and the builds an upload and ``tomoscope build`` start. Each case runs cold (the engine's
 caches emptied, as for a new request): once under tracemalloc for the memory, once for the
 time. The time estimate is scaled to this machine now by the engine's own recent calls
-(``machine_speed``), first set by the warm-up's measure (``warmup.measure_speed``): the factor
-in force is printed with each case, and the machine's load.
+(``machine_speed``), first set by the warm-up's measure (``warmup.measure_speed``, which also
+measures each number of stars' per-call fixed cost): the factor in force is printed with each
+case, and the machine's load.
 
     PYTHONPATH=backend python benchmarks/bounds.py [--quick]
 
@@ -90,6 +91,8 @@ def main() -> None:
     print(f"speed factor after warm-up: {measure_speed():.2f} (measured / nominal time; "
           "per number of stars: " + ", ".join(f"{k} {plan.speed_factor(k):.2f}"
                                               for k in range(1, 13)) + ")")
+    print("per-call fixed cost measured at warm-up, ms: " + ", ".join(
+        f"{k} {1e3 * plan.fixed_seconds(k):.1f}" for k in range(1, 13)))
 
     cases: list[tuple[str, Callable[[], Any], Any, int]] = []
     sample = np.sort(rng.choice(len(db), 385, replace=False))
@@ -140,7 +143,8 @@ def main() -> None:
                       lambda hp=hp, n=n, s=s, ast=ast: build_cost(hp, n, s, ast), k))
 
     print("mem, time: measured / estimated; speed: the factor of measured over nominal time in "
-          "force for the case's number of stars (estimates are twice nominal times it)")
+          "force for the case's number of stars (estimates are twice the fixed cost plus "
+          "the nominal work times it)")
     print(f"{'case':44s} {'est MiB':>8s} {'peak MiB':>8s} {'mem':>5s} {'est s':>7s} "
           f"{'meas s':>7s} {'time':>5s} {'speed':>5s} {'load':>5s}")
     mem_r: list[float] = []

@@ -106,6 +106,20 @@ def refused(fn, *args, **kw) -> InvalidRequest:  # type: ignore[no-untyped-def]
     return err.value
 
 
+def test_the_fixed_cost_and_the_speed_are_recovered_from_two_calls() -> None:
+    """Two calls on the line t = c + f w give back c and f; a short call slowed by load gives
+    no negative speed nor a fixed cost above half the long call's time."""
+    from tomoscope.fourier.plan import split_fixed
+
+    c, f = 0.012, 1.7
+    fixed, factor = split_fixed(c + f * 0.004, 0.004, c + f * 0.05, 0.05)
+    assert fixed == pytest.approx(c) and factor == pytest.approx(f)
+    fixed, factor = split_fixed(0.2, 0.004, 0.1, 0.05)  # the short one spiked
+    assert fixed == pytest.approx(0.05) and factor == pytest.approx(1.0)
+    fixed, factor = split_fixed(0.001, 0.004, 0.5, 0.05)  # a line through below zero
+    assert fixed == 0.0 and factor == pytest.approx(10.0)
+
+
 def test_a_layer_under_the_lgs_is_named_by_its_index() -> None:
     body = {"profile": {"heights_m": [0, 5000, 89_999], "cn2dh": [1e-13, 5e-14, 1e-14]}}
     exc = refused(service.parse, body)

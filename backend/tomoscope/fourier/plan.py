@@ -294,19 +294,37 @@ class EnginePlan:
         }
 
     def seconds(self, speed: Speed | None = None, set_up: bool = True) -> float:
-        """Estimated wall time on this machine now (:func:`machine_speed`); ``set_up=False``
-        leaves out what an identical earlier call has made and kept (the phase table and the
-        interpolation plans)."""
-        s = machine_speed(self.system.n_lgs) if speed is None else speed
-        work = sum(getattr(s, name) * count for name, count in self.terms(set_up).items())
+        """Estimated wall time on this machine now: MARGIN times the per-call fixed cost
+        measured at warm-up for this number of stars plus the rest of the work at the speed
+        factor in force (:func:`machine_speed`, :func:`fixed_seconds`); with ``speed``, the
+        work at those unit costs, the per-call cost included. ``set_up=False`` leaves out what
+        an identical earlier call has made and kept (the phase table and the interpolation
+        plans)."""
+        if speed is not None:
+            work = sum(getattr(speed, name) * count
+                       for name, count in self.terms(set_up).items())
+            return float(min(work, 1e30))
+        k = self.system.n_lgs
+        work = (MARGIN * fixed_seconds(k)
+                + self.evaluation_seconds(machine_speed(k), set_up))
+        return float(min(work, 1e30))
+
+    def evaluation_seconds(self, speed: Speed | None = None, set_up: bool = True) -> float:
+        """The work at the unit costs ``speed`` (NOMINAL when None) without the per-call cost
+        (``call_s``): the part that grows with the call's profiles, levels and asterisms."""
+        s = NOMINAL if speed is None else speed
+        work = sum(getattr(s, name) * count for name, count in self.terms(set_up).items()
+                   if name != "call_s")
         return float(min(work, 1e30))
 
     def observe(self, elapsed_s: float) -> None:
-        """Tell the machine's speed the wall time of this plan's call (:func:`machine_speed`)."""
-        expected = self.seconds(NOMINAL, set_up=False)
-        set_up = self.seconds(NOMINAL, set_up=True) - expected
+        """Tell the machine's speed the wall time of this plan's call (:func:`machine_speed`):
+        its time less the per-call fixed cost, over its nominal work."""
+        expected = self.evaluation_seconds(NOMINAL, set_up=False)
+        set_up = self.evaluation_seconds(NOMINAL, set_up=True) - expected
         if expected >= OBSERVE_ABOVE_S and set_up < 0.25 * expected:
-            _observe(elapsed_s / expected, self.system.n_lgs)
+            _observe((elapsed_s - fixed_seconds(self.system.n_lgs)) / expected,
+                     self.system.n_lgs)
 
     def cost(self, set_up: bool = True) -> Cost:
         return Cost(self.memory_bytes(), self.seconds(set_up=set_up))
@@ -411,7 +429,7 @@ SPEED_CALLS = 9
 """The speed factor is the median of the last SPEED_CALLS calls' measured over nominal times."""
 SPEED_RANGE = (0.3, 20.0)
 
-_SPEED: dict[str, Any] = {"recent": [], "by_stars": {}, "paused": 0}
+_SPEED: dict[str, Any] = {"recent": [], "by_stars": {}, "fixed": {}, "paused": 0}
 _SPEED_LOCK = threading.Lock()
 
 
@@ -465,7 +483,37 @@ def speed_factor(n_stars: int | None = None) -> float:
 
 def observe_primed(plan: EnginePlan, elapsed_s: float) -> None:
     """Keep the measured over nominal time of a call whose set-up an identical call made just
-    before (the warm-up's measure: its calls are short, and their set-up known to be made)."""
-    expected = plan.seconds(NOMINAL, set_up=False)
+    before (the warm-up's measure: its calls are short, and their set-up known to be made),
+    its per-call fixed cost (:func:`fixed_seconds`) taken off first."""
+    expected = plan.evaluation_seconds(NOMINAL, set_up=False)
     if expected > 0:
-        _observe(elapsed_s / expected, plan.system.n_lgs)
+        _observe((elapsed_s - fixed_seconds(plan.system.n_lgs)) / expected, plan.system.n_lgs)
+
+
+def split_fixed(small_s: float, small_work: float, big_s: float, big_work: float
+                ) -> tuple[float, float]:
+    """(per-call fixed seconds, factor of measured over nominal work) of two calls of nominal
+    work ``small_work`` < ``big_work`` (s, without the per-call cost) that took ``small_s`` and
+    ``big_s``: the line through both, its fixed part kept within [0, half the big call's time]
+    (a load spike on the short call must not leave the long ones' factor below half its
+    measure)."""
+    if not (big_work > small_work > 0) or not (big_s > 0 and small_s > 0):
+        return 0.0, big_s / big_work if big_work > 0 and big_s > 0 else 1.0
+    fixed = (small_s * big_work - big_s * small_work) / (big_work - small_work)
+    fixed = min(max(fixed, 0.0), 0.5 * big_s, small_s)
+    return fixed, (big_s - fixed) / big_work
+
+
+def set_fixed_seconds(n_stars: int, seconds: float) -> None:
+    """Keep the per-call fixed cost measured for ``n_stars`` stars (the warm-up's measure)."""
+    if math.isfinite(seconds) and seconds >= 0:
+        with _SPEED_LOCK:
+            _SPEED["fixed"][int(n_stars)] = float(seconds)
+
+
+def fixed_seconds(n_stars: int | None = None) -> float:
+    """The per-call fixed cost (s: checks, geometry, dispatch, the threads' start) measured at
+    warm-up for ``n_stars`` stars; before it, NOMINAL's ``call_s`` at the speed factor in force."""
+    with _SPEED_LOCK:
+        fixed = _SPEED["fixed"].get(n_stars)
+    return float(fixed) if fixed is not None else NOMINAL.call_s * speed_factor(n_stars)

@@ -65,23 +65,35 @@ _MEASURED: list[bool] = []
 _MEASURED_LOCK = threading.Lock()
 SPEED_STARS = tuple(range(1, 13))
 SPEED_PROFILES = 256
-"""The calls that measure the machine's speed at warm-up: one lane-kernel call of profiles at
-2′ for each number of stars of the dashboard's range (each kernel's speed against its nominal
-cost is its own), after a call of a few that makes its phase table and plans."""
+SPEED_SMALL = 32
+"""The calls that measure the machine's speed at warm-up: for each number of stars of the
+dashboard's range (each kernel's speed against its nominal cost is its own), after a call of a
+few profiles at 2′ that makes its phase table and plans, one lane-kernel call of SPEED_SMALL
+profiles and one of SPEED_PROFILES: the line through their times separates the per-call fixed
+cost from the per-evaluation speed (a large call spreads the fixed cost the small ones pay)."""
 
 
 def measure_speed(system: SystemConfig | None = None) -> float:
     """The engine's speed factors (measured over nominal time, per number of stars and of all)
-    set by a few ordinary evaluations, so that the first estimates are in this machine's units
-    rather than the reference's: for each number of stars a call of a few profiles makes the
-    phase table and interpolation plans (unobserved), then one of SPEED_PROFILES is timed.
-    Returns the factor of all in force after them. A few seconds on 2 cores, once per process:
-    a later call (another app's warm-up in the same process) returns the factor kept, which the
-    engine's own calls keep up to date."""
+    and per-call fixed costs (per number of stars) set by a few ordinary evaluations, so that
+    the first estimates are in this machine's units rather than the reference's: for each
+    number of stars a call of a few profiles makes the phase table and interpolation plans
+    (unobserved), then one of SPEED_SMALL and one of SPEED_PROFILES are timed
+    (``plan.split_fixed``). Returns the factor of all in force after them. A few seconds on 2
+    cores, once per process: a later call (another app's warm-up in the same process) returns
+    the factor kept, which the engine's own calls keep up to date."""
     import time
 
     from tomoscope.fourier.engine import tomographic_error
-    from tomoscope.fourier.plan import make_plan, observe_primed, speed_factor, unobserved
+    from tomoscope.fourier.plan import (
+        NOMINAL,
+        make_plan,
+        observe_primed,
+        set_fixed_seconds,
+        speed_factor,
+        split_fixed,
+        unobserved,
+    )
 
     with _MEASURED_LOCK:
         if _MEASURED:
@@ -94,12 +106,18 @@ def measure_speed(system: SystemConfig | None = None) -> float:
     ast = np.array([2.0])
     for k in SPEED_STARS:
         s = base.replace(n_lgs=k)
+        times = []
         with unobserved():
             tomographic_error(h, j[:SERIAL_BELOW * 8], s, ast)
-            t0 = time.perf_counter()
-            tomographic_error(h, j, s, ast)
-            elapsed = time.perf_counter() - t0
-        observe_primed(make_plan(h, s, ast, SPEED_PROFILES, "auto"), elapsed)
+            for n in (SPEED_SMALL, SPEED_PROFILES):
+                t0 = time.perf_counter()
+                tomographic_error(h, j[:n], s, ast)
+                times.append(time.perf_counter() - t0)
+        small, big = (make_plan(h, s, ast, n, "auto") for n in (SPEED_SMALL, SPEED_PROFILES))
+        fixed, _ = split_fixed(times[0], small.evaluation_seconds(NOMINAL, set_up=False),
+                               times[1], big.evaluation_seconds(NOMINAL, set_up=False))
+        set_fixed_seconds(k, fixed)
+        observe_primed(big, times[1])
     return speed_factor()
 
 
