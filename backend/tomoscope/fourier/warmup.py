@@ -68,9 +68,10 @@ SPEED_PROFILES = 256
 SPEED_SMALL = 32
 """The calls that measure the machine's speed at warm-up: for each number of stars of the
 dashboard's range (each kernel's speed against its nominal cost is its own), after a call of a
-few profiles at 2′ that makes its phase table and plans, one lane-kernel call of SPEED_SMALL
-profiles and one of SPEED_PROFILES: the line through their times separates the per-call fixed
-cost from the per-evaluation speed (a large call spreads the fixed cost the small ones pay)."""
+few profiles at 2′ that makes its phase table and plans, two lane-kernel calls of SPEED_SMALL
+profiles (the quicker kept) and one of SPEED_PROFILES: the line through their times separates
+the per-call fixed cost from the per-evaluation speed (a large call spreads the fixed cost the
+small ones pay)."""
 
 
 def measure_speed(system: SystemConfig | None = None) -> float:
@@ -78,7 +79,7 @@ def measure_speed(system: SystemConfig | None = None) -> float:
     and per-call fixed costs (per number of stars) set by a few ordinary evaluations, so that
     the first estimates are in this machine's units rather than the reference's: for each
     number of stars a call of a few profiles makes the phase table and interpolation plans
-    (unobserved), then one of SPEED_SMALL and one of SPEED_PROFILES are timed
+    (unobserved), then two of SPEED_SMALL and one of SPEED_PROFILES are timed
     (``plan.split_fixed``). Returns the factor of all in force after them. A few seconds on 2
     cores, once per process: a later call (another app's warm-up in the same process) returns
     the factor kept, which the engine's own calls keep up to date."""
@@ -109,10 +110,13 @@ def measure_speed(system: SystemConfig | None = None) -> float:
         times = []
         with unobserved():
             tomographic_error(h, j[:SERIAL_BELOW * 8], s, ast)
-            for n in (SPEED_SMALL, SPEED_PROFILES):
+            for n in (SPEED_SMALL, SPEED_SMALL, SPEED_PROFILES):
                 t0 = time.perf_counter()
                 tomographic_error(h, j[:n], s, ast)
                 times.append(time.perf_counter() - t0)
+        # the quicker of two short calls: load slows a short call most, and a fixed cost
+        # too high would lower the long calls' factor
+        times = [min(times[:2]), times[2]]
         small, big = (make_plan(h, s, ast, n, "auto") for n in (SPEED_SMALL, SPEED_PROFILES))
         fixed, _ = split_fixed(times[0], small.evaluation_seconds(NOMINAL, set_up=False),
                                times[1], big.evaluation_seconds(NOMINAL, set_up=False))
