@@ -121,7 +121,7 @@ def test_requests_whose_clients_gave_up_are_cancelled(server: Served,
 
     from tomoscope.service.limits import Limits
 
-    state = server.app.state
+    state = server.app.state.tomoscope
     monkeypatch.setattr(state, "limits", replace(Limits.from_settings(state.settings),
                                                  max_request_seconds=3600.0), raising=False)
     with server.client() as c:
