@@ -119,11 +119,12 @@ def test_requests_whose_clients_gave_up_are_cancelled(server: Served,
     # cancelling, not about the bound
     from dataclasses import replace
 
+    from tomoscope.api import contract
     from tomoscope.service.limits import Limits
 
     state = server.app.state.tomoscope
-    monkeypatch.setattr(state, "limits", replace(Limits.from_settings(state.settings),
-                                                 max_request_seconds=3600.0), raising=False)
+    admitted = replace(Limits.from_settings(state.settings), max_request_seconds=3600.0)
+    monkeypatch.setattr(contract, "limits", lambda request: admitted)
     with server.client() as c:
         pid = c.get(f"{API}/databases/default/profiles",
                     params={"limit": 1}).json()["items"][0]["id"]

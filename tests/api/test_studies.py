@@ -3,6 +3,8 @@ analysis functions, the database's own error table and closed forms; bad input a
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
@@ -11,7 +13,9 @@ from tomoscope.analysis._engine import engine_evaluator
 from tomoscope.analysis.averaging import averaging_study
 from tomoscope.analysis.compression_sweep import compression_sweep
 from tomoscope.analysis.scaling import DEFAULT_DIAMETERS_ARCMIN, asterism_scaling
+from tomoscope.api import contract
 from tomoscope.api.routers.studies import COMPRESSION_RTOL
+from tomoscope.api.state import state_of
 
 API = "/api/v1/databases/default"
 
@@ -188,6 +192,10 @@ def test_compression_defaults_and_bad_parameters(session_client, api_db, monkeyp
         raise RuntimeError("stop after the arguments are seen")
 
     monkeypatch.setattr(compression_module, "compression_sweep", fake)
+    # the defaults are admitted whatever the machine's load now (the estimate scales with it):
+    # this is about the arguments, the bound has tests of its own
+    admitted = replace(state_of(session_client.app).limits, max_request_seconds=3600.0)
+    monkeypatch.setattr(contract, "limits", lambda request: admitted)
     r = session_client.get(f"{API}/compression", params={"asterism": 0.5})
     assert r.status_code == 500
     # 100 profiles by default, all of them in a smaller database.

@@ -51,7 +51,7 @@ def test_build_on_a_read_only_mount_is_one_line(profile_csv: Path, tmp_path: Pat
                                                 capsys: pytest.CaptureFixture[str]) -> None:
     from tomoscope.cli import build
 
-    def read_only(db, path):  # type: ignore[no-untyped-def]
+    def read_only(db, path, **options):  # type: ignore[no-untyped-def]
         raise OSError(errno.EROFS, "Read-only file system", str(path))
 
     monkeypatch.setattr(build, "save_database", read_only)

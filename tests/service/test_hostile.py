@@ -212,7 +212,7 @@ GETS: list[tuple[str, str, tuple[Any, ...] | None]] = [
     ("compression NaN", "/databases/default/compression?asterism=nan", ("query", "asterism")),
     ("compression 1e309", "/databases/default/compression?asterism=1e309",
      ("query", "asterism")),
-    ("compression 1'", "/databases/default/compression?asterism=1", None),
+    ("compression 1'", "/databases/default/compression?asterism=1&sample=20", None),
     ("averaging NaN", "/databases/default/averaging?asterism=nan", ("query", "asterism")),
     ("averaging", "/databases/default/averaging?asterism=1&n=20", None),
     ("distribution inf", "/databases/default/distribution?asterism=inf", ("query", "asterism")),
