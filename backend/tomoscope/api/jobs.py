@@ -47,6 +47,7 @@ from tomoscope.database.build import build_cost
 from tomoscope.database.for_system import build_for_system
 from tomoscope.fourier import ENGINE_VERSION
 from tomoscope.fourier.engine import Cancelled
+from tomoscope.fourier.sizing import PROFILE_CHUNK
 from tomoscope.fourier.system import SystemConfig
 from tomoscope.service.admission import MemoryGate, Overloaded
 
@@ -70,8 +71,9 @@ STORAGE_FULL = (errno.ENOSPC, errno.EDQUOT)
 """errno values of a write refused for want of space (answered 507 by the API)."""
 
 
-class Interrupted(Exception):
-    """The server is stopping: the build stops at its next chunk and resumes after a restart."""
+class ShuttingDown(Exception):
+    """The server is stopping: the build stops at its next chunk and resumes after a restart
+    (not a cancellation, which ends the job: that is the engine's ``Cancelled``)."""
 
 
 
@@ -139,9 +141,10 @@ def remove_temporaries(directory: Path) -> list[Path]:
     return removed
 
 
-JOB_CHUNK_SIZE = 1024
-"""Profiles per chunk of a job's build: progress is reported, and cancellation and shutdown
-are seen, after each (a fraction of a second on the default database)."""
+JOB_CHUNK_SIZE = PROFILE_CHUNK
+"""Profiles per chunk of a job's build, the engine's chunk: progress is reported, and
+cancellation and shutdown are seen, after each (a fraction of a second on the default
+database)."""
 INTERACTIVE_EVALUATIONS = 50_000
 """Jobs of at most this many evaluations (profiles × asterisms; the default database at one or
 a few diameters, seconds of work a user waits for) use every core; larger ones leave one."""
@@ -402,7 +405,7 @@ class JobManager:
                 break
             except Overloaded:
                 if self._stopping.is_set():
-                    raise Interrupted() from None
+                    raise ShuttingDown() from None
                 if job.cancel_event.is_set():
                     raise Cancelled() from None
                 time.sleep(1.0)
@@ -427,7 +430,7 @@ class JobManager:
 
             def progress(fraction: float) -> None:
                 if self._stopping.is_set():
-                    raise Interrupted()
+                    raise ShuttingDown()
                 if job.cancel_event.is_set():
                     raise Cancelled()
                 # The last few per cent are saving and registering the result.
@@ -461,7 +464,7 @@ class JobManager:
             self._finish(job, JobStatus.DONE)
         except Cancelled:
             self._finish(job, JobStatus.CANCELLED)
-        except Interrupted:
+        except ShuttingDown:
             # The record still says running: the next start queues it again and resumes.
             log.info("job %s interrupted by the shutdown; it resumes at the next start", job.id)
         except Exception as exc:  # a job must end in a status the client can read

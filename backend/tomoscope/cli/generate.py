@@ -26,7 +26,6 @@ from tomoscope.cli.files import check_out
 _OUT_FORMATS = ("csv", *FORMATS)
 MODELS = ("paranal", "tiptop")
 REPORT_ASTERISMS_ARCMIN = (1.0, 2.0, 4.0)
-_CHUNK = 1024
 
 
 def register(subparsers: Any) -> None:
@@ -158,15 +157,17 @@ def _errors(profiles: Any) -> tuple[Any, Any]:
     from tomoscope.cli.limits import admit_build
     from tomoscope.database.build import terminal_progress
     from tomoscope.fourier import SystemConfig, tomographic_error
+    from tomoscope.fourier.sizing import PROFILE_CHUNK
 
     system = SystemConfig()
     ast = np.asarray(REPORT_ASTERISMS_ARCMIN)
     n = len(profiles)
-    admit_build(profiles.heights_m, n, system, ast, chunk_size=_CHUNK)  # the machine's limits
+    # the machine's limits
+    admit_build(profiles.heights_m, n, system, ast, chunk_size=PROFILE_CHUNK)
     out = np.empty((n, ast.size))
     with terminal_progress(desc="tomographic error") as bar:
-        for start in range(0, n, _CHUNK):
-            stop = min(n, start + _CHUNK)
+        for start in range(0, n, PROFILE_CHUNK):  # the engine's chunk: progress after each
+            stop = min(n, start + PROFILE_CHUNK)
             out[start:stop] = tomographic_error(profiles.heights_m, profiles.cn2dh[start:stop],
                                                 system, ast).total_nm
             if bar is not None:

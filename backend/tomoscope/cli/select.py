@@ -28,7 +28,6 @@ from tomoscope.cli import limits as cli_limits
 from tomoscope.cli.errors import CLIError
 from tomoscope.cli.files import check_out
 
-_CHUNK = 1024
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]")
 
 
@@ -163,16 +162,17 @@ def _engine_errors(db: Any, diameters: list[float], args: argparse.Namespace) ->
     """Total error (P, D) of every profile of the database at ``diameters``, by the engine."""
     from tomoscope.database.build import terminal_progress
     from tomoscope.fourier import tomographic_error
+    from tomoscope.fourier.sizing import PROFILE_CHUNK
 
     prof = db.profiles
     n = len(prof)
     cli_limits.admit_build(prof.heights_m, n, db.system, np.asarray(diameters), args,
-                           chunk_size=_CHUNK, heights_field="--db", system_field="--db")
+                           chunk_size=PROFILE_CHUNK, heights_field="--db", system_field="--db")
     out = np.empty((n, len(diameters)))
     try:
         with terminal_progress(desc="percentile track") as bar:
-            for start in range(0, n, _CHUNK):
-                stop = min(n, start + _CHUNK)
+            for start in range(0, n, PROFILE_CHUNK):  # the engine's chunk: progress after each
+                stop = min(n, start + PROFILE_CHUNK)
                 out[start:stop] = tomographic_error(prof.heights_m, prof.cn2dh[start:stop],
                                                     db.system, diameters).total_nm
                 if bar is not None:

@@ -28,9 +28,6 @@ from tomoscope.cli import limits as cli_limits
 from tomoscope.cli.errors import CLIError
 from tomoscope.cli.files import read_bounded
 
-# Files whose size makes the work worth a progress bar are evaluated in chunks of this many
-# (profile, asterism) pairs: one engine call per chunk and system.
-CHUNK = 1024
 _SNIFF_BYTES = 1 << 16
 _INI_SECTION = re.compile(rb"^\[[A-Za-z_][A-Za-z0-9_ ]*\]\s*$")
 
@@ -240,6 +237,7 @@ def _say(lines: list[str]) -> None:
 
 def _run_file(args: argparse.Namespace, data: bytes | None) -> list[dict[str, Any]]:
     from tomoscope.database.build import terminal_progress
+    from tomoscope.fourier.sizing import PROFILE_CHUNK
     from tomoscope.service import tomography
     from tomoscope.service.errors import InvalidRequest, dotted
 
@@ -308,10 +306,11 @@ def _run_file(args: argparse.Namespace, data: bytes | None) -> list[dict[str, An
                        f"{limits.max_request_seconds:g}")
     results: list[Any] = []
     with terminal_progress(desc="tomographic error") as bar:
-        for start in range(0, len(items), CHUNK):
-            chunk = tomography.ParsedList(items[start:start + CHUNK], many=True)
+        # the engine's chunk of (profile, asterism) requests at a time: progress after each
+        for start in range(0, len(items), PROFILE_CHUNK):
+            chunk = tomography.ParsedList(items[start:start + PROFILE_CHUNK], many=True)
             results.extend(tomography.evaluate(chunk))
-            if bar is not None and len(items) > CHUNK:
-                bar(min(start + CHUNK, len(items)), len(items))
+            if bar is not None and len(items) > PROFILE_CHUNK:
+                bar(min(start + PROFILE_CHUNK, len(items)), len(items))
     return [{"id": pid, **r.model_dump(mode="json")}
             for (pid, _), r in zip(keys, results, strict=True)]

@@ -49,6 +49,7 @@ from tomoscope.database.executors import (
 from tomoscope.database.model import ErrorDatabase, ErrorTable
 from tomoscope.database.resume import MANIFEST_FORMAT, MANIFEST_NAME, ResumeDir, inputs_digest
 from tomoscope.fourier import ENGINE_VERSION, tomographic_error
+from tomoscope.fourier.sizing import PROFILE_CHUNK
 from tomoscope.fourier.system import SystemConfig
 
 __all__ = [
@@ -76,7 +77,7 @@ ProgressCallback = Callable[[int, int], None]
 An exception raised by the callback aborts the build (finished chunks stay for a resume)."""
 LogCallback = Callable[[str], None]
 
-DEFAULT_CHUNK_SIZE = 1024
+DEFAULT_CHUNK_SIZE = PROFILE_CHUNK
 """Profiles per task: the engine's own chunk, so that its per-call work (χ tables, the refined
 subsets' lanes) is amortised (10 691 × 3 in 256-profile tasks took 30 % longer), while an
 interrupted build loses a fraction of a second and two workers stay balanced on 11 tasks."""

@@ -34,7 +34,8 @@ def evaluate(tables: Tables, todo: NDArray[np.int64], jt: NDArray[np.float64], l
     """
     if kernel == "scalar":
         out = np.empty((todo.size, 2))
-        fn = kernels.integrate_centrosymmetric if lv.centrosymmetric else kernels.integrate_general
+        fn: Any = (kernels.integrate_centrosymmetric if lv.centrosymmetric
+                   else kernels.integrate_general)
         fn(tables.complex(), todo, lv.idx, lv.w, lv.cj, *lv.slots, *lv.spectra(), jt,
            lv.nd.rule.weights, out)
         return out
@@ -87,8 +88,8 @@ def evaluate_lanes(tables: Tables, todo: NDArray[np.int64], jt: NDArray[np.float
 
 def evaluate_nodes(tables: Tables, todo: NDArray[np.int64], jt: NDArray[np.float64],
                     lv: Level) -> NDArray[np.float64]:
-    nodes_fn = (kernels.integrate_centrosymmetric_nodes if lv.centrosymmetric
-                else kernels.integrate_general_nodes)
+    nodes_fn: Any = (kernels.integrate_centrosymmetric_nodes if lv.centrosymmetric
+                     else kernels.integrate_general_nodes)
     out = np.empty((todo.size, 2))
     for q, row in enumerate(todo):
         t_re, t_im = tables.row(int(row))
