@@ -52,6 +52,13 @@ NODE_LANES = 32
 
 
 @nb.njit(inline="always")
+def _buffers(n_slots, slots, nl):
+    # χ at the slots (re, im), the solve's own buffers, its results x̃ᵀy and ‖y‖², and ε_r
+    return (np.empty((n_slots, nl)), np.empty((n_slots, nl)), scratch(slots, nl), np.empty(nl),
+            np.empty(nl), np.empty(nl))
+
+
+@nb.njit(inline="always")
 def _profile_block(blk, tab_re, tab_im, js_all, jt_all, idx, wts, cj, slots, phi0, pist, eps,
                    eps_floor, w_f, out, nl):
     """The profiles of block ``blk``, one per lane, over every node.
@@ -62,12 +69,7 @@ def _profile_block(blk, tab_re, tab_im, js_all, jt_all, idx, wts, cj, slots, phi
     """
     n_nodes = idx.shape[0]
     p0 = blk * nl
-    chr_ = np.empty((idx.shape[1], nl))
-    chi_ = np.empty((idx.shape[1], nl))
-    sc = scratch(slots, nl)
-    qv = np.empty(nl)
-    nv = np.empty(nl)
-    er = np.empty(nl)
+    chr_, chi_, sc, qv, nv, er = _buffers(idx.shape[1], slots, nl)
     js = np.empty(nl)
     jt = np.empty(nl)
     tf = np.zeros(nl)
@@ -113,12 +115,7 @@ def _profile_nodes(tab_re, tab_im, js1, jt1, idx, wts, cj, slots, phi0, pist, ep
     Nodes past the end of a last, partial group repeat the last node with weight 0.
     """
     n_nodes = idx.shape[0]
-    chr_ = np.empty((idx.shape[1], nl))
-    chi_ = np.empty((idx.shape[1], nl))
-    sc = scratch(slots, nl)
-    qv = np.empty(nl)
-    nv = np.empty(nl)
-    er = np.empty(nl)
+    chr_, chi_, sc, qv, nv, er = _buffers(idx.shape[1], slots, nl)
     js = np.full(nl, js1)
     node = np.empty(nl, dtype=np.int64)
     wl = np.empty(nl)
