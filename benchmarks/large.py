@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -38,23 +37,11 @@ from typing import Any
 
 import numpy as np
 
+from whatif import machine  # this folder's what-if benchmark: one description of the machine
+
 ROOT = Path(__file__).resolve().parents[1]
 API = "/api/v1"
 BLOCK = 100_000
-
-
-def machine() -> str:
-    load = os.getloadavg()
-    model = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return (f"{platform.machine()} {model} cpus={os.cpu_count()} "
-            f"python={platform.python_version()} load={load[0]:.1f},{load[1]:.1f},{load[2]:.1f}")
 
 
 def reference_s() -> float:
