@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import tempfile
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -118,6 +119,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        # Python finds its temporary folder by writing and removing a probe file in it, on first
+        # use: done here, before any request, a process killed while it spools an upload's body
+        # (to an unnamed temporary file) leaves nothing behind in that folder.
+        tempfile.gettempdir()
         state.warm_up.start()
         resumed = state.jobs.restore()
         state.uploads.list_stored()
