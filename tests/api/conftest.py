@@ -31,7 +31,14 @@ def api_db(api_db_path: Path):  # type: ignore[no-untyped-def]
     return load_database(api_db_path)
 
 
+IN_PROCESS_CEILING = 12 * 1024**3
+"""Memory ceiling of the apps these fixtures make. They live in the test process, whose resident
+set also holds every earlier test's data: a server's own 2 GiB would measure the test run, not
+the app. Tests of the ceiling pass theirs."""
+
+
 def make_settings(db_path: Path, state_dir: Path, **kw: object) -> Settings:
+    kw.setdefault("memory_ceiling_bytes", IN_PROCESS_CEILING)
     return Settings(db_path=db_path, state_dir=state_dir, **kw)  # type: ignore[arg-type]
 
 

@@ -20,6 +20,7 @@ from tests.api.served import Served
 from tomoscope.api.app import create_app
 from tomoscope.database.store import default_database_path
 from tomoscope.service.admission import resident_bytes
+from tomoscope.service.limits import DEFAULT_LIMITS
 
 API = "/api/v1"
 ONE = {"profile": {"heights_m": [0, 5000, 12000], "cn2dh": [2e-13, 6e-14, 3e-14]}}
@@ -27,7 +28,9 @@ ONE = {"profile": {"heights_m": [0, 5000, 12000], "cn2dh": [2e-13, 6e-14, 3e-14]
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
-    settings = make_settings(Path(default_database_path()), tmp_path_factory.mktemp("adm"))
+    # the server's own ceiling: the grid below checks the process stays under it
+    settings = make_settings(Path(default_database_path()), tmp_path_factory.mktemp("adm"),
+                             memory_ceiling_bytes=DEFAULT_LIMITS.memory_ceiling_bytes)
     with Served(create_app(settings)) as s:
         with s.client() as c:  # the kernels compiled before the timed requests
             deadline = time.monotonic() + 600
