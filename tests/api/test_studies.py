@@ -14,6 +14,7 @@ from tomoscope.analysis.averaging import averaging_study
 from tomoscope.analysis.compression_sweep import compression_sweep
 from tomoscope.analysis.scaling import DEFAULT_DIAMETERS_ARCMIN, asterism_scaling
 from tomoscope.api import contract
+from tomoscope.api.routers import studies
 from tomoscope.api.routers.studies import COMPRESSION_RTOL
 from tomoscope.api.state import state_of
 
@@ -183,15 +184,13 @@ def test_compression_matches_the_analysis(session_client, api_db):
 
 
 def test_compression_defaults_and_bad_parameters(session_client, api_db, monkeypatch):
-    import tomoscope.analysis.compression_sweep as compression_module
-
     seen = {}
 
     def fake(*args, **kwargs):  # type: ignore[no-untyped-def]
         seen.update(kwargs)
         raise RuntimeError("stop after the arguments are seen")
 
-    monkeypatch.setattr(compression_module, "compression_sweep", fake)
+    monkeypatch.setattr(studies, "compression_sweep", fake)
     # the defaults are admitted whatever the machine's load now (the estimate scales with it):
     # this is about the arguments, the bound has tests of its own
     admitted = replace(state_of(session_client.app).limits, max_request_seconds=3600.0)
@@ -214,8 +213,6 @@ def test_compression_defaults_and_bad_parameters(session_client, api_db, monkeyp
 
 
 def test_results_are_cached_per_parameters(client: TestClient, monkeypatch):
-    import tomoscope.analysis.compression_sweep as compression_module
-
     params = {"asterism": 2, "n_layers": "1,2", "sample": 8}
     first = client.get(f"{API}/compression", params=params)
     assert first.status_code == 200, first.text
@@ -223,7 +220,7 @@ def test_results_are_cached_per_parameters(client: TestClient, monkeypatch):
     def fail(*args, **kwargs):  # type: ignore[no-untyped-def]
         raise AssertionError("the cached answer must not be computed again")
 
-    monkeypatch.setattr(compression_module, "compression_sweep", fail)
+    monkeypatch.setattr(studies, "compression_sweep", fail)
     again = client.get(f"{API}/compression", params=params)
     assert again.status_code == 200 and again.json() == first.json()
     other = client.get(f"{API}/compression", params={**params, "seed": 1})

@@ -207,7 +207,9 @@ OTHERS: list[tuple[str, str, Any, tuple[Any, ...]]] = [
 ]
 
 GETS: list[tuple[str, str, tuple[Any, ...] | None]] = [
-    ("compression 10' sample 1000", "/databases/default/compression?asterism=10&sample=1000",
+    ("compression 10' sample 1000, 12 N",
+     "/databases/default/compression?asterism=10&sample=1000"
+     "&n_layers=1,2,3,4,5,6,8,10,12,16,24,32",
      ("query", "sample")),
     ("compression NaN", "/databases/default/compression?asterism=nan", ("query", "asterism")),
     ("compression 1e309", "/databases/default/compression?asterism=1e309",

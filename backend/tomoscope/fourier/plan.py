@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from typing import Any
 
@@ -56,6 +56,10 @@ stars; some even at 0.5′ at 60°, 61 % for twelve stars at 6′ and 60°). A r
 evaluated at the next two levels (two successive differences must be small), a twentieth of
 them at the finest."""
 FINEST_SHARE = 0.05
+COMPRESSED_FINEST_SHARE = 0.4
+"""Share of the refined profiles that reach the finest level when each profile is compressed
+to a few equivalent layers (a strong layer high up): on 200 profiles of the shipped database
+compressed to 1-16 layers, 36 % of the refined ones at 10′, 25 % at 4′ (5 % uncompressed)."""
 
 
 def refined_share(asterism_arcmin: float, airmass: float = 1.0) -> float:
@@ -72,14 +76,15 @@ LIKELY_SHARE = 0.1
 profile of a what-if request at 6′ is refined about one time in six."""
 
 
-def deepest_level(n_refined: float, share: float = 0.0) -> int:
+def deepest_level(n_refined: float, share: float = 0.0,
+                  finest_share: float = FINEST_SHARE) -> int:
     """Finest level whose interpolation plan the memory estimate counts, for the number of
     profiles expected to be refined (of a share ``share`` of them): none, level
     START_LEVEL + 1; some (or a call of few profiles, one of which is likely refined), + 3;
     enough that one of them may reach the finest level (FINEST_COUNTED), MAX_LEVEL."""
     if n_refined < 1.0 and share < LIKELY_SHARE:
         return START_LEVEL + 1
-    if n_refined * FINEST_SHARE < FINEST_COUNTED:
+    if n_refined * finest_share < FINEST_COUNTED:
         return START_LEVEL + 3
     return MAX_LEVEL
 
@@ -170,6 +175,9 @@ class EnginePlan:
     nodes: tuple[tuple[int, ...], ...]
     """Quadrature nodes per level, per asterism."""
     n_slots: int
+    finest_share: float = FINEST_SHARE
+    """Share of the refined profiles counted at the finest level (COMPRESSED_FINEST_SHARE
+    for profiles of a few equivalent layers)."""
 
     @property
     def general(self) -> bool:
@@ -214,7 +222,8 @@ class EnginePlan:
         x = self.system.airmass
         depths = [MAX_LEVEL if every_level
                   else min(deepest_level(n * refined_share(float(a), x),
-                                         refined_share(float(a), x)), MAX_LEVEL)
+                                         refined_share(float(a), x), self.finest_share),
+                           MAX_LEVEL)
                   for a in self.asterisms_arcmin]
         if max(depths) > START_LEVEL + 1:  # some profiles refined: their tables gathered
             refined = min(dispatch.GATHER_ROWS, padded)
@@ -274,8 +283,8 @@ class EnginePlan:
             q = refined_share(float(a), self.system.airmass)
             deeper = lv[START_LEVEL + 2:MAX_LEVEL]  # the next two levels
             evaluations += n * (lv[START_LEVEL] + lv[START_LEVEL + 1] + q * sum(deeper)
-                                + q * FINEST_SHARE * lv[MAX_LEVEL])
-            d = min(deepest_level(n * q, q), MAX_LEVEL)
+                                + q * self.finest_share * lv[MAX_LEVEL])
+            d = min(deepest_level(n * q, q, self.finest_share), MAX_LEVEL)
             planned += sum(lv[START_LEVEL:d + 1])
             levels_planned += d + 1 - START_LEVEL
             refined += q
@@ -381,13 +390,15 @@ def _spacing(h_max: float, theta: float, system: SystemConfig, general: bool
 
 def plan_call(heights_m: ArrayLike, system: SystemConfig | None = None,
               asterisms_arcmin: ArrayLike | None = None, n_profiles: int = 1,
-              kernel: str = "auto") -> EnginePlan:
+              kernel: str = "auto", finest_share: float = FINEST_SHARE) -> EnginePlan:
     """The plan of ``tomographic_error(heights_m, J (n_profiles, L), system, asterisms)``,
-    made from the altitude grid alone (every profile counted as sensed)."""
+    made from the altitude grid alone (every profile counted as sensed; ``finest_share`` of
+    the refined ones at the finest level)."""
     system = SystemConfig() if system is None else system
     ast = (np.array([system.asterism_diameter_arcmin]) if asterisms_arcmin is None
            else np.atleast_1d(np.asarray(asterisms_arcmin, dtype=float)))
-    return make_plan(np.asarray(heights_m, dtype=float), system, ast, int(n_profiles), kernel)
+    p = make_plan(np.asarray(heights_m, dtype=float), system, ast, int(n_profiles), kernel)
+    return p if finest_share == p.finest_share else replace(p, finest_share=finest_share)
 
 
 @dataclass(frozen=True)

@@ -92,12 +92,13 @@ def parse_select(obj: Any) -> SelectRequest:
 def study_check(heights_m: NDArray[np.float64], system: SystemConfig,
                 asterisms_arcmin: Any, n_evaluations: int, limits: Limits,
                 loc: Loc, what: str, plan: bool = True,
-                asterism_loc: Loc | None = None) -> bounds.Estimate:
+                asterism_loc: Loc | None = None,
+                finest_share: float | None = None) -> bounds.Estimate:
     """Bound a study's engine work: ``n_evaluations`` profiles on the database's grid at
     ``asterisms_arcmin``; refused naming ``loc`` (the query parameter that sets its size) when
     the count drives the cost, else the system's field that does."""
     est = bounds.estimate(heights_m, system, np.atleast_1d(np.asarray(asterisms_arcmin, float)),
-                          n_profiles=n_evaluations, plan=plan)
+                          n_profiles=n_evaluations, plan=plan, finest_share=finest_share)
     bounds.check(est, heights_m, limits, bounds.Fields(
         system=("system",), profiles=loc, asterisms=asterism_loc, profiles_noun="evaluations"),
         what=what)

@@ -17,10 +17,12 @@ from typing import Annotated, Any, Literal, TypeVar
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Request
 
+from tomoscope.analysis.compression_sweep import MAX_UNION_LAYERS, compression_sweep
 from tomoscope.api import contract, engine_pool
 from tomoscope.api.deps import EnginePoolDep, EntryDep, SettingsDep, asterism_column, unprocessable
 from tomoscope.api.registry import DatabaseEntry, finite_list
 from tomoscope.fourier import SystemConfig, tomographic_error
+from tomoscope.fourier.plan import COMPRESSED_FINEST_SHARE
 from tomoscope.service import work
 from tomoscope.service.errors import InvalidRequest
 from tomoscope.service.limits import Limits
@@ -299,7 +301,6 @@ def _n_layers(text: str | None, n_input: int) -> list[int]:
 def _compression(entry: DatabaseEntry, asterism: float, ns: list[int], sample: int, seed: int,
                  method: str, profile: str | None = None,
                  cancelled: Cancel | None = None) -> CompressionResult:
-    from tomoscope.analysis.compression_sweep import compression_sweep
 
     db = entry.db
     ev = _evaluator(db.system, cancelled, rtol=COMPRESSION_RTOL)
@@ -327,9 +328,12 @@ def _compression(entry: DatabaseEntry, asterism: float, ns: list[int], sample: i
 
 def _bound_compression(entry: DatabaseEntry, asterism: float, ns: list[int], sample: int,
                        limits: Limits) -> int:
-    """The sample's uncompressed errors (one call) and each compressed profile alone (its
-    altitudes are its own): bounded with the database's top altitude for every layer; returns
-    the peak memory (the calls run one by one)."""
+    """The sample's uncompressed errors (one call), then for each N the calls the sweep makes
+    (:func:`tomoscope.analysis.compression_sweep.evaluate_ragged`: MAX_UNION_LAYERS // N
+    compressed profiles per call on the union of their altitudes, each call its own grid),
+    counted on an evenly spaced grid up to the database's top altitude with the refinement
+    of compressed profiles (COMPRESSED_FINEST_SHARE); returns the peak memory (the calls run
+    one by one)."""
     h = entry.db.profiles.heights_m
     loc = ("query", "sample")
     what = f"a sample of {sample} profiles at {asterism:g} arcmin"
@@ -337,11 +341,16 @@ def _bound_compression(entry: DatabaseEntry, asterism: float, ns: list[int], sam
     seconds, peak = whole.seconds, whole.bytes
     top = float(h.max())
     for n in ns:
-        hc = np.linspace(0.0, top, n) if n > 1 else np.array([top])
-        first = work.study_check(hc, entry.db.system, asterism, 1, limits, loc, what)
-        rest = work.study_check(hc, entry.db.system, asterism, 1, limits, loc, what, plan=False)
-        seconds += first.seconds + (sample - 1) * rest.seconds
-        peak = max(peak, first.bytes)
+        if n >= h.size:  # the profiles as they are: the database's grid, one call
+            seconds += whole.seconds
+            continue
+        per_call = min(sample, max(1, MAX_UNION_LAYERS // n))
+        layers = min(MAX_UNION_LAYERS, per_call * n)
+        grid = np.linspace(0.0, top, layers) if layers > 1 else np.array([top])
+        one = work.study_check(grid, entry.db.system, asterism, per_call, limits, loc, what,
+                               finest_share=COMPRESSED_FINEST_SHARE)
+        seconds += -(-sample // per_call) * one.seconds
+        peak = max(peak, one.bytes)
     _check_total(seconds, limits, loc)
     return peak
 
