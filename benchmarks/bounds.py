@@ -2,8 +2,8 @@
 (``tomoscope.fourier.plan``, the numbers admission compares with the limits) against the peak
 traced by tracemalloc and the wall time of the call.
 
-The grid covers the dashboard's what-if sliders (1-12 guide stars, 0.5-6′, zenith 0-60°, LGS
-at 60 and 90 km and NGS) on a stratified sample of the shipped database, the percentile track
+The grid covers the dashboard's what-if sliders (1-12 guide stars, 0.5, 2 and 6′, zenith 0-60°,
+LGS at 60 and 90 km and NGS) on a stratified sample of the shipped database, the percentile track
 (the whole database at twelve diameters), single profiles as ``POST /tomography`` gets them,
 and the builds an upload and ``tomoscope build`` start. Each case runs cold (the engine's
 caches emptied, as for a new request): once under tracemalloc for the memory, once for the
@@ -99,6 +99,7 @@ def main() -> None:
     stars = (1, 2, 3, 4, 5, 6, 7, 8, 10, 12)
     grid = [(k, a, z, lgs) for k in stars for a in (0.5, 6.0) for z in (0.0, 60.0)
             for lgs in (90e3, None)]
+    grid += [(k, 2.0, z, 90e3) for k in stars for z in (0.0, 60.0)]
     grid += [(k, 3.0, 30.0, 60e3) for k in (3, 6, 12)]
     if args.quick:
         grid = grid[::4]

@@ -97,6 +97,45 @@ def test_an_interpolation_plan_made_in_blocks_is_the_one_made_at_once() -> None:
         np.testing.assert_array_equal(a, b)
 
 
+def test_the_expected_refinement_is_the_measured_share_around_the_call() -> None:
+    """At a cell of the table its share, between cells the larger neighbour (the shares are
+    uneven in Θ), above the table's stars the largest of any, never under the floor; the
+    finest level's at least its share of the refined."""
+    from tomoscope.fourier import refined
+    from tomoscope.fourier import refinement_table as table
+
+    r = table.REFINED
+    floor = refined.SHARE_FLOOR
+    assert refined.refined_share(6.0, 2.0, 6) == max(floor, r[6][2][5])
+    assert refined.refined_share(2.5, 1.0, 7) == max(floor, r[7][0][2], r[7][0][3])
+    x = 1.0 / np.cos(np.radians(30.0))  # between the rows of 0° and 45°
+    assert refined.refined_share(4.0, x, 9) == max(floor, r[9][0][4], r[9][1][4])
+    assert refined.refined_share(6.0, 1.0, 24) == max(r[k][0][5] for k in r)
+    assert refined.refined_share(9.0, 1.0, 10) == max(floor, r[10][0][5])
+    assert refined.refined_share(6.0, 1.0, 1) == floor  # none of the sample refines
+    f = refined.finest_share(6.0, 2.0, 6, of_refined=0.5)
+    assert f == max(0.5 * refined.refined_share(6.0, 2.0, 6), table.FINEST[6][2][5])
+
+
+@pytest.mark.parametrize("stars, zenith, asterism", [(9, 45.0, 6.0), (2, 60.0, 6.0)])
+def test_the_table_describes_the_engine(stars: int, zenith: float, asterism: float) -> None:
+    """On profiles of the shipped database the table was not made from (another seed), the
+    engine refines the share the table holds, within four binomial standard deviations."""
+    from tomoscope.database.store import default_database_path, load_database
+    from tomoscope.fourier import refinement_table as table
+    from tomoscope.fourier.refine import START_LEVEL
+
+    db = load_database(default_database_path())
+    rows = np.sort(np.random.default_rng(77).choice(len(db), 80, replace=False))
+    lv = tomographic_error(db.profiles.heights_m, db.profiles.cn2dh[rows],
+                           SystemConfig(n_lgs=stars, zenith_deg=zenith), [asterism]).level
+    share = float(np.mean(lv[:, 0] > START_LEVEL + 1))
+    expected = table.REFINED[stars][table.ZENITH_DEG.index(zenith)][
+        table.THETA_ARCMIN.index(asterism)]
+    sigma = max(np.sqrt(expected * (1 - expected) / rows.size), 1.0 / rows.size)
+    assert abs(share - expected) <= 4 * sigma, (share, expected)
+
+
 def refused(fn, *args, **kw) -> InvalidRequest:  # type: ignore[no-untyped-def]
     t0 = time.perf_counter()
     with pytest.raises(InvalidRequest) as err:

@@ -20,8 +20,9 @@ over nominal times: :func:`machine_speed`), with a stated margin (:data:`MARGIN`
 
 Both count the levels a profile is refined to on average, not the finest level for every
 profile: profiles that refine deeper cost more, and the estimate says so with a margin
-(:func:`refined_share`, :func:`deepest_level`). The time is in this machine's units from the
-start: a server's warm-up measures the speed factor (``warmup.measure_speed``).
+(:mod:`tomoscope.fourier.refined`, :func:`deepest_level`). The time is in this machine's
+units from the start: a server's warm-up measures the speed factor
+(``warmup.measure_speed``).
 """
 
 from __future__ import annotations
@@ -35,56 +36,45 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from tomoscope.fourier import dispatch, quadrature, sizing, unrolled
+from tomoscope.fourier import dispatch, quadrature, refined, sizing, unrolled
 from tomoscope.fourier.chi import SERIAL_BELOW, TABLE_GROUP_BLOCKS, TABLE_TILE_ROWS, lane_count
 from tomoscope.fourier.geometry import layer_geometry
 from tomoscope.fourier.levels import KEPT_THROUGH, PLAN_BLOCK_ELEMENTS, PLAN_CACHE_BYTES
 from tomoscope.fourier.phase import PHASE_ROUND
 from tomoscope.fourier.quadrature import MAX_LEVEL, middle_octaves, polar_rule
 from tomoscope.fourier.refine import START_LEVEL
+from tomoscope.fourier.refined import FINEST_OF_REFINED
 from tomoscope.fourier.slots import candidate_vectors, reach_per_arcmin, table_reach
 from tomoscope.fourier.system import MAX_ASTERISM_ARCMIN, MAX_GUIDE_STARS, SystemConfig
 
-REFINED_PER_ARCMIN = 0.002
-REFINED_POWER = 2.5
-REFINED_MAX = 0.4
-REFINED_PER_AIRMASS = 0.01
-"""Share of the profiles refined past level START_LEVEL + 1 at a diameter Θ and airmass X,
-as the estimate counts it: min(REFINED_MAX, 0.002 (Θ X / 1′)^2.5 + 0.01 (X − 1)) (on 385
-profiles of the shipped database at zenith, 0-0.3 % at 1′ and 1-14 % at 5′ by number of
-stars; some even at 0.5′ at 60°, 61 % for twelve stars at 6′ and 60°). A refined profile is
-evaluated at the next two levels (two successive differences must be small), a twentieth of
-them at the finest."""
-FINEST_SHARE = 0.05
 COMPRESSED_FINEST_SHARE = 0.4
 """Share of the refined profiles that reach the finest level when each profile is compressed
 to a few equivalent layers (a strong layer high up): on 200 profiles of the shipped database
 compressed to 1-16 layers, 36 % of the refined ones at 10′, 25 % at 4′ (5 % uncompressed)."""
 
 
-def refined_share(asterism_arcmin: float, airmass: float = 1.0) -> float:
-    x = max(asterism_arcmin, 0.0) * airmass
-    return min(REFINED_MAX, REFINED_PER_ARCMIN * x**REFINED_POWER
-               + REFINED_PER_AIRMASS * (airmass - 1.0))
-
-
+REFINED_COUNTED = 0.3
+"""Profiles expected refined from which the plan of the level they are refined to is counted
+(with 0.3 expected, one profile or more is refined in about one call in four: that call
+makes the deeper level's plan, a few MB to tens of MB)."""
 FINEST_COUNTED = 0.3
 """Profiles expected at the finest level from which its plan is counted: at 0.3, one of them
 appears in about one call in four (twelve stars at 3′ and 30°, 0.9 expected of 385: one did)."""
-LIKELY_SHARE = 0.1
-"""A call of few profiles counts their refinement when this share of profiles refines: one
-profile of a what-if request at 6′ is refined about one time in six."""
+LIKELY_SHARE = 0.15
+"""A call of few profiles counts their refinement when this share of profiles refines (one
+profile with six stars at 6′ is refined one time in three on the shipped database, at 2′ one
+time in eight; see :mod:`tomoscope.fourier.refined`)."""
 
 
-def deepest_level(n_refined: float, share: float = 0.0,
-                  finest_share: float = FINEST_SHARE) -> int:
+def deepest_level(n_refined: float, share: float = 0.0, n_finest: float = 0.0) -> int:
     """Finest level whose interpolation plan the memory estimate counts, for the number of
-    profiles expected to be refined (of a share ``share`` of them): none, level
-    START_LEVEL + 1; some (or a call of few profiles, one of which is likely refined), + 3;
-    enough that one of them may reach the finest level (FINEST_COUNTED), MAX_LEVEL."""
-    if n_refined < 1.0 and share < LIKELY_SHARE:
+    profiles expected to be refined (of a share ``share`` of them) and of those expected at
+    the finest level: none, level START_LEVEL + 1; enough that one may be refined
+    (REFINED_COUNTED, or a call of few profiles, one of which is likely refined), + 3; enough
+    that one of them may reach the finest level (FINEST_COUNTED), MAX_LEVEL."""
+    if n_refined < REFINED_COUNTED and share < LIKELY_SHARE:
         return START_LEVEL + 1
-    if n_refined * finest_share < FINEST_COUNTED:
+    if n_finest < FINEST_COUNTED:
         return START_LEVEL + 3
     return MAX_LEVEL
 
@@ -101,6 +91,10 @@ PROFILE_BYTES = 8 * 2  # the line-of-sight copy of J and its sensed part, per la
 ANSWER_BYTES = 8 * 9  # variances, estimate, level and the answers made of them, per asterism
 STATE_BYTES = 8 * 7  # a chunk's refinement state, per profile and asterism
 BASE_BYTES = 256 * 1024  # slots, small arrays
+
+GATHERED_OVER_EXPECTED = 4.0
+"""The refined profiles whose tables the memory estimate counts gathered, over the number
+expected to be refined (at most dispatch.GATHER_ROWS at a time)."""
 
 GENERAL_SOLVE = 0.1
 """Cost of the complex K × K solve per K³, in units of the real solve's per m³."""
@@ -175,9 +169,16 @@ class EnginePlan:
     nodes: tuple[tuple[int, ...], ...]
     """Quadrature nodes per level, per asterism."""
     n_slots: int
-    finest_share: float = FINEST_SHARE
-    """Share of the refined profiles counted at the finest level (COMPRESSED_FINEST_SHARE
+    finest_share: float = FINEST_OF_REFINED
+    """Least share of the refined profiles counted at the finest level (COMPRESSED_FINEST_SHARE
     for profiles of a few equivalent layers)."""
+
+    def shares(self, asterism_arcmin: float) -> tuple[float, float]:
+        """(refined, finest) shares of the profiles expected at diameter Θ
+        (:mod:`tomoscope.fourier.refined`)."""
+        x, k = self.system.airmass, self.system.n_lgs
+        return (refined.refined_share(asterism_arcmin, x, k),
+                refined.finest_share(asterism_arcmin, x, k, self.finest_share))
 
     @property
     def general(self) -> bool:
@@ -219,14 +220,13 @@ class EnginePlan:
         blocks = max(padded // max(lanes, 1), 1)
         per = max(1, min(TABLE_GROUP_BLOCKS, -(-blocks // threads)))
         groups = min(threads, -(-blocks // per))
-        x = self.system.airmass
+        shares = [self.shares(float(a)) for a in self.asterisms_arcmin]
         depths = [MAX_LEVEL if every_level
-                  else min(deepest_level(n * refined_share(float(a), x),
-                                         refined_share(float(a), x), self.finest_share),
-                           MAX_LEVEL)
-                  for a in self.asterisms_arcmin]
+                  else min(deepest_level(n * q, q, n * f), MAX_LEVEL) for q, f in shares]
         if max(depths) > START_LEVEL + 1:  # some profiles refined: their tables gathered
-            refined = min(dispatch.GATHER_ROWS, padded)
+            expected = n * max(q for q, _ in shares)
+            refined = min(dispatch.GATHER_ROWS, padded,
+                          max(SERIAL_BELOW, math.ceil(GATHERED_OVER_EXPECTED * expected)))
             gathered = (dispatch.GATHER_PEAK_BYTES * lane_count(refined)
                         * -(-refined // lane_count(refined)) * t
                         if refined >= SERIAL_BELOW else 0.0)
@@ -280,11 +280,11 @@ class EnginePlan:
         refined = 0.0
         levels_planned = 0
         for a, lv in zip(self.asterisms_arcmin, self.nodes, strict=True):
-            q = refined_share(float(a), self.system.airmass)
+            q, f = self.shares(float(a))
             deeper = lv[START_LEVEL + 2:MAX_LEVEL]  # the next two levels
             evaluations += n * (lv[START_LEVEL] + lv[START_LEVEL + 1] + q * sum(deeper)
-                                + q * self.finest_share * lv[MAX_LEVEL])
-            d = min(deepest_level(n * q, q, self.finest_share), MAX_LEVEL)
+                                + f * lv[MAX_LEVEL])
+            d = min(deepest_level(n * q, q, n * f), MAX_LEVEL)
             planned += sum(lv[START_LEVEL:d + 1])
             levels_planned += d + 1 - START_LEVEL
             refined += q
@@ -390,7 +390,7 @@ def _spacing(h_max: float, theta: float, system: SystemConfig, general: bool
 
 def plan_call(heights_m: ArrayLike, system: SystemConfig | None = None,
               asterisms_arcmin: ArrayLike | None = None, n_profiles: int = 1,
-              kernel: str = "auto", finest_share: float = FINEST_SHARE) -> EnginePlan:
+              kernel: str = "auto", finest_share: float = FINEST_OF_REFINED) -> EnginePlan:
     """The plan of ``tomographic_error(heights_m, J (n_profiles, L), system, asterisms)``,
     made from the altitude grid alone (every profile counted as sensed; ``finest_share`` of
     the refined ones at the finest level)."""
