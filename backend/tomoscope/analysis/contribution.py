@@ -31,6 +31,7 @@ from scipy.optimize import OptimizeWarning, curve_fit
 
 from tomoscope.analysis._engine import Evaluator
 from tomoscope.analysis._serialize import to_json
+from tomoscope.analysis.scaling import variance_nm2
 
 DEFAULT_GROUPS_M: tuple[tuple[float, float], ...] = (
     (0.0, 1000.0), (1000.0, 4000.0), (4000.0, 8000.0), (8000.0, 14000.0), (14000.0, np.inf),
@@ -147,8 +148,7 @@ class PaperScalingFit:
     tolerance: float
 
     def model_nm(self, diameters_arcmin: ArrayLike) -> NDArray[np.float64]:
-        th = np.asarray(diameters_arcmin, float)[None, :]
-        return np.sqrt(self.alpha[:, None] * th ** self.beta[:, None] + self.sigma0_nm2[:, None])
+        return np.sqrt(variance_nm2(diameters_arcmin, self.alpha, self.beta, self.sigma0_nm2))
 
     def to_dict(self) -> dict[str, Any]:
         return to_json({
@@ -191,13 +191,13 @@ def paper_scaling_fit(
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", OptimizeWarning)
-                popt, _ = curve_fit(lambda x, a, b: a * np.power(x, b), ts, y,
+                popt, _ = curve_fit(lambda x, a, b: variance_nm2(x, a, b, 0.0), ts, y,
                                     p0=(a0, 5.0 / 3.0), bounds=([0.0, 0.0], [np.inf, 6.0]),
                                     x_scale=(a0, 1.0), maxfev=10_000)
         except (RuntimeError, ValueError):
             continue
         alpha[i], beta[i] = popt
-    model = alpha[:, None] * ts[None, :] ** beta[:, None] + s0[:, None]
+    model = variance_nm2(ts, alpha, beta, s0)
     scale = var[:, sel][:, -1]
     misfit = np.max(np.abs(var[:, sel] - model), axis=1) / scale
     fails = ~(misfit <= tolerance)

@@ -31,9 +31,18 @@ RESIDUAL_THRESHOLD = 0.05
 BETA_BOUNDS = (0.0, 6.0)
 
 
-def _model(theta: NDArray[np.float64], alpha: float, beta: float, s0: float
-           ) -> NDArray[np.float64]:
-    return np.asarray(alpha * np.power(theta, beta) + s0)
+def variance_nm2(diameters_arcmin: ArrayLike, alpha: ArrayLike, beta: ArrayLike,
+                 sigma0_nm2: ArrayLike) -> NDArray[np.float64]:
+    """The scaling model σ²(Θ) = α Θ^β + σ0² in nm², Θ in arcmin.
+
+    Scalar parameters give one curve, shape (n,); parameters per profile, shape (P,), give
+    (P, n). Both fits here and the paper's fit (:mod:`tomoscope.analysis.contribution`) use it.
+    """
+    t = np.asarray(diameters_arcmin, dtype=float)
+    a, b, s = (np.asarray(x, dtype=float) for x in (alpha, beta, sigma0_nm2))
+    if a.ndim:
+        a, b, s = a[:, None], b[:, None], s[:, None]
+    return np.asarray(a * t ** b + s)
 
 
 @dataclass
@@ -54,8 +63,7 @@ class ScalingFit:
 
     def model_nm(self, diameters_arcmin: ArrayLike) -> NDArray[np.float64]:
         """Fitted error √(α Θ^β + σ0²) in nm, shape (P, n)."""
-        t = np.asarray(diameters_arcmin, float)[None, :]
-        return np.sqrt(self.alpha[:, None] * t ** self.beta[:, None] + self.sigma0_nm[:, None] ** 2)
+        return np.sqrt(variance_nm2(diameters_arcmin, self.alpha, self.beta, self.sigma0_nm ** 2))
 
     def to_dict(self) -> dict[str, Any]:
         return to_json({k: getattr(self, k) for k in (
@@ -99,7 +107,7 @@ def fit_scaling(
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", OptimizeWarning)
                 popt, _ = curve_fit(
-                    _model, t, v, p0=(a0, 5.0 / 3.0, min(floor0, float(v.min()))),
+                    variance_nm2, t, v, p0=(a0, 5.0 / 3.0, min(floor0, float(v.min()))),
                     bounds=([0.0, BETA_BOUNDS[0], 0.0], [np.inf, BETA_BOUNDS[1], np.inf]),
                     x_scale=(a0, 1.0, max(float(v.min()), 1e-12)), maxfev=10_000,
                 )
@@ -107,7 +115,7 @@ def fit_scaling(
             ok[i] = False
             continue
         alpha[i], beta[i], s0[i] = popt
-    model = alpha[:, None] * t[None, :] ** beta[:, None] + s0[:, None]
+    model = variance_nm2(t, alpha, beta, s0)
     resid = (var - model) / var
     max_res = np.max(np.abs(resid), axis=1)
     flag = ~ok | ~(max_res <= threshold)
