@@ -25,6 +25,7 @@ import asyncio
 import logging
 import resource
 import time
+from collections.abc import Callable
 from typing import Any
 
 import h11
@@ -48,6 +49,30 @@ def connection_bound(wanted: int) -> int:
     return max(16, min(wanted, int(soft) - DESCRIPTOR_MARGIN))
 
 
+class Deadline:
+    """One deadline of a connection: armed (a second arm while it runs changes nothing),
+    disarmed, or expired, when ``expired`` is called once."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, seconds: float,
+                 expired: Callable[[], None]) -> None:
+        self._loop, self._seconds, self._expired = loop, seconds, expired
+        self._handle: asyncio.TimerHandle | None = None
+
+    def arm(self, seconds: float | None = None) -> None:
+        if self._handle is None:
+            delay = self._seconds if seconds is None else seconds
+            self._handle = self._loop.call_later(delay, self._expire)
+
+    def disarm(self) -> None:
+        if self._handle is not None:
+            self._handle.cancel()
+            self._handle = None
+
+    def _expire(self) -> None:
+        self._handle = None
+        self._expired()
+
+
 class EdgeProtocol(H11Protocol):
     """uvicorn's h11 protocol with head and body deadlines, a connection bound and 431 for a
     head over the bound (see the module docstring). Configured by :func:`edge_protocol`."""
@@ -59,25 +84,16 @@ class EdgeProtocol(H11Protocol):
 
     def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
         super().connection_made(transport)
-        self._head_timer: asyncio.TimerHandle | None = None
-        self._body_timer: asyncio.TimerHandle | None = None
+        self._head = Deadline(self.loop, self.head_timeout_s, self._head_timed_out)
+        self._body = Deadline(self.loop, self.body_timeout_s, self._body_timed_out)
         self._waiting_since: float | None = time.monotonic()
-        self._arm_head_timer()
+        self._head.arm()
         self._make_room()
 
     # -- the head deadline -----------------------------------------------------------------------
-    def _arm_head_timer(self) -> None:
-        if self._head_timer is None:
-            self._head_timer = self.loop.call_later(self.head_timeout_s, self._head_timed_out)
-
-    def _disarm_head_timer(self) -> None:
-        if self._head_timer is not None:
-            self._head_timer.cancel()
-            self._head_timer = None
-
     def data_received(self, data: bytes) -> None:
         if self.conn.their_state is h11.IDLE:
-            self._arm_head_timer()  # a head begins (after a response: the next request's)
+            self._head.arm()  # a head begins (after a response: the next request's)
             # h11 bounds only a head still incomplete: one that arrives whole in a chunk is
             # measured here (what is buffered is at most the bound, so the copy is cheap)
             pending = self.conn.trailing_data[0] + data
@@ -87,28 +103,27 @@ class EdgeProtocol(H11Protocol):
                 return
         super().data_received(data)
         if self.conn.their_state is not h11.IDLE:
-            self._disarm_head_timer()
+            self._head.disarm()
             self._waiting_since = None
         if self.conn.their_state is h11.SEND_BODY:
-            self._arm_body_timer()
+            self._body.arm()
         else:
-            self._disarm_body_timer()
+            self._body.disarm()
 
     def on_response_complete(self) -> None:
         super().on_response_complete()
         if self.conn.their_state is h11.IDLE:
             # waiting for the next request: uvicorn's keep-alive timer bounds the idle time,
             # the head timer starts again with the next head's first byte
-            self._disarm_head_timer()
+            self._head.disarm()
             self._waiting_since = time.monotonic()
 
     def connection_lost(self, exc: Exception | None) -> None:
-        self._disarm_head_timer()
-        self._disarm_body_timer()
+        self._head.disarm()
+        self._body.disarm()
         super().connection_lost(exc)
 
     def _head_timed_out(self) -> None:
-        self._head_timer = None
         if self.transport.is_closing() or self.conn.their_state is not h11.IDLE:
             return
         if self.conn.trailing_data[0]:
@@ -119,24 +134,13 @@ class EdgeProtocol(H11Protocol):
             self.transport.close()
 
     # -- the body deadline -----------------------------------------------------------------------
-    def _arm_body_timer(self) -> None:
-        if self._body_timer is None:
-            self._body_timer = self.loop.call_later(self.body_timeout_s, self._body_timed_out)
-
-    def _disarm_body_timer(self) -> None:
-        if self._body_timer is not None:
-            self._body_timer.cancel()
-            self._body_timer = None
-
     def _body_timed_out(self) -> None:
-        self._body_timer = None
         if self.transport.is_closing() or self.conn.their_state is not h11.SEND_BODY:
             return
         if self.flow is not None and self.flow.read_paused:
             # the server stopped reading (the application has not taken what came): that time
             # is not the client's; look again a moment later
-            self._body_timer = self.loop.call_later(min(1.0, self.body_timeout_s),
-                                                    self._body_timed_out)
+            self._body.arm(min(1.0, self.body_timeout_s))
             return
         log.warning("request body not received within %g s from %s: 408", self.body_timeout_s,
                     self.client[0] if self.client else "?")
