@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import os
-import platform
 import socket
 import statistics
 import subprocess
@@ -27,6 +26,8 @@ from pathlib import Path
 
 import aiohttp
 import httpx
+
+from common import machine
 
 API = "/api/v1"
 
@@ -86,8 +87,7 @@ def main() -> None:
     ap.add_argument("--clients", type=int, default=20)
     args = ap.parse_args()
 
-    print(f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
-          f"{os.cpu_count()} cores, python {platform.python_version()}")
+    print(f"machine: {machine()}")
     print(f"load average before: {os.getloadavg()[0]:.2f}")
     state = Path(tempfile.mkdtemp(prefix="tomoscope-bench-"))
     port = free_port()

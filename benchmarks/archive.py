@@ -17,26 +17,18 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
+from common import machine
 
 TOMOSCOPE = [sys.executable, "-m", "tomoscope.cli.main"]
 READ = ("import sys, time; from tomoscope.atmosphere.formats import read_profiles; "
         "t = time.perf_counter(); ps, rep = read_profiles(sys.argv[1]); "
         "print(time.perf_counter() - t, len(ps), rep.n_read)")
-
-
-def machine() -> str:
-    load = os.getloadavg()
-    return (f"{platform.node()} {platform.machine()} cpus={os.cpu_count()} "
-            f"python={platform.python_version()} numpy={np.__version__} "
-            f"load={load[0]:.1f},{load[1]:.1f},{load[2]:.1f}")
 
 
 def reference_s() -> float:

@@ -20,8 +20,6 @@ The ratios measured / estimated must lie in [0.5, 1.0] for memory and [0.2, 1.0]
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import time
 import tracemalloc
 from collections.abc import Callable
@@ -29,17 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from common import machine
 from tomoscope.fourier import SystemConfig, levels, phase, plan, scratch, tomographic_error
-
-
-def cpu_model() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def load() -> str:
@@ -80,7 +69,7 @@ def main() -> None:
     from tomoscope.database.build import build_cost, build_database
     from tomoscope.database.store import default_database_path, load_database
 
-    print(f"machine: {os.cpu_count()} cpus, {cpu_model()}, load {load()}")
+    print(f"machine: {machine()}")
     db = load_database(default_database_path())
     h, J = db.profiles.heights_m, db.profiles.cn2dh
     rng = np.random.default_rng(0)

@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import resource
 import subprocess
 import sys
@@ -23,6 +22,8 @@ import tempfile
 import time
 import tracemalloc
 from pathlib import Path
+
+from common import machine
 
 TARGET_S = 15.0
 
@@ -82,8 +83,7 @@ def main() -> int:
         print(json.dumps(one(args.one, args.profiles, not args.no_comparisons)))
         return 0
 
-    print(f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
-          f"{os.cpu_count()} CPUs, Python {platform.python_version()}")
+    print(f"machine: {machine()}")
     try:
         load = os.getloadavg()
         print(f"load average before: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import random
 import shutil
 import socket
@@ -42,6 +41,8 @@ import tempfile
 import time
 import urllib.request
 from pathlib import Path
+
+from common import machine
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"]
@@ -74,12 +75,6 @@ def start_server(db: Path | None, port: int, state_dir: Path) -> subprocess.Pope
             time.sleep(0.2)
     proc.kill()
     raise SystemExit("tomoscope serve did not answer in 120 s")
-
-
-def machine() -> str:
-    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
-    return (f"{platform.platform()} · Python {platform.python_version()} · "
-            f"{os.cpu_count()} CPUs · load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
 
 
 def busy_cores(n: int) -> list[subprocess.Popen[bytes]]:
@@ -170,7 +165,7 @@ def main() -> int:
     q = [r["fmp"] for r in quiet]
     b = [r["fmp"] for r in loaded]
     sel = [v for r in series for v in r["sel"]]
-    print(f"machine: {machine()} · {platform.processor() or platform.machine()}")
+    print(f"machine: {machine()}")
     print(f"browser: Chromium at {CHROMIUM} (headless), 1440 × 900")
     print(f"database: {args.db or 'shipped default'} · {series[0]['n']} profiles · "
           f"scatter plots on {'WebGL (under the SVG layers)' if series[0]['gl'] else 'SVG'}")

@@ -16,8 +16,6 @@ loaded from the on-disk cache) in a warm-up call that is timed separately.
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import resource
 import sys
 import time
@@ -25,21 +23,14 @@ from pathlib import Path
 
 import numpy as np
 
+from common import machine
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests.fourier.p3_reference
 
 from tomoscope.atmosphere.generator import generate_paranal  # noqa: E402
 from tomoscope.atmosphere.reference import reference_profile  # noqa: E402
 from tomoscope.fourier import SystemConfig, tomographic_error  # noqa: E402
 from tomoscope.fourier.reference import reference_error  # noqa: E402
-
-
-def machine() -> str:
-    load = os.getloadavg()
-    return (
-        f"{platform.node()} {platform.machine()} {platform.processor() or ''} "
-        f"cpus={os.cpu_count()} python={platform.python_version()} "
-        f"numpy={np.__version__} load={load[0]:.1f},{load[1]:.1f},{load[2]:.1f}"
-    )
 
 
 def peak_rss_mib() -> float:

@@ -11,32 +11,15 @@ Run: ``python benchmarks/engine_k.py [--profiles 2048] [--asterisms 1,2,4]``.
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import sys
 import time
 
 import numpy as np
 
+from common import machine
 from tomoscope.atmosphere.generator import generate_paranal
 from tomoscope.fourier import SystemConfig, tomographic_error
 from tomoscope.fourier.engine import warm_up
-
-
-def machine() -> str:
-    model = ""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    model = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    load = os.getloadavg()
-    return (f"{platform.machine()} {model} cpus={os.cpu_count()} "
-            f"python={platform.python_version()} numpy={np.__version__} "
-            f"load={load[0]:.1f},{load[1]:.1f},{load[2]:.1f}")
 
 
 def run(gen, system: SystemConfig, ast: list[float]) -> tuple[float, np.ndarray]:  # noqa: ANN001

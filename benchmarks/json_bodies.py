@@ -24,8 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import socket
 import statistics
 import subprocess
@@ -35,6 +33,8 @@ import threading
 import time
 
 import httpx
+
+from common import machine
 
 API = "/api/v1"
 SERVER = """
@@ -59,17 +59,6 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
-
-
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def start(mode: str, state: str) -> tuple[subprocess.Popen[bytes], str]:
@@ -137,8 +126,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--bodies", type=int, default=4, help="large bodies sent at once")
     args = ap.parse_args()
-    print(f"machine: {cpu_model()}, {os.cpu_count()} CPUs, {platform.platform()}, "
-          f"python {platform.python_version()}")
+    print(f"machine: {machine()}")
     select = json.dumps({"asterisms_arcmin": [1.0] * 1_500_000}).encode()
     # valid numbers, one unknown field: one error, but FastAPI's own handler echoes the body
     tomo = json.dumps({"profile": {"heights_m": [1000.5] * 600_000, "cn2dh": [1e-13]},

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from whatif import machine  # this folder's what-if benchmark: one description of the machine
+from common import machine
 
 ROOT = Path(__file__).resolve().parents[1]
 API = "/api/v1"

@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import os
-import platform
 import random
 import shutil
 import socket
@@ -48,6 +47,8 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+
+from common import machine
 
 API = "/api/v1"
 READS = ("table", "profile", "distribution", "select")
@@ -294,8 +295,7 @@ def main() -> int:
                     help="keep the server's state folder and log (default: removed)")
     args = ap.parse_args()
 
-    print(f"machine: {platform.platform()}, {platform.machine()}, {os.cpu_count()} CPUs, "
-          f"python {platform.python_version()}")
+    print(f"machine: {machine()}")
     print("load average before (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
     state = Path(tempfile.mkdtemp(prefix="tomoscope-load-"))
     port = free_port()

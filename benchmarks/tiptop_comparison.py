@@ -34,8 +34,6 @@ import io
 import json
 import math
 import os
-import platform
-import subprocess
 import sys
 import tempfile
 import time
@@ -43,6 +41,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from common import machine
 
 os.environ.setdefault("P3_DISABLE_GPU", "TRUE")
 
@@ -210,9 +210,7 @@ def main(argv: list[str] | None = None) -> int:
                 args.cache.write_text(json.dumps(cache, indent=1))
         return {"tiptop": cache[key], "tomoscope": _tomoscope(profiles[name], system)}
 
-    load = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
-    print(f"TipTop {version('astro-tiptop')}, P3 {version('astro-p3')}; {platform.machine()}, "
-          f"{os.cpu_count()} cores; {load}")
+    print(f"TipTop {version('astro-tiptop')}, P3 {version('astro-p3')}; machine: {machine()}")
     print()
     print("| profile | layers | Θ (′) | tomography nm (ts / TipTop) | diff | noise nm, closed loop "
           "(ts / TipTop) | diff | ts noise open loop nm |")

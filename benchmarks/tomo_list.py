@@ -14,32 +14,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+from common import machine
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from tomoscope.atmosphere.generator import generate_paranal  # noqa: E402
 from tomoscope.atmosphere.reference import reference_profile  # noqa: E402
 from tomoscope.fourier import SystemConfig  # noqa: E402
-
-
-def machine() -> str:
-    model = ""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            model = next(line.split(":", 1)[1].strip() for line in fh
-                         if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    load = " ".join(f"{x:.2f}" for x in os.getloadavg())
-    return (f"{platform.platform()}, {model}, {os.cpu_count()} CPUs, "
-            f"Python {platform.python_version()}, load {load}")
 
 
 def write_list(path: Path, n: int) -> None:

@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -33,21 +32,9 @@ from pathlib import Path
 import httpx
 import numpy as np
 
+from common import machine
+
 API = "/api/v1"
-
-
-def machine() -> str:
-    load = os.getloadavg()
-    model = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return (f"{platform.machine()} {model} cpus={os.cpu_count()} "
-            f"python={platform.python_version()} load={load[0]:.1f},{load[1]:.1f},{load[2]:.1f}")
 
 
 def wait_job(c: httpx.Client, job: dict, timeout: float = 600) -> dict:

@@ -29,7 +29,8 @@ from pathlib import Path
 import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from whatif import REFERENCE, beside, machine, reference_s, vm_hwm_mib  # noqa: E402
+from common import machine  # noqa: E402
+from whatif import REFERENCE, beside, reference_s, vm_hwm_mib  # noqa: E402
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"]
