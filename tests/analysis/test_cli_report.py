@@ -6,7 +6,7 @@ import re
 import numpy as np
 import pytest
 
-from tomoscope.analysis.report import ReportOptions, build_report, plotly_js
+from tomoscope.api.report import ReportOptions, build_report, plotly_js
 from tomoscope.cli.main import main
 from tomoscope.database.store import load_database
 

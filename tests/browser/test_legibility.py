@@ -136,7 +136,7 @@ REPORT_CHECK = _js("REPORT_CHECK")
 
 
 def test_the_offline_report_is_drawn_by_the_dashboards_builders(browser, small_db, tmp_path):  # noqa: ANN001
-    from tomoscope.analysis.report import ReportOptions, build_report
+    from tomoscope.api.report import ReportOptions, build_report
 
     html = build_report(small_db, ReportOptions(compression_sample=3, compression_layers=(1, 5)))
     path = tmp_path / "report.html"

@@ -33,7 +33,7 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from tomoscope.analysis.report import ReportOptions, build_report
+    from tomoscope.api.report import ReportOptions, build_report
 
     out = Path(args.out)
     if not out.parent.is_dir():

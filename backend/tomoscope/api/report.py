@@ -1,9 +1,10 @@
-"""One self-contained, offline HTML report of every analysis of an error database.
+"""One self-contained, offline HTML report of every analysis of an error database
+(``tomoscope report``).
 
 Tables are plain HTML. Figures are drawn by the dashboard's own figure builders
 (``frontend/js/report.js`` and the modules it imports, inlined as ES modules) from the same JSON
-answers the REST API gives the dashboard (computed here by the API's own functions on an
-in-memory entry), with the dashboard's plotly.js bundle inlined: the report and the dashboard
+answers the REST API gives the dashboard (computed here by the routers' own functions on an
+in-memory :class:`~tomoscope.api.registry.DatabaseEntry`, without a server), with the dashboard's plotly.js bundle inlined: the report and the dashboard
 cannot draw a figure differently, and the file opens anywhere without a network. Analyses that
 need new engine evaluations (asterism scaling, averaging, compression, the altitude ranges of a
 profile) run with the database's own system.
@@ -24,13 +25,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tomoscope.analysis._serialize import to_json
 from tomoscope.analysis.comparison import ComparisonTable, comparison_table
 from tomoscope.analysis.correlation import PARAMETERS, error_vs_parameters
 from tomoscope.analysis.distribution import error_distribution
 from tomoscope.analysis.pairs import similar_pairs
 from tomoscope.analysis.percentiles import percentile_shift
 from tomoscope.analysis.selection import select_profiles
+from tomoscope.api.registry import DatabaseEntry
+from tomoscope.api.routers import analyses, insight, studies
+from tomoscope.api.routers.databases import comparisons_bytes
+from tomoscope.serialize import to_json
 
 _LABELS = {"r0_m": "r0 (m)", "theta0_arcsec": "θ0 (arcsec)", "heff_m": "h̄ (m)",
            "gl_fraction": "ground-layer fraction (< 1 km)"}
@@ -182,10 +186,8 @@ def _comparison_section(doc: _Doc, t: ComparisonTable) -> None:
     doc.table(header, rows)
 
 
-def _api_entry(db: Any) -> Any:
+def _api_entry(db: Any) -> DatabaseEntry:
     """The database as the REST API serves it: the report's figures get the API's own answers."""
-    from tomoscope.api.registry import DatabaseEntry
-
     return DatabaseEntry(id="report", name="report", source="default", db=db)
 
 
@@ -202,9 +204,6 @@ def build_report(
 
     ``log`` receives one line per analysis with its wall time.
     """
-    from tomoscope.api.routers import analyses, insight, studies
-    from tomoscope.api.routers.databases import comparisons_bytes
-
     opt = options or ReportOptions()
     say = log or (lambda _m: None)
     ast = np.asarray(db.asterisms_arcmin, dtype=float)
