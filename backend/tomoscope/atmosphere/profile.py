@@ -82,11 +82,17 @@ def r0_from_seeing(
     return np.asarray(0.98 * wavelength_m / (np.asarray(seeing, dtype=float) * ARCSEC))
 
 
+def _five_thirds_mean(cn2dh: ArrayLike, x: ArrayLike) -> NDArray[np.float64]:
+    """(Σ J x^(5/3) / Σ J)^(3/5) over the last axis: the turbulence-weighted mean of x that the
+    integrated parameters use (altitudes for h̄, wind speeds for v̄)."""
+    j = np.asarray(cn2dh, dtype=float)
+    v = np.asarray(x, dtype=float)
+    return np.asarray(((j * v ** (5.0 / 3.0)).sum(axis=-1) / j.sum(axis=-1)) ** (3.0 / 5.0))
+
+
 def mean_height_m(cn2dh: ArrayLike, heights_m: ArrayLike) -> NDArray[np.float64]:
     """Mean effective turbulence height h̄ = (Σ J h^(5/3) / Σ J)^(3/5) in metres."""
-    j = np.asarray(cn2dh, dtype=float)
-    h = np.asarray(heights_m, dtype=float)
-    return np.asarray(((j * h ** (5.0 / 3.0)).sum(axis=-1) / j.sum(axis=-1)) ** (3.0 / 5.0))
+    return _five_thirds_mean(cn2dh, heights_m)
 
 
 def theta0_rad(
@@ -130,9 +136,7 @@ def ground_fraction(
 
 def mean_wind_m_s(cn2dh: ArrayLike, wind_speed_m_s: ArrayLike) -> NDArray[np.float64]:
     """Turbulence-weighted wind speed v̄ = (Σ J v^(5/3) / Σ J)^(3/5) in m/s (Roddier 1981)."""
-    j = np.asarray(cn2dh, dtype=float)
-    v = np.asarray(wind_speed_m_s, dtype=float)
-    return np.asarray(((j * v ** (5.0 / 3.0)).sum(axis=-1) / j.sum(axis=-1)) ** (3.0 / 5.0))
+    return _five_thirds_mean(cn2dh, wind_speed_m_s)
 
 
 def tau0_s(
