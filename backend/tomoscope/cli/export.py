@@ -22,10 +22,8 @@ from typing import Any, TextIO
 import numpy as np
 import pandas as pd
 
-from tomoscope.cli.errors import CLIError
+from tomoscope.cli.files import add_database_option, load_database_option
 from tomoscope.database.model import ErrorDatabase
-from tomoscope.database.store import DatabaseError, default_database_path, load_database
-from tomoscope.fourier import ENGINE_VERSION
 
 TABLE_PARAMETERS = ("r0_m", "theta0_arcsec", "heff_m", "gl_fraction")
 ERROR_COLUMNS = ("total_nm", "tomography_nm", "noise_nm")
@@ -44,8 +42,7 @@ def register(subparsers: Any) -> None:
         ("profiles", "id then J (m^(1/3)) per altitude bin, columns named by altitude in m"),
     ):
         q = sub.add_parser(name, help=helptext, description=helptext)
-        q.add_argument("--db", metavar="PATH",
-                       help="database file (default: the shipped default database)")
+        add_database_option(q)
         q.set_defaults(func=run)
 
 
@@ -86,27 +83,13 @@ def profiles_frame(db: ErrorDatabase) -> pd.DataFrame:
     return out
 
 
-def _load(path: str | None) -> ErrorDatabase:
-    target = default_database_path() if path is None else path
-    try:
-        db = load_database(target, allow_stale=True)
-    except DatabaseError as exc:
-        raise CLIError(str(exc)) from exc
-    if db.info.get("stale"):
-        # Reading a stale table is allowed (it is what the file says), but not silently.
-        print(f"tomoscope export: warning: {target}: computed with engine version "
-              f"{db.engine_version}, this is {ENGINE_VERSION}; the numbers may be outdated",
-              file=sys.stderr)
-    return db
-
-
 def write_csv(frame: pd.DataFrame, stream: TextIO) -> None:
     # repr-exact floats (pandas default) so a CSV round trip loses nothing
     frame.to_csv(stream, index=False, lineterminator="\n")
 
 
 def run(args: argparse.Namespace) -> int:
-    db = _load(args.db)
+    db = load_database_option(args.db, "export")
     frame = table_frame(db) if args.what == "table" else profiles_frame(db)
     try:
         write_csv(frame, sys.stdout)

@@ -1,15 +1,21 @@
-"""What the commands check of the files they are given: a JSON input read within a bound, and an
-``--out`` that may be written without losing anything of the user's."""
+"""What the commands check of the files they are given: a JSON input read within a bound, an
+``--out`` that may be written without losing anything of the user's, and the error database of
+``--db``."""
 
 from __future__ import annotations
 
+import argparse
 import os
 import stat
+import sys
 from pathlib import Path
-from typing import BinaryIO
+from typing import TYPE_CHECKING, BinaryIO
 
 from tomoscope.atomic import same_file
 from tomoscope.cli.errors import CLIError
+
+if TYPE_CHECKING:
+    from tomoscope.database.model import ErrorDatabase
 
 MAX_JSON_INPUT_BYTES = 256 * 2**20
 """Largest JSON request or system file a command reads (256 MiB)."""
@@ -92,3 +98,28 @@ def check_out(out: str | os.PathLike[str], inputs: dict[str, str | None], *,
     if not stat.S_ISREG(st.st_mode):
         raise CLIError(f"--out: {out} is not a regular file (a device, a FIFO or a socket): "
                        "it is not replaced")
+
+
+def add_database_option(parser: argparse.ArgumentParser) -> None:
+    """The ``--db PATH`` option of the commands that read an error database."""
+    parser.add_argument("--db", metavar="PATH",
+                        help="error database file (default: the shipped one)")
+
+
+def load_database_option(path: str | None, command: str) -> ErrorDatabase:
+    """The error database ``--db`` names (default: the shipped one). A file that is not one is a
+    ``CLIError``; a table computed by another engine version is read, with a warning on stderr
+    (it is what the file says, but not silently)."""
+    from tomoscope.database.store import DatabaseError, default_database_path, load_database
+    from tomoscope.fourier import ENGINE_VERSION
+
+    target = default_database_path() if path is None else path
+    try:
+        db = load_database(target, allow_stale=True)
+    except (DatabaseError, OSError) as exc:
+        raise CLIError(str(exc)) from exc
+    if db.info.get("stale"):
+        print(f"tomoscope {command}: warning: {target}: computed with engine version "
+              f"{db.engine_version}, this is {ENGINE_VERSION}; the numbers may be outdated",
+              file=sys.stderr)
+    return db

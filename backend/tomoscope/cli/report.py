@@ -11,8 +11,7 @@ from typing import Any
 from tomoscope.atomic import atomic_write
 from tomoscope.cli import limits as cli_limits
 from tomoscope.cli.errors import CLIError
-from tomoscope.cli.files import check_out
-from tomoscope.cli.table import load
+from tomoscope.cli.files import add_database_option, check_out, load_database_option
 
 
 def register(subparsers: Any) -> None:
@@ -20,7 +19,7 @@ def register(subparsers: Any) -> None:
         "report", help="write a self-contained HTML report of all analyses",
         description="Write one offline HTML file with the tables and figures of every analysis "
                     "of an error database.")
-    p.add_argument("--db", metavar="PATH", help="database file (default: the shipped one)")
+    add_database_option(p)
     p.add_argument("--out", metavar="FILE", required=True, help="HTML file to write")
     p.add_argument("--no-engine", action="store_true",
                    help="leave out the analyses that need new engine evaluations "
@@ -41,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     check_out(out, {"--db": args.db})
     if args.compression_sample < 0:
         raise CLIError("--compression-sample: must be >= 0")
-    db = load(args.db)
+    db = load_database_option(args.db, "report")
     if not args.no_engine:
         _admit(db, args)
     opts = ReportOptions(engine=not args.no_engine, compression_sample=args.compression_sample,

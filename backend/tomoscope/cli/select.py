@@ -26,7 +26,7 @@ import numpy as np
 
 from tomoscope.cli import limits as cli_limits
 from tomoscope.cli.errors import CLIError
-from tomoscope.cli.files import check_out
+from tomoscope.cli.files import add_database_option, check_out, load_database_option
 
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]")
 
@@ -39,7 +39,7 @@ def register(subparsers: Any) -> None:
         "and the API's select), and give for each how its error percentile moves over the "
         "database's asterisms and, with --track, over a range of diameters computed with the "
         "engine.")
-    p.add_argument("--db", metavar="PATH", help="database file (default: the shipped one)")
+    add_database_option(p)
     p.add_argument("--error-pct", type=float, default=50.0, metavar="P",
                    help="percentile of tomographic error wanted, 0-100 (default %(default)g)")
     p.add_argument("--r0-pct", type=float, default=50.0, metavar="P",
@@ -270,11 +270,10 @@ def _ini_files(db: Any, doc: dict[str, Any]) -> list[tuple[str, str]]:
 
 def run(args: argparse.Namespace) -> int:
     from tomoscope.atomic import atomic_write
-    from tomoscope.cli.table import load
     from tomoscope.database.store import default_database_path
 
     _check_args(args)
-    db = load(args.db)
+    db = load_database_option(args.db, "select")
     if db.errors is None or db.errors.asterisms_arcmin.size == 0:
         raise CLIError(f"--db: {args.db or 'the database'} has no error table: build it first")
     doc = answer(db, args, str(args.db or default_database_path()))

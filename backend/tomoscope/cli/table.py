@@ -14,6 +14,7 @@ from typing import Any
 
 from tomoscope.analysis.comparison import ComparisonTable, comparison_table
 from tomoscope.cli.errors import CLIError
+from tomoscope.cli.files import add_database_option, load_database_option
 from tomoscope.database.model import ErrorDatabase
 
 
@@ -22,26 +23,11 @@ def register(subparsers: Any) -> None:
         "table", help="print the comparison table (database quartiles and comparison sets)",
         description="Print the database's error quartiles per asterism and the error of each "
                     "comparison profile (ESO 35-layer, category means, shape clusters).")
-    p.add_argument("--db", metavar="PATH", help="database file (default: the shipped one)")
+    add_database_option(p)
     p.add_argument("--format", choices=("text", "csv", "json"), default="text")
     p.add_argument("--kind", choices=("total", "tomography", "noise"), default="total",
                    help="which error (default: total)")
     p.set_defaults(func=run)
-
-
-def load(path: str | None) -> ErrorDatabase:
-    """The database at ``path`` (default: the shipped one); bad files become a ``CLIError``."""
-    from tomoscope.database.store import DatabaseError, default_database_path, load_database
-
-    target = default_database_path() if path is None else path
-    try:
-        db = load_database(target, allow_stale=True)
-    except (DatabaseError, OSError) as exc:
-        raise CLIError(str(exc)) from exc
-    if db.info.get("stale"):
-        print(f"tomoscope: warning: {target}: computed with engine version {db.engine_version}; "
-              "the numbers may be outdated", file=sys.stderr)
-    return db
 
 
 def database_table(db: ErrorDatabase, kind: str = "total") -> ComparisonTable:
@@ -79,7 +65,7 @@ def format_text(t: ComparisonTable) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    t = database_table(load(args.db), args.kind)
+    t = database_table(load_database_option(args.db, "table"), args.kind)
     try:
         if args.format == "json":
             sys.stdout.write(json.dumps(t.to_dict(), indent=1, allow_nan=False) + "\n")
