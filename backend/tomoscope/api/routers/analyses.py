@@ -1,7 +1,8 @@
 """Analyses over a database (docs/analyses.md): thin wrappers over ``tomoscope.analysis``.
 
-Each route picks the arrays from the database, calls one analysis function and returns its
-``to_dict()``. Results are cached per database and parameters (databases never change).
+Each route picks the arrays from the database, calls one analysis function and answers its
+``to_dict()`` as the analysis' model of :mod:`tomoscope.service.results`. Results are cached per
+database and parameters (databases never change).
 """
 
 from __future__ import annotations
@@ -13,6 +14,12 @@ from fastapi import APIRouter, Query, Request
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel
 
+from tomoscope.analysis.comparison import comparison_table as table
+from tomoscope.analysis.correlation import correlations, density_2d
+from tomoscope.analysis.distribution import error_distribution
+from tomoscope.analysis.pairs import similar_pairs
+from tomoscope.analysis.percentiles import percentile_shift
+from tomoscope.analysis.selection import select_profiles
 from tomoscope.api import contract
 from tomoscope.api.deps import EntryDep, asterism_column, unprocessable
 from tomoscope.api.registry import DatabaseEntry
@@ -55,8 +62,6 @@ def distribution(
     kind: Literal["total", "tomography", "noise"] = "total",
 ) -> out_models.DistributionResult:
     """Histogram, quartiles with bootstrap intervals and log-normal fit per asterism."""
-    from tomoscope.analysis.distribution import error_distribution
-
     cols = _columns(entry, asterism, ["query", "asterism"])
     errs = entry.db.errors
 
@@ -76,8 +81,6 @@ def comparison_table(
 ) -> out_models.ComparisonTableResult:
     """The database's quartiles and each comparison profile's error per asterism (Table 2 of
     Farley et al. 2019)."""
-    from tomoscope.analysis.comparison import comparison_table as table
-
     _columns(entry, None, ["path", "db"])
     errs = entry.db.errors
     arr = {"total": errs.total_nm, "tomography": errs.tomography_nm, "noise": errs.noise_nm}[kind]
@@ -102,8 +105,6 @@ def density(
 ) -> out_models.DensityResult:
     """2-D density of error against a parameter with 25/50/75 % contours, and the correlation
     coefficients (Pearson, Spearman) of error with r0, θ0, h̄ and ground fraction."""
-    from tomoscope.analysis.correlation import correlations, density_2d
-
     col = asterism_column(entry, asterism, ["query", "asterism"])
 
     def run() -> dict[str, Any]:
@@ -130,8 +131,6 @@ def percentiles(
 ) -> out_models.PercentileShiftResult:
     """Percentile of every profile at asterism ``a`` against ``b``; the profiles that change rank
     most are named."""
-    from tomoscope.analysis.percentiles import percentile_shift
-
     asterism_column(entry, a, ["query", "a"])
     asterism_column(entry, b, ["query", "b"])
 
@@ -154,8 +153,6 @@ def pairs(
     n_pairs: Annotated[int, Query(ge=1, le=200)] = 20,
 ) -> out_models.PairsResult:
     """Pairs of profiles with nearly equal r0 and θ0 but very different tomographic error."""
-    from tomoscope.analysis.pairs import similar_pairs
-
     col = asterism_column(entry, asterism, ["query", "asterism"])
 
     def run() -> dict[str, Any]:
@@ -184,8 +181,6 @@ async def select(entry: EntryDep, request: Request) -> out_models.SelectResult:
 
 
 def _select(entry: DatabaseEntry, req: SelectRequest) -> out_models.SelectResult:
-    from tomoscope.analysis.selection import select_profiles
-
     if req.asterisms_arcmin is None:
         cols = _columns(entry, None, ["body", "asterisms_arcmin"])
     else:
