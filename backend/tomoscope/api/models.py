@@ -1,7 +1,10 @@
-"""Response models of the REST API (units in the field names, as in the package).
+"""Response models of the web service's own resources (units in the field names, as in the
+package): health, databases and their tables, profiles, comparison profiles, jobs, uploads, and
+the error body.
 
-Requests (tomography, jobs, select) and the tomography answer are defined once, for the
-command line and the API, in :mod:`tomoscope.service.models`.
+What the service computes (the tomography answer, the AO system of an answer, the analyses,
+the studies, the what-if) is answered with the models of :mod:`tomoscope.service.results`, for
+the command line and the API alike; requests are :mod:`tomoscope.service.models`.
 """
 
 from __future__ import annotations
@@ -10,17 +13,23 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, Field
 
-from tomoscope.service.models import SystemModel
-
-__all__ = ["SystemModel"]
+from tomoscope.service.results import SystemModel
 
 
-class Health(BaseModel):
+class HealthOut(BaseModel):
     status: Literal["ok"]
     version: str
     engine_version: str
     plotly_version: str
     plotly_url: str = Field(description="Where the dashboard loads plotly.js from (versioned).")
+    warm: bool = Field(
+        description="The engine's kernels are compiled: engine work (what-if jobs, tomography, "
+        "studies) starts at once. False for the first seconds after a start, while they "
+        "compile in the background.")
+    warm_up_s: float | None = Field(
+        default=None, description="Seconds the compilation took (null until warm).")
+    plotly_bundle: str = Field(
+        default="full", description="'partial' (the dashboard's trace types only) or 'full'.")
 
 
 class DatabaseSummary(BaseModel):
@@ -102,6 +111,8 @@ class Histograms(BaseModel):
     histograms: list[HistogramOut]
 
 
+# Not "Parameters": that is one of TypeScript's own types, which openapi-generator's TypeScript
+# clients rename.
 class ProfileParameters(BaseModel):
     """Integrated parameters at 500 nm, zenith (docs/design.md#units)."""
 
@@ -113,9 +124,6 @@ class ProfileParameters(BaseModel):
     tau0_ms: float | None = None
 
 
-Parameters = ProfileParameters
-"""The name the routes use; the schema's component is ``ProfileParameters`` (``Parameters`` is
-one of TypeScript's own types, which openapi-generator's TypeScript clients rename)."""
 
 
 class ErrorAt(BaseModel):

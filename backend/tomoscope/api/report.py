@@ -4,10 +4,11 @@
 Tables are plain HTML. Figures are drawn by the dashboard's own figure builders
 (``frontend/js/report.js`` and the modules it imports, inlined as ES modules) from the same JSON
 answers the REST API gives the dashboard (computed here by the routers' own functions on an
-in-memory :class:`~tomoscope.api.registry.DatabaseEntry`, without a server), with the dashboard's plotly.js bundle inlined: the report and the dashboard
-cannot draw a figure differently, and the file opens anywhere without a network. Analyses that
-need new engine evaluations (asterism scaling, averaging, compression, the altitude ranges of a
-profile) run with the database's own system.
+in-memory :class:`~tomoscope.api.registry.DatabaseEntry`, without a server), with the
+dashboard's plotly.js bundle inlined: the report and the dashboard cannot draw a figure
+differently, and the file opens anywhere without a network. Analyses that need new engine
+evaluations (asterism scaling, averaging, compression, the altitude ranges of a profile) run with
+the database's own system.
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""The request and answer models: the one definition of what a request may hold.
+"""The request models: the one definition of what a request may hold (the answers:
+:mod:`tomoscope.service.results`).
 
 Validation is strict (docs/api.md): numbers are JSON numbers (no ``true`` for 1, no ``"6"``
 for 6; an integer field takes ``6.0`` but not ``6.5``), floats are finite, every field has a
@@ -15,6 +16,10 @@ from typing import Annotated, Literal
 from pydantic import AliasChoices, BaseModel, BeforeValidator, ConfigDict, Field, StringConstraints
 
 from tomoscope.fourier.system import MAX_ASTERISM_ARCMIN, MAX_GUIDE_STARS, MAX_LOOP_DELAY_FRAMES
+from tomoscope.service.results import SystemModel as SystemModel
+
+# SystemModel (an answer's part) is defined in service.results; the name is kept importable
+# here because the what-if router imports it with its requests.
 
 # -- physical ranges ---------------------------------------------------------------------------
 MAX_HEIGHT_M = 1.0e6
@@ -141,46 +146,6 @@ class SelectRequest(BaseModel):
         default=None, description="relative weights of the three distances; at least one > 0")
     n: Annotated[WholeNumber, Field(ge=1, le=200)] = 10
     joint: bool = False
-
-
-# -- answers -----------------------------------------------------------------------------------
-class SystemModel(BaseModel):
-    """The full AO system of an answer or an error table (docs/design.md#reference-system)."""
-
-    telescope_diameter_m: float
-    subaperture_m: float
-    dm_pitch_m: float
-    n_lgs: int
-    asterism_diameter_arcmin: float
-    lgs_altitude_m: float | None
-    outer_scale_m: float
-    noise_rad2: float
-    noise_wavelength_m: float
-    wavelength_m: float
-    zenith_deg: float
-    noise_loop_delay_frames: float | None = None
-
-
-class TomographyResult(BaseModel):
-    """The answer of ``tomoscope tomo`` and ``POST /tomography`` for one request."""
-
-    tomo_nm: float = Field(description="the total error: the same number as total_nm, under the "
-                           "name of the command's published answer")
-    total_nm: float = Field(description="total: √(tomography² + noise²), nm at the science λ")
-    tomography_nm: float = Field(description="the tomographic part, nm at the science λ")
-    noise_nm: float = Field(description="the propagated WFS noise part, nm at the science λ")
-    rel_error_estimate: float = Field(description="estimated relative quadrature error")
-    r0_m: float = Field(description="500 nm, zenith")
-    seeing_arcsec: float
-    theta0_arcsec: float
-    heff_m: float
-    gl_fraction: float
-    asterism_diameter_arcmin: float
-    system: SystemModel
-    engine_version: str
-    warnings: list[str] = Field(
-        default_factory=list,
-        description="what the model did that the request may not expect (layers above the LGS)")
 
 
 Kind = Literal["total", "tomography", "noise"]

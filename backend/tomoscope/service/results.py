@@ -1,7 +1,11 @@
-"""The answers of the analyses (docs/analyses.md), typed: the one definition of their JSON.
+"""The answers the service computes, typed: the one definition of their JSON.
 
-Each analysis' ``to_dict()`` is validated against its model here (unknown fields are refused, so
-a change of an analysis shows up in the tests, not in a client). ``None`` stands for NaN.
+The tomography answer (``tomoscope tomo`` and ``POST /tomography``) and the AO system every
+answer states; the analyses (docs/analyses.md), the studies and the what-if. Each analysis'
+``to_dict()`` is validated against its model here (unknown fields are refused, so a change of an
+analysis shows up in the tests, not in a client). ``None`` stands for NaN. The web service's own
+resources (databases, tables, profiles, jobs, uploads) are :mod:`tomoscope.api.models`; requests
+are :mod:`tomoscope.service.models`.
 """
 
 from __future__ import annotations
@@ -10,9 +14,46 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from tomoscope.service.models import SystemModel
-
 F = float | None
+
+
+class SystemModel(BaseModel):
+    """The full AO system of an answer or an error table (docs/design.md#reference-system)."""
+
+    telescope_diameter_m: float
+    subaperture_m: float
+    dm_pitch_m: float
+    n_lgs: int
+    asterism_diameter_arcmin: float
+    lgs_altitude_m: float | None
+    outer_scale_m: float
+    noise_rad2: float
+    noise_wavelength_m: float
+    wavelength_m: float
+    zenith_deg: float
+    noise_loop_delay_frames: float | None = None
+
+
+class TomographyResult(BaseModel):
+    """The answer of ``tomoscope tomo`` and ``POST /tomography`` for one request."""
+
+    tomo_nm: float = Field(description="the total error: the same number as total_nm, under the "
+                           "name of the command's published answer")
+    total_nm: float = Field(description="total: √(tomography² + noise²), nm at the science λ")
+    tomography_nm: float = Field(description="the tomographic part, nm at the science λ")
+    noise_nm: float = Field(description="the propagated WFS noise part, nm at the science λ")
+    rel_error_estimate: float = Field(description="estimated relative quadrature error")
+    r0_m: float = Field(description="500 nm, zenith")
+    seeing_arcsec: float
+    theta0_arcsec: float
+    heff_m: float
+    gl_fraction: float
+    asterism_diameter_arcmin: float
+    system: SystemModel
+    engine_version: str
+    warnings: list[str] = Field(
+        default_factory=list,
+        description="what the model did that the request may not expect (layers above the LGS)")
 
 
 class _Out(BaseModel):

@@ -24,7 +24,8 @@ from tomoscope.fourier.system import SystemConfig, SystemConfigError
 from tomoscope.service import bounds
 from tomoscope.service.errors import InvalidRequest, Loc, Problem, from_validation_error
 from tomoscope.service.limits import DEFAULT_LIMITS, Limits
-from tomoscope.service.models import SystemIn, SystemModel, TomographyRequest, TomographyResult
+from tomoscope.service.models import SystemIn, TomographyRequest
+from tomoscope.service.results import SystemModel, TomographyResult
 
 
 @dataclass

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tomoscope.api.models import ErrorAt, Parameters
+from tomoscope.api.models import ErrorAt, ProfileParameters
 from tomoscope.api.registry import DatabaseEntry
 from tomoscope.atmosphere import profile as prof
 from tomoscope.database.model import ErrorTable
@@ -22,15 +22,16 @@ def num(x: Any) -> float | None:
     return v if math.isfinite(v) else None
 
 
-def row_parameters(entry: DatabaseEntry, i: int) -> Parameters:
+def row_parameters(entry: DatabaseEntry, i: int) -> ProfileParameters:
     p = entry.parameters
-    return Parameters(**{c: num(p[c].iat[i]) for c in PARAMETER_COLUMNS if c in p.columns})
+    return ProfileParameters(**{c: num(p[c].iat[i]) for c in PARAMETER_COLUMNS if c in p.columns})
 
 
-def profile_parameters(heights_m: NDArray[np.float64], cn2dh: NDArray[np.float64]) -> Parameters:
+def profile_parameters(heights_m: NDArray[np.float64],
+                       cn2dh: NDArray[np.float64]) -> ProfileParameters:
     """Integrated parameters of one profile (500 nm, zenith), for profiles outside the table."""
     r0 = prof.r0_from_cn2dh(cn2dh)
-    return Parameters(
+    return ProfileParameters(
         r0_m=num(r0),
         seeing_arcsec=num(prof.seeing_arcsec(r0)),
         theta0_arcsec=num(prof.theta0_arcsec(cn2dh, heights_m)),

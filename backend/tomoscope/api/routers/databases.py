@@ -28,13 +28,13 @@ from tomoscope.api.models import (
     Histograms,
     MedianProfile,
     Points,
-    SystemModel,
     Table,
 )
 from tomoscope.api.registry import DatabaseEntry
 from tomoscope.api.routers.common import errors_at, profile_parameters
 from tomoscope.database.model import ErrorTable
 from tomoscope.fourier import tomographic_error
+from tomoscope.service.results import SystemModel
 
 router = APIRouter(prefix="/databases", tags=["databases"])
 

@@ -3,25 +3,13 @@
 from __future__ import annotations
 
 from fastapi import APIRouter
-from pydantic import Field
 
 from tomoscope import __version__
 from tomoscope.api.deps import StateDep
-from tomoscope.api.models import Health
+from tomoscope.api.models import HealthOut
 from tomoscope.fourier import ENGINE_VERSION
 
 router = APIRouter(tags=["health"])
-
-
-class HealthOut(Health):
-    warm: bool = Field(
-        description="The engine's kernels are compiled: engine work (what-if jobs, tomography, "
-        "studies) starts at once. False for the first seconds after a start, while they "
-        "compile in the background.")
-    warm_up_s: float | None = Field(
-        default=None, description="Seconds the compilation took (null until warm).")
-    plotly_bundle: str = Field(
-        default="full", description="'partial' (the dashboard's trace types only) or 'full'.")
 
 
 @router.get("/health", operation_id="health")

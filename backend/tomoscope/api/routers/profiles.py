@@ -12,17 +12,17 @@ from fastapi import APIRouter, HTTPException, Path, Query, Response
 from tomoscope.api import downloads
 from tomoscope.api.deps import EntryDep, asterism_column, unprocessable
 from tomoscope.api.models import (
-    Parameters,
     ProfileDetail,
     ProfilePage,
+    ProfileParameters,
     ProfileSummary,
-    SystemModel,
 )
 from tomoscope.api.registry import DatabaseEntry, finite_list
 from tomoscope.api.routers.common import errors_at, row_parameters
 from tomoscope.api.routers.databases import list_comparisons
 from tomoscope.atmosphere.formats.tiptop_ini_write import SCIENCE_BANDS_M
 from tomoscope.atmosphere.reference import ESO35_NAMES, reference_profile
+from tomoscope.service.results import SystemModel
 
 router = APIRouter(prefix="/databases/{db}/profiles", tags=["profiles"])
 
@@ -95,7 +95,7 @@ def list_profiles(
     items = [
         ProfileSummary.model_construct(
             id=metas[i][0], time=metas[i][1], night=metas[i][2],
-            parameters=Parameters.model_construct(**params[i]), total_nm=totals[i],
+            parameters=ProfileParameters.model_construct(**params[i]), total_nm=totals[i],
         )
         for i in page.tolist()
     ]

@@ -24,7 +24,8 @@ from tomoscope.api.engine_pool import run_engine
 from tomoscope.atmosphere.reference import reference_profile
 from tomoscope.service import tomography as service
 from tomoscope.service.errors import InvalidRequest
-from tomoscope.service.models import ProfileIn, SystemIn, TomographyRequest, TomographyResult
+from tomoscope.service.models import ProfileIn, SystemIn, TomographyRequest
+from tomoscope.service.results import TomographyResult
 
 router = APIRouter(tags=["tomography"])
 
