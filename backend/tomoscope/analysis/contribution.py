@@ -1,4 +1,4 @@
-"""Which altitudes cost a profile its tomographic error, and the paper's scaling fit.
+"""Which altitudes cost a profile its tomographic error.
 
 **Layer groups.** The error of one profile is evaluated with each altitude group removed and with
 that group alone. The *cost* of a group is σ²(full) − σ²(without the group), in nm²: the error
@@ -10,38 +10,24 @@ perfectly alone are not reconstructed perfectly together).
 Limits exact without noise (docs/design.md#exact-limits): a single layer has no tomographic
 error, so a group holding all the turbulence but one layer leaves zero error when removed, and a
 profile with nothing left has zero error (it is not evaluated).
-
-**Scaling fit, the paper's way** (Farley et al. 2019, §4.1): σ²(Θ) = α Θ^β + σ0² in nm², with σ0²
-*the value at Θ = 0* (not a free parameter: all guide stars on axis, only the propagated noise
-is left) and α, β fitted by least squares in nm² over the asterism range of interest. The fit's
-quality is the largest |σ²_data − σ²_model| over that range as a fraction of σ²_data at its
-widest Θ: a small error variance near Θ = 0 does not blow up the figure as a pointwise fractional
-residual does. The model *fails* where that figure exceeds :data:`FIT_TOLERANCE`.
 """
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import OptimizeWarning, curve_fit
 
 from tomoscope.analysis._engine import Evaluator
 from tomoscope.analysis._serialize import to_json
-from tomoscope.analysis.scaling import variance_nm2
 
 DEFAULT_GROUPS_M: tuple[tuple[float, float], ...] = (
     (0.0, 1000.0), (1000.0, 4000.0), (4000.0, 8000.0), (8000.0, 14000.0), (14000.0, np.inf),
 )
 """Altitude groups [lo, hi) in m: the ground layer (< 1 km, the ground fraction's limit), then
 the free atmosphere in four bands after the generator's layer windows (docs/generator.md)."""
-
-FIT_TOLERANCE = 0.05
-"""Largest |σ²_data − σ²_model| over the fitted range, as a fraction of σ²_data at its widest Θ,
-for which α Θ^β + σ0² is said to describe a profile."""
 
 
 def _label(lo: float, hi: float) -> str:
@@ -127,78 +113,3 @@ def layer_group_costs(
         without_nm=out[1::2][:g],
         alone_nm=out[2::2][:g],
     )
-
-
-@dataclass
-class PaperScalingFit:
-    """σ²(Θ) = α Θ^β + σ0² with σ0² = σ²(0), α and β fitted in nm² over ``fit_range_arcmin``.
-
-    Arrays are (P,) per profile; ``misfit`` is the largest |σ²_data − σ²_model| over the range as
-    a fraction of σ²_data at its widest Θ; ``fails`` where it exceeds ``tolerance``.
-    """
-
-    diameters_arcmin: NDArray[np.float64]
-    errors_nm: NDArray[np.float64]
-    fit_range_arcmin: tuple[float, float]
-    alpha: NDArray[np.float64]
-    beta: NDArray[np.float64]
-    sigma0_nm2: NDArray[np.float64]
-    misfit: NDArray[np.float64]
-    fails: NDArray[np.bool_]
-    tolerance: float
-
-    def model_nm(self, diameters_arcmin: ArrayLike) -> NDArray[np.float64]:
-        return np.sqrt(variance_nm2(diameters_arcmin, self.alpha, self.beta, self.sigma0_nm2))
-
-    def to_dict(self) -> dict[str, Any]:
-        return to_json({
-            "diameters_arcmin": self.diameters_arcmin, "fit_range_arcmin": self.fit_range_arcmin,
-            "alpha": self.alpha, "beta": self.beta, "sigma0_nm2": self.sigma0_nm2,
-            "misfit": self.misfit, "fails": self.fails, "tolerance": self.tolerance,
-            "model_nm": self.model_nm(self.diameters_arcmin),
-        })
-
-
-def paper_scaling_fit(
-    diameters_arcmin: ArrayLike,
-    errors_nm: ArrayLike,
-    fit_range_arcmin: tuple[float, float] = (0.0, 4.0),
-    tolerance: float = FIT_TOLERANCE,
-) -> PaperScalingFit:
-    """Fit each row of ``errors_nm`` (P, n) at ``diameters_arcmin`` (n,), which must hold Θ = 0."""
-    t = np.asarray(diameters_arcmin, dtype=float).ravel()
-    e = np.atleast_2d(np.asarray(errors_nm, dtype=float))
-    if e.shape[1] != t.size:
-        raise ValueError(f"errors_nm: {e.shape[1]} columns for {t.size} diameters")
-    zero = np.flatnonzero(t == 0)
-    if zero.size == 0:
-        raise ValueError("diameters_arcmin: must include Θ = 0 (σ0² is the value there)")
-    lo, hi = float(fit_range_arcmin[0]), float(fit_range_arcmin[1])
-    sel = (t > 0) & (t >= lo) & (t <= hi)
-    if np.count_nonzero(sel) < 2:
-        raise ValueError("fit_range_arcmin: needs at least two diameters > 0 inside it")
-    var = e**2
-    p = e.shape[0]
-    s0 = var[:, zero[0]].copy()
-    alpha, beta = np.full(p, np.nan), np.full(p, np.nan)
-    ts = t[sel]
-    for i in range(p):
-        y = var[i, sel] - s0[i]
-        if not np.all(np.isfinite(y)):
-            continue
-        top = max(float(np.max(np.abs(y))), 1e-30)
-        a0 = max(float(y[-1]), 1e-6 * top) / ts[-1] ** (5.0 / 3.0)
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", OptimizeWarning)
-                popt, _ = curve_fit(lambda x, a, b: variance_nm2(x, a, b, 0.0), ts, y,
-                                    p0=(a0, 5.0 / 3.0), bounds=([0.0, 0.0], [np.inf, 6.0]),
-                                    x_scale=(a0, 1.0), maxfev=10_000)
-        except (RuntimeError, ValueError):
-            continue
-        alpha[i], beta[i] = popt
-    model = variance_nm2(ts, alpha, beta, s0)
-    scale = var[:, sel][:, -1]
-    misfit = np.max(np.abs(var[:, sel] - model), axis=1) / scale
-    fails = ~(misfit <= tolerance)
-    return PaperScalingFit(t, e, (lo, hi), alpha, beta, s0, misfit, fails, float(tolerance))

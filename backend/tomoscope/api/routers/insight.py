@@ -12,7 +12,8 @@ from typing import Annotated
 import numpy as np
 from fastapi import APIRouter, HTTPException, Path, Query, Request
 
-from tomoscope.analysis.contribution import layer_group_costs, paper_scaling_fit
+from tomoscope.analysis.contribution import layer_group_costs
+from tomoscope.analysis.scaling import paper_scaling_fit
 from tomoscope.api import contract
 from tomoscope.api.deps import ENGINE_WORK, EnginePoolDep, EntryDep, unprocessable
 from tomoscope.api.registry import DatabaseEntry
