@@ -16,10 +16,8 @@ from __future__ import annotations
 import argparse
 import asyncio
 import os
-import socket
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -27,15 +25,9 @@ from pathlib import Path
 import aiohttp
 import httpx
 
-from common import machine
+from common import free_port, machine, serve_command, wait_until_serving
 
 API = "/api/v1"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 async def hammer(base: str, method: str, path: str, json: object, clients: int,
@@ -91,23 +83,10 @@ def main() -> None:
     print(f"load average before: {os.getloadavg()[0]:.2f}")
     state = Path(tempfile.mkdtemp(prefix="tomoscope-bench-"))
     port = free_port()
-    # The server runs in its own process: clients in the same interpreter would share its GIL.
-    cmd = [sys.executable, "-c", "import sys; from tomoscope.cli.main import main; "
-           "sys.exit(main(sys.argv[1:]))", "serve", "--port", str(port), "--state-dir",
-           str(state), "--log-level", "error"]
-    if args.db is not None:
-        cmd += ["--db", str(args.db)]
     t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd)
+    proc = subprocess.Popen(serve_command(port, state, "error", args.db))
     base = f"http://127.0.0.1:{port}"
-    while True:
-        try:
-            httpx.get(f"{base}{API}/health", timeout=1)
-            break
-        except httpx.TransportError:
-            if proc.poll() is not None:
-                raise SystemExit("the server did not start") from None
-            time.sleep(0.1)
+    wait_until_serving(base, proc)
     print(f"server up (database loaded) in {time.perf_counter() - t0:.2f} s")
     try:
         run_cases(base, args)

@@ -1,4 +1,5 @@
-"""What every benchmark prints of the machine it ran on: one line, with the load average.
+"""What the benchmarks share: the line that describes the machine (with the load average), and
+a ``tomoscope serve`` of their own to measure.
 
 The benchmarks run as scripts from this folder (``python benchmarks/engine.py``), so they import
 this module as ``common``.
@@ -8,7 +9,14 @@ from __future__ import annotations
 
 import os
 import platform
+import socket
+import subprocess
+import sys
+import time
 from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+
+import httpx
 
 
 def cpu_model() -> str:
@@ -41,3 +49,34 @@ def machine() -> str:
     load = ",".join(f"{x:.1f}" for x in load_average())
     return (f"{platform.machine()} {cpu_model()} cpus={os.cpu_count()} "
             f"python={platform.python_version()} numpy={numpy} load={load}")
+
+
+def free_port() -> int:
+    """A TCP port free on the loopback interface now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def serve_command(port: int, state_dir: Path, log_level: str, db: Path | None = None) -> list[str]:
+    """``tomoscope serve`` in a process of its own (clients in the benchmark's interpreter would
+    share the server's GIL), on ``port`` with its state in ``state_dir``."""
+    cmd = [sys.executable, "-c", "import sys; from tomoscope.cli.main import main; "
+           "sys.exit(main(sys.argv[1:]))", "serve", "--port", str(port), "--state-dir",
+           str(state_dir), "--log-level", log_level]
+    return cmd if db is None else [*cmd, "--db", str(db)]
+
+
+def wait_until_serving(base: str, proc: subprocess.Popen[bytes], log: Path | None = None) -> None:
+    """Return once ``GET /api/v1/health`` answers at ``base``; if the server process ends first,
+    its log (when it has one) goes to stderr and the benchmark stops."""
+    while True:
+        try:
+            httpx.get(f"{base}/api/v1/health", timeout=2)
+            return
+        except httpx.TransportError:
+            if proc.poll() is not None:
+                if log is not None:
+                    sys.stderr.write(log.read_text(errors="replace"))
+                raise SystemExit("the server did not start") from None
+            time.sleep(0.1)

@@ -33,7 +33,6 @@ import argparse
 import os
 import random
 import shutil
-import socket
 import statistics
 import subprocess
 import sys
@@ -42,19 +41,13 @@ import time
 import urllib.request
 from pathlib import Path
 
-from common import machine
+from common import free_port, machine
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"]
 # Marks the page sets on the way to its first paint, in order.
 STEPS = ("plotly-loaded", "table-fetched", "table-ready", "histograms-drawn",
          "first-meaningful-paint")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def start_server(db: Path | None, port: int, state_dir: Path) -> subprocess.Popen[bytes]:

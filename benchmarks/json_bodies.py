@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import socket
 import statistics
 import subprocess
 import sys
@@ -34,7 +33,7 @@ import time
 
 import httpx
 
-from common import machine
+from common import free_port, machine
 
 API = "/api/v1"
 SERVER = """
@@ -53,12 +52,6 @@ if mode == "before":
     app.exception_handlers[RequestValidationError] = request_validation_exception_handler
 uvicorn.Server(server_config(app, settings, "warning")).run()
 """
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def start(mode: str, state: str) -> tuple[subprocess.Popen[bytes], str]:

@@ -35,7 +35,6 @@ import asyncio
 import os
 import random
 import shutil
-import socket
 import statistics
 import subprocess
 import sys
@@ -48,7 +47,7 @@ from typing import Any
 
 import httpx
 
-from common import machine
+from common import free_port, machine, serve_command, wait_until_serving
 
 API = "/api/v1"
 READS = ("table", "profile", "distribution", "select")
@@ -57,12 +56,6 @@ MIX = {"table": 0.15, "profile": 0.30, "distribution": 0.15, "select": 0.15, "to
 TOMO_BODY = {"profile": {"heights_m": [0.0, 1000.0, 5000.0, 12000.0],
                          "cn2dh": [2e-13, 5e-14, 3e-14, 2e-14]}}
 BACK_PRESSURE = (429, 503)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def rss_bytes(pid: int) -> int | None:
@@ -299,27 +292,14 @@ def main() -> int:
     print("load average before (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
     state = Path(tempfile.mkdtemp(prefix="tomoscope-load-"))
     port = free_port()
-    # Its own process: clients in the same interpreter would share the server's GIL.
-    cmd = [sys.executable, "-c", "import sys; from tomoscope.cli.main import main; "
-           "sys.exit(main(sys.argv[1:]))", "serve", "--port", str(port), "--state-dir",
-           str(state), "--log-level", "warning"]
-    if args.database is not None:
-        cmd += ["--db", str(args.database)]
     log_path = state / "server.log"
     t0 = time.perf_counter()
     with open(log_path, "wb") as log:
-        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+        proc = subprocess.Popen(serve_command(port, state, "warning", args.database), stdout=log,
+                                stderr=subprocess.STDOUT)
     base = f"http://127.0.0.1:{port}"
     try:
-        while True:
-            try:
-                httpx.get(f"{base}{API}/health", timeout=2)
-                break
-            except httpx.TransportError:
-                if proc.poll() is not None:
-                    sys.stderr.write(log_path.read_text(errors="replace"))
-                    raise SystemExit("the server did not start") from None
-                time.sleep(0.1)
+        wait_until_serving(base, proc, log_path)
         print(f"server pid {proc.pid} up in {time.perf_counter() - t0:.1f} s")
         with httpx.Client(base_url=base, timeout=120) as c:
             table = c.get(f"{API}/databases/default/table").json()
