@@ -13,7 +13,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, Field
 
-from tomoscope.service.results import SystemModel
+from tomoscope.service.results import Kind, SystemModel
 
 
 class HealthOut(BaseModel):
@@ -107,7 +107,7 @@ class Points(Table):
 class Histograms(BaseModel):
     database: str
     n_profiles: int
-    kind: Literal["total", "tomography", "noise"]
+    kind: Kind
     histograms: list[HistogramOut]
 
 

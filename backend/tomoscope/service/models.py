@@ -148,9 +148,6 @@ class SelectRequest(BaseModel):
     joint: bool = False
 
 
-Kind = Literal["total", "tomography", "noise"]
-
-
 DEFAULT_SAMPLE = 384
 MAX_SAMPLE = 2048
 MAX_TRACK_DIAMETERS = 24

@@ -15,6 +15,8 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 F = float | None
+Kind = Literal["total", "tomography", "noise"]
+"""Which error of a table an answer is about: the total, or its tomographic or noise part."""
 
 
 class SystemModel(BaseModel):
@@ -98,7 +100,7 @@ class DistributionSummary(_Out):
 
 class DistributionResult(_Analysis):
     analysis: Literal["distribution"]
-    kind: Literal["total", "tomography", "noise"]
+    kind: Kind
     distributions: list[DistributionSummary]
 
 

@@ -27,6 +27,7 @@ from tomoscope.service import results as out_models
 from tomoscope.service import work
 from tomoscope.service.errors import InvalidRequest
 from tomoscope.service.models import SelectRequest
+from tomoscope.service.results import Kind
 
 router = APIRouter(prefix="/databases/{db}", tags=["analyses"])
 
@@ -59,7 +60,7 @@ def distribution(
     entry: EntryDep,
     asterism: AsterismQ = None,
     bins: Annotated[int, Query(ge=2, le=500)] = 40,
-    kind: Literal["total", "tomography", "noise"] = "total",
+    kind: Kind = "total",
 ) -> out_models.DistributionResult:
     """Histogram, quartiles with bootstrap intervals and log-normal fit per asterism."""
     cols = _columns(entry, asterism, ["query", "asterism"])
@@ -77,7 +78,7 @@ def distribution(
 
 @router.get("/comparison-table", operation_id="comparison_table")
 def comparison_table(
-    entry: EntryDep, kind: Literal["total", "tomography", "noise"] = "total"
+    entry: EntryDep, kind: Kind = "total"
 ) -> out_models.ComparisonTableResult:
     """The database's quartiles and each comparison profile's error per asterism (Table 2 of
     Farley et al. 2019)."""

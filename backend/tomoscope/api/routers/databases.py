@@ -34,7 +34,7 @@ from tomoscope.api.registry import DatabaseEntry
 from tomoscope.api.routers.common import errors_at, profile_parameters
 from tomoscope.database.model import ErrorTable
 from tomoscope.fourier import tomographic_error
-from tomoscope.service.results import SystemModel
+from tomoscope.service.results import Kind, SystemModel
 
 router = APIRouter(prefix="/databases", tags=["databases"])
 
@@ -103,7 +103,7 @@ def decimated_bytes(entry: DatabaseEntry, n_points: int) -> tuple[bytes, bytes, 
 def get_histograms(
     entry: EntryDep,
     units: Literal["nm", "J", "H", "K"] = "nm",
-    kind: Literal["total", "tomography", "noise"] = "total",
+    kind: Kind = "total",
 ) -> Histograms:
     """Histograms of every profile's error at each asterism, computed on the server (in nm, or
     as Strehl ratios in band J, H or K): what the dashboard draws for a large database."""
