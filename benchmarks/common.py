@@ -1,5 +1,5 @@
-"""What the benchmarks share: the line that describes the machine (with the load average), and
-a ``tomoscope serve`` of their own to measure.
+"""What the benchmarks share: the line that describes the machine (with the load average), a
+process's memory as Linux counts it, and a ``tomoscope serve`` of their own to measure.
 
 The benchmarks run as scripts from this folder (``python benchmarks/engine.py``), so they import
 this module as ``common``.
@@ -49,6 +49,19 @@ def machine() -> str:
     load = ",".join(f"{x:.1f}" for x in load_average())
     return (f"{platform.machine()} {cpu_model()} cpus={os.cpu_count()} "
             f"python={platform.python_version()} numpy={numpy} load={load}")
+
+
+def process_memory_bytes(pid: int, field: str) -> int | None:
+    """A memory figure of process ``pid`` from ``/proc/PID/status`` in bytes: ``VmHWM`` (its
+    peak resident set), ``VmRSS`` (resident now), ``RssAnon`` (resident, not file pages); None
+    where the system has no such file or field."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith(field + ":"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
 
 
 def free_port() -> int:

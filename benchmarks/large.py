@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from common import machine
+from common import machine, process_memory_bytes
 
 ROOT = Path(__file__).resolve().parents[1]
 API = "/api/v1"
@@ -133,24 +133,12 @@ class RssSampler:
 
 
 def vm_hwm(pid: int) -> int:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return 0
+    return process_memory_bytes(pid, "VmHWM") or 0
 
 
 def rss_anon(pid: int) -> int:
     """Anonymous resident memory (what the process holds, not the file pages it maps)."""
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("RssAnon:"):
-                return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return 0
+    return process_memory_bytes(pid, "RssAnon") or 0
 
 
 def build_on_dask(profiles: Path, out: Path, log: Path) -> dict[str, Any]:

@@ -47,7 +47,7 @@ from typing import Any
 
 import httpx
 
-from common import free_port, machine, serve_command, wait_until_serving
+from common import free_port, machine, process_memory_bytes, serve_command, wait_until_serving
 
 API = "/api/v1"
 READS = ("table", "profile", "distribution", "select")
@@ -63,13 +63,7 @@ def rss_bytes(pid: int) -> int | None:
     try:
         import psutil
     except ImportError:
-        try:
-            for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) * 1024
-        except OSError:
-            return None
-        return None
+        return process_memory_bytes(pid, "VmRSS")
     try:
         return int(psutil.Process(pid).memory_info().rss)
     except psutil.Error:

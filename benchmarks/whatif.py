@@ -27,12 +27,11 @@ import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import httpx
 import numpy as np
 
-from common import machine
+from common import machine, process_memory_bytes
 
 API = "/api/v1"
 
@@ -48,10 +47,8 @@ def wait_job(c: httpx.Client, job: dict, timeout: float = 600) -> dict:
 
 
 def vm_hwm_mib(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmHWM:"):
-            return int(line.split()[1]) / 1024.0
-    return float("nan")
+    hwm = process_memory_bytes(pid, "VmHWM")
+    return float("nan") if hwm is None else hwm / 2**20
 
 
 def reference_s() -> float:
