@@ -317,12 +317,12 @@ def test_a_500_carries_the_security_headers(api_db_path, tmp_path, monkeypatch):
     app.add_api_route("/boom", boom)
     app.router.routes.insert(0, app.router.routes.pop())  # before the dashboard's mount at /
 
-    import tomoscope.analysis.distribution as dist
+    import tomoscope.api.routers.analyses as analyses
 
     def broken(*a: object, **k: object) -> None:
         raise ZeroDivisionError("forced in an analysis")
 
-    monkeypatch.setattr(dist, "error_distribution", broken)
+    monkeypatch.setattr(analyses, "error_distribution", broken)  # where the route finds it
     with Served(app) as s, s.client() as c:
         for url in ("/boom", f"{API}/databases/default/distribution"):
             r = c.get(url)
