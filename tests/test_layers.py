@@ -15,7 +15,7 @@ ALLOWED: dict[str, set[str]] = {
     "fourier": {"atmosphere.profile", "cache"},
     "database": {"atmosphere", "fourier", "atomic", "paths", "serialize"},
     "analysis": {"atmosphere", "fourier", "database", "serialize"},
-    "service": {"atmosphere", "fourier", "database", "atomic", "serialize"},
+    "service": {"atmosphere", "fourier", "database", "atomic"},
 }
 ALLOWED["api"] = BASE | {"atmosphere", "fourier", "database", "analysis", "service"}
 ALLOWED["cli"] = ALLOWED["api"] | {"api"}
