@@ -22,11 +22,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tomoscope.analysis._engine import Evaluator, engine_evaluator
-from tomoscope.analysis._serialize import to_json
 from tomoscope.analysis.distribution import percentile_ranks
 from tomoscope.atmosphere import profile as prof
 from tomoscope.atmosphere.averaging import cumulative_mean_profiles, cumulative_median_profiles
 from tomoscope.fourier import SystemConfig
+from tomoscope.serialize import to_json
 
 
 def nearest_to_joint_median(

@@ -18,7 +18,6 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
-from tomoscope.analysis._serialize import to_json
 from tomoscope.analysis.distribution import percentile_of
 from tomoscope.database.comparison_sets import (
     CategoryThresholds,
@@ -31,6 +30,7 @@ from tomoscope.database.comparison_sets import (
     shape_clusters,
     shape_features,
 )
+from tomoscope.serialize import to_json
 
 __all__ = [
     "CategoryThresholds",

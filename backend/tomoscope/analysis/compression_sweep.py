@@ -20,9 +20,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tomoscope.analysis._engine import Evaluator, engine_evaluator
-from tomoscope.analysis._serialize import to_json
 from tomoscope.atmosphere.compression import equivalent_layers
 from tomoscope.fourier import SystemConfig
+from tomoscope.serialize import to_json
 
 DEFAULT_N_LAYERS = (1, 2, 3, 4, 5, 7, 10, 15, 20, 30, 50, 100)
 """Default subset of N = 1 … 100: dense where the error changes, sparse where it has settled."""

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tomoscope.analysis._engine import Evaluator
-from tomoscope.analysis._serialize import to_json
+from tomoscope.serialize import to_json
 
 DEFAULT_GROUPS_M: tuple[tuple[float, float], ...] = (
     (0.0, 1000.0), (1000.0, 4000.0), (4000.0, 8000.0), (8000.0, 14000.0), (14000.0, np.inf),

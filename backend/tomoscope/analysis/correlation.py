@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage, stats
 
-from tomoscope.analysis._serialize import to_json
+from tomoscope.serialize import to_json
 
 PARAMETERS = ("r0_m", "theta0_arcsec", "heff_m", "gl_fraction")
 """Parameters correlated with the error by default (columns of ``ProfileSet.parameters()``)."""

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
-from tomoscope.analysis._serialize import to_json
+from tomoscope.serialize import to_json
 
 QUARTILES = (25.0, 50.0, 75.0)
 

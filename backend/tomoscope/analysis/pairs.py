@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-from tomoscope.analysis._serialize import to_json
+from tomoscope.serialize import to_json
 
 MAX_CANDIDATE_PAIRS = 20_000_000
 """Refuse tolerances so loose that the similar pairs would not fit comfortably in memory."""

@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from tomoscope.analysis._serialize import to_json
 from tomoscope.analysis.distribution import percentile_ranks
+from tomoscope.serialize import to_json
 
 
 @dataclass

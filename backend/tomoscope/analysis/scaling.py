@@ -29,8 +29,8 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import OptimizeWarning, curve_fit
 
 from tomoscope.analysis._engine import Evaluator, engine_evaluator
-from tomoscope.analysis._serialize import to_json
 from tomoscope.fourier import SystemConfig
+from tomoscope.serialize import to_json
 
 DEFAULT_DIAMETERS_ARCMIN = np.linspace(0.0, 4.0, 17)
 RESIDUAL_THRESHOLD = 0.05

@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from tomoscope.analysis._serialize import to_json
 from tomoscope.analysis.distribution import percentile_ranks
+from tomoscope.serialize import to_json
 
 DEFAULT_TARGETS = {"error": 50.0, "r0": 50.0, "theta0": 50.0}
 DEFAULT_WEIGHTS = {"error": 1.0, "r0": 1.0, "theta0": 1.0}
