@@ -33,10 +33,8 @@ from __future__ import annotations
 import argparse
 import asyncio
 import os
-import platform
 import random
 import shutil
-import socket
 import statistics
 import subprocess
 import sys
@@ -49,6 +47,8 @@ from typing import Any
 
 import httpx
 
+from common import free_port, machine, process_memory_bytes, serve_command, wait_until_serving
+
 API = "/api/v1"
 READS = ("table", "profile", "distribution", "select")
 # Share of each route in a client's loop (the dashboard's reads dominate real traffic).
@@ -58,24 +58,12 @@ TOMO_BODY = {"profile": {"heights_m": [0.0, 1000.0, 5000.0, 12000.0],
 BACK_PRESSURE = (429, 503)
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def rss_bytes(pid: int) -> int | None:
     """Resident set size of a process (psutil if installed, else /proc/PID/status)."""
     try:
         import psutil
     except ImportError:
-        try:
-            for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) * 1024
-        except OSError:
-            return None
-        return None
+        return process_memory_bytes(pid, "VmRSS")
     try:
         return int(psutil.Process(pid).memory_info().rss)
     except psutil.Error:
@@ -294,32 +282,18 @@ def main() -> int:
                     help="keep the server's state folder and log (default: removed)")
     args = ap.parse_args()
 
-    print(f"machine: {platform.platform()}, {platform.machine()}, {os.cpu_count()} CPUs, "
-          f"python {platform.python_version()}")
+    print(f"machine: {machine()}")
     print("load average before (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
     state = Path(tempfile.mkdtemp(prefix="tomoscope-load-"))
     port = free_port()
-    # Its own process: clients in the same interpreter would share the server's GIL.
-    cmd = [sys.executable, "-c", "import sys; from tomoscope.cli.main import main; "
-           "sys.exit(main(sys.argv[1:]))", "serve", "--port", str(port), "--state-dir",
-           str(state), "--log-level", "warning"]
-    if args.database is not None:
-        cmd += ["--db", str(args.database)]
     log_path = state / "server.log"
     t0 = time.perf_counter()
     with open(log_path, "wb") as log:
-        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+        proc = subprocess.Popen(serve_command(port, state, "warning", args.database), stdout=log,
+                                stderr=subprocess.STDOUT)
     base = f"http://127.0.0.1:{port}"
     try:
-        while True:
-            try:
-                httpx.get(f"{base}{API}/health", timeout=2)
-                break
-            except httpx.TransportError:
-                if proc.poll() is not None:
-                    sys.stderr.write(log_path.read_text(errors="replace"))
-                    raise SystemExit("the server did not start") from None
-                time.sleep(0.1)
+        wait_until_serving(base, proc, log_path)
         print(f"server pid {proc.pid} up in {time.perf_counter() - t0:.1f} s")
         with httpx.Client(base_url=base, timeout=120) as c:
             table = c.get(f"{API}/databases/default/table").json()

@@ -23,31 +23,17 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import httpx
 import numpy as np
 
+from common import machine, process_memory_bytes
+
 API = "/api/v1"
-
-
-def machine() -> str:
-    load = os.getloadavg()
-    model = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return (f"{platform.machine()} {model} cpus={os.cpu_count()} "
-            f"python={platform.python_version()} load={load[0]:.1f},{load[1]:.1f},{load[2]:.1f}")
 
 
 def wait_job(c: httpx.Client, job: dict, timeout: float = 600) -> dict:
@@ -61,10 +47,8 @@ def wait_job(c: httpx.Client, job: dict, timeout: float = 600) -> dict:
 
 
 def vm_hwm_mib(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmHWM:"):
-            return int(line.split()[1]) / 1024.0
-    return float("nan")
+    hwm = process_memory_bytes(pid, "VmHWM")
+    return float("nan") if hwm is None else hwm / 2**20
 
 
 def reference_s() -> float:
