@@ -13,12 +13,12 @@ checks the estimate on profiles it was not made from.
 from __future__ import annotations
 
 import argparse
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 
+from common import load_average, machine
 from tomoscope.atomic import atomic_write
 from tomoscope.fourier import SystemConfig, tomographic_error
 from tomoscope.fourier.quadrature import MAX_LEVEL
@@ -29,13 +29,6 @@ ZENITH_DEG = (0.0, 45.0, 60.0)
 STARS = tuple(range(1, 13))
 SEED = 20261221
 TABLE = Path(__file__).resolve().parents[1] / "backend/tomoscope/fourier/refinement_table.py"
-
-
-def load() -> str:
-    try:
-        return open("/proc/loadavg").read().split(" ")[0]
-    except OSError:
-        return "?"
 
 
 def module_text(refined: dict, finest: dict, n: int, n_db: int) -> str:
@@ -73,7 +66,7 @@ def main() -> None:
     args = ap.parse_args()
     from tomoscope.database.store import default_database_path, load_database
 
-    print(f"machine: {os.cpu_count()} cpus, load {load()}")
+    print(machine())
     db = load_database(default_database_path())
     rng = np.random.default_rng(SEED)
     sample = np.sort(rng.choice(len(db), min(args.profiles, len(db)), replace=False))
@@ -93,7 +86,7 @@ def main() -> None:
                                  for i in range(len(THETA_ARCMIN)))
             print(f"{k:2d} stars, {z:2g}°: " + " ".join(f"{r:5.3f}" for r in refined[k, z])
                   + "  finest " + " ".join(f"{f:5.3f}" for f in finest[k, z])
-                  + f"  ({time.perf_counter() - t0:.1f} s, load {load()})", flush=True)
+                  + f"  ({time.perf_counter() - t0:.1f} s, load {load_average()[0]:.2f})", flush=True)
     if args.write:
         with atomic_write(TABLE) as f:
             f.write(module_text(refined, finest, sample.size, len(db)).encode())
