@@ -86,7 +86,8 @@ def main() -> None:
                                  for i in range(len(THETA_ARCMIN)))
             print(f"{k:2d} stars, {z:2g}°: " + " ".join(f"{r:5.3f}" for r in refined[k, z])
                   + "  finest " + " ".join(f"{f:5.3f}" for f in finest[k, z])
-                  + f"  ({time.perf_counter() - t0:.1f} s, load {load_average()[0]:.2f})", flush=True)
+                  + f"  ({time.perf_counter() - t0:.1f} s, load {load_average()[0]:.2f})",
+                  flush=True)
     if args.write:
         with atomic_write(TABLE) as f:
             f.write(module_text(refined, finest, sample.size, len(db)).encode())
