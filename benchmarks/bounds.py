@@ -46,6 +46,16 @@ def cold() -> None:
     scratch.SCRATCH.clear()
 
 
+def on_grid(h: np.ndarray, j: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """Profiles J (n, len(h)) on another altitude grid: the cumulative J, linear between the
+    layers, differenced at the midpoints of ``grid`` (the total is kept)."""
+    edges = np.concatenate([[-np.inf], 0.5 * (grid[1:] + grid[:-1]), [np.inf]])
+    c = np.concatenate([np.zeros((j.shape[0], 1)), np.cumsum(j, axis=1)], axis=1)
+    at = np.concatenate([[h[0] - 1.0], h])  # the cumulative J is 0 below the first layer
+    cum = np.stack([np.interp(np.clip(edges, at[0], at[-1]), at, row) for row in c])
+    return np.maximum(np.diff(cum, axis=1), 0.0)
+
+
 def measure(fn: Callable[[], Any]) -> tuple[int, float]:
     """(tracemalloc peak, wall seconds) of ``fn``, each of a cold run."""
     cold()
@@ -115,14 +125,16 @@ def main() -> None:
         jp = np.abs(rng.normal(1e-13, 3e-14, hp.size)) / hp.size * 10
         cases.append((name, lambda hp=hp, jp=jp, s=s: tomographic_error(hp, jp, s),
                       lambda hp=hp, s=s: plan.plan_call(hp, s, None, 1).cost(), s.n_lgs))
-    # builds: an upload's (its errors at once) and a command's, on uploaded-like profiles
+    # builds: an upload's (its errors at once) and a command's, of measured-like profiles: the
+    # shipped database's, put on the upload's altitude grid with their integrated J kept
     import pandas as pd
 
     from tomoscope.atmosphere.profileset import ProfileSet
 
     for n, L, k in ((300, 100, 6), (3000, 50, 6), (2000, 200, 3)):
         hp = np.linspace(0.0, 24e3, L)
-        jp = rng.uniform(1e-16, 5e-15, (n, L)) * np.exp(-hp / 6e3)
+        rows = np.sort(rng.choice(len(db), n, replace=False))
+        jp = on_grid(h, J[rows], hp)
         meta = pd.DataFrame({"id": [f"p{i}" for i in range(n)], "time": [""] * n,
                              "night": [""] * n, "source": ["bench"] * n})
         ps = ProfileSet(heights_m=hp, cn2dh=jp, meta=meta)
