@@ -92,6 +92,8 @@ def main() -> None:
                                               for k in range(1, 13)) + ")")
     print("per-call fixed cost measured at warm-up, ms: " + ", ".join(
         f"{k} {1e3 * plan.fixed_seconds(k):.1f}" for k in range(1, 13)))
+    print("and of one profile (the node kernel), ms: " + ", ".join(
+        f"{k} {1e3 * plan.fixed_seconds(k, serial=True):.1f}" for k in range(1, 13)))
 
     cases: list[tuple[str, Callable[[], Any], Any, int]] = []
     sample = np.sort(rng.choice(len(db), 385, replace=False))

@@ -159,6 +159,24 @@ def test_the_fixed_cost_and_the_speed_are_recovered_from_two_calls() -> None:
     assert fixed == 0.0 and factor == pytest.approx(10.0)
 
 
+def test_a_call_of_one_profile_counts_the_node_kernels_fixed_cost() -> None:
+    """One profile runs the node kernel on one thread: its estimate takes that path's fixed
+    cost, a call of many the lanes' (each as the warm-up measured it)."""
+    from tomoscope.fourier import plan
+
+    k = 5
+    saved = (plan.fixed_seconds(k), plan.fixed_seconds(k, serial=True))
+    try:
+        plan.set_fixed_seconds(k, 0.25)
+        plan.set_fixed_seconds(k, 0.01, serial=True)
+        one, many = (plan_call(GRID, SystemConfig(n_lgs=k), [2.0], n) for n in (1, 64))
+        assert one.serial and not many.serial
+        assert 2 * 0.01 <= one.seconds() < 2 * 0.25 <= many.seconds()
+    finally:
+        plan.set_fixed_seconds(k, saved[0])
+        plan.set_fixed_seconds(k, saved[1], serial=True)
+
+
 def test_a_layer_under_the_lgs_is_named_by_its_index() -> None:
     body = {"profile": {"heights_m": [0, 5000, 89_999], "cn2dh": [1e-13, 5e-14, 1e-14]}}
     exc = refused(service.parse, body)

@@ -185,6 +185,11 @@ class EnginePlan:
         return self.kernel == "general"
 
     @property
+    def serial(self) -> bool:
+        """One profile: the node kernel, on one thread (its own per-call fixed cost)."""
+        return self.n_profiles < SERIAL_BELOW
+
+    @property
     def until(self) -> int:
         """Level through which a chunk refines its own profiles (the pool takes them on)."""
         return START_LEVEL + 1 if self.pool else MAX_LEVEL
@@ -314,7 +319,7 @@ class EnginePlan:
                        for name, count in self.terms(set_up).items())
             return float(min(work, 1e30))
         k = self.system.n_lgs
-        work = (MARGIN * fixed_seconds(k)
+        work = (MARGIN * fixed_seconds(k, self.serial)
                 + self.evaluation_seconds(machine_speed(k), set_up))
         return float(min(work, 1e30))
 
@@ -332,7 +337,7 @@ class EnginePlan:
         expected = self.evaluation_seconds(NOMINAL, set_up=False)
         set_up = self.evaluation_seconds(NOMINAL, set_up=True) - expected
         if expected >= OBSERVE_ABOVE_S and set_up < 0.25 * expected:
-            _observe((elapsed_s - fixed_seconds(self.system.n_lgs)) / expected,
+            _observe((elapsed_s - fixed_seconds(self.system.n_lgs, self.serial)) / expected,
                      self.system.n_lgs)
 
     def cost(self, set_up: bool = True) -> Cost:
@@ -440,7 +445,8 @@ SPEED_CALLS = 9
 """The speed factor is the median of the last SPEED_CALLS calls' measured over nominal times."""
 SPEED_RANGE = (0.3, 20.0)
 
-_SPEED: dict[str, Any] = {"recent": [], "by_stars": {}, "fixed": {}, "paused": 0}
+_SPEED: dict[str, Any] = {"recent": [], "by_stars": {}, "fixed": {}, "fixed_serial": {},
+                          "paused": 0}
 _SPEED_LOCK = threading.Lock()
 
 
@@ -498,7 +504,8 @@ def observe_primed(plan: EnginePlan, elapsed_s: float) -> None:
     its per-call fixed cost (:func:`fixed_seconds`) taken off first."""
     expected = plan.evaluation_seconds(NOMINAL, set_up=False)
     if expected > 0:
-        _observe((elapsed_s - fixed_seconds(plan.system.n_lgs)) / expected, plan.system.n_lgs)
+        _observe((elapsed_s - fixed_seconds(plan.system.n_lgs, plan.serial)) / expected,
+                 plan.system.n_lgs)
 
 
 def split_fixed(small_s: float, small_work: float, big_s: float, big_work: float
@@ -515,16 +522,18 @@ def split_fixed(small_s: float, small_work: float, big_s: float, big_work: float
     return fixed, (big_s - fixed) / big_work
 
 
-def set_fixed_seconds(n_stars: int, seconds: float) -> None:
-    """Keep the per-call fixed cost measured for ``n_stars`` stars (the warm-up's measure)."""
+def set_fixed_seconds(n_stars: int, seconds: float, serial: bool = False) -> None:
+    """Keep the per-call fixed cost measured for ``n_stars`` stars (the warm-up's measure), of
+    a call of profiles in lanes or, with ``serial``, of one profile (the node kernel)."""
     if math.isfinite(seconds) and seconds >= 0:
         with _SPEED_LOCK:
-            _SPEED["fixed"][int(n_stars)] = float(seconds)
+            _SPEED["fixed_serial" if serial else "fixed"][int(n_stars)] = float(seconds)
 
 
-def fixed_seconds(n_stars: int | None = None) -> float:
+def fixed_seconds(n_stars: int | None = None, serial: bool = False) -> float:
     """The per-call fixed cost (s: checks, geometry, dispatch, the threads' start) measured at
-    warm-up for ``n_stars`` stars; before it, NOMINAL's ``call_s`` at the speed factor in force."""
+    warm-up for ``n_stars`` stars, of a call in lanes of profiles or, with ``serial``, of one
+    profile; before it, NOMINAL's ``call_s`` at the speed factor in force."""
     with _SPEED_LOCK:
-        fixed = _SPEED["fixed"].get(n_stars)
+        fixed = _SPEED["fixed_serial" if serial else "fixed"].get(n_stars)
     return float(fixed) if fixed is not None else NOMINAL.call_s * speed_factor(n_stars)

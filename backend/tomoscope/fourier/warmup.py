@@ -71,7 +71,8 @@ dashboard's range (each kernel's speed against its nominal cost is its own), aft
 few profiles at 2′ that makes its phase table and plans, two lane-kernel calls of SPEED_SMALL
 profiles (the quicker kept) and one of SPEED_PROFILES: the line through their times separates
 the per-call fixed cost from the per-evaluation speed (a large call spreads the fixed cost the
-small ones pay), and the quicker of two one-profile calls bounds that fixed cost."""
+small ones pay); two calls of one profile (the node kernel, on one thread) measure that
+path's fixed cost."""
 
 
 def measure_speed(system: SystemConfig | None = None) -> float:
@@ -114,8 +115,8 @@ def measure_speed(system: SystemConfig | None = None) -> float:
                 t0 = time.perf_counter()
                 tomographic_error(h, j[:n], s, ast)
                 times.append(time.perf_counter() - t0)
-        # a one-profile call's whole time bounds the fixed cost from above (the line through
-        # the lane-kernel calls can put it higher when their cost per profile is not constant)
+        # a call of one profile runs the node kernel on one thread: its fixed cost is its own
+        # (about its whole time, the quicker of two)
         one = min(times[3:])
         # the quicker of two short calls: load slows a short call most, and a fixed cost
         # too high would lower the long calls' factor
@@ -123,7 +124,8 @@ def measure_speed(system: SystemConfig | None = None) -> float:
         small, big = (make_plan(h, s, ast, n, "auto") for n in (SPEED_SMALL, SPEED_PROFILES))
         fixed, _ = split_fixed(times[0], small.evaluation_seconds(NOMINAL, set_up=False),
                                times[1], big.evaluation_seconds(NOMINAL, set_up=False))
-        set_fixed_seconds(k, min(fixed, one))
+        set_fixed_seconds(k, fixed)
+        set_fixed_seconds(k, one, serial=True)
         observe_primed(big, times[1])
     return speed_factor()
 
