@@ -273,8 +273,7 @@ class DatabaseEntry:
         median and quartiles, and for each bin the profile nearest its centre."""
         def build() -> list[dict[str, Any]]:
             errs = self.db.errors
-            arr = {"total": errs.total_nm, "tomography": errs.tomography_nm,
-                   "noise": errs.noise_nm}[kind]
+            arr = errs.of_kind(kind)
             ids = self.db.profiles.ids
             return [dict(histogram_of(np.asarray(arr[:, i], dtype=float), units, ids),
                          asterism_arcmin=float(a))

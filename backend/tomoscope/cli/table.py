@@ -32,8 +32,7 @@ def register(subparsers: Any) -> None:
 
 def database_table(db: ErrorDatabase, kind: str = "total") -> ComparisonTable:
     """The comparison table of a loaded database."""
-    errors = {"total": db.errors.total_nm, "tomography": db.errors.tomography_nm,
-              "noise": db.errors.noise_nm}[kind]
+    errors = db.errors.of_kind(kind)
     try:
         return comparison_table(errors, db.asterisms_arcmin, db.comparisons, kind)
     except ValueError as exc:

@@ -33,10 +33,17 @@ class ErrorTable:
 
     def column(self, asterism_arcmin: float, kind: str = "total") -> NDArray[np.float64]:
         """Errors at one asterism diameter; ``kind`` is total, tomography or noise."""
-        i = asterism_index(self.asterisms_arcmin, asterism_arcmin)
-        arr = {"total": self.total_nm, "tomography": self.tomography_nm,
-               "noise": self.noise_nm}[kind]
-        return arr[:, i]
+        return self.of_kind(kind)[:, asterism_index(self.asterisms_arcmin, asterism_arcmin)]
+
+    def of_kind(self, kind: str) -> NDArray[np.float64]:
+        """The errors (P, A) of one kind: ``total`` (with noise), ``tomography`` or ``noise``."""
+        if kind == "total":
+            return self.total_nm
+        if kind == "tomography":
+            return self.tomography_nm
+        if kind == "noise":
+            return self.noise_nm
+        raise ValueError(f"kind: {kind!r} is not total, tomography or noise")
 
 
 @dataclass

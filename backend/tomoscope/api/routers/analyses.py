@@ -67,8 +67,7 @@ def distribution(
     errs = entry.db.errors
 
     def run() -> dict[str, Any]:
-        arr = {"total": errs.total_nm, "tomography": errs.tomography_nm,
-               "noise": errs.noise_nm}[kind][:, cols]
+        arr = errs.of_kind(kind)[:, cols]
         out = error_distribution(arr, errs.asterisms_arcmin[cols], bins=bins, seed=0)
         return {"kind": kind, "distributions": [d.to_dict() for d in out]}
 
@@ -84,7 +83,7 @@ def comparison_table(
     Farley et al. 2019)."""
     _columns(entry, None, ["path", "db"])
     errs = entry.db.errors
-    arr = {"total": errs.total_nm, "tomography": errs.tomography_nm, "noise": errs.noise_nm}[kind]
+    arr = errs.of_kind(kind)
 
     def run() -> dict[str, Any]:
         return dict(table(arr, errs.asterisms_arcmin, entry.db.comparisons, kind=kind).to_dict())
