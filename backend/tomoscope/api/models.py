@@ -13,7 +13,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, Field
 
-from tomoscope.service.results import Kind, SystemModel
+from tomoscope.service.results import Kind, SystemModel, TipTopBudgetOut
 
 
 class HealthOut(BaseModel):
@@ -225,3 +225,28 @@ class ErrorBody(BaseModel):
     """Body of every 4xx/5xx answer: FastAPI's shape (``detail`` a message or a list of items)."""
 
     detail: str | list[ErrorDetail]
+
+
+class TipTopStatusOut(BaseModel):
+    """Whether TipTop can run here, its version, and what to install when it cannot."""
+
+    available: bool
+    version: str | None
+    message: str | None
+
+
+class TipTopJobOut(BaseModel):
+    """One TipTop run for a profile: its state and, when done, TipTop's budget."""
+
+    id: str
+    status: JobStatus
+    progress: float = Field(ge=0, le=1)
+    database: str
+    profile: str
+    asterism_arcmin: float
+    science_wavelength_m: float
+    result: TipTopBudgetOut | None = None
+    error: str | None = None
+    created: float
+    started: float | None = None
+    finished: float | None = None

@@ -10,7 +10,7 @@ are :mod:`tomoscope.service.models`.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -359,3 +359,30 @@ class TrackOut(_Analysis):
     database_p90_nm: list[float]
     n_database: int
     elapsed_s: float
+
+
+class TipTopBudgetOut(BaseModel):
+    """TipTop's budget for one profile on axis (:class:`tomoscope.service.tiptop.TipTopBudget`),
+    errors in nm rms, with tomoscope's own figures for the same profile and system."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    science_wavelength_m: float
+    fitting_nm: float
+    aliasing_nm: float
+    spatio_temporal_nm: float
+    servo_lag_nm: float
+    tomography_nm: float
+    noise_nm: float
+    total_nm: float
+    strehl_marechal: float
+    strehl_psf: float | None
+    fwhm_mas: float | None
+    ee_fraction: float | None
+    ee_radius_mas: float
+    psf_pixel_mas: float | None = None
+    psf_size: int | None = None
+    psd_step_m1: float | None = None
+    tiptop_version: str | None = None
+    seconds: float = 0.0
+    tomoscope: dict[str, Any] = Field(default_factory=dict)

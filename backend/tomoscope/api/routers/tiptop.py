@@ -20,6 +20,7 @@ from sse_starlette.sse import EventSourceResponse
 from tomoscope.api.deps import ENGINE_WORK, EntryDep, StateDep, unprocessable
 from tomoscope.api.engine_pool import Busy
 from tomoscope.api.jobs import JobStatus
+from tomoscope.api.models import TipTopJobOut, TipTopStatusOut
 from tomoscope.api.routers.jobs import progress_events
 from tomoscope.api.routers.profiles import ProfileIdPath, _comparison
 from tomoscope.api.state import AppState
@@ -40,12 +41,12 @@ def _job(state: AppState, job_id: str) -> TipTopJob:
 
 
 @router.get("/tiptop", operation_id="tiptop_status")
-def tiptop_status() -> dict[str, Any]:
+def tiptop_status() -> TipTopStatusOut:
     """Whether TipTop can run here (the ``tiptop`` extra), its version, and what to install."""
 
     ok = tiptop.available()
-    return {"available": ok, "version": tiptop.version() if ok else None,
-            "message": None if ok else tiptop.EXTRA_MESSAGE}
+    return TipTopStatusOut(available=ok, version=tiptop.version() if ok else None,
+                           message=None if ok else tiptop.EXTRA_MESSAGE)
 
 
 @router.post(
@@ -63,7 +64,7 @@ def tiptop_budget(
         ge=0, le=10, description="Θ in arcmin (default: the database's system)")] = None,
     band: Annotated[Literal["V", "J", "H", "K"], Query(
         description="science band: V 500 nm, J 1.25, H 1.65, K 2.2 µm")] = "K",
-) -> dict[str, Any]:
+) -> TipTopJobOut:
     """Queue TipTop's full budget (fitting, aliasing, spatio-temporal, servo-lag, tomography,
     noise, total), Strehl and PSF metrics for one profile (also a comparison or ESO reference
     profile) with the database's system; tomoscope's own figures come with the result."""
@@ -103,13 +104,13 @@ def tiptop_budget(
                             {"Retry-After": str(exc.retry_after)}) from None
     if job.status == JobStatus.DONE:
         response.status_code = 200
-    return job.to_dict()
+    return TipTopJobOut.model_validate(job.to_dict())
 
 
 @router.get("/tiptop/jobs/{job_id}", operation_id="get_tiptop_job")
-def get_tiptop_job(state: StateDep, job_id: JobIdPath) -> dict[str, Any]:
+def get_tiptop_job(state: StateDep, job_id: JobIdPath) -> TipTopJobOut:
     """Status (queued, running, done, failed), progress 0..1, and the budget once done."""
-    return _job(state, job_id).to_dict()
+    return TipTopJobOut.model_validate(_job(state, job_id).to_dict())
 
 
 def _event(job: TipTopJob) -> dict[str, Any]:
