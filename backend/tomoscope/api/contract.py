@@ -8,15 +8,12 @@ written as JSON). Their OpenAPI request schema is the models' own, inlined.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any, TypeVar
 
 from fastapi import HTTPException, Request
 from fastapi.concurrency import run_in_threadpool
 from pydantic import TypeAdapter
 
-from tomoscope.api import engine_pool
-from tomoscope.api.engine_pool import EnginePool
 from tomoscope.api.engine_pool import busy as busy  # the studies' 503 (they reserve themselves)
 from tomoscope.api.state import state_of
 from tomoscope.service.admission import MemoryGate
@@ -36,14 +33,6 @@ def memory_gate(request: Request) -> MemoryGate:
     """The server's one memory gate: every door that runs work reserves through it, and the
     databases the registry loads make room in it (least recently used out first)."""
     return state_of(request.app).gate
-
-
-async def run_engine(request: Request, pool: EnginePool, nbytes: int,
-                     fn: Callable[..., T], *args: Any) -> T:
-    """``fn(*args, cancelled=...)`` through :func:`tomoscope.api.engine_pool.run_engine` (the
-    form the what-if routes call; a new caller passes its work to that one directly)."""
-    return await engine_pool.run_engine(request, pool, nbytes,
-                                        lambda cancelled: fn(*args, cancelled=cancelled))
 
 
 def unprocessable(exc: InvalidRequest, prefix: tuple[str, ...] = ("body",)) -> HTTPException:

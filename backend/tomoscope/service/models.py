@@ -16,10 +16,6 @@ from typing import Annotated, Literal
 from pydantic import AliasChoices, BaseModel, BeforeValidator, ConfigDict, Field, StringConstraints
 
 from tomoscope.fourier.system import MAX_ASTERISM_ARCMIN, MAX_GUIDE_STARS, MAX_LOOP_DELAY_FRAMES
-from tomoscope.service.results import SystemModel as SystemModel
-
-# SystemModel (an answer's part) is defined in service.results; the name is kept importable
-# here because the what-if router imports it with its requests.
 
 # -- physical ranges ---------------------------------------------------------------------------
 MAX_HEIGHT_M = 1.0e6

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from sse_starlette.sse import EventSourceResponse
 
 from tomoscope.analysis.distribution import midrank_scores, percentile_of
-from tomoscope.api import contract
+from tomoscope.api import contract, engine_pool
 from tomoscope.api.deps import EnginePoolDep, EntryDep, SettingsDep, unprocessable
 from tomoscope.api.engine_pool import Busy
 from tomoscope.api.registry import DatabaseEntry
@@ -38,13 +38,8 @@ from tomoscope.service import bounds
 from tomoscope.service.admission import Overloaded
 from tomoscope.service.errors import InvalidRequest
 from tomoscope.service.limits import Limits
-from tomoscope.service.models import (
-    SystemIn,
-    SystemModel,
-    TrackRequest,
-    WhatIfSampleRequest,
-)
-from tomoscope.service.results import SelectedOut, TrackOut, WhatIfSampleOut
+from tomoscope.service.models import SystemIn, TrackRequest, WhatIfSampleRequest
+from tomoscope.service.results import SelectedOut, SystemModel, TrackOut, WhatIfSampleOut
 from tomoscope.service.tomography import build_system
 
 router = APIRouter(prefix="/databases/{db}/whatif", tags=["what-if"])
@@ -178,7 +173,9 @@ async def whatif_sample(req: WhatIfSampleRequest, request: Request, entry: Entry
     est = _bound(entry, system, [req.asterism_arcmin], min(req.sample, len(entry.db)) + 1,
                  contract.limits(request), _SAMPLE_FIELDS,
                  f"a sample of {req.sample} profiles", whole_database=False)
-    return await contract.run_engine(request, pool, est.bytes, _sample, entry, req, system, sel)
+    return await engine_pool.run_engine(
+        request, pool, est.bytes,
+        lambda cancelled: _sample(entry, req, system, sel, cancelled=cancelled))
 
 
 TRACK_GROWTH = 4.0
@@ -312,7 +309,7 @@ def wants_events(request: Request) -> bool:
 
 
 @router.post("/track", operation_id="percentile_track",
-             responses={200: {"content": {"text/event-stream": {}},
+             responses={200: {"model": TrackOut, "content": {"text/event-stream": {}},
                               "description": "the track (JSON), or its points as they come "
                                              "(server-sent events, with Accept: "
                                              "text/event-stream)"}})
@@ -342,5 +339,6 @@ async def percentile_track(req: TrackRequest, request: Request, entry: EntryDep,
                  whole_database=True)
     if wants_events(request):
         return _track_events(request, pool, est.bytes, entry, row, system, diameters)
-    return await contract.run_engine(request, pool, est.bytes, _track, entry, row, system,
-                                     diameters)
+    return await engine_pool.run_engine(
+        request, pool, est.bytes,
+        lambda cancelled: _track(entry, row, system, diameters, cancelled=cancelled))
