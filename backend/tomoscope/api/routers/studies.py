@@ -17,7 +17,13 @@ from typing import Annotated, Any, Literal, TypeVar
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Request
 
+from tomoscope.analysis.averaging import averaging_study
 from tomoscope.analysis.compression_sweep import MAX_UNION_LAYERS, compression_sweep
+from tomoscope.analysis.scaling import (
+    DEFAULT_DIAMETERS_ARCMIN,
+    RESIDUAL_THRESHOLD,
+    asterism_scaling,
+)
 from tomoscope.api import contract, engine_pool
 from tomoscope.api.deps import EnginePoolDep, EntryDep, SettingsDep, asterism_column, unprocessable
 from tomoscope.api.registry import DatabaseEntry, finite_list
@@ -134,11 +140,6 @@ def _scaling_targets(entry: DatabaseEntry, ids: str | None) -> list[tuple[str, s
 
 def _scaling(entry: DatabaseEntry, targets: list[tuple[str, str, str]],
              cancelled: Cancel | None = None) -> ScalingResult:
-    from tomoscope.analysis.scaling import (
-        DEFAULT_DIAMETERS_ARCMIN,
-        RESIDUAL_THRESHOLD,
-        asterism_scaling,
-    )
 
     db = entry.db
     theta = np.asarray(DEFAULT_DIAMETERS_ARCMIN, dtype=float)
@@ -175,7 +176,6 @@ def _scaling(entry: DatabaseEntry, targets: list[tuple[str, str, str]],
 def _bound_scaling(entry: DatabaseEntry, targets: list[tuple[str, str, str]],
                    limits: Limits) -> int:
     """Refuse a scaling study over the limits; its peak memory (its calls run one by one)."""
-    from tomoscope.analysis.scaling import DEFAULT_DIAMETERS_ARCMIN
 
     db = entry.db
     comparisons = {c.name: c for c in db.comparisons}
@@ -233,7 +233,6 @@ async def scaling(
 
 def _averaging(entry: DatabaseEntry, col: int, n: int,
                cancelled: Cancel | None = None) -> AveragingResult:
-    from tomoscope.analysis.averaging import averaging_study
 
     db, p = entry.db, entry.parameters
     a = float(db.errors.asterisms_arcmin[col])
