@@ -23,18 +23,27 @@ def run(argv: list[str]) -> int:
     return int(args.func(args))
 
 
-def test_generate_writes_the_generator_output(tmp_path: Path) -> None:
-    out = tmp_path / "g.fits"
+@pytest.mark.parametrize(("name", "fmt"), [("g.fits", "tomoscope"), ("g.csv", "csv-wide")])
+def test_generate_writes_the_generator_output(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                              name: str, fmt: str) -> None:
+    # computed in blocks of 7 profiles (4 blocks, the last one short), written as the whole
+    # database drawn in one go: the same profiles, bit for bit
+    monkeypatch.setattr(cli.generator, "GENERATE_BLOCK", 7)
+    out = tmp_path / name
     assert run(["generate", "--nights", "2", "--profiles", "25", "--seed", "9",
                 "--out", str(out)]) == 0
     ps, report = read_profiles(out)
-    assert report.format == "tomoscope"
+    assert report.format == fmt
     expected = generate_paranal(n_nights=2, n_profiles=25, seed=9)
     assert np.array_equal(ps.cn2dh, expected.cn2dh)
-    assert ps.meta["id"].tolist() == expected.meta["id"].tolist()
+    assert ps.meta[["id", "time", "night"]].equals(expected.meta[["id", "time", "night"]])
+    if fmt == "tomoscope":
+        assert np.array_equal(ps.wind_speed_m_s, expected.wind_speed_m_s)
 
 
-def test_generate_csv_on_stdout(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+def test_generate_csv_on_stdout(capsys: pytest.CaptureFixture[str], tmp_path: Path,
+                                monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(cli.generator, "GENERATE_BLOCK", 4)  # two blocks, one header
     assert run(["generate", "--nights", "2", "--profiles-per-night", "3", "--seed", "1"]) == 0
     text = capsys.readouterr().out
     path = tmp_path / "s.csv"

@@ -24,6 +24,7 @@ priority of the published sources and the origin of every constant are documente
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -35,6 +36,7 @@ from tomoscope.atmosphere import nights
 from tomoscope.atmosphere import profile as prof
 from tomoscope.atmosphere.layers import (
     LAYER_WINDOWS_M,
+    LayerLives,
     ThinLayers,
     bin_edges,
     gaussian_layers,
@@ -294,19 +296,101 @@ def paranal_sample(
     ``fitted`` replaces the fitted constants (the calibration's trial values); the random draws
     do not depend on it, so one seed gives the same weather for any constants.
     """
+    d = _draw(n_nights, profiles_per_night, n_profiles, seed, heights_m, fitted)
+    n = len(d.when.night_idx)
+    b = _block(d, 0, n)
+    profiles = ProfileSet(d.h, b.cn2dh, d.when.meta(SOURCE_LABEL), b.wind)
+    return ParanalSample(profiles, thin_layers(n, b.p_i, b.p_e, b.win, b.pair_j, b.pair_h,
+                                                b.pair_fwhm, b.j_total, b.background_fraction,
+                                                d.lives))
+
+
+GENERATE_BLOCK = 10_000
+"""Profiles computed at once by :func:`paranal_blocks` (its memory: about 20 kB a profile)."""
+
+
+def paranal_blocks(
+    n_nights: int = DEFAULT_N_NIGHTS,
+    profiles_per_night: int | None = None,
+    n_profiles: int | None = None,
+    seed: int = DEFAULT_SEED,
+    heights_m: ArrayLike | None = None,
+    block: int = GENERATE_BLOCK,
+) -> tuple[int, Iterator[ProfileSet]]:
+    """The database of :func:`generate_paranal`, as consecutive blocks of at most ``block``
+    profiles: the number of profiles and an iterator over the blocks.
+
+    Every random number is drawn first, as :func:`generate_paranal` draws them (a few hundred
+    bytes a profile); the profiles are then computed a block at a time, so the blocks put
+    together equal, bit for bit, the database of :func:`generate_paranal` with the same
+    arguments, and the memory does not grow with the database's size beyond the draws.
+    """
+    if int(block) != block or block < 1:
+        raise ValueError(f"block: must be a positive integer, got {block}")
+    d = _draw(n_nights, profiles_per_night, n_profiles, seed, heights_m, FITTED)
+    n = len(d.when.night_idx)
+
+    def blocks() -> Iterator[ProfileSet]:
+        for start in range(0, n, int(block)):
+            stop = min(n, start + int(block))
+            b = _block(d, start, stop)
+            yield ProfileSet(d.h, b.cn2dh, d.when.meta(SOURCE_LABEL, slice(start, stop)),
+                             b.wind)
+
+    return n, blocks()
+
+
+@dataclass(frozen=True)
+class _Draws:
+    """Every random draw of a database (:func:`_draw`) and the constants it is built with."""
+
+    h: NDArray[np.float64]
+    when: nights.Schedule
+    z: dict[str, NDArray[np.float64]]
+    lives: LayerLives
+    life_draws: dict[str, NDArray[np.float64]]
+    fitted: Fitted
+
+
+def _draw(n_nights: int, profiles_per_night: int | None, n_profiles: int | None, seed: int,
+          heights_m: ArrayLike | None, fitted: Fitted) -> _Draws:
     h = default_heights_m() if heights_m is None else np.asarray(heights_m, dtype=float)
     _check_grid(h)
     counts = _check_counts(n_nights, profiles_per_night, n_profiles)
     rng = np.random.Generator(np.random.PCG64(seed))
-    c = fitted
 
     # Night structure: lengths, counts, cadence, dates, start times.
     when = nights.schedule(rng, n_nights, counts,
                            DEFAULT_N_PROFILES if n_profiles is None else n_profiles)
-    counts, cadence_s, night_idx, step_idx = (when.counts, when.cadence_s, when.night_idx,
-                                              when.step_idx)
-    z = nights.latent_processes(rng, counts, cadence_s, night_idx, step_idx, _LATENTS)
-    lives, life_draws = layer_lives(rng, counts, cadence_s)
+    z = nights.latent_processes(rng, when.counts, when.cadence_s, when.night_idx, when.step_idx,
+                                _LATENTS)
+    lives, life_draws = layer_lives(rng, when.counts, when.cadence_s)
+    return _Draws(h, when, z, lives, life_draws, fitted)
+
+
+@dataclass(frozen=True)
+class _Block:
+    """Profiles ``start:stop`` of a database and their thin layers' (profile, layer) pairs,
+    ``p_i`` counted from ``start``."""
+
+    cn2dh: NDArray[np.float64]
+    wind: NDArray[np.float64]
+    p_i: NDArray[np.int64]
+    p_e: NDArray[np.int64]
+    win: NDArray[np.int64]
+    pair_j: NDArray[np.float64]
+    pair_h: NDArray[np.float64]
+    pair_fwhm: NDArray[np.float64]
+    j_total: NDArray[np.float64]
+    background_fraction: NDArray[np.float64]
+
+
+def _block(d: _Draws, start: int, stop: int) -> _Block:
+    """Profiles ``start:stop`` from the draws: every quantity is per profile or per (profile,
+    layer) pair, so a block's values do not depend on the others'."""
+    h, c, lives, life_draws = d.h, d.fitted, d.lives, d.life_draws
+    when = d.when
+    z = {name: v[start:stop] for name, v in d.z.items()}
 
     # Ground layer (a slow and a fast part) and free atmosphere (tied to the slow part), two
     # log-normals correlated by RHO_GL_FA.
@@ -322,7 +406,7 @@ def paranal_sample(
     gl_height = GL_SCALE_HEIGHT_MEDIAN_M * np.exp(GL_SCALE_HEIGHT_LN_SIGMA * z["gl_height"][:, 0])
 
     low = h < GL_BOUNDARY_M
-    n = len(night_idx)
+    n = stop - start
     cn2dh = np.zeros((n, h.size))
     rest = np.flatnonzero(low)[1:]
     if rest.size:
@@ -335,7 +419,9 @@ def paranal_sample(
 
     # The live layers of every profile: (profile, layer) pairs, the layer's weight in its part's
     # composition at that time, its altitude and width.
-    p_i, p_e, env, age_s = live_pairs(lives, night_idx, step_idx, cadence_s)
+    p_i, p_e, env, age_s = live_pairs(lives, when.night_idx, when.step_idx,
+                                      when.cadence_s, (start, stop))
+    p_i -= start
     win = lives.window[p_e]
     w_pair = env * np.exp(np.asarray(c.layer_logw_mu)[win]
                           + np.asarray(c.layer_logw_sigma)[win] * lives.peak_weight[p_e])
@@ -376,9 +462,8 @@ def paranal_sample(
         cn2dh[np.ix_(p_i[starts], np.flatnonzero(free))] += np.add.reduceat(layer_bins, starts)
 
     wind = _winds(h, z, jet_h, c.wind_jet_median_m_s)
-    profiles = ProfileSet(h, cn2dh, when.meta(SOURCE_LABEL), wind)
-    return ParanalSample(profiles, thin_layers(n, p_i, p_e, win, pair_j, pair_h, pair_fwhm,
-                                                j_total, (bg_lo_j + bg_up_j) / j_free, lives))
+    return _Block(cn2dh, wind, p_i, p_e, win, pair_j, pair_h, pair_fwhm, j_total,
+                  (bg_lo_j + bg_up_j) / j_free)
 
 
 def _check_grid(h: NDArray[np.float64]) -> None:

@@ -123,20 +123,25 @@ def layer_lives(
 
 def live_pairs(
     lives: LayerLives, night_idx: NDArray[np.intp], step_idx: NDArray[np.intp],
-    cadence_s: NDArray[np.float64],
+    cadence_s: NDArray[np.float64], rows_range: tuple[int, int] | None = None,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
     """(profile, layer) pairs of every layer alive at a profile's time, ordered by profile.
 
     Returns the profile and layer indices, the life envelope sin²(π age / life) and the age in s.
+    With ``rows_range`` (start, stop), only the pairs of profiles start to stop - 1: the same
+    pairs, in the same order, as those of the whole database.
     """
+    lo, hi = (0, night_idx.size) if rows_range is None else rows_range
     order = np.argsort(lives.night, kind="stable")
     bounds = np.searchsorted(lives.night[order], np.arange(cadence_s.size + 1))
-    first = np.searchsorted(night_idx, np.arange(cadence_s.size + 1))
+    first = np.clip(np.searchsorted(night_idx, np.arange(cadence_s.size + 1)), lo, hi)
     out_i, out_e, out_env, out_age = [], [], [], []
     for night in range(cadence_s.size):
-        eps = order[bounds[night]:bounds[night + 1]]
         rows = np.arange(first[night], first[night + 1])
-        if eps.size == 0 or rows.size == 0:
+        if rows.size == 0:
+            continue
+        eps = order[bounds[night]:bounds[night + 1]]
+        if eps.size == 0:
             continue
         t = step_idx[rows] * cadence_s[night]
         age = t[:, None] - lives.birth_s[eps][None, :]

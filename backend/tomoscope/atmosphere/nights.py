@@ -24,6 +24,7 @@ FIRST_NIGHT = "2016-04-20"
 """Stereo-SCIDAR campaigns at Paranal started in April 2016 (Osborn et al. 2018)."""
 NIGHT_START_UTC_HOURS = (23.0, 24.5)
 """Start of a night's sequence, uniform (evening twilight at Paranal, UTC-4)."""
+_ROWS = 65_536
 
 
 @dataclass(frozen=True)
@@ -64,11 +65,15 @@ def latent_processes(
     eps = rng.standard_normal((n_steps, n_nights, k))
     rho = np.exp(-cadence_s[:, None] / tau[None, :])
     kick = np.sqrt(1.0 - rho**2)
-    ou = np.empty_like(eps)
-    ou[0] = eps[0]
+    ou = eps  # the process in place of its innovations (each step needs only the one before)
     for n in range(1, n_steps):
         ou[n] = rho * ou[n - 1] + kick * eps[n]
-    z = np.sqrt(share) * night[night_idx] + np.sqrt(1.0 - share) * ou[step_idx, night_idx]
+    z = np.empty((night_idx.size, k))
+    for a in range(0, night_idx.size, _ROWS):  # a bounded temporary for any database size
+        b = a + _ROWS
+        z[a:b] = (np.sqrt(share) * night[night_idx[a:b]]
+                  + np.sqrt(1.0 - share) * ou[step_idx[a:b], night_idx[a:b]])
+    del ou, eps
     out: dict[str, NDArray[np.float64]] = {}
     start = 0
     for lat in latents:
@@ -114,9 +119,11 @@ class Schedule:
     night_idx: NDArray[np.intp]
     step_idx: NDArray[np.intp]
 
-    def meta(self, source: str) -> pd.DataFrame:
-        """Profile ids ``Nnn-kkkk``, ISO-8601 UTC times, night labels and the source label."""
-        counts, night_idx, step_idx = self.counts, self.night_idx, self.step_idx
+    def meta(self, source: str, rows: slice | None = None) -> pd.DataFrame:
+        """Profile ids ``Nnn-kkkk``, ISO-8601 UTC times, night labels and the source label (of
+        the profiles ``rows``, default all)."""
+        rows = slice(None) if rows is None else rows
+        counts, night_idx, step_idx = self.counts, self.night_idx[rows], self.step_idx[rows]
         width = max(2, len(str(counts.size)))
         kwidth = max(4, len(str(int(counts.max()))))
         offset_s = np.round(self.start_h[night_idx] * 3600.0

@@ -4,6 +4,7 @@ check a profile file)."""
 from __future__ import annotations
 
 import argparse
+import io
 import os
 import sys
 import warnings
@@ -186,6 +187,8 @@ def _generate(args: argparse.Namespace) -> int:
     if args.out is not None:
         check_out(args.out, {}, folder_ok=True)
         _check_out_kind(args)
+    if args.model == "paranal" and not args.report:
+        return _generate_in_blocks(args)
     profiles, layers, note = _sample(args)
     if args.report:
         from tomoscope.atmosphere import calibration
@@ -209,6 +212,77 @@ def _generate(args: argparse.Namespace) -> int:
         if args.out is None:
             return 0
     _write(profiles, args.out, args.format)
+    return 0
+
+
+def _generate_in_blocks(args: argparse.Namespace) -> int:
+    """The Paranal generator's profiles computed a block at a time (the same profiles as in
+    one go): a wide CSV (stdout or file) is written as the blocks come, any other format from
+    the whole database's arrays, filled block by block."""
+    import numpy as np
+    import pandas as pd
+
+    from tomoscope.atmosphere.formats.csv_tables import _write_csv_wide
+    from tomoscope.atmosphere.formats.readwrite import _default_write_format
+    from tomoscope.atmosphere.profileset import ProfileSet
+    from tomoscope.atomic import atomic_write
+    from tomoscope.database.build import terminal_progress
+
+    try:
+        n, blocks = generator.paranal_blocks(n_nights=args.nights,
+                                             profiles_per_night=args.profiles_per_night,
+                                             n_profiles=args.profiles, seed=args.seed,
+                                             block=generator.GENERATE_BLOCK)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from exc
+    fmt = None
+    if args.out is not None:
+        fmt = ({"csv": "csv-wide", "fits": "tomoscope", "ini": "tiptop-ini"}.get(
+            args.format, args.format) if args.format else _default_write_format(Path(args.out)))
+
+    def csv_blocks(write: Any) -> None:
+        with terminal_progress(desc="generate") as bar:
+            done = 0
+            for k, block in enumerate(blocks):
+                buf = io.BytesIO()
+                _write_csv_wide(block, buf)
+                text = buf.getvalue()
+                write(text if k == 0 else text[text.index(b"\n") + 1:])  # one header
+                done += len(block)
+                if bar is not None:
+                    bar(done, n)
+
+    if fmt is None:
+        csv_blocks(lambda b: sys.stdout.write(b.decode("utf-8")))
+        return 0
+    if fmt == "csv-wide" and not str(args.out).endswith(("/", os.sep)):
+        try:
+            with atomic_write(args.out) as fh:
+                csv_blocks(fh.write)
+        except (ValueError, OSError) as exc:
+            raise CLIError(str(exc)) from exc
+        print(f"wrote {n} profiles to {args.out}", file=sys.stderr)
+        return 0
+    cn2dh: Any = None
+    wind: Any = None
+    heights: Any = None
+    metas = []
+    with terminal_progress(desc="generate") as bar:
+        start = 0
+        for block in blocks:
+            if cn2dh is None:
+                heights = block.heights_m
+                cn2dh = np.empty((n, heights.size))
+                wind = np.empty((n, heights.size))
+            stop = start + len(block)
+            cn2dh[start:stop] = block.cn2dh
+            wind[start:stop] = block.wind_speed_m_s
+            metas.append(block.meta)
+            start = stop
+            if bar is not None:
+                bar(stop, n)
+    _write(ProfileSet(heights, cn2dh, pd.concat(metas, ignore_index=True), wind), args.out,
+           args.format)
     return 0
 
 
