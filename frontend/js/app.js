@@ -6,7 +6,7 @@
 // representative-profile search, fits and tables come from the API's analyses.
 
 import { ApiError, request } from "./api.js";
-import { ensureBundle, loadBundle, refreshDatabases, systemKey } from "./bundles.js";
+import { addPoints, ensureBundle, loadBundle, refreshDatabases, systemKey } from "./bundles.js";
 import { $, fillSelect, setStatus, showError } from "./dom.js";
 import { loadPlotly, nextFrame, size } from "./draw.js";
 import { STREHL_NOTE, exportFigure, fmt } from "./figure.js";
@@ -145,7 +145,13 @@ async function render() {
   s.a = t.asterisms[asterismIndex(t, s.a, mid)];
   s.pa = t.asterisms[asterismIndex(t, s.pa, 0)];
   s.pb = t.asterisms[asterismIndex(t, s.pb, t.asterisms.length - 1)];
-  if (s.profile && !t.index.has(s.profile)) {
+  if (s.profile && !t.index.has(s.profile) && t.decimated && !(bundle.asked ??= new Set()).has(s.profile)) {
+    // a large database: the profile of a link may be outside the subset of points sent; its
+    // point is asked of the server once, and drawn by the render after (no wait here, between
+    // the state's normalisation and the address written)
+    bundle.asked.add(s.profile);
+    addPoints(bundle, [s.profile]).catch(() => false).then(() => scheduleRender());
+  } else if (s.profile && !t.index.has(s.profile)) {
     showError("selection", new ApiError(`profile ${s.profile} is not in database ${bundle.dbId}`));
     s.profile = null;
   }
@@ -183,7 +189,7 @@ async function render() {
     await drawStudy(s.view);
   }
   renderSelectionInfo();
-  renderPicker(selectProfile);
+  renderPicker(selectProfile, scheduleRender);
   bindPlotClicks();
   const drawn = t.decimated ? ` (${t.n} of them drawn as points; statistics of all)` : "";
   setStatus(`${t.nTotal ?? t.n} profiles${drawn} · ${bundle.tag} · Θ = ${t.asterisms.map(fmt).join(", ")}′`);
@@ -270,7 +276,7 @@ async function renderDensity() {
   // on screen the title reads on into its selector ("Error vs [ground fraction]"); a PNG says it whole
   div.closest(".card").dataset.title = `Error vs ${{ r0: "r0", theta0: "θ0", heff: "h̄", gl: "ground fraction" }[s.x]}`;
   const [w, h] = size(div);
-  const key = JSON.stringify([b.key, k, s.x, s.units, w, h]);
+  const key = JSON.stringify([b.key, t.n, k, s.x, s.units, w, h]);
   await part(div, key, async () => {
     const card = div.closest(".card");
     card.classList.add("loading");
@@ -302,7 +308,7 @@ async function renderPercentiles() {
   const div = $("#plot-percentiles");
   div.dataset.kind = "percentiles";
   const [w, h] = size(div);
-  const key = JSON.stringify([b.key, s.pa, s.pb, w, h]);
+  const key = JSON.stringify([b.key, b.table.n, s.pa, s.pb, w, h]);
   await part(div, key, async () => {
     let r = await percentileShift(b, s.pa, s.pb);
     if (app.current !== b) return null;
@@ -330,6 +336,16 @@ export function percentileShift(b, pa, pb) {
 /** Select a profile everywhere: rings and lines on every plot, the profile plot, the URL. */
 export async function selectProfile(id) {
   performance.mark("tomoscope:select-start");
+  const b = app.current;
+  if (b?.table.decimated && !b.table.index.has(String(id))) {
+    // a large database: the profile's point asked of the server, to be drawn in every plot
+    try {
+      await addPoints(b, [String(id)]);
+    } catch (err) {
+      showError("selection", err);
+      return;
+    }
+  }
   const row = app.current?.table.index.get(String(id));
   if (row === undefined) {
     showError("selection", new ApiError(`profile ${id} is not in database ${app.current?.dbId}`));
@@ -480,7 +496,7 @@ function bindUI() {
   $("#pct-a").addEventListener("change", (ev) => commit({ pa: Number(ev.target.value) }));
   $("#pct-b").addEventListener("change", (ev) => commit({ pb: Number(ev.target.value) }));
   $("#pick-asterism").addEventListener("change", (ev) => commit({ a: Number(ev.target.value) }));
-  for (const s of ["#pick-error", "#pick-r0", "#pick-theta0"]) $(s).addEventListener("input", () => renderPicker(selectProfile));
+  for (const s of ["#pick-error", "#pick-r0", "#pick-theta0"]) $(s).addEventListener("input", () => renderPicker(selectProfile, scheduleRender));
   $("#pick-best").addEventListener("click", () => {
     const first = $("#pick-results li");
     if (first) selectProfile(first.dataset.id);

@@ -72,8 +72,55 @@ export async function loadBundle(key, dbId, summary) {
   table.histograms = rawTable.histograms ?? null;
   const comparisons = adaptComparisons(rawComparisons, table.asterisms);
   const bundle = { key, dbId, summary, table, comparisons, tag: describeSystem(summary?.system) };
-  // Percentile ranks (the API's mid-rank definition) on first use: the first paint needs none.
-  // Of a subset of the points, the server's ranks among every profile.
+  // a subset's columns as sent, to which addPoints adds the profiles it asks for
+  if (table.decimated) bundle.raw = rawTable;
+  defineRanks(bundle, rawTable);
+  performance.mark("tomoscope:table-ready");
+  app.bundles.set(key, bundle);
+  return bundle;
+}
+
+/**
+ * Add to a large database's subset of points those of `ids` that are not among them, asked of
+ * the server (`/points/of`): the selected profile and the picker's choices are then drawn in
+ * every plot, at their percentiles among every profile. True when points were added.
+ */
+export async function addPoints(bundle, ids) {
+  const t = bundle.table;
+  const missing = [...new Set(ids.map(String))].filter((id) => !t.index.has(id));
+  if (!t.decimated || !bundle.raw || missing.length === 0) return false;
+  const q = missing.map((id) => `id=${encodeURIComponent(id)}`).join("&");
+  const raw = await request(`/databases/${encodeURIComponent(bundle.dbId)}/points/of?${q}`);
+  // another call may have added some while this one travelled
+  const pick = raw.ids.map(String).flatMap((id, i) => (t.index.has(id) ? [] : [i]));
+  if (pick.length === 0) return false;
+  bundle.raw = appendPoints(bundle.raw, raw, pick);
+  const { nTotal, decimated, histograms } = t;
+  Object.assign(t, adaptTable(bundle.raw), { nTotal, decimated, histograms });
+  defineRanks(bundle, bundle.raw);
+  return true;
+}
+
+/** The columns of `a` (`a.ids.length` points) followed by those of `b` at rows `pick`. */
+function appendPoints(a, b, pick) {
+  const n = a.ids.length;
+  const join = (x, y) => {
+    if (Array.isArray(x)) return x.length === n && Array.isArray(y) ? x.concat(pick.map((i) => y[i])) : x;
+    if (x && typeof x === "object" && y && typeof y === "object") {
+      return Object.fromEntries(Object.entries(x).map(([k, v]) => [k, join(v, y[k])]));
+    }
+    return x;
+  };
+  const { asterisms_arcmin: asterisms, histograms, ...columns } = a;
+  return { ...join(columns, b), asterisms_arcmin: asterisms, histograms, n_points: n + pick.length };
+}
+
+/**
+ * Percentile ranks (the API's mid-rank definition) on first use: the first paint needs none.
+ * Of a subset of the points, the server's ranks among every profile.
+ */
+function defineRanks(bundle, rawTable) {
+  const table = bundle.table;
   const serverPct = rawTable.percentiles ?? null;
   const ranks = (name, values) => (serverPct ? Float64Array.from(serverPct[name], (v) => v ?? NaN) : percentileRanks(values));
   lazy(bundle, "pct", () => table.asterisms.map((a, k) => {
@@ -85,9 +132,6 @@ export async function loadBundle(key, dbId, summary) {
   lazy(bundle, "pctTheta0", () => ranks("theta0_arcsec", table.theta0_arcsec));
   lazy(bundle, "pctHeff", () => ranks("heff_m", table.heff_m));
   lazy(bundle, "pctGl", () => ranks("gl_fraction", table.gl_fraction));
-  performance.mark("tomoscope:table-ready");
-  app.bundles.set(key, bundle);
-  return bundle;
 }
 
 function lazy(obj, name, compute) {

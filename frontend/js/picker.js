@@ -2,6 +2,7 @@
 // of error, r0 and θ0 at one asterism, and how each one's error percentile moves with the asterism.
 
 import { request } from "./api.js";
+import { addPoints } from "./bundles.js";
 import { $, showError } from "./dom.js";
 import { fmt } from "./figure.js";
 import { app, asterismIndex } from "./page.js";
@@ -11,8 +12,9 @@ let pickTimer = null;
 let pickSeq = 0;
 
 /** The picker brought to the state (asked again when its targets changed); `select(id)`
- * selects one of its profiles. */
-export function renderPicker(select) {
+ * selects one of its profiles, `redraw()` draws the plots again when the choices' points were
+ * added to a large database's subset. */
+export function renderPicker(select, redraw) {
   const b = app.current;
   const k = asterismIndex(b.table, Number($("#pick-asterism").value), 0);
   const targets = ["error", "r0", "theta0"].map((s) => Number($(`#pick-${s}`).value));
@@ -46,6 +48,9 @@ export function renderPicker(select) {
         return li;
       }));
       list.dataset.asterism = String(b.table.asterisms[k]);
+      // a large database: the choices' points asked of the server, then drawn in every plot
+      if (b.table.decimated && await addPoints(b, sel.ids) && app.current === b) redraw?.();
+      if (seq !== pickSeq) return;
       list.dataset.ready = key;
     } catch (err) {
       if (seq === pickSeq) showError("representative profile", err);

@@ -382,8 +382,37 @@ def test_a_large_database_paints_from_the_servers_aggregates(page, large_server,
         " customdata: d.data[0].customdata.find(r => r >= 0), data: d.data[0]}]})")
     chosen = wait_selected(page)
     assert chosen in table["ids"]
-    # a zoom on the density plot draws every profile of the window, asked of the server
+    # the picker's choices and a profile outside the subset sent: their points asked of the
+    # server, drawn in the scatter plots, the selected one ringed on every plot
+    sent = set(page.locator("#plot-density").evaluate("d => d.data[0].hovertext"))
+    page.wait_for_selector("#pick-results[data-ready] li", state="attached")
+    choices = page.locator("#pick-results li").evaluate_all("ls => ls.map(l => l.dataset.id)")
+    assert choices
+    for plot in ("#plot-density", "#plot-percentiles"):
+        page.wait_for_function(
+            f"ids => ids.every(id => document.querySelector('{plot}').data[0].hovertext"
+            ".includes(id))", arg=choices)
+    outside = next(i for i in table["ids"] if i not in sent and i not in choices)
+    page.evaluate(f"location.hash = 'profile={outside}'")
+    assert wait_selected(page, outside) == outside
+    row = table["ids"].index(outside)
     k = (len(table["asterisms_arcmin"]) - 1) // 2  # the asterism the density shows first
+    keys = [f"{a:g}" for a in table["asterisms_arcmin"]]
+    page.wait_for_function(
+        "id => document.querySelector('#plot-percentiles').data[0].hovertext.includes(id)",
+        arg=outside)
+    spec = {sel: page.locator(sel).evaluate("d => d._selection") for sel in (
+        "#plot-density", "#plot-percentiles", "#plot-hist-0")}
+    assert spec["#plot-density"]["x"] == pytest.approx(table["r0_m"][row] * 100)
+    assert spec["#plot-density"]["y"] == pytest.approx(table["total_nm"][keys[k]][row])
+    assert spec["#plot-hist-0"]["x"] == pytest.approx(table["total_nm"][keys[0]][row])
+    for axis, key in (("x", keys[0]), ("y", keys[-1])):  # the percentile plot's Θ a and b
+        err = np.asarray(table["total_nm"][key])
+        v = err[row]
+        mid = 100 * (np.sum(err < v) + 0.5 * np.sum(err == v)) / n  # among every profile
+        assert spec["#plot-percentiles"][axis] == pytest.approx(mid, abs=1e-9)
+    assert page.console.errors == []
+    # a zoom on the density plot draws every profile of the window, asked of the server
     key = f"{table['asterisms_arcmin'][k]:g}"
     r0 = np.asarray(table["r0_m"]) * 100  # the plot's cm
     err = np.asarray(table["total_nm"][key])

@@ -147,6 +147,30 @@ def get_points(
     return Response(orjson.dumps(payload), media_type="application/json")
 
 
+@router.get("/{db}/points/of", operation_id="get_database_points_of", response_model=Points)
+def get_points_of(
+    entry: EntryDep, settings: SettingsDep,
+    id: Annotated[list[str], Query(min_length=1, description="profile ids (repeat the "
+                                   "parameter), at most the server's decimated_points")],
+) -> Response:
+    """The points of the profiles named, in the order named (a repeated id once): what the
+    dashboard of a large database adds to its subset for the selected profile and the
+    picker's choices, so that they are drawn in every plot."""
+    cap = settings.decimated_points
+    if len(id) > cap:
+        raise unprocessable(["query", "id"], f"at most {cap} profile ids per request")
+    rows: dict[int, None] = {}
+    for k, pid in enumerate(id):
+        try:
+            rows[int(entry.db.index_of(pid))] = None
+        except KeyError:
+            raise unprocessable(["query", "id", k], f"unknown profile id {pid!r} in database "
+                                f"{entry.id!r}") from None
+    payload = entry.points_payload(np.fromiter(rows, dtype=np.intp, count=len(rows)),
+                                   complete=True)
+    return Response(orjson.dumps(payload), media_type="application/json")
+
+
 @router.get("/{db}/comparisons", operation_id="list_comparisons",
             response_model=list[ComparisonOut])
 def get_comparisons(entry: EntryDep, request: Request) -> Response:
