@@ -332,3 +332,22 @@ def test_points_window_bad_input_names_the_field(large_client, query, field):
     r = large_client.get(f"{API}/databases/default/points?{query}")
     assert r.status_code == 422
     assert r.json()["detail"][0]["loc"][-1] == field
+
+
+def test_points_of_named_profiles(large_client, api_db):
+    ids = api_db.profiles.ids
+    want = [str(ids[7]), str(ids[3]), str(ids[7]), str(ids[len(ids) - 1])]
+    q = "&".join(f"id={i}" for i in want)
+    r = large_client.get(f"{API}/databases/default/points/of?{q}").json()
+    rows = [7, 3, len(ids) - 1]  # in the order named, a repeated id once
+    assert r["rows"] == rows and r["ids"] == [str(ids[i]) for i in rows] and not r["decimated"]
+    err = api_db.errors.total_nm[:, 0]
+    key = f"{api_db.errors.asterisms_arcmin[0]:g}"
+    assert r["total_nm"][key] == pytest.approx(err[rows].tolist(), rel=1e-12)
+    assert r["percentiles"]["total_nm"][key] == pytest.approx(
+        [stats.percentileofscore(err, v, kind="mean") for v in err[rows]], rel=1e-12)
+    bad = large_client.get(f"{API}/databases/default/points/of?id={ids[0]}&id=nope")
+    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["query", "id", 1]
+    many = "&".join(f"id={i}" for i in ids[:41])  # over decimated_points (40)
+    assert large_client.get(f"{API}/databases/default/points/of?{many}").status_code == 422
+    assert large_client.get(f"{API}/databases/default/points/of").status_code == 422
