@@ -62,6 +62,18 @@ def test_parameters_and_profiles_are_the_inputs(plain, profiles) -> None:
     np.testing.assert_allclose(plain.parameters["r0_m"], expected["r0_m"], rtol=0)
 
 
+def test_parameters_in_row_blocks_equal_one_call(profiles) -> None:
+    one = profiles.parameters()
+    assert dbbuild.profile_parameters(profiles, rows=7).equals(one)  # several blocks, a short one
+    assert one["tau0_ms"].notna().all()
+    # one non-finite wind: no tau0 for any profile, as in one call
+    odd = profiles.subset(slice(None))
+    odd.wind_speed_m_s = odd.wind_speed_m_s.copy()
+    odd.wind_speed_m_s[len(odd) - 1, 0] = np.nan
+    got = dbbuild.profile_parameters(odd, rows=7)
+    assert got.equals(odd.parameters()) and got["tau0_ms"].isna().all()
+
+
 def test_errors_grow_with_asterism(plain) -> None:
     # wider asterism, worse tomography: the paper's first finding, on every profile here
     assert (plain.errors.tomography_nm[:, 1] > plain.errors.tomography_nm[:, 0]).all()

@@ -68,6 +68,7 @@ __all__ = [
     "evaluate_chunk",
     "inputs_digest",
     "make_executor",
+    "profile_parameters",
     "terminal_progress",
 ]
 _RESULT_KINDS = RESULT_KINDS
@@ -109,6 +110,32 @@ def engine_default_rtol() -> float:
 # ---------------------------------------------------------------------------------------------
 # the build
 # ---------------------------------------------------------------------------------------------
+PARAMETER_ROWS = 65_536
+"""Profiles whose integrated parameters are computed at once (their temporaries, of the size of
+that many profiles' Cn2(h), instead of the whole database's: 800 MB each at 10^6 profiles)."""
+
+
+def profile_parameters(profiles: ProfileSet, rows: int = PARAMETER_ROWS) -> Any:
+    """``profiles.parameters()``, computed ``rows`` profiles at a time: every parameter is a
+    sum over one profile's bins, so the values are those of one call over all of them."""
+    import pandas as pd
+
+    n = len(profiles)
+    if n <= rows:
+        return profiles.parameters()
+    wind = profiles.wind_speed_m_s
+    # one call gives tau0 only when every wind is finite: the same rule over the whole set
+    winds = wind is not None and all(bool(np.isfinite(wind[a:a + rows]).all())
+                                     for a in range(0, n, rows))
+    parts = []
+    for a in range(0, n, rows):
+        part = profiles.subset(slice(a, a + rows))
+        if not winds:
+            part.wind_speed_m_s = None
+        parts.append(part.parameters())
+    return pd.concat(parts, ignore_index=True)
+
+
 def build_database(
     profiles: ProfileSet,
     system: SystemConfig | None = None,
@@ -211,7 +238,7 @@ def build_database(
                for k in _RESULT_KINDS}
     errors = ErrorTable(ast.copy(), stacked["total_nm"], stacked["tomography_nm"],
                         stacked["noise_nm"], stacked["rel_error_estimate"])
-    parameters = profiles.parameters()
+    parameters = profile_parameters(profiles)
     comps = comparison_profiles(profiles, parameters, system, ast, rtol=rtol, log=say) \
         if comparisons else []
     info = {"build": {

@@ -191,7 +191,14 @@ def shape_features(cn2dh: ArrayLike, floor: float = LOG_FLOOR) -> NDArray[np.flo
     ground layer.
     """
     j = np.atleast_2d(np.asarray(cn2dh, dtype=float))
-    return np.asarray(np.log10(j / j.sum(axis=-1, keepdims=True) + floor))
+    out = np.empty(j.shape)
+    for a in range(0, j.shape[0], _ROWS):  # row by row: temporaries of _ROWS profiles
+        b = a + _ROWS
+        out[a:b] = np.log10(j[a:b] / j[a:b].sum(axis=-1, keepdims=True) + floor)
+    return out
+
+
+_ROWS = 65_536
 
 
 @dataclass
@@ -261,12 +268,12 @@ def shape_clusters(
     k = int(raw.max()) + 1  # fewer than asked only when profiles are identical
     centroids = np.stack([x[sample][raw == c].mean(axis=0) for c in range(k)])
     if sample.size < p:
-        d2 = (
-            (x**2).sum(axis=1)[:, None]
-            - 2.0 * x @ centroids.T
-            + (centroids**2).sum(axis=1)[None, :]
-        )
-        labels = np.argmin(d2, axis=1)
+        labels = np.empty(p, dtype=np.intp)
+        c2 = (centroids**2).sum(axis=1)[None, :]
+        for a in range(0, p, _ROWS):
+            xa = x[a:a + _ROWS]
+            labels[a:a + _ROWS] = np.argmin((xa**2).sum(axis=1)[:, None]
+                                            - 2.0 * xa @ centroids.T + c2, axis=1)
         labels[sample] = raw  # sampled profiles keep their linkage cluster
     else:
         labels = raw
