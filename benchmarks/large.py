@@ -3,10 +3,11 @@
 Prints, for this machine, beside the in-run reference (the in-process batch engine on the
 default database x 1, 2, 4 arcmin, as in benchmarks/engine.py) and the ratios to it:
 
-1. ``generate``: the profiles, drawn by the Paranal generator in blocks of 10^5 (``tomoscope
-   generate --profiles 1000000`` in one go holds more than 15 GB), each block with its own seed
-   and its ids prefixed, written as a profiles-only database (stored, memory-mappable). Timed
-   separately; not part of the build.
+1. ``generate``: the profiles, drawn by the Paranal generator in blocks of 10^5, each block with
+   its own seed and its ids prefixed (the database of the figures in benchmarks/README.md;
+   ``tomoscope generate --profiles 1000000`` now computes one seed's database in blocks too),
+   written as a profiles-only database (stored, memory-mappable). Timed separately; not part of
+   the build.
 2. ``build``: ``tomoscope build PROFILES --scheduler ADDR`` on a local Dask cluster (a
    ``dask scheduler`` and two ``dask worker`` processes of one thread each): wall time, and the
    peak resident memory of the scheduler + workers (sum sampled every 0.25 s, and the sum of
@@ -107,6 +108,8 @@ class RssSampler:
 
         self.procs = {g: [psutil.Process(p) for p in pids] for g, pids in groups.items()}
         self.peak = dict.fromkeys(groups, 0)
+        self.anon = dict.fromkeys(groups, 0)
+        """Peak of the summed anonymous memory (RssAnon: the resident set less mapped files)."""
         self.period = period
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -114,13 +117,15 @@ class RssSampler:
     def _run(self) -> None:
         while not self._stop.is_set():
             for g, procs in self.procs.items():
-                total = 0
+                total = anon = 0
                 for p in procs:
                     try:
                         total += p.memory_info().rss
                     except Exception:
                         pass
+                    anon += rss_anon(p.pid)
                 self.peak[g] = max(self.peak[g], total)
+                self.anon[g] = max(self.anon[g], anon)
             self._stop.wait(self.period)
 
     def __enter__(self) -> RssSampler:
@@ -201,7 +206,7 @@ def build_on_dask(profiles: Path, out: Path, log: Path) -> dict[str, Any]:
     if rc != 0:
         raise SystemExit(f"build failed (exit {rc}); see {log}")
     return {"wall_s": wall, "cluster_peak": s.peak["cluster"], "client_peak": s.peak["client"],
-            **hwm}
+            "client_anon_peak": s.anon["client"], **hwm}
 
 
 def check_against_pool(profiles: Path, built: Path, k: int) -> tuple[float, float]:
@@ -367,7 +372,8 @@ def main(argv: list[str] | None = None) -> int:
             f"= {b['wall_s'] / ref:.0f} x reference; peak resident scheduler+workers "
             f"{b['cluster_peak'] / gib:.2f} GiB sampled ({b['cluster_hwm'] / gib:.2f} GiB sum "
             f"of high-water marks), building client {b['client_peak'] / gib:.2f} GiB "
-            f"(target 4 GiB)")
+            f"resident, mapped input pages included ({b['client_anon_peak'] / gib:.2f} GiB "
+            f"anonymous, sampled) (target 4 GiB)")
         say(f"machine after the build: {machine()}")
         worst, wall = check_against_pool(profiles, built, args.check_profiles)
         results["check"] = {"max_rel_diff": worst, "pool_wall_s": wall}
