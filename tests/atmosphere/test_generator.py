@@ -17,14 +17,13 @@ from scipy.stats import spearmanr
 from tomoscope.atmosphere import generator as gen
 from tomoscope.atmosphere import layers as layer_model
 from tomoscope.atmosphere import profile as prof
-from tomoscope.atmosphere.generator import (
-    LAYER_WINDOWS_M,
+from tomoscope.atmosphere.generator import LAYER_WINDOWS_M, generate_paranal, paranal_sample
+from tomoscope.atmosphere.nights import Latent
+from tomoscope.atmosphere.paranal_report import (
+    CalibrationRow,
     calibration_report,
     format_calibration_report,
-    generate_paranal,
-    paranal_sample,
 )
-from tomoscope.atmosphere.nights import Latent
 
 # (quantity prefix) -> (kind, tolerance): "rel" relative to the target, "abs" absolute. Only the
 # targets the generator is fitted to are asserted; TipTop's per-profile ground fraction and
@@ -82,7 +81,7 @@ def model_sample() -> gen.ParanalSample:
                           seed=cal.CAL_SEED)
 
 
-def _check(rows: list[gen.CalibrationRow], tol: dict[str, tuple[str, float]]) -> list[str]:
+def _check(rows: list[CalibrationRow], tol: dict[str, tuple[str, float]]) -> list[str]:
     bad = []
     checked = 0
     for r in rows:

@@ -397,6 +397,7 @@ def _step(c: Any, s: SampleStatistics, eso: EsoTargets) -> Any:
     from scipy.special import expit, logit
 
     from tomoscope.atmosphere import generator as gen
+    from tomoscope.atmosphere import paranal_report
 
     (_, share600), _ = gen.MEDIAN_PROFILE_SHARES
     f1 = float(expit(logit(c.f1_median) + logit(share600) - logit(s.median_profile_shares[0])))
@@ -404,7 +405,7 @@ def _step(c: Any, s: SampleStatistics, eso: EsoTargets) -> Any:
     # θ0 falls as the upper share grows (θ0 ∝ (Σ J h^(5/3))^(-3/5)).
     up = float(expit(logit(c.upper_share_median)
                      + 3.0 * (np.log(s.theta0_arcsec) - np.log(gen.THETA0_MEDIAN_ARCSEC))))
-    t_med, t_p95 = gen.layer_targets_of_free_atmosphere()
+    t_med, t_p95 = paranal_report.layer_targets_of_free_atmosphere()
     mu = np.asarray(c.layer_logw_mu) + np.log(t_med / s.layer_median)
     sigma = np.asarray(c.layer_logw_sigma) * (np.log(t_p95 / t_med)
                                               / np.log(s.layer_p95 / s.layer_median))
@@ -424,8 +425,9 @@ def misfits(c: Any, s: SampleStatistics) -> dict[str, float]:
     """Misfit of every fitted statistic of a calibration sample, in units of its tolerance
     (≤ 1: met). The spreads are solved exactly for each f1 and are not listed."""
     from tomoscope.atmosphere import generator as gen
+    from tomoscope.atmosphere import paranal_report
 
-    t_med, t_p95 = gen.layer_targets_of_free_atmosphere()
+    t_med, t_p95 = paranal_report.layer_targets_of_free_atmosphere()
     out = {
         "median r0": abs(s.r0_m / gen.R0_MEDIAN_M - 1.0) / TOLERANCE["median"],
         "median theta0": abs(s.theta0_arcsec / gen.THETA0_MEDIAN_ARCSEC - 1.0)

@@ -11,7 +11,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from tomoscope.atmosphere import generator
+from tomoscope.atmosphere import generator, paranal_report
 from tomoscope.atmosphere.formats import (
     FORMATS,
     READ_FORMATS,
@@ -193,10 +193,10 @@ def _generate(args: argparse.Namespace) -> int:
     if args.report:
         from tomoscope.atmosphere import calibration
 
-        rows = generator.calibration_report(profiles, layers)
+        rows = paranal_report.calibration_report(profiles, layers)
         nights = profiles.meta["night"].nunique()
         print(f"{len(profiles)} profiles, {nights} nights, seed {args.seed}{note}")
-        print(generator.format_calibration_report(rows))
+        print(paranal_report.format_calibration_report(rows))
         print()
         print(calibration.format_seeing_quartiles(calibration.seeing_quartiles(profiles)))
         structure = None
