@@ -182,7 +182,8 @@ def test_no_open_operation_runs_the_engine(public, api_db):
             for method, op in item.items():
                 if op["operationId"] in TOKEN_OPERATIONS:
                     continue
-                params = {p["name"]: QUERY[p["name"]] for p in op.get("parameters", [])
+                query = {**QUERY, "id": str(api_db.profiles.ids[0])}
+                params = {p["name"]: query[p["name"]] for p in op.get("parameters", [])
                           if p["in"] == "query" and p.get("required")}
                 kw: dict[str, object] = {"params": params}
                 if method == "post":
