@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 import threading
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
 
@@ -230,11 +230,11 @@ class EnginePlan:
                   else min(deepest_level(n * q, q, n * f), MAX_LEVEL) for q, f in shares]
         if max(depths) > START_LEVEL + 1:  # some profiles refined: their tables gathered
             expected = n * max(q for q, _ in shares)
-            refined = min(dispatch.GATHER_ROWS, padded,
-                          max(SERIAL_BELOW, math.ceil(GATHERED_OVER_EXPECTED * expected)))
-            gathered = (dispatch.GATHER_PEAK_BYTES * lane_count(refined)
-                        * -(-refined // lane_count(refined)) * t
-                        if refined >= SERIAL_BELOW else 0.0)
+            rows = min(dispatch.GATHER_ROWS, padded,
+                       max(SERIAL_BELOW, math.ceil(GATHERED_OVER_EXPECTED * expected)))
+            gathered = (dispatch.GATHER_PEAK_BYTES * lane_count(rows)
+                        * -(-rows // lane_count(rows)) * t
+                        if rows >= SERIAL_BELOW else 0.0)
         else:
             gathered = 0.0
         # the first two levels' plans are kept (every asterism's); a deeper one is made for
@@ -282,7 +282,7 @@ class EnginePlan:
             solve *= GENERIC_KERNEL  # no written-out kernel: the generic lanes
         evaluations = 0.0
         planned = 0.0
-        refined = 0.0
+        refined_shares = 0.0
         levels_planned = 0
         for a, lv in zip(self.asterisms_arcmin, self.nodes, strict=True):
             q, f = self.shares(float(a))
@@ -292,7 +292,7 @@ class EnginePlan:
             d = min(deepest_level(n * q, q, n * f), MAX_LEVEL)
             planned += sum(lv[START_LEVEL:d + 1])
             levels_planned += d + 1 - START_LEVEL
-            refined += q
+            refined_shares += q
         t = float(self.n_table)
         n_made = float(PHASE_ROUND * -(-self.n_table // PHASE_ROUND))
         return {
@@ -300,7 +300,7 @@ class EnginePlan:
             "slot_s": evaluations * self.n_slots,
             "solve_s": evaluations * solve,
             "table_s": n * (self.n_sensed + TABLE_COPY_LAYERS) * t,
-            "gather_s": refined * n * t,
+            "gather_s": refined_shares * n * t,
             "phase_s": self.n_sensed * n_made if set_up else 0.0,
             "plan_s": planned * self.n_slots if set_up else 0.0,
             "find_s": k * k * self.n_slots * levels_planned if set_up else 0.0,
@@ -354,7 +354,8 @@ def _threads() -> int:
 def make_plan(heights_m: NDArray[np.float64], system: SystemConfig,
               asterisms: NDArray[np.float64], n_profiles: int, kernel: str,
               sensed: NDArray[np.bool_] | None = None,
-              stretched_m: NDArray[np.float64] | None = None) -> EnginePlan:
+              stretched_m: NDArray[np.float64] | None = None,
+              finest_share: float = FINEST_OF_REFINED) -> EnginePlan:
     """The plan of a call on ``n_profiles`` profiles (``sensed``, ``stretched_m``: the layer
     geometry, when the caller has it)."""
     if sensed is None or stretched_m is None:
@@ -378,7 +379,7 @@ def make_plan(heights_m: NDArray[np.float64], system: SystemConfig,
     nodes = tuple(_nodes(system.n_lgs, middle_octaves(float(a))) for a in asterisms)
     return EnginePlan(system, asterisms, kernel, live, int(np.size(heights_m)), n_sensed,
                       h_max, driver, du, n_table, chunk, pool, nodes,
-                      _slot_count(system.n_lgs, general))
+                      _slot_count(system.n_lgs, general), finest_share)
 
 
 def _spacing(h_max: float, theta: float, system: SystemConfig, general: bool
@@ -402,8 +403,8 @@ def plan_call(heights_m: ArrayLike, system: SystemConfig | None = None,
     system = SystemConfig() if system is None else system
     ast = (np.array([system.asterism_diameter_arcmin]) if asterisms_arcmin is None
            else np.atleast_1d(np.asarray(asterisms_arcmin, dtype=float)))
-    p = make_plan(np.asarray(heights_m, dtype=float), system, ast, int(n_profiles), kernel)
-    return p if finest_share == p.finest_share else replace(p, finest_share=finest_share)
+    return make_plan(np.asarray(heights_m, dtype=float), system, ast, int(n_profiles), kernel,
+                     finest_share=finest_share)
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tomoscope.fourier.plan import EnginePlan, plan_call
+from tomoscope.fourier.refined import FINEST_OF_REFINED
 from tomoscope.fourier.system import SystemConfig
 from tomoscope.service.errors import InvalidRequest, Loc
 from tomoscope.service.limits import GIB, MIB, Limits
@@ -52,16 +53,14 @@ class Estimate:
 def estimate(heights_m: NDArray[np.float64], system: SystemConfig,
              asterisms_arcmin: NDArray[np.float64] | None = None,
              n_profiles: int = 1, plan: bool = True, chunk: int | None = None,
-             finest_share: float | None = None) -> Estimate:
+             finest_share: float = FINEST_OF_REFINED) -> Estimate:
     """The engine's estimate of ``tomographic_error(heights, J (n_profiles, L), system,
     asterisms)``; ``plan=False`` leaves out the set-up (phase table, interpolation plans) an
     identical earlier call has already made. With ``chunk``, the estimate of a database build
-    in calls of ``chunk`` profiles (:func:`tomoscope.database.build.build_cost`). With
-    ``finest_share``, that share of the refined profiles counted at the finest level (see
+    in calls of ``chunk`` profiles (:func:`tomoscope.database.build.build_cost`).
+    ``finest_share``: the least share of the refined profiles counted at the finest level (see
     :class:`tomoscope.fourier.plan.EnginePlan`)."""
-    p = (plan_call(heights_m, system, asterisms_arcmin, n_profiles) if finest_share is None
-         else plan_call(heights_m, system, asterisms_arcmin, n_profiles,
-                        finest_share=finest_share))
+    p = plan_call(heights_m, system, asterisms_arcmin, n_profiles, finest_share=finest_share)
     if chunk is not None:
         from tomoscope.database.build import build_cost
 

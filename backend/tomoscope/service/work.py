@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import ValidationError
 
+from tomoscope.fourier.refined import FINEST_OF_REFINED
 from tomoscope.fourier.system import SystemConfig
 from tomoscope.service import bounds
 from tomoscope.service.errors import InvalidRequest, Loc, from_validation_error
@@ -93,7 +94,7 @@ def study_check(heights_m: NDArray[np.float64], system: SystemConfig,
                 asterisms_arcmin: Any, n_evaluations: int, limits: Limits,
                 loc: Loc, what: str, plan: bool = True,
                 asterism_loc: Loc | None = None,
-                finest_share: float | None = None) -> bounds.Estimate:
+                finest_share: float = FINEST_OF_REFINED) -> bounds.Estimate:
     """Bound a study's engine work: ``n_evaluations`` profiles on the database's grid at
     ``asterisms_arcmin``; refused naming ``loc`` (the query parameter that sets its size) when
     the count drives the cost, else the system's field that does."""
