@@ -13,6 +13,7 @@ import pytest
 from tomoscope.atmosphere.formats.tiptop_ini import read_tiptop_ini
 from tomoscope.atmosphere.reference import reference_profile
 from tomoscope.service import tiptop
+from tomoscope.service.results import TipTopBudgetOut
 
 API = "/api/v1"
 
@@ -71,8 +72,11 @@ def test_job_runs_the_budget_with_progress(session_client, api_db, monkeypatch) 
     def fake(heights, cn2dh, system, **kw):  # type: ignore[no-untyped-def]
         seen.update(kw, cn2dh=cn2dh)
         kw["progress"](0.5)
-        return tiptop.TipTopBudget(kw["science_wavelength_m"], 1, 2, 3, 1, 2.8, 4, 6, 0.9,
-                                   None, None, None)
+        return TipTopBudgetOut(
+            science_wavelength_m=kw["science_wavelength_m"], fitting_nm=1, aliasing_nm=2,
+            spatio_temporal_nm=3, servo_lag_nm=1, tomography_nm=2.8, noise_nm=4, total_nm=6,
+            strehl_marechal=0.9, strehl_psf=None, fwhm_mas=None, ee_fraction=None,
+            ee_radius_mas=tiptop.EE_RADIUS_MAS)
 
     monkeypatch.setattr(tiptop, "available", lambda: True)
     monkeypatch.setattr(tiptop, "profile_budget", fake)

@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         budget, source = _profile_budget(args, tiptop)
     print(file=sys.stderr)
-    d = budget.to_dict()
+    d = budget.model_dump()
     if args.json:
         print(json.dumps({"source": source, **d}, indent=1))
     else:

@@ -362,8 +362,9 @@ class TrackOut(_Analysis):
 
 
 class TipTopBudgetOut(BaseModel):
-    """TipTop's budget for one profile on axis (:class:`tomoscope.service.tiptop.TipTopBudget`),
-    errors in nm rms, with tomoscope's own figures for the same profile and system."""
+    """TipTop's budget for one science direction (on axis), errors in nm rms, with tomoscope's
+    own figures for the same profile and system (:func:`tomoscope.service.tiptop.run_ini`,
+    :func:`~tomoscope.service.tiptop.profile_budget`)."""
 
     model_config = ConfigDict(extra="forbid")
 
@@ -375,14 +376,18 @@ class TipTopBudgetOut(BaseModel):
     tomography_nm: float
     noise_nm: float
     total_nm: float
-    strehl_marechal: float
-    strehl_psf: float | None
+    strehl_marechal: float = Field(description="exp(−(2π total/λ)²): the Strehl of the whole "
+                                   "budget at the science wavelength")
+    strehl_psf: float | None = Field(description="Peak of TipTop's PSF over the "
+                                     "diffraction-limited one")
     fwhm_mas: float | None
-    ee_fraction: float | None
+    ee_fraction: float | None = Field(description="Energy of TipTop's PSF within "
+                                      "ee_radius_mas of its centre")
     ee_radius_mas: float
     psf_pixel_mas: float | None = None
     psf_size: int | None = None
     psd_step_m1: float | None = None
     tiptop_version: str | None = None
     seconds: float = 0.0
-    tomoscope: dict[str, Any] = Field(default_factory=dict)
+    tomoscope: dict[str, Any] = Field(default_factory=dict, description="tomoscope's own "
+                                      "figures for the same profile and system")

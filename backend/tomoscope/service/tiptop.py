@@ -23,11 +23,12 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from tomoscope.service.results import TipTopBudgetOut
 
 EXTRA_MESSAGE = (
     "TipTop is not installed: the full error budget (fitting, aliasing, temporal terms, PSF) "
@@ -64,39 +65,6 @@ def version() -> str | None:
         return None
 
 
-@dataclass
-class TipTopBudget:
-    """TipTop's answer for one science direction (on axis), errors in nm rms."""
-
-    science_wavelength_m: float
-    fitting_nm: float
-    aliasing_nm: float
-    spatio_temporal_nm: float
-    servo_lag_nm: float
-    tomography_nm: float
-    noise_nm: float
-    total_nm: float
-    strehl_marechal: float
-    """exp(−(2π total/λ)²): the Strehl of the whole budget at the science wavelength."""
-    strehl_psf: float | None
-    """Peak of TipTop's PSF over the diffraction-limited one."""
-    fwhm_mas: float | None
-    ee_fraction: float | None
-    """Energy of TipTop's PSF within :data:`EE_RADIUS_MAS` of its centre."""
-    ee_radius_mas: float = EE_RADIUS_MAS
-    psf_pixel_mas: float | None = None
-    psf_size: int | None = None
-    psd_step_m1: float | None = None
-    tiptop_version: str | None = None
-    seconds: float = 0.0
-    tomoscope: dict[str, Any] = field(default_factory=dict)
-    """tomoscope's own figures for the same profile and system (filled by
-    :func:`profile_budget`)."""
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-
 def _first(x: Any) -> float:
     return float(np.asarray(x, dtype=float).ravel()[0])
 
@@ -109,7 +77,7 @@ def _maybe(x: Any) -> float | None:
     return v if math.isfinite(v) else None
 
 
-def run_ini(path: Path, progress: Progress | None = None) -> TipTopBudget:
+def run_ini(path: Path, progress: Progress | None = None) -> TipTopBudgetOut:
     """Run TipTop on the parameter file ``path`` (``.ini``) and read its budget on axis.
 
     Raises :class:`TipTopUnavailable` without the extra; TipTop's own errors (a parameter it
@@ -147,7 +115,7 @@ def run_ini(path: Path, progress: Progress | None = None) -> TipTopBudget:
     tomo = _maybe(getattr(f, "wfeTomo", None))
     fw = None if fwhm is None else _maybe(fwhm)
     ee_frac = None if ee is None else _maybe(ee)
-    return TipTopBudget(
+    return TipTopBudgetOut(
         science_wavelength_m=lam,
         fitting_nm=float(f.wfeFit),
         aliasing_nm=float(f.wfeAl),
@@ -160,6 +128,7 @@ def run_ini(path: Path, progress: Progress | None = None) -> TipTopBudget:
         strehl_psf=None if sr is None else _maybe(sr),
         fwhm_mas=fw,
         ee_fraction=None if ee_frac is None else ee_frac / 100.0 if ee_frac > 1 else ee_frac,
+        ee_radius_mas=EE_RADIUS_MAS,
         psf_pixel_mas=_maybe(getattr(f.freq, "psInMas", None)),
         psf_size=int(f.freq.nPix) if getattr(f.freq, "nPix", None) is not None else None,
         psd_step_m1=_maybe(getattr(f.freq, "PSDstep", None)),
@@ -180,7 +149,7 @@ def profile_budget(
     name: str = "profile",
     progress: Progress | None = None,
     ini_out: Path | None = None,
-) -> TipTopBudget:
+) -> TipTopBudgetOut:
     """TipTop's budget for one profile and system, with tomoscope's own figures beside it.
 
     The parameter file is the one the download writes; its ``LoopDelaySteps_HO`` is the

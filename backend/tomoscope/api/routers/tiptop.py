@@ -95,7 +95,7 @@ def tiptop_budget(
         return tiptop.profile_budget(
             heights, cn2dh, system, asterism_arcmin=theta, science_wavelength_m=lam,
             wind_speed_m_s=wind, name=f"profile {profile_id} of {entry.id}",
-            progress=progress).to_dict()
+            progress=progress).model_dump()
 
     try:
         job = jobs.submit(TipTopJob(jid, entry.id, profile_id, theta, lam), work)
