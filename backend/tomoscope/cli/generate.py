@@ -113,13 +113,12 @@ def _write(profiles: Any, out: str | None, fmt: str | None) -> None:
 def _check_out_kind(args: argparse.Namespace) -> None:
     """Refuse, before anything is generated, an ``--out`` file where the format writes one
     file per night (Stereo-SCIDAR) or per profile (TipTop ini) and there are several."""
-    from tomoscope.atmosphere.formats.readwrite import _default_write_format
+    from tomoscope.atmosphere.formats.readwrite import write_format
 
     out = str(args.out)
     if out.endswith(("/", os.sep)) or Path(out).is_dir():
         return
-    fmt = {"csv": "csv-wide", "fits": "tomoscope", "ini": "tiptop-ini"}.get(
-        args.format, args.format) if args.format else _default_write_format(Path(out))
+    fmt = write_format(out, args.format)
     if fmt == "scidar" and args.nights > 1 and (args.profiles is None or args.profiles > 1):
         raise CLIError(f"--out: {args.nights} nights need a directory (one Stereo-SCIDAR file "
                        f"per night), got the file {out}")
@@ -223,7 +222,7 @@ def _generate_in_blocks(args: argparse.Namespace) -> int:
     import pandas as pd
 
     from tomoscope.atmosphere.formats.csv_tables import _write_csv_wide
-    from tomoscope.atmosphere.formats.readwrite import _default_write_format
+    from tomoscope.atmosphere.formats.readwrite import write_format
     from tomoscope.atmosphere.profileset import ProfileSet
     from tomoscope.atomic import atomic_write
     from tomoscope.database.build import terminal_progress
@@ -235,10 +234,7 @@ def _generate_in_blocks(args: argparse.Namespace) -> int:
                                              block=generator.GENERATE_BLOCK)
     except ValueError as exc:
         raise CLIError(str(exc)) from exc
-    fmt = None
-    if args.out is not None:
-        fmt = ({"csv": "csv-wide", "fits": "tomoscope", "ini": "tiptop-ini"}.get(
-            args.format, args.format) if args.format else _default_write_format(Path(args.out)))
+    fmt = None if args.out is None else write_format(args.out, args.format)
 
     def csv_blocks(write: Any) -> None:
         with terminal_progress(desc="generate") as bar:

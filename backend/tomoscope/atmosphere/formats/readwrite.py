@@ -122,6 +122,19 @@ def read_profiles(
     return ps, report
 
 
+def write_format(path: str | os.PathLike[str], format: str | None = None) -> str:
+    """The format :func:`write_profiles` writes ``path`` in: ``format`` (one of
+    :data:`FORMATS`, or its short name ``csv``, ``fits``, ``ini``), or else the one the
+    extension names."""
+    if format is None:
+        return _default_write_format(Path(path))
+    fmt = format.lower()
+    fmt = {"csv": "csv-wide", "fits": "tomoscope", "ini": "tiptop-ini"}.get(fmt, fmt)
+    if fmt not in FORMATS:
+        raise ValueError(f"format: unknown {format!r}; known: {', '.join(FORMATS)}")
+    return fmt
+
+
 def _default_write_format(p: Path) -> str:
     name = p.name.lower()
     if name.endswith(".csv"):
@@ -148,13 +161,7 @@ def write_profiles(
     if missing.
     """
     p = Path(path)
-    if format is None:
-        fmt = _default_write_format(p)
-    else:
-        fmt = format.lower()
-        fmt = {"csv": "csv-wide", "fits": "tomoscope", "ini": "tiptop-ini"}.get(fmt, fmt)
-        if fmt not in FORMATS:
-            raise ValueError(f"format: unknown {format!r}; known: {', '.join(FORMATS)}")
+    fmt = write_format(p, format)
     if fmt in ("scidar", "tiptop-ini") and str(path).endswith(("/", os.sep)):
         p.mkdir(parents=True, exist_ok=True)  # Path drops the trailing separator that says so
     if fmt == "scidar":
