@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from tomoscope.api.deps import unprocessable
 from tomoscope.api.models import ErrorAt, ProfileParameters
 from tomoscope.api.registry import DatabaseEntry
 from tomoscope.atmosphere import profile as prof
@@ -20,6 +21,15 @@ def num(x: Any) -> float | None:
     """A float for JSON, ``None`` for NaN/inf (JSON has neither)."""
     v = float(x)
     return v if math.isfinite(v) else None
+
+
+def profile_row(entry: DatabaseEntry, profile: str, loc: list[Any]) -> int:
+    """The row of profile ``profile`` in the entry's database; 422 at ``loc`` if unknown."""
+    try:
+        return int(entry.db.index_of(profile))
+    except KeyError:
+        raise unprocessable(loc, f"unknown profile id {profile!r} in database {entry.id!r}"
+                            ) from None
 
 
 def row_parameters(entry: DatabaseEntry, i: int) -> ProfileParameters:

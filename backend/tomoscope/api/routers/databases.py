@@ -31,7 +31,7 @@ from tomoscope.api.models import (
     Table,
 )
 from tomoscope.api.registry import DatabaseEntry
-from tomoscope.api.routers.common import errors_at, profile_parameters
+from tomoscope.api.routers.common import errors_at, profile_parameters, profile_row
 from tomoscope.database.model import ErrorTable
 from tomoscope.fourier import tomographic_error
 from tomoscope.service.results import Kind, SystemModel
@@ -159,13 +159,7 @@ def get_points_of(
     cap = settings.decimated_points
     if len(id) > cap:
         raise unprocessable(["query", "id"], f"at most {cap} profile ids per request")
-    rows: dict[int, None] = {}
-    for k, pid in enumerate(id):
-        try:
-            rows[int(entry.db.index_of(pid))] = None
-        except KeyError:
-            raise unprocessable(["query", "id", k], f"unknown profile id {pid!r} in database "
-                                f"{entry.id!r}") from None
+    rows = dict.fromkeys(profile_row(entry, pid, ["query", "id", k]) for k, pid in enumerate(id))
     payload = entry.points_payload(np.fromiter(rows, dtype=np.intp, count=len(rows)),
                                    complete=True)
     return Response(orjson.dumps(payload), media_type="application/json")

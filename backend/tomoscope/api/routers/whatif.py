@@ -31,6 +31,7 @@ from tomoscope.api import contract, engine_pool
 from tomoscope.api.deps import EnginePoolDep, EntryDep, SettingsDep, unprocessable
 from tomoscope.api.engine_pool import Busy
 from tomoscope.api.registry import DatabaseEntry
+from tomoscope.api.routers.common import profile_row
 from tomoscope.fourier import tomographic_error
 from tomoscope.fourier.engine import Cancelled
 from tomoscope.fourier.system import SystemConfig
@@ -75,14 +76,6 @@ def _bound(entry: DatabaseEntry, system: SystemConfig, diameters: list[float], n
     except InvalidRequest as exc:
         raise contract.unprocessable(exc, prefix=()) from None
     return total
-
-
-def _row(entry: DatabaseEntry, profile: str, loc: list[Any]) -> int:
-    try:
-        return int(entry.db.index_of(profile))
-    except KeyError:
-        raise unprocessable(loc, f"unknown profile id {profile!r} in database {entry.id!r}"
-                            ) from None
 
 
 def strata(entry: DatabaseEntry, n: int, column: int) -> NDArray[np.int64]:
@@ -169,7 +162,7 @@ async def whatif_sample(req: WhatIfSampleRequest, request: Request, entry: Entry
     if not entry.has_errors:
         raise unprocessable(["path", "db"], f"database {entry.id!r} has no error table")
     system = _system(entry, req.system)
-    sel = None if req.profile is None else _row(entry, req.profile, ["body", "profile"])
+    sel = None if req.profile is None else profile_row(entry, req.profile, ["body", "profile"])
     est = _bound(entry, system, [req.asterism_arcmin], min(req.sample, len(entry.db)) + 1,
                  contract.limits(request), _SAMPLE_FIELDS,
                  f"a sample of {req.sample} profiles", whole_database=False)
@@ -331,7 +324,7 @@ async def percentile_track(req: TrackRequest, request: Request, entry: EntryDep,
     if len(set(diameters)) != len(diameters):
         raise unprocessable(loc, "duplicate diameters")
     system = _system(entry, req.system)
-    row = _row(entry, req.profile, ["body", "profile"])
+    row = profile_row(entry, req.profile, ["body", "profile"])
     fields = bounds.Fields(system=("body", "system"),
                            asterisms=tuple(loc))
     est = _bound(entry, system, diameters, len(entry.db), contract.limits(request), fields,
